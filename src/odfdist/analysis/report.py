@@ -1,0 +1,93 @@
+"""One-system analysis report: what ``odfdist analyze`` prints, as a plain dict."""
+
+from __future__ import annotations
+
+import itertools
+from fractions import Fraction
+
+import numpy as np
+
+from ..decomposition.overlapping import decompose
+from ..filters.riccati import RiccatiError, solve_filter_are
+from ..model.alignment import PARAMETER_NAMES, PARAMETER_TO_SENSOR, SENSOR_STATES
+from ..model.scenario import Scenario
+from .observability import controllability, observability, pbh_observability
+from .paper_conditions import paper_full_observable, paper_gamma, paper_pi
+
+
+def scenario_parameters(scenario: Scenario) -> dict[str, Fraction]:
+    return {k: scenario.sensors[PARAMETER_TO_SENSOR[k]].alpha_per_s for k in PARAMETER_NAMES}
+
+
+def _decomposition_report(system, subsystem_states) -> dict:
+    dec = decompose(system, subsystem_states)
+    subs = []
+    for sub in dec.subsystems:
+        r = observability(system, sub.state_names, sub.measurement_names)
+        subs.append({
+            "states": list(sub.state_names), "measurements": list(sub.measurement_names),
+            "observable": r.complete, "rank": r.rank, "n": r.n,
+            "unobservable": [dict(d) for d in r.directions],
+        })
+    return {
+        "observable": all(s["observable"] for s in subs),
+        "rank": sum(s["rank"] for s in subs),
+        "n": sum(s["n"] for s in subs),
+        "subsystems": subs,
+    }
+
+
+def stabilizing_are(system) -> dict:
+    """Does the filter ARE of the full system have a stabilizing solution, and is it positive definite?"""
+    try:
+        sol = solve_filter_are(system.A, system.W, system.C, system.R, system.state_scale)
+    except RiccatiError as exc:
+        return {"exists": False, "positive_definite": False, "reason": str(exc)}
+    S = system.state_scale
+    min_eig = float(np.linalg.eigvalsh(sol.P / np.outer(S, S)).min())
+    return {"exists": True, "positive_definite": min_eig > 1e-12, "min_scaled_eigenvalue": min_eig, "reason": None}
+
+
+def analyze_scenario(scenario: Scenario, ordinary: str = "ordinary", overlapping: str = "odf") -> dict:
+    system = scenario.system()
+    full = observability(system)
+    pbh = pbh_observability(system)
+    ctrb = controllability(system)
+    params = scenario_parameters(scenario)
+    return {
+        "parameters": {k: str(v) for k, v in params.items()},
+        "q": {s: scenario.sensors[s].q for s in SENSOR_STATES},
+        "lat_deg": scenario.lat_deg,
+        "full": {
+            "observable": full.complete, "rank": full.rank, "n": full.n,
+            "pbh": {"observable": pbh.observable, "min_relative_singular_value": pbh.min_relative_singular_value,
+                    "tol": pbh.tol, "rank_deficient_eigenvalues": [str(e) for e in pbh.rank_deficient]},
+        },
+        "ordinary": _decomposition_report(system, scenario.decomposition_states(ordinary)),
+        "overlapping": _decomposition_report(system, scenario.decomposition_states(overlapping)),
+        "controllable": ctrb.complete,
+        "controllability": {"rank": ctrb.rank, "n": ctrb.n, "uncontrollable": [dict(d) for d in ctrb.directions]},
+        "unobservable": [dict(d) for d in full.directions],
+        "stabilizing_are": stabilizing_are(system),
+        "paper": {"full": paper_full_observable(params), "gamma": paper_gamma(params), "pi": paper_pi(params)},
+    }
+
+
+def noise_rank_study(scenario: Scenario) -> list[dict]:
+    """Claim 3: for every subset of sensor states with q set to 0, is (A, G Q^1/2)
+    controllable, and does a stabilizing (positive definite) ARE solution exist?"""
+    rows = []
+    for k in range(len(SENSOR_STATES) + 1):
+        for zeroed in itertools.combinations(SENSOR_STATES, k):
+            sc = scenario.with_noise(**{s: 0.0 for s in zeroed})
+            system = sc.system()
+            ctrb = controllability(system)
+            are = stabilizing_are(system)
+            rows.append({
+                "q_zero": list(zeroed),
+                "rank_Q": len(SENSOR_STATES) - k,
+                "controllable": ctrb.complete,
+                "stabilizing": are["exists"],
+                "positive_definite": are["positive_definite"],
+            })
+    return rows

@@ -1,0 +1,279 @@
+"""The ``odfdist`` command line.
+
+Each command prints a readable table by default and a JSON object with ``--json``.
+Bad arguments exit with status 2 and a message naming the argument and the value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Sequence
+
+from .model.alignment import PARAMETER_NAMES, SENSOR_STATES
+from .model.scenario import Scenario, ScenarioError, load_scenario
+
+
+class UsageError(ValueError):
+    """A command-line argument is invalid."""
+
+
+def parse_assignments(text: str, allowed: Sequence[str], option: str) -> dict[str, str]:
+    """'aN=-1/20,bN=0' -> {'aN': '-1/20', 'bN': '0'}; names checked against ``allowed``."""
+    out: dict[str, str] = {}
+    for item in (p.strip() for p in text.split(",")):
+        if not item:
+            continue
+        if "=" not in item:
+            raise UsageError(f"{option}: {item!r} is not NAME=VALUE")
+        key, value = (s.strip() for s in item.split("=", 1))
+        if key not in allowed:
+            raise UsageError(f"{option}: unknown name {key!r} in {text!r}; allowed: {list(allowed)}")
+        if key in out:
+            raise UsageError(f"{option}: {key!r} given twice in {text!r}")
+        out[key] = value
+    return out
+
+
+def scenario_from_args(args) -> Scenario:
+    scenario = load_scenario(args.scenario)
+    if getattr(args, "units", None):
+        scenario = scenario.converted(args.units)
+    if getattr(args, "lat_deg", None) is not None:
+        from dataclasses import replace
+        from .model.earth import check_latitude
+        scenario = replace(scenario, lat_deg=check_latitude(args.lat_deg))
+    if getattr(args, "sensors", None):
+        scenario = scenario.with_parameters(**parse_assignments(args.sensors, PARAMETER_NAMES, "--sensors"))
+    if getattr(args, "q", None):
+        q = {}
+        for key, value in parse_assignments(args.q, SENSOR_STATES, "--q").items():
+            try:
+                q[key] = float(value)
+            except ValueError:
+                raise UsageError(f"--q: {key}={value!r} is not a number") from None
+            if not q[key] >= 0:
+                raise UsageError(f"--q: {key}={value!r} must be >= 0")
+        scenario = scenario.with_noise(**q)
+    return scenario
+
+
+def emit(args, payload: dict, table: str) -> None:
+    if args.json:
+        json.dump(payload, sys.stdout, indent=2, default=float)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(table.rstrip() + "\n")
+
+
+def progress_bar(label: str):
+    """A progress callback writing a bar to stderr when it is a terminal."""
+    if not sys.stderr.isatty():
+        return None
+    start = time.perf_counter()
+
+    def update(done: int, total: int) -> None:
+        if done != total and done % max(1, total // 100):
+            return
+        width = 30
+        filled = int(width * done / total)
+        elapsed = time.perf_counter() - start
+        sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} {elapsed:5.1f} s")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return update
+
+
+def yes_no(flag: bool) -> str:
+    return "yes" if flag else "NO"
+
+
+# ---------------------------------------------------------------- analyze
+def cmd_analyze(args) -> int:
+    from .analysis.report import analyze_scenario
+
+    scenario = scenario_from_args(args)
+    report = analyze_scenario(scenario)
+    lines = [
+        f"scenario {scenario.name}, lat {scenario.lat_deg} deg, poles "
+        + ", ".join(f"{k}={v}" for k, v in report["parameters"].items()),
+        "",
+        f"{'system':<34}{'observable':>11}{'rank':>8}",
+        f"{'full':<34}{yes_no(report['full']['observable']):>11}{report['full']['rank']:>5}/{report['full']['n']}",
+    ]
+    for key in ("ordinary", "overlapping"):
+        for i, sub in enumerate(report[key]["subsystems"]):
+            label = f"{key} {i + 1}: {len(sub['states'])} states, z={','.join(sub['measurements'])}"
+            lines.append(f"{label:<34}{yes_no(sub['observable']):>11}{sub['rank']:>5}/{sub['n']}")
+    pbh = report["full"]["pbh"]
+    lines += [
+        "",
+        f"numeric PBH (scaled): {'observable' if pbh['observable'] else 'rank deficient'}, "
+        f"smallest relative singular value {pbh['min_relative_singular_value']:.3g}",
+        f"controllable (A, G Q^1/2): {yes_no(report['controllable'])} "
+        f"(rank {report['controllability']['rank']}/{report['controllability']['n']})",
+        f"stabilizing ARE solution: {yes_no(report['stabilizing_are']['exists'])}",
+        "unobservable directions: " + ("none" if not report["unobservable"] else "; ".join(
+            " + ".join(f"{c:.4g} {s}" for s, c in d.items()) for d in report["unobservable"])),
+        f"paper says: full {yes_no(report['paper']['full'])}, Gamma (ordinary) {yes_no(report['paper']['gamma'])}, "
+        f"Pi (overlapping) {yes_no(report['paper']['pi'])}",
+    ]
+    emit(args, report, "\n".join(lines))
+    return 0
+
+
+# ---------------------------------------------------------------- sweep
+def cmd_sweep(args) -> int:
+    from .analysis.sweep import parse_values, sweep
+
+    scenario = scenario_from_args(args)
+    try:
+        values = parse_values(args.values)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    t0 = time.perf_counter()
+    result = sweep(scenario, values, progress=progress_bar("sweep"))
+    result["summary"]["elapsed_s"] = time.perf_counter() - t0
+    if args.json:
+        emit(args, result, "")
+        return 0
+    s = result["summary"]
+    lines = [f"{s['cases']} cases over values {', '.join(str(v) for v in values)} ({s['elapsed_s']:.2f} s)", ""]
+    lines.append(f"{'computed vs paper':<28}{'disagree':>9}{'comp yes/paper no':>19}{'comp no/paper yes':>19}")
+    names = {"full": "full vs (4-4)..(4-6)", "ordinary": "ordinary vs Gamma (4-7)", "overlapping": "overlapping vs Pi (4-8)"}
+    for key, d in s["disagreements"].items():
+        lines.append(f"{names[key]:<28}{d['total']:>9}{d['computed_true_paper_false']:>19}{d['computed_false_paper_true']:>19}")
+    lines.append("")
+    lines.append(f"cases with ordinary observable but overlapping not: {s['ordinary_not_overlapping']}")
+    lines.append(f"cases with overlapping observable but ordinary not: {s['overlapping_not_ordinary']}")
+    if result["disagreements"]:
+        lines += ["", "disagreements (the computation stands):",
+                  f"{'aN':>6}{'aE':>6}{'bN':>6}{'bE':>6}{'bD':>6}  which: computed/paper"]
+        for d in result["disagreements"][: args.limit]:
+            pairs = {"full": "paper_full", "ordinary": "paper_gamma", "overlapping": "paper_pi"}
+            which = ", ".join(f"{w} {yes_no(d[w])}/{yes_no(d[pairs[w]])}" for w in d["which"])
+            lines.append("".join(f"{d[k]:>6}" for k in PARAMETER_NAMES) + "  " + which)
+        if len(result["disagreements"]) > args.limit:
+            lines.append(f"... {len(result['disagreements']) - args.limit} more (--limit, or --json for all)")
+    emit(args, result, "\n".join(lines))
+    return 0
+
+
+# ---------------------------------------------------------------- gains
+def gains_report(scenario: Scenario) -> dict:
+    from .filters.gains import design_filters, rms_ratios
+
+    system = scenario.system()
+    designs = design_filters(system, {"ordinary": scenario.decomposition_states("ordinary"),
+                                      "odf": scenario.decomposition_states("odf")})
+    optimal = designs["full"]
+    filters = {}
+    for name, d in designs.items():
+        filters[name] = {
+            "K": d.K.tolist(),
+            "closed_loop_max_real": d.closed_loop_max_real,
+            "stable": d.stable,
+            "rms": dict(zip(system.state_names, map(float, d.rms))),
+            "rms_ratio": rms_ratios(d, optimal),
+            "subsystems": [{"states": list(s.states), "measurements": list(s.measurements),
+                            "residual": s.solution.residual, "closed_loop_max_real": s.solution.closed_loop_max_real,
+                            "solve_time_s": s.solve_time_s} for s in d.subsystems],
+        }
+    return {"scenario": scenario.name, "units": scenario.units, "states": list(system.state_names),
+            "measurements": list(system.measurement_names), "filters": filters}
+
+
+def cmd_gains(args) -> int:
+    from .model.alignment import STATE_UNIT_KIND
+    from .model.units import LENGTH_UNIT_LABEL
+
+    scenario = scenario_from_args(args)
+    report = gains_report(scenario)
+    L = LENGTH_UNIT_LABEL[scenario.units]
+    unit = {"velocity": f"{L}/s", "angle": "rad", "accel": f"{L}/s^2", "rate": "rad/s"}
+    f = report["filters"]
+    lines = [f"steady-state 1-sigma error, scenario {scenario.name} ({scenario.units})", "",
+             f"{'state':<8}{'unit':<9}{'optimal':>12}{'ordinary':>12}{'ratio':>8}{'ODF':>12}{'ratio':>8}"]
+    for s in report["states"]:
+        lines.append(f"{s:<8}{unit[STATE_UNIT_KIND[s]]:<9}{f['full']['rms'][s]:>12.4g}"
+                     f"{f['ordinary']['rms'][s]:>12.4g}{f['ordinary']['rms_ratio'][s]:>8.4f}"
+                     f"{f['odf']['rms'][s]:>12.4g}{f['odf']['rms_ratio'][s]:>8.4f}")
+    lines.append("")
+    for name in ("full", "ordinary", "odf"):
+        lines.append(f"{name:<9} max Re eig(A - K C) = {f[name]['closed_loop_max_real']:.4g} 1/s"
+                     f"  ({'stable' if f[name]['stable'] else 'UNSTABLE'})")
+    emit(args, report, "\n".join(lines))
+    return 0
+
+
+# ---------------------------------------------------------------- claims
+def cmd_claims(args) -> int:
+    from .analysis.report import noise_rank_study
+    from .analysis.sweep import parse_values, sweep
+
+    scenario = scenario_from_args(args)
+    values = parse_values(args.values)
+    result = sweep(scenario, values, progress=progress_bar("sweep"))
+    noise = noise_rank_study(scenario)
+    payload = {"values": [str(v) for v in values], "sweep_summary": result["summary"],
+               "disagreements": result["disagreements"], "noise_rank": noise}
+    lines = ["claim 3: which zero-noise sensor sets still give a stabilizing ARE solution", "",
+             f"{'q = 0 on':<34}{'rank Q':>7}{'ctrb':>6}{'stabilizing':>13}{'P > 0':>7}"]
+    for row in noise:
+        lines.append(f"{(','.join(row['q_zero']) or '-'):<34}{row['rank_Q']:>7}{yes_no(row['controllable']):>6}"
+                     f"{yes_no(row['stabilizing']):>13}{yes_no(row['positive_definite']):>7}")
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="odfdist", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p, sensors=True):
+        p.add_argument("--scenario", default="paper", help="built-in scenario name or TOML file (default: paper)")
+        p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+        p.add_argument("--lat-deg", type=float, default=None, help="override the scenario's latitude, deg")
+        if sensors:
+            p.add_argument("--sensors", default=None,
+                           help="sensor poles by the paper's names, e.g. aN=-1/20,aE=-1/20,bN=0,bE=-1/30,bD=0 (1/s)")
+            p.add_argument("--q", default=None, help="noise intensities by sensor state, e.g. epsN=0,epsD=1e-16")
+
+    p = sub.add_parser("analyze", help="exact observability/controllability of the model and both decompositions")
+    common(p)
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("sweep", help="observability over a grid of sensor poles, against the paper's conditions")
+    common(p, sensors=False)
+    p.add_argument("--values", default="0,-1/2,-1/3", help="comma-separated poles, exact (default 0,-1/2,-1/3)")
+    p.add_argument("--limit", type=int, default=40, help="disagreements listed in the table (default 40)")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("gains", help="steady-state gains and actual error of the full, ordinary and ODF filters")
+    common(p)
+    p.add_argument("--units", choices=["ft", "si"], default=None, help="convert the scenario's length unit")
+    p.set_defaults(func=cmd_gains)
+
+    p = sub.add_parser("claims", help="the sweep and the noise-rank study behind docs/paper-claims.md")
+    common(p)
+    p.add_argument("--values", default="0,-1/20,-1/30,-1/2", help="poles for the sweep")
+    p.set_defaults(func=cmd_claims)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (UsageError, ScenarioError, ValueError) as exc:
+        print(f"odfdist {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

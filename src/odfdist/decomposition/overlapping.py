@@ -1,0 +1,238 @@
+"""General Ikeda-Siljak overlapping decomposition (expansion and contraction).
+
+Given a named system S = (A, G, Q, C, R) and K subsystems, each a list of state names
+(they may overlap; a disjoint cover is the ordinary decomposition), the expanded system
+S~ stacks every subsystem's own copy of its states, x~ = [x_S1; x_S2; ...; x_SK]
+(eq. 3-10 for K = 2).  With
+
+* T (n~, n): the expansion, x~ = T x (each copy takes its state's value),
+* V (n, n~): the contraction, x = V x~ (a state held by k subsystems is the mean of
+  its k copies; eq. 3-14),
+* U (m~, m): the measurement expansion, z~ = U z (a measurement goes to every
+  subsystem that holds all the states it depends on),
+
+the expanded matrices are
+
+* A~: in subsystem i's row of state s, the coefficient A[s, t] goes to i's own copy of t
+  when i holds t, and to the contraction row V[t, :] otherwise (for K = 2 this is the
+  unique copy of t in the other subsystem, as in eq. 3-10);
+* G~ = T G,  C~ = blockdiag(C~_i) with C~_i = C[meas_i, S_i],  R~_i = R[meas_i, meas_i].
+
+They satisfy the inclusion conditions V T = I, A~ T = T A, G~ = T G, C~ T = U C, so the
+trajectories of S are those of S~ started on the range of T.  Subsystem i's model for
+eq. (3-11) and (3-12) is (A~_ii, G~_i, Q, C~_i, R~_i): the diagonal block of A~ (that is
+A[S_i, S_i]), its rows of G~ (all noise inputs), and its measurements.  The contracted
+gain is K_E = V blockdiag(K~_i) U (eq. 3-13).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import block_diag
+
+from ..model.system import LinearStochasticSystem
+
+
+class DecompositionError(ValueError):
+    """A decomposition does not fit its system; the message says which subsystem and why."""
+
+
+def assign_measurements(C, subsystems_idx: Sequence[Sequence[int]]) -> list[list[int]]:
+    """For each subsystem, the measurements whose support lies in its states.
+
+    ``C`` is any (m, n) nested sequence of numbers (floats or Fractions).
+    """
+    supports = [{j for j, v in enumerate(row) if v != 0} for row in C]
+    return [[k for k, sup in enumerate(supports) if sup <= set(idx)] for idx in subsystems_idx]
+
+
+@dataclass(frozen=True)
+class Subsystem:
+    """One subsystem of a decomposition.
+
+    state_idx : (n_i,) indices of its states in the full system, in its own order.
+    measurement_idx : (m_i,) indices of its measurements in the full system.
+    expanded_slice, expanded_measurement_slice : its rows in x~ and z~.
+    """
+
+    index: int
+    state_names: tuple[str, ...]
+    measurement_names: tuple[str, ...]
+    state_idx: tuple[int, ...]
+    measurement_idx: tuple[int, ...]
+    expanded_slice: slice
+    expanded_measurement_slice: slice
+
+    @property
+    def n_states(self) -> int:
+        return len(self.state_idx)
+
+
+@dataclass(frozen=True, eq=False)
+class OverlappingDecomposition:
+    system: LinearStochasticSystem
+    subsystems: tuple[Subsystem, ...]
+    T: np.ndarray          # (n~, n) expansion
+    V: np.ndarray          # (n, n~) contraction
+    U: np.ndarray          # (m~, m) measurement expansion
+    A_tilde: np.ndarray    # (n~, n~)
+    G_tilde: np.ndarray    # (n~, p)
+    C_tilde: np.ndarray    # (m~, n~), block diagonal
+    R_tilde: np.ndarray    # (m~, m~), block diagonal
+    multiplicity: np.ndarray  # (n,) how many subsystems hold each state
+
+    @property
+    def is_disjoint(self) -> bool:
+        return bool(np.all(self.multiplicity == 1))
+
+    @property
+    def overlap_states(self) -> tuple[str, ...]:
+        return tuple(s for s, k in zip(self.system.state_names, self.multiplicity) if k > 1)
+
+    def subsystem_model(self, i: int) -> LinearStochasticSystem:
+        """(A~_ii, G~_i, Q, C~_i, R~_i) of eq. (3-11) as a named system."""
+        sub = self.subsystems[i]
+        sl, ml = sub.expanded_slice, sub.expanded_measurement_slice
+        sys = self.system
+        return LinearStochasticSystem(
+            A=self.A_tilde[sl, sl],
+            G=self.G_tilde[sl, :],
+            Q=sys.Q,
+            C=self.C_tilde[ml, sl],
+            R=self.R_tilde[ml, ml],
+            state_names=sub.state_names,
+            measurement_names=sub.measurement_names,
+            noise_names=sys.noise_names,
+            state_scale=sys.state_scale[list(sub.state_idx)],
+        )
+
+    def inclusion_residuals(self) -> dict[str, float]:
+        """Max-abs residuals of V T = I, A~ T = T A, G~ = T G, C~ T = U C (all zero when exact)."""
+        sys = self.system
+        n = sys.n_states
+        scale = lambda M: max(1.0, float(np.max(np.abs(M)))) if M.size else 1.0
+        return {
+            "VT_minus_I": float(np.max(np.abs(self.V @ self.T - np.eye(n)))),
+            "AtT_minus_TA": float(np.max(np.abs(self.A_tilde @ self.T - self.T @ sys.A))) / scale(sys.A),
+            "Gt_minus_TG": float(np.max(np.abs(self.G_tilde - self.T @ sys.G), initial=0.0)) / scale(sys.G),
+            "CtT_minus_UC": float(np.max(np.abs(self.C_tilde @ self.T - self.U @ sys.C), initial=0.0)) / scale(sys.C),
+        }
+
+    def contract_gain(self, subsystem_gains: Sequence[np.ndarray]) -> np.ndarray:
+        """K_E = V blockdiag(K~_1, ..., K~_K) U, (n, m) (eq. 3-13)."""
+        if len(subsystem_gains) != len(self.subsystems):
+            raise DecompositionError(
+                f"subsystem_gains: {len(subsystem_gains)} gains for {len(self.subsystems)} subsystems"
+            )
+        blocks = []
+        for sub, K in zip(self.subsystems, subsystem_gains):
+            K = np.asarray(K, dtype=float)
+            expected = (sub.n_states, len(sub.measurement_idx))
+            if K.shape != expected:
+                raise DecompositionError(f"subsystem_gains[{sub.index}]: shape {K.shape}, expected {expected}")
+            blocks.append(K)
+        return self.V @ block_diag(*blocks) @ self.U
+
+    def expand(self, x: np.ndarray) -> np.ndarray:
+        return self.T @ np.asarray(x, dtype=float)
+
+    def contract(self, x_tilde: np.ndarray) -> np.ndarray:
+        return self.V @ np.asarray(x_tilde, dtype=float)
+
+
+def decompose(system: LinearStochasticSystem, subsystem_states: Sequence[Sequence[str]]) -> OverlappingDecomposition:
+    """Build the expansion/contraction of ``system`` for the given subsystems.
+
+    Raises DecompositionError if a subsystem is empty, names an unknown state or a
+    state twice, the subsystems leave a state uncovered, a subsystem gets no
+    measurement, or a measurement fits no subsystem.
+    """
+    if isinstance(subsystem_states, (str, bytes)) or len(subsystem_states) < 1:
+        raise DecompositionError(f"subsystems: {subsystem_states!r} must be a list of state-name lists")
+    names = system.state_names
+    lookup = {s: i for i, s in enumerate(names)}
+    idx_lists: list[list[int]] = []
+    for i, states in enumerate(subsystem_states):
+        if isinstance(states, str) or len(states) == 0:
+            raise DecompositionError(f"subsystems[{i}]: {states!r} must be a non-empty list of state names")
+        unknown = [s for s in states if s not in lookup]
+        if unknown:
+            raise DecompositionError(f"subsystems[{i}]: unknown state(s) {unknown}; states: {list(names)}")
+        dup = sorted({s for s in states if list(states).count(s) > 1})
+        if dup:
+            raise DecompositionError(f"subsystems[{i}]: state(s) {dup} listed more than once")
+        idx_lists.append([lookup[s] for s in states])
+    n = system.n_states
+    multiplicity = np.zeros(n, dtype=int)
+    for idx in idx_lists:
+        multiplicity[idx] += 1
+    uncovered = [names[j] for j in range(n) if multiplicity[j] == 0]
+    if uncovered:
+        raise DecompositionError(f"subsystems: state(s) {uncovered} belong to no subsystem")
+
+    meas_lists = assign_measurements(system.C, idx_lists)
+    for i, ml in enumerate(meas_lists):
+        if not ml:
+            raise DecompositionError(
+                f"subsystems[{i}] {list(subsystem_states[i])}: no measurement's support lies within its "
+                "states, so its filter would receive no measurement"
+            )
+    orphan = [system.measurement_names[k] for k in range(system.n_measurements)
+              if not any(k in ml for ml in meas_lists)]
+    if orphan:
+        raise DecompositionError(
+            f"measurement(s) {orphan}: no subsystem holds all the states they depend on, so they would be dropped"
+        )
+
+    n_tilde = sum(len(idx) for idx in idx_lists)
+    m_tilde = sum(len(ml) for ml in meas_lists)
+    T = np.zeros((n_tilde, n))
+    U = np.zeros((m_tilde, system.n_measurements))
+    subsystems = []
+    row = mrow = 0
+    for i, (idx, ml) in enumerate(zip(idx_lists, meas_lists)):
+        for k, j in enumerate(idx):
+            T[row + k, j] = 1.0
+        for k, j in enumerate(ml):
+            U[mrow + k, j] = 1.0
+        subsystems.append(Subsystem(
+            index=i,
+            state_names=tuple(names[j] for j in idx),
+            measurement_names=tuple(system.measurement_names[j] for j in ml),
+            state_idx=tuple(idx),
+            measurement_idx=tuple(ml),
+            expanded_slice=slice(row, row + len(idx)),
+            expanded_measurement_slice=slice(mrow, mrow + len(ml)),
+        ))
+        row += len(idx)
+        mrow += len(ml)
+    V = T.T / multiplicity[:, None]
+
+    A = system.A
+    A_tilde = np.zeros((n_tilde, n_tilde))
+    for sub in subsystems:
+        own = {j: sub.expanded_slice.start + k for k, j in enumerate(sub.state_idx)}
+        for k, s in enumerate(sub.state_idx):
+            r = sub.expanded_slice.start + k
+            for t in np.flatnonzero(A[s]):
+                if t in own:
+                    A_tilde[r, own[t]] += A[s, t]
+                else:
+                    A_tilde[r, :] += A[s, t] * V[t, :]
+    C_blocks = [system.C[np.ix_(list(sub.measurement_idx), list(sub.state_idx))] for sub in subsystems]
+    R_blocks = [system.R[np.ix_(list(sub.measurement_idx), list(sub.measurement_idx))] for sub in subsystems]
+    for M in (T, V, U, A_tilde):
+        M.setflags(write=False)
+    return OverlappingDecomposition(
+        system=system,
+        subsystems=tuple(subsystems),
+        T=T, V=V, U=U,
+        A_tilde=A_tilde,
+        G_tilde=T @ system.G,
+        C_tilde=block_diag(*C_blocks),
+        R_tilde=block_diag(*R_blocks),
+        multiplicity=multiplicity,
+    )

@@ -1,0 +1,58 @@
+"""The lean Hamiltonian ARE solver against closed forms and scipy."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+from hypothesis import given, settings, strategies as st
+
+from odfdist.filters import RiccatiError, solve_filter_are
+
+
+@pytest.mark.parametrize("a, w, r", [(-1.0, 2.0, 0.5), (0.0, 1e-16, 1e-4), (0.3, 4.0, 2.0)])
+def test_scalar_closed_form(a, w, r):
+    # a P + P a + w - P^2 / r = 0  =>  P = r (a + sqrt(a^2 + w / r))
+    sol = solve_filter_are([[a]], [[w]], [[1.0]], [[r]])
+    expected = r * (a + math.sqrt(a * a + w / r))
+    assert math.isclose(sol.P[0, 0], expected, rel_tol=1e-10)
+    assert math.isclose(sol.K[0, 0], expected / r, rel_tol=1e-10)
+    assert sol.closed_loop_max_real < 0
+
+
+def test_paper_full_system_matches_scipy_and_checks_residual(paper_system):
+    s = paper_system
+    lean = solve_filter_are(s.A, s.W, s.C, s.R, s.state_scale)
+    ref = solve_filter_are(s.A, s.W, s.C, s.R, s.state_scale, method="scipy")
+    S = s.state_scale
+    np.testing.assert_allclose(lean.P / np.outer(S, S), ref.P / np.outer(S, S), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(lean.K, lean.P @ s.C.T @ np.linalg.inv(s.R), rtol=1e-10)
+    assert lean.residual < 1e-10
+
+
+@given(st.integers(1, 7), st.integers(1, 3), st.integers(0, 2**32 - 1))
+@settings(max_examples=60, deadline=None)
+def test_random_systems_match_scipy(n, m, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    C = rng.normal(size=(m, n))
+    G = rng.normal(size=(n, n))
+    W = G @ G.T + 1e-3 * np.eye(n)
+    R = np.diag(rng.uniform(0.1, 2.0, m))
+    sol = solve_filter_are(A, W, C, R)
+    ref = scipy.linalg.solve_continuous_are(A.T, C.T, W, R)
+    np.testing.assert_allclose(sol.P, ref, rtol=1e-6, atol=1e-8 * np.abs(ref).max())
+
+
+def test_random_constant_without_noise_has_no_stabilizing_solution(paper):
+    # a random constant (alpha = 0, q = 0) leaves an uncontrollable mode at 0 on the imaginary axis
+    system = paper.with_noise(epsD=0.0).system()
+    with pytest.raises(RiccatiError, match="stabilizing"):
+        solve_filter_are(system.A, system.W, system.C, system.R, system.state_scale)
+
+
+def test_undetectable_unstable_mode_is_reported():
+    A = np.diag([1.0, -1.0])
+    C = np.array([[0.0, 1.0]])
+    with pytest.raises(RiccatiError):
+        solve_filter_are(A, np.eye(2), C, np.eye(1))

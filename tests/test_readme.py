@@ -1,0 +1,21 @@
+"""README.md opens with the two commands, and .ci/run runs the test command exactly."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_commands():
+    return re.findall(r"```\n(.+?)\n```", (ROOT / "README.md").read_text())[:2]
+
+
+def test_readme_opens_with_main_and_test_commands():
+    main_cmd, test_cmd = readme_commands()
+    assert "odfdist" in main_cmd and "pytest" in test_cmd
+    assert main_cmd.startswith("python3 -m venv") and test_cmd.startswith("python3 -m venv")
+
+
+def test_ci_runs_the_readme_test_command():
+    _, test_cmd = readme_commands()
+    assert test_cmd in (ROOT / ".ci" / "run").read_text().splitlines()
