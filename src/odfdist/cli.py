@@ -230,6 +230,45 @@ def cmd_claims(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- simulate
+def cmd_simulate(args) -> int:
+    from pathlib import Path
+
+    from .simulation.figures import nees_figure, paper_figures, rms_figure, save_histories
+    from .simulation.montecarlo import check_run_arguments, run_monte_carlo, summarize
+
+    scenario = scenario_from_args(args)
+    try:
+        check_run_arguments(args.duration_s, args.rate_hz, args.runs)
+    except ValueError as exc:
+        raise UsageError(str(exc).replace("duration_s", "--duration-s").replace("rate_hz", "--rate-hz")
+                         .replace("runs:", "--runs:")) from None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {args.out!r} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    result = run_monte_carlo(scenario, args.duration_s, args.rate_hz, args.runs, args.seed,
+                             progress=progress_bar("monte carlo"))
+    elapsed = time.perf_counter() - t0
+    summary = summarize(result)
+    summary["elapsed_s"] = elapsed
+    files = [*paper_figures(result, out), rms_figure(result, out), nees_figure(result, out), save_histories(result, out)]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    summary["files"] = [str(p) for p in files] + [str(out / "summary.json")]
+    states = summary["states"]
+    lines = [f"{args.runs} runs, {args.duration_s:g} s at {args.rate_hz:g} Hz, seed {args.seed} ({elapsed:.1f} s)", "",
+             "final RMS / optimal (time-varying Kalman filter) RMS:",
+             f"{'filter':<16}" + "".join(f"{s:>8}" for s in states)]
+    for name, entry in summary["filters"].items():
+        lines.append(f"{name:<16}" + "".join(f"{entry['mc_ratio_to_optimal'][s]:>8.3f}" for s in states))
+    nees = summary["nees"]
+    lines += ["", f"NEES of the Kalman filter inside its 95% bounds at {100 * nees['fraction_inside']:.1f}% of steps",
+              f"wrote {len(summary['files'])} files to {out}"]
+    emit(args, summary, "\n".join(lines))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="odfdist", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -257,6 +296,15 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--units", choices=["ft", "si"], default=None, help="convert the scenario's length unit")
     p.set_defaults(func=cmd_gains)
+
+    p = sub.add_parser("simulate", help="Monte Carlo of all filters in time, with the paper's figures")
+    common(p)
+    p.add_argument("--duration-s", type=float, default=900.0, help="simulated time, s (default 900)")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz (default 10)")
+    p.add_argument("--runs", type=int, default=200, help="Monte Carlo runs (default 200)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--out", default="out/simulate", help="output directory (default out/simulate)")
+    p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("claims", help="the sweep and the noise-rank study behind docs/paper-claims.md")
     common(p)

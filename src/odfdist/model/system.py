@@ -176,6 +176,30 @@ class LinearStochasticSystem:
             return self.exact
         return ExactMatrices(exact_matrix(self.A), exact_matrix(self.G), exact_matrix(self.Q), exact_matrix(self.C))
 
+    @property
+    def measurement_scale(self) -> np.ndarray:
+        """(m,) the measurements' noise 1 sigma per unit time, sqrt(R_ii)."""
+        return np.sqrt(np.diag(self.R))
+
+    def scaled(self) -> "LinearStochasticSystem":
+        """The same system in x_s = S^-1 x, z_s = N^-1 z (S = diag(state_scale), N = diag(sqrt(R_ii))).
+
+        A_s = S^-1 A S, G_s = S^-1 G, C_s = N^-1 C S, R_s = N^-1 R N^-1; Q unchanged;
+        state_scale of the result is 1.  Ranks, stability and gains transform
+        covariantly (K_s = S^-1 K N), so numerics can run here and be mapped back.
+        """
+        S, N = self.state_scale, self.measurement_scale
+        return LinearStochasticSystem(
+            A=self.A * S[None, :] / S[:, None],
+            G=self.G / S[:, None],
+            Q=self.Q,
+            C=self.C * S[None, :] / N[:, None],
+            R=self.R / np.outer(N, N),
+            state_names=self.state_names,
+            measurement_names=self.measurement_names,
+            noise_names=self.noise_names,
+        )
+
     def state_index(self, names: str | Sequence[str]) -> int | list[int]:
         """Index of one state name, or the list of indices of several."""
         lookup = {s: i for i, s in enumerate(self.state_names)}

@@ -1,0 +1,1 @@
+"""Truth simulation and Monte Carlo of the filters in time."""
