@@ -30,7 +30,8 @@ def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.
     block[:n, n:] = W
     block[n:, n:] = A.T
     E = scipy.linalg.expm(block * dt_s)
-    Phi = E[n:, n:].T
+    # e^(A dt) on its own is more accurate than the transposed corner of the big exponential
+    Phi = scipy.linalg.expm(A * dt_s)
     Qd = Phi @ E[:n, n:]
     return Phi, 0.5 * (Qd + Qd.T)
 

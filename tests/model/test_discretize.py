@@ -1,0 +1,51 @@
+"""Van Loan discretization against closed forms and an independent quadrature."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+from odfdist.model.discretize import discretize, van_loan, zoh_integral
+
+
+@pytest.mark.parametrize("tau_s, sigma, dt_s", [(20.0, 3.12e-3, 0.1), (30.0, 4.93e-8, 1.0), (0.5, 1.0, 2.0)])
+def test_gauss_markov_closed_form_and_stationary_variance(tau_s, sigma, dt_s):
+    q = 2 * sigma**2 / tau_s
+    Phi, Qd = van_loan([[-1 / tau_s]], [[q]], dt_s)
+    assert math.isclose(Phi[0, 0], math.exp(-dt_s / tau_s), rel_tol=1e-13)
+    assert math.isclose(Qd[0, 0], q * tau_s / 2 * (1 - math.exp(-2 * dt_s / tau_s)), rel_tol=1e-10)
+    # the discrete recursion keeps the continuous stationary variance sigma^2
+    assert math.isclose(Qd[0, 0] / (1 - Phi[0, 0] ** 2), sigma**2, rel_tol=1e-10)
+
+
+@pytest.mark.parametrize("q, dt_s", [(1.62e-16, 0.1), (1.0, 3.0)])
+def test_random_walk_grows_by_q_dt(q, dt_s):
+    Phi, Qd = van_loan([[0.0]], [[q]], dt_s)
+    assert Phi[0, 0] == 1.0 and math.isclose(Qd[0, 0], q * dt_s, rel_tol=1e-13)
+
+
+def test_zoh_integral_closed_form():
+    a, dt = -0.3, 0.7
+    assert math.isclose(zoh_integral([[a]], dt)[0, 0], (math.exp(a * dt) - 1) / a, rel_tol=1e-13)
+
+
+def test_van_loan_equals_quadrature_for_a_random_system():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(4, 4))
+    G = rng.normal(size=(4, 2))
+    W = G @ G.T
+    dt = 0.4
+    Phi, Qd = van_loan(A, W, dt)
+    np.testing.assert_allclose(Phi, scipy.linalg.expm(A * dt), rtol=1e-12)
+    integrand = lambda s: scipy.linalg.expm(A * s) @ W @ scipy.linalg.expm(A * s).T
+    ref, _ = scipy.integrate.quad_vec(integrand, 0.0, dt, epsabs=1e-13, epsrel=1e-12)
+    np.testing.assert_allclose(Qd, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_measurement_noise_is_intensity_over_dt(paper_system):
+    dm = discretize(paper_system.A, paper_system.W, paper_system.C, paper_system.R, 0.1)
+    np.testing.assert_allclose(dm.Rd, paper_system.R / 0.1)
+    with pytest.raises(ValueError, match="dt_s"):
+        van_loan([[0.0]], [[1.0]], 0.0)
