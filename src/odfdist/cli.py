@@ -269,6 +269,71 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- distributed services
+def decomposition_for(args) -> str:
+    """--subsystems K picks the scenario's overlapping decomposition with K subsystems."""
+    if getattr(args, "subsystems", None) is None:
+        return args.decomposition
+    scenario = load_scenario(args.scenario)
+    k = args.subsystems
+    for name in (args.decomposition, f"odf{k}"):
+        if name in scenario.decompositions and len(scenario.decompositions[name]) == k:
+            return name
+    options = {n: len(d) for n, d in scenario.decompositions.items()}
+    raise UsageError(f"--subsystems: scenario {scenario.name!r} has no overlapping decomposition with {k} "
+                     f"subsystems; decompositions and their sizes: {options}")
+
+
+def run_service(args) -> int:
+    from .decomposition.overlapping import DecompositionError
+    from .filters.riccati import RiccatiError
+    from .runtime.service import ServiceError
+    from .runtime.wire import WireError
+
+    module = {"router": "router", "source": "source", "subsystem": "subsystem", "coordinator": "coordinator"}[args.command]
+    import importlib
+
+    try:
+        if args.command != "router":
+            from .runtime.keys import check_run_id
+            check_run_id(args.run_id)
+        return importlib.import_module(f".runtime.{module}", __package__).main(args)
+    except (ServiceError, RiccatiError, DecompositionError, WireError, ScenarioError, ValueError) as exc:
+        print(f"odfdist {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def cmd_launch(args) -> int:
+    from .runtime.launch import LaunchError, launch
+    from .simulation.montecarlo import check_run_arguments
+
+    args.decomposition = decomposition_for(args)
+    try:
+        check_run_arguments(args.duration_s, args.rate_hz, 1)
+    except ValueError as exc:
+        raise UsageError(str(exc).replace("duration_s", "--duration-s").replace("rate_hz", "--rate-hz")) from None
+    try:
+        report = launch(args)
+    except LaunchError as exc:
+        print(f"odfdist launch: error: {exc}", file=sys.stderr)
+        return 1
+    lat = report["latency_ms"]
+    lines = [
+        f"distributed ODF run {report['run_id']}: {report['steps']} steps at {report['rate_hz']:g} Hz, "
+        f"mode {report['mode']}, {len(report['subsystems'])} subsystems ({report['wall_s']:.1f} s)",
+        f"contracted vs centralized: max abs diff {report['max_abs_diff']:.3g} (scaled units), "
+        f"max rel diff {report['max_rel_diff']:.3g}",
+        f"per-step latency: median {lat['median']:.3f} ms, p99 {lat['p99']:.3f} ms",
+        f"traffic: {report['messages']} messages, {report['bytes']} bytes "
+        f"({report['messages_per_step']:.1f} messages, {report['bytes_per_step']:.0f} bytes per step)",
+    ]
+    for sub in report["subsystems"]:
+        lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}, gain {sub['gain_time_s'] * 1e3:.2f} ms, "
+                     f"states {', '.join(sub['states'])}")
+    emit(args, report, "\n".join(lines))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="odfdist", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -305,6 +370,63 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--out", default="out/simulate", help="output directory (default out/simulate)")
     p.set_defaults(func=cmd_simulate)
+
+    def service(p, router=False):
+        p.add_argument("--zenoh-config", default=None, help="a json5 Zenoh configuration instead of the shipped one")
+        p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+        if router:
+            p.add_argument("--listen", default=None, help="endpoints to listen on, e.g. tcp/127.0.0.1:7447")
+        else:
+            p.add_argument("--connect", default=None, help="router endpoints, e.g. tcp/127.0.0.1:7447")
+            p.add_argument("--run-id", required=True, help="the run's id (A-Z a-z 0-9 _ -)")
+            p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None,
+                           help="override the configuration's mode (peer: direct links; client: all via the router)")
+            p.add_argument("--config-timeout-s", type=float, default=30.0,
+                           help="how long to wait for the coordinator's configuration")
+
+    def run_args(p):
+        p.add_argument("--scenario", default="paper", help="built-in scenario name or TOML file (default: paper)")
+        p.add_argument("--duration-s", type=float, default=600.0, help="simulated time, s (default 600)")
+        p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz (default 10)")
+        p.add_argument("--mode", choices=["fixed", "time-varying"], default="fixed")
+        p.add_argument("--decomposition", default="odf", help="the scenario's decomposition (default odf)")
+        p.add_argument("--seed", type=int, default=1)
+        p.add_argument("--ready-timeout-s", type=float, default=60.0)
+        p.add_argument("--step-timeout-s", type=float, default=10.0)
+
+    p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
+    service(p, router=True)
+    p.set_defaults(func=run_service)
+    p = sub.add_parser("source", help="publishes the measurements step by step")
+    service(p)
+    p.add_argument("--from-file", default=None, help="recorded measurements: an .npz holding z (steps, m)")
+    p.add_argument("--speed", type=float, default=0.0,
+                   help="pace: times real time (1 = the measurement rate; default 0: as fast as the filters go)")
+    p.set_defaults(func=run_service)
+    p = sub.add_parser("subsystem", help="one overlapped subsystem filter")
+    service(p)
+    p.add_argument("--index", type=int, required=True, help="the subsystem, 1 .. K")
+    p.set_defaults(func=run_service)
+    p = sub.add_parser("coordinator", help="configuration, contraction, centralized comparison, report")
+    service(p)
+    run_args(p)
+    p.add_argument("--report", default=None, help="write the JSON report here (default: stdout)")
+    p.set_defaults(func=run_service)
+
+    p = sub.add_parser("launch", help="the whole distributed run: router, source, subsystems, coordinator")
+    run_args(p)
+    p.add_argument("--subsystems", type=int, default=None, help="K: use the scenario's K-subsystem decomposition")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--router", default=None, help="use a running router at this endpoint instead of starting one")
+    p.add_argument("--run-id", default=None)
+    p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None,
+                   help="services as Zenoh peers (default, direct links) or clients of the router")
+    p.add_argument("--log-dir", default=None, help="keep the services' logs here (default: a temporary folder)")
+    p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    p.add_argument("--timeout-s", type=float, default=900.0, help="give up after this long")
+    p.add_argument("--speed", type=float, default=0.0,
+                   help="source pace in times real time (1 = the measurement rate; default 0: as fast as possible)")
+    p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("claims", help="the sweep and the noise-rank study behind docs/paper-claims.md")
     common(p)

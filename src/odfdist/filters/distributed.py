@@ -1,0 +1,274 @@
+"""The distributed form of eq. (3-15): what each subsystem filter computes every step.
+
+The estimator x^_(k+1) = Phi x^_k + B K_E nu_k (B = M for the fixed-gain filter, B = Phi
+for the time-varying one; see :mod:`.discrete`) is row-partitioned over the subsystems
+of an overlapping decomposition.  Subsystem i holds x^[S_i] and, every step:
+
+1. forms its innovation nu~_i = z[M_i] - C~_i x^[S_i] from its own measurements;
+2. applies its own gain, c_i = V_i K~_i nu~_i (V_i: a state held by k subsystems gets
+   1/k of each one's correction; the *overlap correction* for the shared states);
+3. sends every other subsystem j
+   * the off-diagonal *compensation* Phi[S_j, T_ij] x^[T_ij], where T_ij are the states
+     i is the canonical holder of (the lowest-numbered subsystem holding them) that j
+     does not hold, and
+   * the *correction* B[S_j, S_i] c_i;
+4. advances x^[S_i] <- Phi[S_i, S_i] x^[S_i] + B[S_i, S_i] c_i + sum_j (compensation_ji +
+   correction_ji).
+
+Summed over the subsystems this is exactly the centralized update (each row of Phi x^
+and of B K_E nu is split into the parts each holder computes), so the contracted
+distributed estimate V x~ equals the centralized one up to rounding; the copies of a
+shared state in different subsystems are equal up to rounding too.
+
+Pure numerics: the runtime moves the vectors, this module computes them.  All
+quantities are in the scaled coordinates of the system (x_s = S^-1 x, z_s = N^-1 z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..decomposition.overlapping import OverlappingDecomposition, decompose
+from ..model.discretize import DiscreteModel, discretize
+from ..model.system import LinearStochasticSystem
+from .discrete import SubsystemKalman
+from .gains import subsystem_gains
+
+MODES = ("fixed", "time-varying")
+
+
+def check_mode(mode: str) -> str:
+    if mode not in MODES:
+        raise ValueError(f"mode: {mode!r} is not one of {list(MODES)}")
+    return mode
+
+
+@dataclass
+class Outbound:
+    """What subsystem i sends subsystem j every step."""
+
+    to: int
+    comp_src: np.ndarray        # positions in S_i of T_ij
+    Phi_comp: np.ndarray        # Phi[S_j, T_ij], (n_j, |T_ij|)
+    B_corr: np.ndarray          # B[S_j, S_i], (n_j, n_i)
+
+
+@dataclass
+class SubsystemFilter:
+    """One subsystem's share of the distributed estimator (scaled coordinates).
+
+    index is 0-based.  ``x`` is x^[S_i] at the current step, (n_i,).
+    """
+
+    index: int
+    mode: str
+    state_idx: np.ndarray       # S_i in the full system
+    meas_idx: np.ndarray        # M_i
+    C_local: np.ndarray         # C[M_i, S_i]
+    Phi_local: np.ndarray       # Phi[S_i, S_i]
+    B_local: np.ndarray         # B[S_i, S_i]
+    inv_multiplicity: np.ndarray  # (n_i,) 1 / (number of subsystems holding each state)
+    outbound: list[Outbound]
+    inbound_from: list[int]     # the subsystems that send to this one
+    K_fixed: np.ndarray | None  # scaled continuous gain K~_i (fixed mode)
+    kalman: SubsystemKalman | None  # own covariance recursion (time-varying mode)
+    x: np.ndarray = field(default=None)
+    _gain: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def n_states(self) -> int:
+        return len(self.state_idx)
+
+    def innovation(self, z_scaled: np.ndarray) -> np.ndarray:
+        return z_scaled[self.meas_idx] - self.C_local @ self.x
+
+    def current_gain(self) -> np.ndarray:
+        """K~_i for this step: the fixed gain, or the time-varying one of the current covariance."""
+        if self.mode == "fixed":
+            return self.K_fixed
+        if self._gain is None:
+            self._gain = self.kalman.gain()
+        return self._gain
+
+    def correction(self, nu: np.ndarray) -> np.ndarray:
+        """c_i = V_i K~_i nu~_i, (n_i,)."""
+        return (self.current_gain() @ nu) * self.inv_multiplicity
+
+    def after_send(self) -> None:
+        """Off the critical path, once this step's messages are out: in time-varying mode,
+        advance the covariance with this step's gain and prepare the next step's gain."""
+        if self.mode == "fixed":
+            return
+        self.kalman.advance(self.current_gain())
+        self._gain = self.kalman.gain()
+
+    def messages(self, c: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """{j: (compensation, correction)} for every other subsystem j."""
+        return {o.to: (o.Phi_comp @ self.x[o.comp_src], o.B_corr @ c) for o in self.outbound}
+
+    def advance(self, c: np.ndarray, received: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """x^[S_i] at the next step from the own correction and every inbound (compensation, correction)."""
+        x = self.Phi_local @ self.x + self.B_local @ c
+        for comp, corr in received:
+            x = x + comp + corr
+        self.x = x
+        return x
+
+
+@dataclass
+class DistributedPlan:
+    """The whole row-partitioned estimator: the subsystem filters and the centralized reference."""
+
+    system: LinearStochasticSystem      # scaled system
+    decomposition: OverlappingDecomposition
+    model: DiscreteModel
+    mode: str
+    B: np.ndarray                       # M (fixed) or Phi (time-varying)
+    subsystems: list[SubsystemFilter]
+    gain_time_s: list[float]
+
+    def contract(self, local_estimates: Sequence[np.ndarray]) -> np.ndarray:
+        """x^ = V x~ from the subsystems' local estimates, (n,)."""
+        return self.decomposition.V @ np.concatenate(local_estimates)
+
+
+def canonical_holders(dec: OverlappingDecomposition) -> np.ndarray:
+    """(n,) for each state the lowest-numbered subsystem holding it (0-based)."""
+    holder = np.full(dec.system.n_states, -1)
+    for sub in reversed(dec.subsystems):
+        holder[list(sub.state_idx)] = sub.index
+    return holder
+
+
+def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> SubsystemFilter:
+    """Subsystem i's filter from the shared parts (decomposition, model, B, mode)."""
+    dec: OverlappingDecomposition = plan_parts["decomposition"]
+    model: DiscreteModel = plan_parts["model"]
+    B: np.ndarray = plan_parts["B"]
+    mode: str = plan_parts["mode"]
+    holder = canonical_holders(dec)
+    sub = dec.subsystems[i]
+    S_i = np.array(sub.state_idx)
+    outbound = []
+    inbound = []
+    for other in dec.subsystems:
+        if other.index == i:
+            continue
+        S_j = np.array(other.state_idx)
+        in_j = set(other.state_idx)
+        src = np.array([a for a, t in enumerate(sub.state_idx) if holder[t] == i and t not in in_j], dtype=int)
+        outbound.append(Outbound(
+            to=other.index,
+            comp_src=src,
+            Phi_comp=model.Phi[np.ix_(S_j, S_i[src])] if src.size else np.zeros((len(S_j), 0)),
+            B_corr=B[np.ix_(S_j, S_i)],
+        ))
+        inbound.append(other.index)
+    K_fixed = kalman = None
+    if mode == "fixed":
+        K_fixed = plan_parts["gains"][i]
+    else:
+        model_i = dec.subsystem_model(i)
+        dm = discretize(model_i.A, model_i.W, model_i.C, model_i.R, model.dt_s)
+        kalman = SubsystemKalman(dm, P0[np.ix_(S_i, S_i)].copy())
+    return SubsystemFilter(
+        index=i, mode=mode, state_idx=S_i, meas_idx=np.array(sub.measurement_idx),
+        C_local=model.C[np.ix_(list(sub.measurement_idx), S_i)],
+        Phi_local=model.Phi[np.ix_(S_i, S_i)], B_local=B[np.ix_(S_i, S_i)],
+        inv_multiplicity=1.0 / dec.multiplicity[S_i],
+        outbound=outbound, inbound_from=inbound, K_fixed=K_fixed, kalman=kalman,
+        x=np.zeros(len(S_i)),
+    )
+
+
+def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequence[str]], mode: str,
+               rate_hz: float, only: int | None = None) -> dict:
+    """Everything a subsystem (or the coordinator) derives from the run configuration.
+
+    In fixed mode each subsystem's gain K~_i is solved here (eq. 3-12 on its own model);
+    with ``only`` = i just subsystem i's, as a subsystem service does at start-up.
+    """
+    check_mode(mode)
+    dec = decompose(scaled, subsystem_states)
+    model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / rate_hz)
+    B = model.M if mode == "fixed" else model.Phi
+    gains: dict[int, np.ndarray] = {}
+    times: dict[int, float] = {}
+    if mode == "fixed":
+        from ..filters.riccati import solve_filter_are
+        import time
+        for i, sub in enumerate(dec.subsystems):
+            if only is not None and i != only:
+                continue
+            m_i = dec.subsystem_model(i)
+            t0 = time.perf_counter()
+            gains[i] = solve_filter_are(m_i.A, m_i.W, m_i.C, m_i.R, m_i.state_scale).K
+            times[i] = time.perf_counter() - t0
+    return {"decomposition": dec, "model": model, "B": B, "mode": mode, "gains": gains, "gain_time_s": times}
+
+
+def build_plan(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequence[str]], mode: str,
+               rate_hz: float, P0: np.ndarray) -> DistributedPlan:
+    parts = plan_parts(scaled, subsystem_states, mode, rate_hz)
+    dec = parts["decomposition"]
+    subs = [build_subsystem(parts, i, P0) for i in range(len(dec.subsystems))]
+    times = [parts["gain_time_s"].get(i, 0.0) for i in range(len(subs))]
+    return DistributedPlan(scaled, dec, parts["model"], mode, parts["B"], subs, times)
+
+
+class CentralizedReference:
+    """The centralized eq. (3-15) estimator on the same measurements, for comparison.
+
+    x^_(k+1) = Phi x^_k + B K_E,k nu_k with K_E,k = V blockdiag(K~_i,k) U.
+    """
+
+    def __init__(self, parts: dict, P0: np.ndarray) -> None:
+        self.dec: OverlappingDecomposition = parts["decomposition"]
+        self.model: DiscreteModel = parts["model"]
+        self.B = parts["B"]
+        self.mode = parts["mode"]
+        if self.mode == "fixed":
+            self.K = self.dec.contract_gain([parts["gains"][i] for i in range(len(self.dec.subsystems))])
+            self.kalmans = None
+        else:
+            from .discrete import subsystem_kalmans
+            self.K = None
+            self.kalmans = subsystem_kalmans(self.dec, self.model.dt_s, P0)
+        self.x = np.zeros(self.model.Phi.shape[0])
+
+    def step(self, z_scaled: np.ndarray) -> np.ndarray:
+        if self.mode == "fixed":
+            K = self.K
+        else:
+            gains = [s.gain() for s in self.kalmans]
+            K = self.dec.contract_gain(gains)
+            for s, g in zip(self.kalmans, gains):
+                s.advance(g)
+        nu = z_scaled - self.model.C @ self.x
+        self.x = self.model.Phi @ self.x + self.B @ (K @ nu)
+        return self.x
+
+
+def run_in_process(plan: DistributedPlan, measurements_scaled: np.ndarray) -> np.ndarray:
+    """Drive the subsystem filters with direct message passing (no network): (steps + 1, n) contracted estimates."""
+    steps = measurements_scaled.shape[0]
+    out = np.zeros((steps + 1, plan.system.n_states))
+    for sub in plan.subsystems:
+        sub.x = np.zeros(sub.n_states)
+    for k in range(steps):
+        z = measurements_scaled[k]
+        corrections = {}
+        outbox = {}
+        for sub in plan.subsystems:
+            c = sub.correction(sub.innovation(z))
+            corrections[sub.index] = c
+            outbox[sub.index] = sub.messages(c)
+            sub.after_send()
+        for sub in plan.subsystems:
+            received = [outbox[j][sub.index] for j in sub.inbound_from]
+            sub.advance(corrections[sub.index], received)
+        out[k + 1] = plan.contract([s.x for s in plan.subsystems])
+    return out

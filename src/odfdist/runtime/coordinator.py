@@ -1,0 +1,271 @@
+"""``odfdist coordinator``: hands out the run configuration, contracts, compares, reports.
+
+* Serves the run configuration on ``odf/<run>/config`` (a queryable polled from the main
+  loop, so no Zenoh call is made inside a callback).
+* Waits for the source and every subsystem to report ready, then publishes ``start``.
+* Every step: receives each subsystem's local estimate, contracts them (x^ = V x~), runs
+  the centralized eq. (3-15) estimator in-process on the same measurement, records the
+  difference, and acknowledges the step (the source then sends the next measurement).
+* Watches liveliness: a service that disappears during the run, or a step that makes no
+  progress within ``--step-timeout-s``, ends the run with an error.
+* At the end publishes ``stop``, collects every service's counters and writes the report.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import statistics
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..filters.distributed import CentralizedReference, plan_parts
+from . import wire
+from .keys import subsystem_name
+from .runconfig import RunConfig
+from .service import LivelinessChange, Service, ServiceError, install_stop_signals, setup_logging
+
+log = logging.getLogger("odfdist")
+
+
+@dataclass
+class StepRecord:
+    estimates: dict = field(default_factory=dict)   # index -> x^[S_i]
+    z: np.ndarray | None = None
+    t_measurement_ns: int | None = None
+
+
+class Coordinator:
+    def __init__(self, svc: Service, config: RunConfig) -> None:
+        self.svc = svc
+        self.config = config
+        scaled = config.system.scaled()
+        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
+        self.dec = parts["decomposition"]
+        self.reference = CentralizedReference(parts, config.P0)
+        self.N = config.system.measurement_scale
+        self.K = config.n_subsystems
+        self.step = 0   # estimates of x^_step are complete; waiting for x^_(step + 1)
+        self.reference_step = 0  # the centralized estimator has produced x^_reference_step
+        self.pending: dict[int, StepRecord] = {}
+        self.contracted = np.zeros((config.steps + 1, config.system.n_states))
+        self.centralized = np.zeros_like(self.contracted)
+        self.latency_ms: list[float] = []
+        self.ready: dict[str, dict] = {}
+        self.done: dict[str, dict] = {}
+        self.alive: set[str] = set()
+        self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
+
+    # ---------------------------------------------------------------- messages
+    def handle(self, key: str, msg: wire.Message) -> None:
+        if msg.type == "status":
+            state = msg.body["state"]
+            entry = {"pid": msg.body["pid"], **msg.body["detail"]}
+            if state == "ready":
+                self.ready[msg.sender] = entry
+            elif state == "done":
+                self.done[msg.sender] = entry
+            else:
+                raise ServiceError(f"{msg.sender} reported an error: {msg.body['detail']}")
+        elif msg.type == "measurement":
+            k = msg.step
+            if k < self.step or (k in self.pending and self.pending[k].z is not None):
+                self.svc.rejected["duplicate" if k >= self.step else "late"] += 1
+                return
+            rec = self.pending.setdefault(k, StepRecord())
+            rec.z, rec.t_measurement_ns = msg.body["z"], msg.t_ns
+            self.advance_reference()
+        elif msg.type == "estimate":
+            k = msg.step - 1  # an estimate of x^_(k+1) completes step k
+            index = msg.body["index"]
+            n_i = len(self.config.subsystems[index - 1]) if 1 <= index <= self.K else -1
+            if n_i < 0 or msg.sender != subsystem_name(index) or msg.body["x"].shape != (n_i,):
+                self.svc.rejected["field"] += 1
+                log.warning("rejected estimate from %s: index %r / shape %s do not fit", msg.sender, index,
+                            msg.body["x"].shape)
+                return
+            if k < self.step:
+                self.svc.rejected["late"] += 1
+                return
+            rec = self.pending.setdefault(k, StepRecord())
+            if index in rec.estimates:
+                self.svc.rejected["duplicate"] += 1
+                return
+            rec.estimates[index] = msg.body["x"]
+
+    def advance_reference(self) -> None:
+        """Step the centralized estimator as far as the measurements allow, before the subsystems' estimates
+        arrive, so that it is off the critical path."""
+        while self.reference_step < self.config.steps:
+            rec = self.pending.get(self.reference_step)
+            if rec is None or rec.z is None:
+                return
+            self.centralized[self.reference_step + 1] = self.reference.step(rec.z / self.N)
+            self.reference_step += 1
+
+    def complete_steps(self) -> list[int]:
+        """Finish every step whose measurement and K estimates are in; returns the steps done."""
+        done = []
+        while self.step < self.config.steps:
+            rec = self.pending.get(self.step)
+            if rec is None or rec.z is None or len(rec.estimates) < self.K or self.reference_step <= self.step:
+                break
+            k = self.step
+            x = self.dec.V @ np.concatenate([rec.estimates[i] for i in range(1, self.K + 1)])
+            self.contracted[k + 1] = x
+            self.latency_ms.append((time.time_ns() - rec.t_measurement_ns) / 1e6)
+            del self.pending[k]
+            self.step += 1
+            done.append(k)
+        return done
+
+    # ---------------------------------------------------------------- report
+    def report(self, wall_s: float) -> dict:
+        diff = np.abs(self.contracted - self.centralized)
+        scale = np.maximum(np.abs(self.centralized).max(axis=1), 1e-300)
+        rel = diff.max(axis=1)[1:] / scale[1:]
+        services = {**self.done}
+        messages = self.svc.sent_messages + sum(d.get("sent_messages", 0) for d in services.values())
+        nbytes = self.svc.sent_bytes + sum(d.get("sent_bytes", 0) for d in services.values())
+        rejected = dict(self.svc.rejected)
+        for d in services.values():
+            for reason, count in d.get("rejected", {}).items():
+                rejected[reason] = rejected.get(reason, 0) + count
+        lat = sorted(self.latency_ms)
+        subsystems = []
+        for i in range(1, self.K + 1):
+            r = self.ready.get(subsystem_name(i), {})
+            subsystems.append({"index": i, "states": list(self.config.subsystems[i - 1]), "pid": r.get("pid"),
+                               "gain_time_s": r.get("gain_time_s")})
+        steps = self.step
+        return {
+            "run_id": self.svc.run, "scenario": self.config.scenario, "mode": self.config.mode,
+            "rate_hz": self.config.rate_hz, "steps": steps, "steps_planned": self.config.steps,
+            "max_abs_diff": float(diff.max()), "max_rel_diff": float(rel.max()) if rel.size else 0.0,
+            "latency_ms": {"median": statistics.median(lat) if lat else None,
+                           "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
+            "messages": messages, "bytes": nbytes,
+            "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
+            "rejected": rejected,
+            "subsystems": subsystems,
+            "source_pid": self.ready.get("source", {}).get("pid"),
+            "coordinator_pid": os.getpid(),
+            "wall_s": wall_s,
+        }
+
+
+def serve_config(queryable, body_bytes: bytes) -> None:
+    while True:
+        query = queryable.try_recv()
+        if query is None:
+            return
+        query.reply(query.key_expr, body_bytes)
+
+
+def run_coordinator(session, config: RunConfig, run: str, report_path: str | None, ready_timeout_s: float,
+                    step_timeout_s: float, stop_event: threading.Event) -> int:
+    svc = Service("coordinator", run, session, stop_event)
+    coord = Coordinator(svc, config)
+    config_bytes = wire.encode("config", run, 0, "coordinator", config.body())
+    queryable = session.declare_queryable(svc.keys.config)
+    m = config.system.n_measurements
+    svc.subscribe(svc.keys.status(), "status")
+    svc.subscribe(svc.keys.measurement, "measurement", shapes=lambda: {"z": (m,)})
+    svc.subscribe(svc.keys.estimate(), "estimate")
+    svc.watch_liveliness()
+    token = svc.declare_alive()
+    t_start = time.perf_counter()
+    error = None
+    phase = "waiting"
+    deadline = time.monotonic() + ready_timeout_s
+    try:
+        while not stop_event.is_set():
+            serve_config(queryable, config_bytes)
+            item = svc.next_message(0.02 if phase == "waiting" else 0.5)
+            if isinstance(item, LivelinessChange):
+                service = item.key.rsplit("/", 1)[1]
+                if item.alive:
+                    coord.alive.add(service)
+                else:
+                    coord.alive.discard(service)
+                    if phase == "running" and service in coord.expected:
+                        raise ServiceError(f"{service} is gone (liveliness lost) at step {coord.step}")
+            elif isinstance(item, tuple):
+                coord.handle(*item)
+                deadline = time.monotonic() + (step_timeout_s if phase == "running" else ready_timeout_s)
+            if phase == "waiting":
+                if all(s in coord.ready for s in coord.expected):
+                    log.info("all %d services ready; starting %d steps", len(coord.expected), config.steps)
+                    phase = "running"
+                    t_start = time.perf_counter()
+                    svc.send(svc.keys.control, "control", 0, {"command": "start"})
+                    deadline = time.monotonic() + step_timeout_s
+                elif time.monotonic() > deadline:
+                    missing = [s for s in coord.expected if s not in coord.ready]
+                    raise ServiceError(f"not ready within {ready_timeout_s:g} s: {missing}")
+                continue
+            for k in coord.complete_steps():
+                svc.send(svc.keys.control, "control", k, {"command": "ack"})
+            if coord.step >= config.steps:
+                break
+            if time.monotonic() > deadline:
+                raise ServiceError(f"no progress for {step_timeout_s:g} s at step {coord.step}")
+    except ServiceError as exc:
+        error = str(exc)
+        log.error("%s", error)
+    wall_s = time.perf_counter() - t_start
+    svc.send(svc.keys.control, "control", coord.step, {"command": "stop"})
+    # collect the services' final counters
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and not all(s in coord.done for s in coord.expected if s in coord.ready):
+        item = svc.next_message(0.2)
+        if isinstance(item, tuple) and item[1].type == "status":
+            try:
+                coord.handle(*item)
+            except ServiceError:
+                pass
+    report = coord.report(wall_s)
+    report["error"] = error
+    text = json.dumps(report, indent=2)
+    if report_path:
+        Path(report_path).write_text(text)
+    else:
+        print(text)
+    token.undeclare()
+    if error:
+        return 3
+    log.info("done: %d steps, max rel diff %.3g, median latency %.3g ms", report["steps"], report["max_rel_diff"],
+             report["latency_ms"]["median"] or float("nan"))
+    return 0
+
+
+def config_from_args(args) -> RunConfig:
+    from ..model.scenario import load_scenario
+    from ..simulation.montecarlo import check_run_arguments, prepare
+
+    scenario = load_scenario(args.scenario)
+    steps = check_run_arguments(args.duration_s, args.rate_hz, 1)
+    setup = prepare(scenario, args.duration_s, args.rate_hz)
+    subsystems = scenario.decomposition_states(args.decomposition)
+    return RunConfig(setup.system, setup.P0, subsystems, args.mode, args.rate_hz, steps, args.seed, scenario.name)
+
+
+def main(args) -> int:
+    import zenoh
+
+    from .zconfig import session_config, split_endpoints
+
+    setup_logging("coordinator", args.log_level)
+    config = config_from_args(args)
+    stop = threading.Event()
+    install_stop_signals(stop)
+    conf = session_config("coordinator", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
+                          mode=args.zenoh_mode)
+    with zenoh.open(conf) as session:
+        return run_coordinator(session, config, args.run_id, args.report, args.ready_timeout_s,
+                               args.step_timeout_s, stop)

@@ -1,0 +1,73 @@
+"""Key expressions, built by one helper.
+
+All keys of a run live under ``odf/<run>/``:
+
+=================================  ==========================================  ==========
+key                                what                                        publisher
+=================================  ==========================================  ==========
+``odf/<run>/config``               the run configuration (a queryable)         coordinator
+``odf/<run>/control``              start, stop, ack of a completed step        coordinator
+``odf/<run>/status/<service>``     ready, done, error                          every service
+``odf/<run>/measurement``          z_k                                         source
+``odf/<run>/exchange/<to>/<from>`` compensation + correction, step k           subsystem <from>
+``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
+``odf/<run>/alive/<service>``      liveliness token                            every service
+=================================  ==========================================  ==========
+
+Service names: ``coordinator``, ``source``, ``subsystem-<i>`` (i = 1 .. K).  Putting the
+sender in the key lets an access-control list allow each service only its own keys.
+"""
+
+from __future__ import annotations
+
+import re
+
+PREFIX = "odf"
+RUN_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def check_run_id(run: str) -> str:
+    if not isinstance(run, str) or not RUN_ID_PATTERN.match(run):
+        raise ValueError(f"run id: {run!r} must be 1 to 64 of A-Z a-z 0-9 _ -")
+    return run
+
+
+def subsystem_name(index: int) -> str:
+    """Service name of 1-based subsystem ``index``."""
+    return f"subsystem-{index}"
+
+
+class Keys:
+    """The key expressions of one run."""
+
+    def __init__(self, run: str) -> None:
+        self.run = check_run_id(run)
+        self.root = f"{PREFIX}/{run}"
+
+    @property
+    def config(self) -> str:
+        return f"{self.root}/config"
+
+    @property
+    def control(self) -> str:
+        return f"{self.root}/control"
+
+    def status(self, service: str = "*") -> str:
+        return f"{self.root}/status/{service}"
+
+    @property
+    def measurement(self) -> str:
+        return f"{self.root}/measurement"
+
+    def exchange(self, to: int | str, sender: int | str = "*") -> str:
+        return f"{self.root}/exchange/{to}/{sender}"
+
+    def estimate(self, index: int | str = "*") -> str:
+        return f"{self.root}/estimate/{index}"
+
+    def alive(self, service: str = "*") -> str:
+        return f"{self.root}/alive/{service}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.root}/alive/**"

@@ -1,0 +1,182 @@
+"""``odfdist launch``: the whole distributed run on this machine, one OS process per service.
+
+Starts the router (unless ``--router ENDPOINT`` names one already running, e.g. zenohd),
+the coordinator, the source and K subsystem filters as separate processes with their own
+Zenoh sessions (``python -m odfdist <service>``), waits for the coordinator's report,
+shuts everything down and leaves no process behind.  A service that fails, or a run that
+does not complete, makes launch exit non-zero with the failing service's last log lines.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+class LaunchError(RuntimeError):
+    pass
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(host: str, port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise LaunchError(f"router exited with status {proc.returncode} before listening on {host}:{port}")
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise LaunchError(f"router not listening on {host}:{port} within {timeout_s:g} s")
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+
+    def tail(self, lines: int = 12) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+@dataclass
+class Cluster:
+    """The processes of one run, stopped together."""
+
+    log_dir: Path
+    procs: list[Proc] = field(default_factory=list)
+
+    def start(self, name: str, argv: list[str]) -> Proc:
+        log_path = self.log_dir / f"{name}.log"
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        with open(log_path, "wb") as log_file:
+            popen = subprocess.Popen([sys.executable, "-m", "odfdist", *argv], stdout=log_file,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                     start_new_session=True)
+        proc = Proc(name, popen, log_path)
+        self.procs.append(proc)
+        return proc
+
+    def failed(self, exclude: tuple[str, ...] = ()) -> Proc | None:
+        for p in self.procs:
+            if p.name not in exclude and p.popen.poll() not in (None, 0):
+                return p
+        return None
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        """Wait for the services to end by themselves, then SIGTERM, then SIGKILL; router last."""
+        order = [p for p in self.procs if p.name != "router"] + [p for p in self.procs if p.name == "router"]
+        deadline = time.monotonic() + grace_s
+        for p in order:
+            if p.name == "router":
+                break
+            _wait(p.popen, deadline)
+        for p in order:
+            if p.popen.poll() is None:
+                _signal(p.popen, signal.SIGTERM)
+                _wait(p.popen, time.monotonic() + 3.0)
+            if p.popen.poll() is None:
+                _signal(p.popen, signal.SIGKILL)
+                p.popen.wait(timeout=5)
+
+
+def _wait(popen: subprocess.Popen, deadline: float) -> None:
+    try:
+        popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+    except subprocess.TimeoutExpired:
+        pass
+
+
+def _signal(popen: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(popen.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def launch(args) -> dict:
+    """Run everything; returns the coordinator's report with launch's own fields added."""
+    run_id = args.run_id or f"r{secrets.token_hex(6)}"
+    log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix=f"odfdist-{run_id}-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    cluster = Cluster(log_dir)
+    report_path = log_dir / "report.json"
+    t0 = time.perf_counter()
+    try:
+        if args.router:
+            endpoint = args.router
+        else:
+            port = free_port()
+            endpoint = f"tcp/127.0.0.1:{port}"
+            router = cluster.start("router", ["router", "--listen", endpoint])
+            wait_for_port("127.0.0.1", port, 20.0, router.popen)
+        common = ["--run-id", run_id, "--connect", endpoint, "--log-level", args.log_level]
+        if args.zenoh_mode:
+            common += ["--zenoh-mode", args.zenoh_mode]
+        coordinator = cluster.start("coordinator", [
+            "coordinator", *common, "--scenario", args.scenario, "--duration-s", repr(args.duration_s),
+            "--rate-hz", repr(args.rate_hz), "--mode", args.mode, "--decomposition", args.decomposition,
+            "--seed", str(args.seed), "--report", str(report_path),
+            "--ready-timeout-s", repr(args.ready_timeout_s), "--step-timeout-s", repr(args.step_timeout_s)])
+        cluster.start("source", ["source", *common, "--speed", repr(args.speed)])
+        k = n_subsystems(args)
+        for i in range(1, k + 1):
+            cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)])
+        deadline = time.monotonic() + args.timeout_s
+        while coordinator.popen.poll() is None:
+            bad = cluster.failed(exclude=("coordinator",))
+            if bad is not None:
+                raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
+            if time.monotonic() > deadline:
+                raise LaunchError(f"the run did not complete within --timeout-s {args.timeout_s:g}")
+            time.sleep(0.05)
+        if coordinator.popen.returncode != 0:
+            report = _read_report(report_path)
+            why = (report or {}).get("error") or coordinator.tail()
+            raise LaunchError(f"coordinator exited with status {coordinator.popen.returncode}: {why}")
+    finally:
+        cluster.stop()
+    report = _read_report(report_path)
+    if report is None:
+        raise LaunchError(f"no report from the coordinator in {report_path}")
+    bad = cluster.failed()
+    if bad is not None:
+        raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
+    report["launch_wall_s"] = time.perf_counter() - t0
+    report["log_dir"] = str(log_dir)
+    report["processes"] = {p.name: p.popen.pid for p in cluster.procs}
+    if report["steps"] != report["steps_planned"]:
+        raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
+    return report
+
+
+def n_subsystems(args) -> int:
+    from ..model.scenario import load_scenario
+
+    return len(load_scenario(args.scenario).decomposition_states(args.decomposition))
+
+
+def _read_report(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None

@@ -1,0 +1,64 @@
+"""The run configuration the coordinator hands out, and its checks on receipt."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..decomposition.overlapping import DecompositionError, decompose
+from ..filters.distributed import check_mode
+from ..model.system import LinearStochasticSystem
+from . import wire
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """system: natural units; P0: (n, n) initial covariance in scaled coordinates;
+    subsystems: state names of each subsystem (1-based subsystem i is subsystems[i - 1])."""
+
+    system: LinearStochasticSystem
+    P0: np.ndarray
+    subsystems: tuple[tuple[str, ...], ...]
+    mode: str
+    rate_hz: float
+    steps: int
+    seed: int
+    scenario: str
+
+    def __post_init__(self) -> None:
+        check_mode(self.mode)
+        n = self.system.n_states
+        if self.P0.shape != (n, n):
+            raise ValueError(f"P0: shape {self.P0.shape}, expected {(n, n)}")
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz: {self.rate_hz!r} must be > 0")
+        if self.steps < 1:
+            raise ValueError(f"steps: {self.steps!r} must be >= 1")
+        decompose(self.system, self.subsystems)  # raises DecompositionError naming the problem
+
+    @property
+    def n_subsystems(self) -> int:
+        return len(self.subsystems)
+
+    def body(self) -> dict:
+        return {"system": wire.encode_system(self.system), "P0": self.P0, "subsystems": [list(s) for s in self.subsystems],
+                "mode": self.mode, "rate_hz": float(self.rate_hz), "steps": int(self.steps), "seed": int(self.seed),
+                "scenario": self.scenario}
+
+    @classmethod
+    def from_message(cls, msg: wire.Message) -> "RunConfig":
+        b = msg.body
+        system = wire.decode_system(b["system"])
+        n = system.n_states
+        P0 = b["P0"]
+        if P0.shape != (n, n):
+            raise wire.WireError("shape", f"config.P0: shape {P0.shape}, expected {(n, n)}")
+        subs = b["subsystems"]
+        if not all(isinstance(s, list) and all(isinstance(x, str) for x in s) for s in subs):
+            raise wire.WireError("field", f"config.subsystems: {subs!r} is not a list of state-name lists")
+        try:
+            return cls(system, np.array(P0), tuple(tuple(s) for s in subs), b["mode"], float(b["rate_hz"]),
+                       int(b["steps"]), int(b["seed"]), b["scenario"])
+        except (ValueError, DecompositionError) as exc:
+            raise wire.WireError("field", f"config: {exc}") from None

@@ -1,0 +1,114 @@
+"""``odfdist source``: publishes the measurements z_k, step by step.
+
+From the truth simulation of the run's system (seeded by the run configuration) or from a
+recorded file (``--from-file FILE.npz`` holding ``z``, (steps, m), in the system's units).
+The source publishes z_0 on the coordinator's ``start`` and z_(k+1) when the coordinator
+acknowledges step k, keeping every measurement until it is acknowledged.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import numpy as np
+
+from ..model.discretize import discretize
+from ..simulation.truth import TruthSimulator
+from .runconfig import RunConfig
+from .service import Service, ServiceError, install_stop_signals, setup_logging
+
+log = logging.getLogger("odfdist")
+
+
+class MeasurementStore:
+    """z_k by step, generated on demand, dropped once acknowledged."""
+
+    def __init__(self, config: RunConfig, recorded: np.ndarray | None) -> None:
+        self.config = config
+        m = config.system.n_measurements
+        if recorded is not None:
+            if recorded.ndim != 2 or recorded.shape[1] != m or recorded.shape[0] < config.steps:
+                raise ServiceError(f"--from-file: z has shape {recorded.shape}, expected ({config.steps}+, {m})")
+            if not np.all(np.isfinite(recorded)):
+                raise ServiceError("--from-file: z contains NaN or Inf")
+        self.recorded = recorded
+        scaled = config.system.scaled()
+        model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / config.rate_hz)
+        self.truth = TruthSimulator(model, config.P0, 1, config.seed)
+        self.N = config.system.measurement_scale
+        self.kept: dict[int, np.ndarray] = {}
+        self.generated = 0
+
+    def get(self, k: int) -> np.ndarray:
+        while self.generated <= k:
+            z_scaled = self.truth.measure()[0]
+            self.truth.advance()
+            z = self.recorded[self.generated] if self.recorded is not None else z_scaled * self.N
+            self.kept[self.generated] = np.array(z, dtype=float)
+            self.generated += 1
+        return self.kept[k]
+
+    def acknowledge(self, k: int) -> None:
+        for step in [s for s in self.kept if s <= k]:
+            del self.kept[step]
+
+
+def run_source(session, run: str, recorded: np.ndarray | None, config_timeout_s: float,
+               stop_event: threading.Event, speed: float = 0.0) -> int:
+    """speed: publish z_k no earlier than k / (rate_hz * speed) s after start (0: as soon as step k-1 is acknowledged)."""
+    svc = Service("source", run, session, stop_event)
+    svc.subscribe(svc.keys.control, "control")
+    token = svc.declare_alive()
+    config = RunConfig.from_message(svc.fetch_config(config_timeout_s))
+    store = MeasurementStore(config, recorded)
+    svc.send_status("ready", {"steps": config.steps})
+    log.info("ready: %d steps at %g Hz", config.steps, config.rate_hz)
+    next_step = None
+    t_start = None
+    import time
+    while not stop_event.is_set():
+        item = svc.next_message(1.0)
+        if item is None or not isinstance(item, tuple):
+            continue
+        _, msg = item
+        command = msg.body["command"]
+        if command == "start":
+            next_step = 0
+            t_start = time.monotonic()
+        elif command == "ack":
+            store.acknowledge(msg.step)
+            next_step = msg.step + 1
+        elif command == "stop":
+            break
+        else:
+            continue
+        if next_step is not None and next_step < config.steps:
+            if speed > 0:
+                delay = t_start + next_step / (config.rate_hz * speed) - time.monotonic()
+                if delay > 0:
+                    stop_event.wait(delay)
+            svc.send(svc.keys.measurement, "measurement", next_step, {"z": store.get(next_step)})
+    svc.send_status("done", svc.counters())
+    token.undeclare()
+    return 0
+
+
+def main(args) -> int:
+    import zenoh
+
+    from .zconfig import session_config, split_endpoints
+
+    setup_logging("source", args.log_level)
+    recorded = None
+    if args.from_file:
+        try:
+            recorded = np.load(args.from_file)["z"]
+        except (OSError, KeyError, ValueError) as exc:
+            raise ServiceError(f"--from-file: cannot read z from {args.from_file!r}: {exc}") from None
+    stop = threading.Event()
+    install_stop_signals(stop)
+    conf = session_config("source", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
+                          mode=args.zenoh_mode)
+    with zenoh.open(conf) as session:
+        return run_source(session, args.run_id, recorded, args.config_timeout_s, stop, args.speed)
