@@ -301,6 +301,15 @@ def run_service(args) -> int:
     except (ServiceError, RiccatiError, DecompositionError, WireError, ScenarioError, ValueError) as exc:
         print(f"odfdist {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    except Exception as exc:
+        import zenoh
+
+        if isinstance(exc, zenoh.ZError):
+            endpoint = getattr(args, "connect", None) or getattr(args, "listen", None)
+            print(f"odfdist {args.command}: error: Zenoh session failed (endpoints {endpoint!r}): {exc}",
+                  file=sys.stderr)
+            return 1
+        raise
 
 
 def cmd_launch(args) -> int:

@@ -238,15 +238,24 @@ class CentralizedReference:
             self.K = None
             self.kalmans = subsystem_kalmans(self.dec, self.model.dt_s, P0)
         self.x = np.zeros(self.model.Phi.shape[0])
+        self._next_K: np.ndarray | None = None
+
+    def prepare(self) -> None:
+        """Compute the next step's contracted gain ahead of its measurement (time-varying mode),
+        so that a caller can do it while waiting."""
+        if self.mode == "fixed" or self._next_K is not None:
+            return
+        gains = [s.gain() for s in self.kalmans]
+        self._next_K = self.dec.contract_gain(gains)
+        for s, g in zip(self.kalmans, gains):
+            s.advance(g)
 
     def step(self, z_scaled: np.ndarray) -> np.ndarray:
         if self.mode == "fixed":
             K = self.K
         else:
-            gains = [s.gain() for s in self.kalmans]
-            K = self.dec.contract_gain(gains)
-            for s, g in zip(self.kalmans, gains):
-                s.advance(g)
+            self.prepare()
+            K, self._next_K = self._next_K, None
         nu = z_scaled - self.model.C @ self.x
         self.x = self.model.Phi @ self.x + self.B @ (K @ nu)
         return self.x

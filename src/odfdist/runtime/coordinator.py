@@ -211,6 +211,7 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                 continue
             for k in coord.complete_steps():
                 svc.send(svc.keys.control, "control", k, {"command": "ack"})
+            coord.reference.prepare()  # while the source sends the next measurement
             if coord.step >= config.steps:
                 break
             if time.monotonic() > deadline:

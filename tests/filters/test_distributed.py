@@ -1,0 +1,82 @@
+"""The distributed form of eq. (3-15) equals the centralized estimator (in process, no network)."""
+
+import numpy as np
+import pytest
+
+from odfdist.filters.distributed import CentralizedReference, build_plan, plan_parts, run_in_process
+from odfdist.model import LinearStochasticSystem
+from odfdist.simulation.montecarlo import prepare
+from odfdist.simulation.truth import TruthSimulator
+
+MODES = ["fixed", "time-varying"]
+DECOMPOSITIONS = ["odf", "odf3", "ordinary"]
+
+
+def measurements(model, P0, steps, seed=1):
+    truth = TruthSimulator(model, P0, 1, seed)
+    return np.array([z[0] for _, _, z in truth.measurements(steps)])
+
+
+def centralized(scaled, subsystems, mode, rate_hz, P0, Z):
+    ref = CentralizedReference(plan_parts(scaled, subsystems, mode, rate_hz), P0)
+    out = np.zeros((len(Z) + 1, scaled.n_states))
+    for k, z in enumerate(Z):
+        out[k + 1] = ref.step(z)
+    return out
+
+
+def relative_difference(X, Xc):
+    return (np.abs(X - Xc).max(axis=1)[1:] / np.abs(Xc).max(axis=1)[1:]).max()
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", DECOMPOSITIONS)
+def test_paper_scenario_distributed_equals_centralized(paper, mode, name):
+    setup = prepare(paper, 60, 10)
+    Z = measurements(setup.model, setup.P0, setup.steps)
+    subs = paper.decomposition_states(name)
+    X = run_in_process(build_plan(setup.scaled, subs, mode, 10, setup.P0), Z)
+    Xc = centralized(setup.scaled, subs, mode, 10, setup.P0, Z)
+    assert relative_difference(X, Xc) < 1e-12
+
+
+def test_fixed_centralized_reference_is_the_monte_carlo_odf_filter(paper):
+    # the runtime's reference and the simulation's fixed-gain ODF filter are the same estimator
+    from odfdist.simulation.montecarlo import build_filters
+    setup = prepare(paper, 20, 10)
+    Z = measurements(setup.model, setup.P0, setup.steps)
+    filters, _ = build_filters(setup, names=("odf_fixed",))
+    f = filters["odf_fixed"]
+    x = f.init_state(1)
+    Xc = centralized(setup.scaled, paper.decomposition_states("odf"), "fixed", 10, setup.P0, Z)
+    # the two gains come from ARE solves on matrices that differ by rounding (scaled before or
+    # after forming G Q G^T); the subsystem AREs amplify that to about 1e-8
+    for k, z in enumerate(Z):
+        x = f.step(k, x, z[None, :])
+        np.testing.assert_allclose(x[0], Xc[k + 1], rtol=1e-6, atol=1e-8 * np.abs(Xc[k + 1]).max())
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_random_systems_and_overlaps_distributed_equals_centralized(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 9))
+    k = int(rng.integers(2, 5))
+    A = rng.normal(size=(n, n)) * 0.3 - np.eye(n)
+    names = [f"x{i}" for i in range(n)]
+    subs = [sorted(set(rng.choice(n, size=int(rng.integers(1, n)), replace=False))) for _ in range(k)]
+    for i in range(n):  # cover every state
+        if not any(i in s for s in subs):
+            subs[int(rng.integers(k))].append(i)
+    C = np.zeros((k, n))
+    for j, s in enumerate(subs):
+        C[j, s] = rng.normal(size=len(s))
+    system = LinearStochasticSystem(A=A, G=np.eye(n), Q=np.eye(n) * 0.1, C=C, R=np.eye(k),
+                                    state_names=names, measurement_names=[f"z{j}" for j in range(k)],
+                                    noise_names=[f"w{i}" for i in range(n)])
+    cover = [[names[i] for i in sorted(s)] for s in subs]
+    P0 = np.eye(n)
+    setup_model = plan_parts(system, cover, "time-varying", 5.0)["model"]
+    Z = measurements(setup_model, P0, 40, seed)
+    X = run_in_process(build_plan(system, cover, "time-varying", 5.0, P0), Z)
+    Xc = centralized(system, cover, "time-varying", 5.0, P0, Z)
+    assert relative_difference(X, Xc) < 1e-11

@@ -1,0 +1,121 @@
+"""The distributed run with real processes and real Zenoh sessions on loopback."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from odfdist.cli import main
+from odfdist.runtime.launch import Cluster, free_port, wait_for_port
+
+
+def processes_with(text: str) -> list[int]:
+    """PIDs whose command line contains ``text`` (the run id), this test's own excluded."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmdline:
+            found.append(int(entry.name))
+    return found
+
+
+def launch_json(capsys, *argv):
+    code = main(["launch", *argv, "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    return json.loads(captured.out)
+
+
+@pytest.mark.parametrize("mode", ["fixed", "time-varying"])
+def test_distributed_estimate_equals_centralized_and_shuts_down_cleanly(capsys, tmp_path, mode):
+    run_id = f"t{mode[:3]}{os.getpid()}"
+    report = launch_json(capsys, "--scenario", "paper", "--duration-s", "30", "--rate-hz", "10", "--mode", mode,
+                         "--run-id", run_id, "--log-dir", str(tmp_path))
+    assert report["steps"] == 300 and report["error"] is None
+    assert report["max_rel_diff"] < 1e-9
+    assert report["max_abs_diff"] < 1e-9
+    assert report["rejected"] == {}
+    # each subsystem is its own OS process, the one launch started
+    pids = {s["pid"] for s in report["subsystems"]}
+    assert pids == {report["processes"]["subsystem-1"], report["processes"]["subsystem-2"]}
+    assert len(set(report["processes"].values())) == 5
+    assert [s["states"] for s in report["subsystems"]] == [
+        ["vE", "phiN", "epsN", "nablaE", "uN", "phiE", "phiD"], ["uN", "phiE", "phiD", "epsD", "epsE", "nablaN"]]
+    assert report["messages_per_step"] >= 6 and report["bytes_per_step"] > 0
+    assert processes_with(run_id) == []
+
+
+def test_three_subsystem_decomposition(capsys, tmp_path):
+    report = launch_json(capsys, "--duration-s", "20", "--subsystems", "3", "--log-dir", str(tmp_path))
+    assert len(report["subsystems"]) == 3 and report["steps"] == 200
+    assert report["max_rel_diff"] < 1e-9
+
+
+def test_subsystem_with_an_index_the_run_lacks_exits_with_a_clear_error(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    cluster = Cluster(tmp_path)
+    try:
+        router = cluster.start("router", ["router", "--listen", endpoint])
+        wait_for_port("127.0.0.1", port, 20, router.popen)
+        cluster.start("coordinator", ["coordinator", "--run-id", "wrongidx", "--connect", endpoint,
+                                      "--duration-s", "5", "--ready-timeout-s", "30"])
+        proc = subprocess.run([sys.executable, "-m", "odfdist", "subsystem", "--run-id", "wrongidx",
+                               "--connect", endpoint, "--index", "5"], capture_output=True, text=True, timeout=60)
+    finally:
+        cluster.stop(grace_s=0.5)
+    assert proc.returncode == 1
+    assert "--index: 5 is not a subsystem of run 'wrongidx' (it has 2: 1 .. 2)" in proc.stderr
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["source", "--run-id", "r1", "--connect", "127.0.0.1:7447"], "--connect"),
+    (["subsystem", "--run-id", "bad/id", "--index", "1"], "run id"),
+    (["subsystem", "--run-id", "r1", "--index", "0"], "--index"),
+])
+def test_services_reject_bad_arguments(argv, needle):
+    proc = subprocess.run([sys.executable, "-m", "odfdist", *argv], capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and needle in proc.stderr
+
+
+def test_subsystem_without_coordinator_times_out_with_a_clear_error(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    cluster = Cluster(tmp_path)
+    try:
+        router = cluster.start("router", ["router", "--listen", endpoint])
+        wait_for_port("127.0.0.1", port, 20, router.popen)
+        t0 = time.monotonic()
+        proc = subprocess.run([sys.executable, "-m", "odfdist", "subsystem", "--run-id", "lonely", "--index", "1",
+                               "--connect", endpoint, "--config-timeout-s", "2"],
+                              capture_output=True, text=True, timeout=60)
+    finally:
+        cluster.stop(grace_s=0.5)
+    assert proc.returncode == 1
+    assert "no configuration for run 'lonely'" in proc.stderr
+    assert time.monotonic() - t0 < 30
+
+
+def test_launch_fails_clearly_when_a_service_fails(capsys, tmp_path):
+    # a decomposition whose third subsystem has no noise on its attitude modes: its ARE has
+    # no stabilizing solution, so the coordinator cannot build the run
+    from importlib import resources
+    text = resources.files("odfdist.scenarios").joinpath("paper.toml").read_text()
+    text += '\nbroken = [["vE", "phiN", "epsN", "nablaE", "uN", "phiE", "phiD"], ' \
+            '["uN", "phiE", "phiD", "epsD", "epsE"], ["uN", "phiE", "phiD", "nablaN"]]\n'
+    scenario = tmp_path / "broken.toml"
+    scenario.write_text(text)  # [decompositions] is the file's last table, so the key lands in it
+    code = main(["launch", "--scenario", str(scenario), "--decomposition", "broken", "--duration-s", "5",
+                 "--log-dir", str(tmp_path / "logs")])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "coordinator exited with status 1" in err and "stabilizing" in err

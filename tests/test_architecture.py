@@ -1,0 +1,34 @@
+"""The numerics never import the runtime; every package is installed."""
+
+import ast
+from pathlib import Path
+
+import tomllib
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "odfdist"
+NUMERICS = ("model", "analysis", "decomposition", "filters", "simulation")
+
+
+def imported_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            out.add("." * node.level + (node.module or ""))
+    return out
+
+
+def test_numerics_import_nothing_from_the_runtime():
+    for package in NUMERICS:
+        for path in (SRC / package).rglob("*.py"):
+            for module in imported_modules(path):
+                assert "runtime" not in module and not module.startswith(("zenoh", "msgpack")), (path, module)
+
+
+def test_every_package_is_listed_in_pyproject():
+    listed = set(tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {"odfdist." + str(p.parent.relative_to(SRC)).replace("/", ".") if p.parent != SRC else "odfdist"
+             for p in SRC.rglob("__init__.py")}
+    assert found <= listed
