@@ -31,6 +31,7 @@ from .runconfig import RunConfig
 from .service import LivelinessChange, Service, ServiceError, install_stop_signals, setup_logging
 
 log = logging.getLogger("odfdist")
+NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
 
 
 @dataclass
@@ -59,6 +60,7 @@ class Coordinator:
         self.ready: dict[str, dict] = {}
         self.done: dict[str, dict] = {}
         self.alive: set[str] = set()
+        self.nudges = 0
         self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
 
     # ---------------------------------------------------------------- messages
@@ -151,7 +153,7 @@ class Coordinator:
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "messages": messages, "bytes": nbytes,
             "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
-            "rejected": rejected,
+            "rejected": rejected, "nudges": self.nudges,
             "subsystems": subsystems,
             "source_pid": self.ready.get("source", {}).get("pid"),
             "coordinator_pid": os.getpid(),
@@ -197,24 +199,36 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                         raise ServiceError(f"{service} is gone (liveliness lost) at step {coord.step}")
             elif isinstance(item, tuple):
                 coord.handle(*item)
-                deadline = time.monotonic() + (step_timeout_s if phase == "running" else ready_timeout_s)
             if phase == "waiting":
                 if all(s in coord.ready for s in coord.expected):
                     log.info("all %d services ready; starting %d steps", len(coord.expected), config.steps)
                     phase = "running"
                     t_start = time.perf_counter()
                     svc.send(svc.keys.control, "control", 0, {"command": "start"})
-                    deadline = time.monotonic() + step_timeout_s
+                    last_progress = last_nudge = time.monotonic()
                 elif time.monotonic() > deadline:
                     missing = [s for s in coord.expected if s not in coord.ready]
                     raise ServiceError(f"not ready within {ready_timeout_s:g} s: {missing}")
                 continue
-            for k in coord.complete_steps():
+            completed = coord.complete_steps()
+            for k in completed:
                 svc.send(svc.keys.control, "control", k, {"command": "ack"})
             coord.reference.prepare()  # while the source sends the next measurement
             if coord.step >= config.steps:
                 break
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if completed:
+                last_progress = now
+            elif now - last_progress > NUDGE_S and now - last_nudge > NUDGE_S:
+                # a message was lost (or a declaration was not yet known when it was sent):
+                # repeat the last control message; every service handles repeats idempotently
+                coord.nudges += 1
+                last_nudge = now
+                if coord.step == 0:
+                    svc.send(svc.keys.control, "control", 0, {"command": "start"})
+                else:
+                    svc.send(svc.keys.control, "control", coord.step - 1, {"command": "ack"})
+            if now - last_progress > step_timeout_s:
                 raise ServiceError(f"no progress for {step_timeout_s:g} s at step {coord.step}")
     except ServiceError as exc:
         error = str(exc)

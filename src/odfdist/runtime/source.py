@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from .runconfig import RunConfig
 from .service import Service, ServiceError, install_stop_signals, setup_logging
 
 log = logging.getLogger("odfdist")
+READY_REPEAT_S = 1.0
 
 
 class MeasurementStore:
@@ -56,39 +58,52 @@ class MeasurementStore:
 
 def run_source(session, run: str, recorded: np.ndarray | None, config_timeout_s: float,
                stop_event: threading.Event, speed: float = 0.0) -> int:
-    """speed: publish z_k no earlier than k / (rate_hz * speed) s after start (0: as soon as step k-1 is acknowledged)."""
+    """Publish z_(acked + 1) on ``start`` and on every ``ack``.
+
+    Idempotent: a repeated start or ack (the coordinator repeats them when a step makes no
+    progress) re-publishes the first unacknowledged measurement, so a lost one is sent again.
+    speed: publish z_k no earlier than k / (rate_hz * speed) s after start (0: as soon as
+    step k - 1 is acknowledged).
+    """
     svc = Service("source", run, session, stop_event)
     svc.subscribe(svc.keys.control, "control")
     token = svc.declare_alive()
     config = RunConfig.from_message(svc.fetch_config(config_timeout_s))
     store = MeasurementStore(config, recorded)
     svc.send_status("ready", {"steps": config.steps})
+    last_ready = time.monotonic()
     log.info("ready: %d steps at %g Hz", config.steps, config.rate_hz)
-    next_step = None
+    acked = -1
     t_start = None
-    import time
     while not stop_event.is_set():
-        item = svc.next_message(1.0)
+        item = svc.next_message(0.5)
+        if t_start is None and time.monotonic() - last_ready > READY_REPEAT_S:
+            svc.send_status("ready", {"steps": config.steps})  # until the coordinator starts the run
+            last_ready = time.monotonic()
         if item is None or not isinstance(item, tuple):
             continue
         _, msg = item
         command = msg.body["command"]
         if command == "start":
-            next_step = 0
-            t_start = time.monotonic()
+            if t_start is None:
+                t_start = time.monotonic()
         elif command == "ack":
-            store.acknowledge(msg.step)
-            next_step = msg.step + 1
+            if msg.step > acked:
+                store.acknowledge(msg.step)
+                acked = msg.step
         elif command == "stop":
             break
         else:
             continue
-        if next_step is not None and next_step < config.steps:
+        if t_start is None:
+            continue
+        k = acked + 1
+        if k < config.steps:
             if speed > 0:
-                delay = t_start + next_step / (config.rate_hz * speed) - time.monotonic()
+                delay = t_start + k / (config.rate_hz * speed) - time.monotonic()
                 if delay > 0:
                     stop_event.wait(delay)
-            svc.send(svc.keys.measurement, "measurement", next_step, {"z": store.get(next_step)})
+            svc.send(svc.keys.measurement, "measurement", k, {"z": store.get(k)})
     svc.send_status("done", svc.counters())
     token.undeclare()
     return 0

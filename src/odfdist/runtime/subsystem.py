@@ -24,6 +24,8 @@ from .runconfig import RunConfig
 from .service import Service, ServiceError, install_stop_signals, setup_logging
 
 log = logging.getLogger("odfdist")
+HISTORY = 8          # steps of sent messages kept for re-sending
+READY_REPEAT_S = 1.0
 
 
 class SubsystemService:
@@ -46,6 +48,7 @@ class SubsystemService:
         self.exchanges: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self.correction: np.ndarray | None = None
         self.inbound = {j + 1 for j in self.filter.inbound_from}
+        self.sent: dict[int, list] = {}   # step -> what was published for it, for re-sending
 
     @property
     def state_names(self) -> list[str]:
@@ -53,29 +56,52 @@ class SubsystemService:
         return [names[i] for i in self.filter.state_idx]
 
     def accept(self, msg: wire.Message) -> None:
-        """Buffer a measurement or exchange by step; reject duplicates and late messages."""
+        """Buffer a measurement or exchange by step; reject (and count) duplicates and late ones.
+
+        A repeated measurement for a step this filter has already used means some peer or the
+        coordinator missed something: the filter re-sends what it sent for that step (peers and
+        the coordinator drop what they already have).  A late exchange from a peer means that peer
+        missed this filter's exchange for that step: it is sent again.
+        """
+        if msg.type == "measurement":
+            k = msg.step
+            consumed = k < self.step or (k == self.step and self.correction is not None)
+            if consumed or k in self.measurements:
+                self.svc.rejected["duplicate" if not k < self.step else "late"] += 1
+                log.warning("rejected measurement for step %d: %s (now at step %d)", k,
+                            "already used" if consumed else "duplicate", self.step)
+                if consumed:
+                    self.resend(k)
+                return
+            self.measurements[k] = msg.body["z"] / self.N
+            return
+        sender = _sender_index(msg.sender)
+        if sender not in self.inbound or msg.body["to"] != self.index:
+            self.svc.rejected["sender"] += 1
+            log.warning("rejected exchange from %r to %r: not a peer of %s", msg.sender, msg.body["to"], self.svc.name)
+            return
         if msg.step < self.step:
             self.svc.rejected["late"] += 1
-            log.warning("rejected %s for step %d from %s: late (now at step %d)", msg.type, msg.step, msg.sender, self.step)
+            log.warning("rejected exchange for step %d from %s: late (now at step %d)", msg.step, msg.sender, self.step)
+            self.resend(msg.step, only_to=sender)
             return
-        if msg.type == "measurement":
-            if msg.step in self.measurements:
-                self.svc.rejected["duplicate"] += 1
-                log.warning("rejected measurement for step %d: duplicate", msg.step)
-                return
-            self.measurements[msg.step] = msg.body["z"] / self.N
-        else:
-            sender = _sender_index(msg.sender)
-            if sender not in self.inbound or msg.body["to"] != self.index:
-                self.svc.rejected["sender"] += 1
-                log.warning("rejected exchange from %r to %r: not a peer of %s", msg.sender, msg.body["to"], self.svc.name)
-                return
-            slot = self.exchanges.setdefault(msg.step, {})
-            if sender in slot:
-                self.svc.rejected["duplicate"] += 1
-                log.warning("rejected exchange for step %d from %s: duplicate", msg.step, msg.sender)
-                return
-            slot[sender] = (msg.body["compensation"], msg.body["correction"])
+        slot = self.exchanges.setdefault(msg.step, {})
+        if sender in slot:
+            self.svc.rejected["duplicate"] += 1
+            log.warning("rejected exchange for step %d from %s: duplicate", msg.step, msg.sender)
+            return
+        slot[sender] = (msg.body["compensation"], msg.body["correction"])
+
+    def resend(self, k: int, only_to: int | None = None) -> None:
+        """Publish again what this filter sent for step k (kept for the last HISTORY steps)."""
+        for key, to, msg_type, step, body in self.sent.get(k, []):
+            if only_to is None or to == only_to:
+                self.svc.send(key, msg_type, step, body)
+
+    def remember(self, k: int, key: str, to: int | None, msg_type: str, step: int, body: dict) -> None:
+        self.sent.setdefault(k, []).append((key, to, msg_type, step, body))
+        for old in [s for s in self.sent if s < k - HISTORY]:
+            del self.sent[old]
 
     def progress(self) -> bool:
         """Do whatever the buffered messages allow; True if a step was completed."""
@@ -84,8 +110,10 @@ class SubsystemService:
             z = self.measurements.pop(self.step)
             self.correction = f.correction(f.innovation(z))
             for j, (comp, corr) in f.messages(self.correction).items():
-                self.svc.send(self.svc.keys.exchange(j + 1, self.index), "exchange", self.step,
-                              {"to": j + 1, "compensation": comp, "correction": corr})
+                key = self.svc.keys.exchange(j + 1, self.index)
+                body = {"to": j + 1, "compensation": comp, "correction": corr}
+                self.svc.send(key, "exchange", self.step, body)
+                self.remember(self.step, key, j + 1, "exchange", self.step, body)
             f.after_send()
         if self.correction is None:
             return False
@@ -96,8 +124,10 @@ class SubsystemService:
         x = f.advance(self.correction, received)
         self.exchanges.pop(self.step, None)
         self.correction = None
+        key, body = self.svc.keys.estimate(self.index), {"index": self.index, "x": x}
+        self.svc.send(key, "estimate", self.step + 1, body)
+        self.remember(self.step, key, None, "estimate", self.step + 1, body)
         self.step += 1
-        self.svc.send(self.svc.keys.estimate(self.index), "estimate", self.step, {"index": self.index, "x": x})
         return True
 
 
@@ -119,11 +149,16 @@ def run_subsystem(session, run: str, index: int, config_timeout_s: float, stop_e
     svc.subscribe(svc.keys.exchange(index), "exchange",
                   shapes=lambda: {"compensation": (n_of[index],), "correction": (n_of[index],)})
     token = svc.declare_alive()
-    svc.send_status("ready", {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "index": index})
+    ready = {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "index": index}
+    svc.send_status("ready", ready)
+    last_ready = time.monotonic()
     log.info("ready: %d states %s, gain in %.3g s", len(sub.state_names), sub.state_names, sub.gain_time_s)
     started = False
     while not stop_event.is_set():
-        item = svc.next_message(1.0)
+        item = svc.next_message(0.5)
+        if not started and time.monotonic() - last_ready > READY_REPEAT_S:
+            svc.send_status("ready", ready)  # until the coordinator starts the run
+            last_ready = time.monotonic()
         if item is None or not isinstance(item, tuple):
             continue
         _, msg = item
