@@ -43,7 +43,11 @@ def test_distributed_estimate_equals_centralized_and_shuts_down_cleanly(capsys, 
     assert report["steps"] == 300 and report["error"] is None
     assert report["max_rel_diff"] < 1e-9
     assert report["max_abs_diff"] < 1e-9
-    assert report["rejected"] == {}
+    # repeats happen only after a nudge (a step without progress for 0.25 s, e.g. on a loaded
+    # machine), and then only as duplicates or late copies
+    if report["nudges"] == 0:
+        assert report["rejected"] == {}
+    assert set(report["rejected"]) <= {"duplicate", "late"}
     # each subsystem is its own OS process, the one launch started
     pids = {s["pid"] for s in report["subsystems"]}
     assert pids == {report["processes"]["subsystem-1"], report["processes"]["subsystem-2"]}

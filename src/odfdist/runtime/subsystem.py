@@ -59,9 +59,10 @@ class SubsystemService:
         """Buffer a measurement or exchange by step; reject (and count) duplicates and late ones.
 
         A repeated measurement for a step this filter has already used means some peer or the
-        coordinator missed something: the filter re-sends what it sent for that step (peers and
-        the coordinator drop what they already have).  A late exchange from a peer means that peer
-        missed this filter's exchange for that step: it is sent again.
+        coordinator missed something (the coordinator repeats its last control message when a step
+        makes no progress, and the source then repeats the first unacknowledged measurement): the
+        filter re-sends what it sent for that step, and the receivers drop what they already have.
+        Only a repeated measurement triggers re-sending, so re-sent messages never trigger more.
         """
         if msg.type == "measurement":
             k = msg.step
@@ -83,7 +84,6 @@ class SubsystemService:
         if msg.step < self.step:
             self.svc.rejected["late"] += 1
             log.warning("rejected exchange for step %d from %s: late (now at step %d)", msg.step, msg.sender, self.step)
-            self.resend(msg.step, only_to=sender)
             return
         slot = self.exchanges.setdefault(msg.step, {})
         if sender in slot:
@@ -92,11 +92,10 @@ class SubsystemService:
             return
         slot[sender] = (msg.body["compensation"], msg.body["correction"])
 
-    def resend(self, k: int, only_to: int | None = None) -> None:
+    def resend(self, k: int) -> None:
         """Publish again what this filter sent for step k (kept for the last HISTORY steps)."""
         for key, to, msg_type, step, body in self.sent.get(k, []):
-            if only_to is None or to == only_to:
-                self.svc.send(key, msg_type, step, body)
+            self.svc.send(key, msg_type, step, body)
 
     def remember(self, k: int, key: str, to: int | None, msg_type: str, step: int, body: dict) -> None:
         self.sent.setdefault(k, []).append((key, to, msg_type, step, body))
