@@ -1,4 +1,12 @@
+import os
+
 import pytest
+from hypothesis import settings
+
+# CI: the same examples every run, so that a red build is reproducible
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 from odfdist.model import load_scenario
 

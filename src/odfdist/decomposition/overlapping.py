@@ -127,14 +127,17 @@ class OverlappingDecomposition:
             raise DecompositionError(
                 f"subsystem_gains: {len(subsystem_gains)} gains for {len(self.subsystems)} subsystems"
             )
-        blocks = []
+        # the same product without forming the dense matrices: each block is added, divided by
+        # the multiplicity of its rows, into its states' rows and its measurements' columns
+        K_E = np.zeros((self.system.n_states, self.system.n_measurements))
         for sub, K in zip(self.subsystems, subsystem_gains):
             K = np.asarray(K, dtype=float)
             expected = (sub.n_states, len(sub.measurement_idx))
             if K.shape != expected:
                 raise DecompositionError(f"subsystem_gains[{sub.index}]: shape {K.shape}, expected {expected}")
-            blocks.append(K)
-        return self.V @ block_diag(*blocks) @ self.U
+            rows = np.asarray(sub.state_idx)
+            K_E[np.ix_(rows, np.asarray(sub.measurement_idx))] += K / self.multiplicity[rows][:, None]
+        return K_E
 
     def expand(self, x: np.ndarray) -> np.ndarray:
         return self.T @ np.asarray(x, dtype=float)

@@ -6,9 +6,11 @@ The states of the INS model span twelve orders of magnitude, so the equation is 
 for P_s = S^-1 P S^-1 with A_s = S^-1 A S, W_s = S^-1 W S^-1, C_s = N^-1 C S (S the
 states' 1 sigma, N the measurements' noise 1 sigma), and the residual is checked there.
 
-The solver is lean: one ordered real Schur decomposition of the 2n x 2n Hamiltonian,
-with none of the general-purpose wrapper's balancing and argument handling (which
-dominates at n = 10).  ``method="scipy"`` uses scipy.linalg.solve_continuous_are instead,
+The solver is lean: one real Schur decomposition of the 2n x 2n Hamiltonian by LAPACK
+directly (dgees, then dtrsen to put the stable eigenvalues first), the solution from one
+LU solve, and the closed-loop eigenvalues read off the Schur form; none of the
+general-purpose wrapper's balancing, extended pencil and argument handling, which
+dominate at n = 10.  ``method="scipy"`` uses scipy.linalg.solve_continuous_are instead,
 as an independent reference.
 """
 
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg import lapack
 
 RESIDUAL_TOL = 1e-8
 
@@ -50,62 +53,167 @@ def scaled_problem(A, W, C, R, scale):
     return S, N, As, Ws, Cs, Rs
 
 
+_LWORK: dict[int, int] = {}
+
+
+def _no_select(wr, wi):  # dgees needs a callback even when it does not sort
+    return False
+
+
+def ordered_stable_schur(H: np.ndarray):
+    """Real Schur form of H with its stable eigenvalues first: (Z, wr of the leading block).
+
+    One dgees without sorting (no Python callback per eigenvalue) and, if needed, one dtrsen
+    to move the stable eigenvalues to the front; workspace sizes are cached per dimension.
+    """
+    n2 = H.shape[0]
+    n = n2 // 2
+    lwork = _LWORK.get(n2)
+    if lwork is None:
+        work = lapack.dgees(_no_select, H, compute_v=1, sort_t=0, lwork=-1)[5]
+        lwork = _LWORK[n2] = max(int(work[0]), 3 * n2)
+    T, _, wr, wi, Z, _, info = lapack.dgees(_no_select, np.array(H, order="F"), compute_v=1, sort_t=0,
+                                            lwork=lwork, overwrite_a=1)
+    if info != 0:
+        raise RiccatiError(f"Schur decomposition of the Hamiltonian failed (LAPACK dgees info {info})")
+    scale = max(float(np.abs(wr).max()), float(np.abs(wi).max()), 1e-300)
+    on_axis = np.abs(wr) <= 1e-13 * scale
+    if on_axis.any():
+        raise RiccatiError(
+            "no stabilizing solution: the Hamiltonian has eigenvalues on the imaginary axis "
+            f"({[complex(a, b) for a, b in zip(wr[on_axis][:4], wi[on_axis][:4])]}); some mode is "
+            "undetectable or has no noise input")
+    select = (wr < 0).astype(np.int32)
+    stable = int(select.sum())
+    if stable != n:
+        raise RiccatiError(f"no stabilizing solution: the Hamiltonian has {stable} stable eigenvalues, expected {n}")
+    if not select[:n].all():
+        T, Z, wr, wi, m, _, _, info = lapack.dtrsen(select, T, Z, job="N", overwrite_t=1, overwrite_q=1)
+        if info != 0 or m != n:
+            raise RiccatiError(f"reordering the Schur form failed (LAPACK dtrsen info {info})")
+    return Z, wr[:n]
+
+
 def _hamiltonian_solve(As, Ws, Cs, Rs):
     n = As.shape[0]
-    CRC = Cs.T @ np.linalg.solve(Rs, Cs)
-    H = np.block([[As.T, -CRC], [-Ws, -As]])
-    try:
-        T, Z, sdim = scipy.linalg.schur(H, output="real", sort="lhp")
-    except ValueError as exc:
-        # LAPACK reorders and then re-checks signs; eigenvalues on (or within rounding of)
-        # the imaginary axis make that check fail: there is no stabilizing solution.
-        raise RiccatiError(f"no stabilizing solution: Hamiltonian eigenvalues on the imaginary axis ({exc})") from None
-    if sdim != n:
-        eig = np.linalg.eigvals(H)
-        near_axis = eig[np.argsort(np.abs(eig.real))[:2]]
-        raise RiccatiError(
-            f"no stabilizing solution: the Hamiltonian has {sdim} stable eigenvalues, expected {n} "
-            f"(eigenvalues nearest the imaginary axis: {near_axis}); some mode is undetectable "
-            "or has no noise input on the imaginary axis"
-        )
+    H = _hamiltonian(As, Ws, Cs, Rs)
+    Z, stable_wr = ordered_stable_schur(H)
     U11, U21 = Z[:n, :n], Z[n:, :n]
-    cond = np.linalg.cond(U11)
-    if not np.isfinite(cond) or cond > 1e14:
-        raise RiccatiError(f"no stabilizing solution: the stable subspace basis is singular (cond {cond:.3g})")
-    Ps = np.linalg.solve(U11.T, U21.T).T
-    return 0.5 * (Ps + Ps.T)
+    # P = U21 U11^-1, i.e. U11^T P = U21^T
+    lu, piv, Pt, info = lapack.dgesv(U11.T, U21.T)
+    if info != 0:
+        raise RiccatiError("no stabilizing solution: the stable subspace basis is singular")
+    return 0.5 * (Pt.T + Pt), float(stable_wr.max())
 
 
-def solve_filter_are(A, W, C, R, scale=None, method: str = "hamiltonian") -> RiccatiSolution:
+def _hamiltonian(As, Ws, Cs, Rs) -> np.ndarray:
+    n = As.shape[0]
+    CRC = Cs.T @ np.linalg.solve(Rs, Cs)
+    H = np.empty((2 * n, 2 * n), order="F")
+    H[:n, :n] = As.T
+    H[:n, n:] = -CRC
+    H[n:, :n] = -Ws
+    H[n:, n:] = -As
+    return H
+
+
+def _sign_solve(As, Ws, Cs, Rs, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
+    """P from the matrix sign function of the Hamiltonian (Newton iteration, determinant scaling).
+
+    Z <- (Z / c + c Z^-1) / 2 converges to sign(H); the stable invariant subspace [I; P] is the
+    null space of sign(H) + I (J. D. Roberts, 1971/1980).  Each step is one LU factorization
+    and one inverse, BLAS-3 throughout, which beats the Schur method from a few tens of states.
+    """
+    n = As.shape[0]
+    Z = _hamiltonian(As, Ws, Cs, Rs)
+    N = 2 * n
+    scaling = True
+    for _ in range(max_iterations):
+        lu, piv, info = lapack.dgetrf(Z)
+        if info != 0:
+            raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
+        inv, info = lapack.dgetri(lu, piv)
+        if info != 0:
+            raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
+        c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
+        Z_next = 0.5 * (Z / c + c * inv)
+        change = np.abs(Z_next - Z).sum(axis=0).max() / np.abs(Z_next).sum(axis=0).max()
+        Z = Z_next
+        if change < 1e-2:
+            scaling = False  # near convergence, plain Newton converges quadratically
+        if change < tol:
+            break
+    else:
+        raise RiccatiError(f"sign iteration did not converge in {max_iterations} steps "
+                           "(eigenvalues of the Hamiltonian near the imaginary axis)")
+    # (sign(H) + I) [I; P] = 0.  Its first block row, S12 P = -(S11 + I), determines P when S12
+    # is well conditioned (the usual case); otherwise use both block rows in least squares.
+    I = np.eye(n)
+    lu, piv, info = lapack.dgetrf(Z[:n, n:])
+    if info == 0:
+        P, info = lapack.dgetrs(lu, piv, -(Z[:n, :n] + I))
+        P = 0.5 * (P + P.T)
+        if info == 0 and np.all(np.isfinite(P)) and \
+                np.abs(Z[n:, :n] + (Z[n:, n:] + I) @ P).max() <= 1e-8 * max(1.0, np.abs(Z).max()):
+            return P
+    M = np.vstack([Z[:n, n:], Z[n:, n:] + I])
+    rhs = -np.vstack([Z[:n, :n] + I, Z[n:, :n]])
+    P = scipy.linalg.lstsq(M, rhs, lapack_driver="gelsy", check_finite=False)[0]
+    return 0.5 * (P + P.T)
+
+
+#: from this many states on, ``method="auto"`` uses the sign function (faster there, see docs/benchmarks.md)
+SIGN_FROM_N = 48
+METHODS = ("auto", "hamiltonian", "sign", "scipy")
+
+
+def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stability: bool = True) -> RiccatiSolution:
     """Solve eq. (3-12) for P and K = P C^T R^-1.
 
     A (n, n), W = G Q G^T (n, n), C (m, n), R (m, m), scale (n,) the states' 1 sigma.
+    method: "hamiltonian" (ordered Schur), "sign" (matrix sign function), "scipy"
+    (scipy.linalg.solve_continuous_are), or "auto": Schur below SIGN_FROM_N states, the sign
+    function from there (falling back to Schur if it does not converge).
+    check_stability: the Schur method reads the closed-loop eigenvalues off the Schur form; the
+    others compute eig(A - K C) unless this is False (then closed_loop_max_real is NaN).
     Raises RiccatiError if no stabilizing solution exists or the residual check fails.
     """
+    if method not in METHODS:
+        raise ValueError(f"method: {method!r} is not one of {list(METHODS)}")
     A, W, C, R = (np.asarray(M, dtype=float) for M in (A, W, C, R))
     n = A.shape[0]
     scale = np.ones(n) if scale is None else scale
     S, N, As, Ws, Cs, Rs = scaled_problem(A, W, C, R, scale)
+    max_real = None
+    if method == "auto":
+        method = "sign" if n >= SIGN_FROM_N else "hamiltonian"
+        if method == "sign":
+            try:
+                Ps = _sign_solve(As, Ws, Cs, Rs)
+            except RiccatiError:
+                method = "hamiltonian"
     if method == "hamiltonian":
-        Ps = _hamiltonian_solve(As, Ws, Cs, Rs)
+        # the closed-loop eigenvalues are the stable eigenvalues of the Hamiltonian
+        Ps, max_real = _hamiltonian_solve(As, Ws, Cs, Rs)
+    elif method == "sign" and "Ps" not in locals():
+        Ps = _sign_solve(As, Ws, Cs, Rs)
     elif method == "scipy":
         try:
             Ps = scipy.linalg.solve_continuous_are(As.T, Cs.T, Ws, Rs)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise RiccatiError(f"no stabilizing solution: {exc}") from None
-    else:
-        raise ValueError(f"method: {method!r} is not 'hamiltonian' or 'scipy'")
     Rinv_Cs = np.linalg.solve(Rs, Cs)
-    PCRC = Ps @ Cs.T @ Rinv_Cs @ Ps
+    PC = Ps @ Cs.T
+    PCRC = PC @ (Rinv_Cs @ Ps)
     res = As @ Ps + Ps @ As.T + Ws - PCRC
     denom = 2 * np.linalg.norm(As @ Ps) + np.linalg.norm(Ws) + np.linalg.norm(PCRC)
     residual = float(np.linalg.norm(res) / denom) if denom > 0 else float(np.linalg.norm(res))
     if not residual < RESIDUAL_TOL:
         raise RiccatiError(f"ARE residual {residual:.3g} (scaled, relative) exceeds {RESIDUAL_TOL:g}")
     Ks = Ps @ Rinv_Cs.T
-    closed = np.linalg.eigvals(As - Ks @ Cs)
-    max_real = float(closed.real.max())
-    if not max_real < 0:
+    if max_real is None:
+        max_real = float(np.linalg.eigvals(As - Ks @ Cs).real.max()) if check_stability else float("nan")
+    if max_real >= 0:
         raise RiccatiError(f"ARE solution is not stabilizing: max real part of eig(A - K C) is {max_real:.3g}")
     P = Ps * np.outer(S, S)
     K = Ks * S[:, None] / N[None, :]

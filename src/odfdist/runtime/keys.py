@@ -12,6 +12,8 @@ key                                what                                        p
 ``odf/<run>/exchange/<to>/<from>`` compensation + correction, step k           subsystem <from>
 ``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
 ``odf/<run>/alive/<service>``      liveliness token                            every service
+``odf/<run>/gain/request/<index>`` a subsystem model to solve (bench)          bench
+``odf/<run>/gain/reply/<index>``   the subsystem's gain and solve time         gain worker <index>
 =================================  ==========================================  ==========
 
 Service names: ``coordinator``, ``source``, ``subsystem-<i>`` (i = 1 .. K).  Putting the
@@ -67,6 +69,12 @@ class Keys:
 
     def alive(self, service: str = "*") -> str:
         return f"{self.root}/alive/{service}"
+
+    def gain_request(self, index: int | str = "*") -> str:
+        return f"{self.root}/gain/request/{index}"
+
+    def gain_reply(self, index: int | str = "*") -> str:
+        return f"{self.root}/gain/reply/{index}"
 
     @property
     def alive_all(self) -> str:

@@ -65,9 +65,9 @@ class Cluster:
     log_dir: Path
     procs: list[Proc] = field(default_factory=list)
 
-    def start(self, name: str, argv: list[str]) -> Proc:
+    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> Proc:
         log_path = self.log_dir / f"{name}.log"
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         with open(log_path, "wb") as log_file:
             popen = subprocess.Popen([sys.executable, "-m", "odfdist", *argv], stdout=log_file,
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,

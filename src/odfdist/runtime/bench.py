@@ -1,0 +1,364 @@
+"""``odfdist bench``: gain-synthesis speed of the non-decomposed filter against the ODF, side by side.
+
+For the paper's INS model and for the oscillator-chain family (:mod:`odfdist.model.chain`)
+at each size n, in one run:
+
+* ``full``: the non-decomposed filter's ARE (scaled; ``solve_filter_are`` with its automatic
+  choice of Schur or sign-function method), timed both in this process with the default BLAS
+  threads and in one worker with one thread; the faster of the two is the reference;
+* ``odf_sequential``: every subsystem ARE of the overlapping decomposition solved one after the
+  other in one worker process (one BLAS thread);
+* ``odf_parallel``: one gain-worker process per subsystem, already running (interpreter
+  start-up is measured once and reported on its own), each with one BLAS thread.  *Critical
+  path* = the slowest subsystem's solve, in CPU time (with more workers than cores the wall
+  time of a solve includes waiting for a core); *end to end* = from publishing the subsystem
+  models to holding the contracted gain here, messages and contraction included;
+* the same for the ordinary (disjoint) decomposition;
+* the ODF's suboptimality: trace of its actual steady-state error covariance (Lyapunov)
+  over the optimal filter's, in scaled coordinates;
+* time-varying mode: one covariance step (gain, Joseph update, prediction) of the full filter
+  against one step of each subsystem's own recursion (in process).
+
+Each timing is the minimum, median and maximum over ``repeats``; ratios use medians and sit
+beside the cubic-cost model (n^3 against max n_i^3 for the critical path, against sum n_i^3
+for the sequential ODF).
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import statistics
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..decomposition.overlapping import OverlappingDecomposition, decompose
+from ..filters.discrete import SubsystemKalman, joseph_update, kalman_gain
+from ..filters.lyapunov import UnstableFilterError, fixed_gain_error_covariance
+from ..filters.riccati import solve_filter_are
+from ..model.chain import chain_decompositions, oscillator_chain
+from ..model.discretize import discretize
+from ..model.scenario import load_scenario
+from ..model.system import LinearStochasticSystem
+
+
+def stats(values: list[float]) -> dict:
+    return {"min": min(values), "median": statistics.median(values), "max": max(values)}
+
+
+def timed(fn: Callable[[], object], repeats: int) -> tuple[list[float], object]:
+    times, result = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return times, result
+
+
+@dataclass
+class Case:
+    label: str
+    system: LinearStochasticSystem        # scaled
+    decompositions: dict[str, OverlappingDecomposition]
+
+
+def ins_case() -> Case:
+    sc = load_scenario("paper")
+    system = sc.system().scaled()
+    return Case("ins", system, {name: decompose(system, sc.decomposition_states(name)) for name in ("odf", "ordinary")})
+
+
+def chain_case(n: int, k: int) -> Case:
+    system = oscillator_chain(n, kappa=1.0, r=1.0)
+    decs = chain_decompositions(system, k)
+    return Case(f"chain-{n}", system, {name: decompose(system, states) for name, states in decs.items()})
+
+
+def suboptimality(system: LinearStochasticSystem, K: np.ndarray, P_opt: np.ndarray) -> float:
+    try:
+        err = fixed_gain_error_covariance(system.A, K, system.C, system.W, system.R)
+    except UnstableFilterError:
+        return float("inf")
+    return float(np.trace(err.P) / np.trace(P_opt))
+
+
+def time_varying_costs(case: Case, dec: OverlappingDecomposition, repeats: int, dt_s: float = 0.1) -> dict:
+    """Seconds per covariance step: the full filter against each subsystem's own recursion."""
+    s = case.system
+    full = discretize(s.A, s.W, s.C, s.R, dt_s)
+    P = np.eye(s.n_states)
+
+    def central_step():
+        K = kalman_gain(P, full.C, full.Rd)
+        return full.Phi @ joseph_update(P, K, full.C, full.Rd) @ full.Phi.T + full.Qd
+
+    central, _ = timed(central_step, repeats)
+    subs = []
+    for i, sub in enumerate(dec.subsystems):
+        m = dec.subsystem_model(i)
+        kal = SubsystemKalman(discretize(m.A, m.W, m.C, m.R, dt_s), np.eye(sub.n_states))
+
+        def sub_step(kal=kal):
+            kal.advance(kal.gain())
+
+        subs.append(statistics.median(timed(sub_step, repeats)[0]))
+    c = statistics.median(central)
+    return {"central_step_s": c, "subsystem_step_critical_s": max(subs), "subsystem_step_sequential_s": sum(subs),
+            "speedup_critical": c / max(subs), "speedup_sequential": c / sum(subs)}
+
+
+class WorkerPool:
+    """Gain workers over Zenoh: a router and one worker process per subsystem index."""
+
+    def __init__(self, k: int, log_dir: Path, zenoh_mode: str | None = None) -> None:
+        import zenoh
+
+        from .keys import Keys
+        from .launch import Cluster, free_port, wait_for_port
+        from .service import Service
+        from .zconfig import session_config
+
+        self.k = k
+        self.run = f"b{secrets.token_hex(5)}"
+        self.cluster = Cluster(log_dir)
+        port = free_port()
+        endpoint = f"tcp/127.0.0.1:{port}"
+        router = self.cluster.start("router", ["router", "--listen", endpoint])
+        wait_for_port("127.0.0.1", port, 20.0, router.popen)
+        self.session = zenoh.open(session_config("coordinator", connect=[endpoint], mode=zenoh_mode))
+        self.svc = Service("bench", self.run, self.session)
+        self.keys = Keys(self.run)
+        self.svc.subscribe(self.keys.gain_reply(), "gain_reply")
+        self.svc.subscribe(self.keys.status(), "status")
+        common = ["--run-id", self.run, "--connect", endpoint, "--log-level", "WARNING"]
+        if zenoh_mode:
+            common += ["--zenoh-mode", zenoh_mode]
+        one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        spawned = {}
+        for i in range(1, k + 1):
+            spawned[f"gain-worker-{i}"] = time.perf_counter()
+            self.cluster.start(f"gain-worker-{i}", ["gain-worker", *common, "--index", str(i)], env=one_thread)
+        ready: dict[str, float] = {}
+        deadline = time.monotonic() + 120
+        while len(ready) < k:
+            if time.monotonic() > deadline:
+                self.close()
+                raise RuntimeError(f"gain workers not ready within 120 s: {sorted(set(spawned) - set(ready))}")
+            bad = self.cluster.failed()
+            if bad is not None:
+                self.close()
+                raise RuntimeError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
+            item = self.svc.next_message(0.2)
+            if isinstance(item, tuple) and item[1].type == "status" and item[1].body["state"] == "ready":
+                ready.setdefault(item[1].sender, time.perf_counter() - spawned[item[1].sender])
+        self.startup_s = list(ready.values())
+        self.svc.send(self.keys.control, "control", 0, {"command": "start"})
+        self.job = 0
+
+    def request(self, assignments: list[tuple[int, LinearStochasticSystem]]) -> tuple[float, dict[int, dict]]:
+        """Send each (worker, model) and wait for every reply: (wall s from first send to last reply, replies)."""
+        self.job += 1
+        t0 = time.perf_counter()
+        for worker, m in assignments:
+            self.svc.send(self.keys.gain_request(worker), "gain_request", self.job,
+                          {"job": self.job, "A": m.A, "W": m.W, "C": m.C, "R": m.R})
+        replies: dict[int, dict] = {}
+        deadline = time.monotonic() + 900
+        while len(replies) < len(assignments):
+            item = self.svc.next_message(max(0.0, deadline - time.monotonic()))
+            if item is None:
+                raise RuntimeError(f"no gain reply for job {self.job} from workers "
+                                   f"{sorted({w for w, _ in assignments} - set(replies))}")
+            if isinstance(item, tuple) and item[1].type == "gain_reply" and item[1].body["job"] == self.job:
+                replies[int(item[1].sender.rsplit("-", 1)[1])] = item[1].body
+        wall = time.perf_counter() - t0
+        errors = {i: r["error"] for i, r in replies.items() if r["error"]}
+        if errors:
+            raise RuntimeError(f"gain workers failed: {errors}")
+        return wall, replies
+
+    def solve_parallel(self, dec: OverlappingDecomposition) -> tuple[float, float, np.ndarray]:
+        """One subsystem per worker: (end-to-end s incl. contraction, critical-path CPU s, K_E)."""
+        if len(dec.subsystems) > self.k:
+            raise ValueError(f"subsystems: {len(dec.subsystems)} subsystems but {self.k} workers")
+        models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
+        t0 = time.perf_counter()
+        _, replies = self.request([(i + 1, m) for i, m in enumerate(models)])
+        K = dec.contract_gain([replies[i + 1]["K"] for i in range(len(models))])
+        return time.perf_counter() - t0, max(r["solve_cpu_s"] for r in replies.values()), K
+
+    def solve_in_one_worker(self, models: list[LinearStochasticSystem]) -> tuple[float, list[np.ndarray]]:
+        """All models one after the other in worker 1 (one process, one BLAS thread): (sum of solve s, gains)."""
+        total, gains = 0.0, []
+        for m in models:
+            _, replies = self.request([(1, m)])
+            total += replies[1]["solve_time_s"]
+            gains.append(replies[1]["K"])
+        return total, gains
+
+    def close(self) -> None:
+        try:
+            self.svc.send(self.keys.control, "control", 0, {"command": "stop"})
+        except Exception:
+            pass
+        try:
+            self.session.close()
+        finally:
+            self.cluster.stop(grace_s=3.0)
+
+
+def bench_case(case: Case, pool: WorkerPool, repeats: int) -> dict:
+    """Time one system; every timed path runs once untimed first (LAPACK workspace queries, caches).
+
+    The non-decomposed solve is timed both here (default BLAS threads) and in a worker (one
+    thread); the faster is the reference, so the centralized filter gets its best case.
+    """
+    s = case.system
+    solve_filter_are(s.A, s.W, s.C, s.R, check_stability=False)
+    here_times, full = timed(lambda: solve_filter_are(s.A, s.W, s.C, s.R, check_stability=False), repeats)
+    pool.solve_in_one_worker([s])
+    worker_times = [pool.solve_in_one_worker([s])[0] for _ in range(repeats)]
+    full_s = min(statistics.median(here_times), statistics.median(worker_times))
+    out = {"n": s.n_states, "full_here": stats(here_times), "full_one_thread": stats(worker_times), "full_s": full_s}
+    for name, dec in case.decompositions.items():
+        models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
+        pool.solve_in_one_worker(models)
+        seq = [pool.solve_in_one_worker(models) for _ in range(repeats)]
+        K_seq = dec.contract_gain(seq[-1][1])
+        pool.solve_parallel(dec)
+        par = [pool.solve_parallel(dec) for _ in range(repeats)]
+        K_par = par[-1][2]
+        # each subsystem's solve timed alone, back to back in this process, as the full solve here
+        warm = [statistics.median(timed(lambda m=m: solve_filter_are(m.A, m.W, m.C, m.R, check_stability=False),
+                                        repeats)[0]) for m in models]
+        sizes = [sub.n_states for sub in dec.subsystems]
+        n = s.n_states
+        out[name] = {
+            "k": len(sizes), "subsystem_sizes": sizes,
+            "sequential": stats([q[0] for q in seq]),
+            "parallel_end_to_end": stats([p[0] for p in par]),
+            "parallel_critical": stats([p[1] for p in par]),
+            "critical_warm_s": max(warm),
+            "cubic_model_critical": n**3 / max(sizes) ** 3,
+            "cubic_model_sequential": n**3 / sum(x**3 for x in sizes),
+            "gain_parallel_equals_sequential": float(np.abs(K_par - K_seq).max() / max(np.abs(K_seq).max(), 1e-300)),
+            "suboptimality": suboptimality(s, K_seq, full.P),
+        }
+    # one covariance step is cheap: many repeats, so that one slow outlier does not set the median
+    out["time_varying"] = time_varying_costs(case, case.decompositions["odf"], max(repeats, 20))
+    return out
+
+
+def summarize(results: dict, cores: int) -> dict:
+    ins = results["ins"]
+    med = lambda d: d["median"]
+    full = ins["full_s"]
+    odf = ins["odf"]
+    summary = {
+        "ins": {
+            "full_s": full,
+            "full_scipy_s": results["ins_scipy_s"],
+            "lean_speedup_over_scipy": results["ins_scipy_s"] / med(ins["full_here"]),
+            "odf_sequential_s": med(odf["sequential"]),
+            "odf_parallel_critical_s": med(odf["parallel_critical"]),
+            "odf_parallel_end_to_end_s": med(odf["parallel_end_to_end"]),
+            "speedup_critical": full / med(odf["parallel_critical"]),
+            "speedup_end_to_end": full / med(odf["parallel_end_to_end"]),
+            "odf_critical_warm_s": odf["critical_warm_s"],
+            "speedup_critical_warm": full / odf["critical_warm_s"],
+            "cubic_model": odf["cubic_model_critical"],
+            "suboptimality": odf["suboptimality"],
+            "ordinary_speedup_critical": full / med(ins["ordinary"]["parallel_critical"]),
+        },
+        "scaling": [],
+        "cores": cores,
+        "startup_s": results["startup_s"],
+        "details": results,
+    }
+    for row in results["chain"]:
+        odf = row["odf"]
+        k = odf["k"]
+        used = min(k, cores)
+        full = row["full_s"]
+        par = med(odf["parallel_end_to_end"])
+        seq = med(odf["sequential"])
+        summary["scaling"].append({
+            "n": row["n"], "k": k, "full_s": full, "odf_sequential_s": seq, "odf_parallel_s": par,
+            "odf_parallel_critical_s": med(odf["parallel_critical"]),
+            "speedup": full / par, "speedup_critical": full / med(odf["parallel_critical"]),
+            "speedup_critical_warm": full / odf["critical_warm_s"],
+            "cubic_model_critical": odf["cubic_model_critical"], "cubic_model_sequential": odf["cubic_model_sequential"],
+            "parallel_efficiency": seq / par / used, "cores_used": used,
+            "suboptimality": odf["suboptimality"],
+            "ordinary_speedup": full / med(row["ordinary"]["parallel_end_to_end"]),
+            "ordinary_suboptimality": row["ordinary"]["suboptimality"],
+            "time_varying_step_speedup_critical": row["time_varying"]["speedup_critical"],
+            "time_varying_step_speedup_sequential": row["time_varying"]["speedup_sequential"],
+        })
+    return summary
+
+
+def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Path | None = None,
+              zenoh_mode: str | None = None) -> dict:
+    import scipy.linalg
+
+    for n in sizes:
+        if n < 4 or n % 2:
+            raise ValueError(f"--sizes: {n} must be an even number >= 4 (the chain has 2 states per block)")
+        if k > n // 2:
+            raise ValueError(f"--subsystems: {k} subsystems need at least {k} blocks, n = {n} has {n // 2}")
+    log_dir = log_dir or Path(tempfile.mkdtemp(prefix="odfdist-bench-"))
+    cases = [ins_case()] + [chain_case(n, k) for n in sizes]
+    # the INS model solves in well under a millisecond: many more repeats for stable medians
+    repeats_for = lambda case: max(repeats, 200) if case.label == "ins" else repeats
+    pool = WorkerPool(max(k, 2), log_dir, zenoh_mode)
+    results = {"startup_s": stats(pool.startup_s), "chain": []}
+    try:
+        total = len(cases)
+        for done, case in enumerate(cases):
+            row = bench_case(case, pool, repeats_for(case))
+            if case.label == "ins":
+                s = case.system
+                scipy_times, _ = timed(lambda: scipy.linalg.solve_continuous_are(s.A.T, s.C.T, s.W, s.R),
+                                       repeats_for(case))
+                results["ins"] = row
+                results["ins_scipy_s"] = statistics.median(scipy_times)
+            else:
+                results["chain"].append(row)
+            if progress:
+                progress(done + 1, total)
+    finally:
+        pool.close()
+    return summarize(results, os.cpu_count() or 1)
+
+
+def speedup_figure(summary: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["scaling"]
+    n = np.array([r["n"] for r in rows], dtype=float)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.loglog(n, [r["speedup"] for r in rows], "o-", label="ODF parallel, end to end (measured)")
+    ax.loglog(n, [r["speedup_critical"] for r in rows], "s--", label="ODF parallel, critical path (measured)")
+    ax.loglog(n, [r["full_s"] / r["odf_sequential_s"] for r in rows], "^:", label="ODF sequential (measured)")
+    ax.loglog(n, [r["cubic_model_critical"] for r in rows], "k-", lw=0.8, label="cubic model, critical path")
+    ax.loglog(n, [r["cubic_model_sequential"] for r in rows], "k:", lw=0.8, label="cubic model, sequential")
+    ins = summary["ins"]
+    ax.loglog([10], [ins["speedup_critical"]], "r*", ms=12, label="INS model, critical path")
+    ax.set_xlabel("states n")
+    ax.set_ylabel("speedup over the non-decomposed ARE")
+    ax.set_title(f"Gain synthesis, K = {rows[0]['k'] if rows else '-'} subsystems, {summary['cores']} cores")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
