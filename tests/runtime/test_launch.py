@@ -64,19 +64,26 @@ def test_three_subsystem_decomposition(capsys, tmp_path):
     assert report["max_rel_diff"] < 1e-9
 
 
-def test_subsystem_with_an_index_the_run_lacks_exits_with_a_clear_error(tmp_path):
+@pytest.fixture
+def router(tmp_path):
+    """A running router: (its endpoint, the cluster to start more services in)."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     cluster = Cluster(tmp_path)
     try:
-        router = cluster.start("router", ["router", "--listen", endpoint])
-        wait_for_port("127.0.0.1", port, 20, router.popen)
-        cluster.start("coordinator", ["coordinator", "--run-id", "wrongidx", "--connect", endpoint,
-                                      "--duration-s", "5", "--ready-timeout-s", "30"])
-        proc = subprocess.run([sys.executable, "-m", "odfdist", "subsystem", "--run-id", "wrongidx",
-                               "--connect", endpoint, "--index", "5"], capture_output=True, text=True, timeout=60)
+        proc = cluster.start("router", ["router", "--listen", endpoint])
+        wait_for_port("127.0.0.1", port, 20, proc.popen)
+        yield endpoint, cluster
     finally:
         cluster.stop(grace_s=0.5)
+
+
+def test_subsystem_with_an_index_the_run_lacks_exits_with_a_clear_error(router):
+    endpoint, cluster = router
+    cluster.start("coordinator", ["coordinator", "--run-id", "wrongidx", "--connect", endpoint,
+                                  "--duration-s", "5", "--ready-timeout-s", "30"])
+    proc = subprocess.run([sys.executable, "-m", "odfdist", "subsystem", "--run-id", "wrongidx",
+                           "--connect", endpoint, "--index", "5"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1
     assert "--index: 5 is not a subsystem of run 'wrongidx' (it has 2: 1 .. 2)" in proc.stderr
 
@@ -91,19 +98,12 @@ def test_services_reject_bad_arguments(argv, needle):
     assert proc.returncode != 0 and needle in proc.stderr
 
 
-def test_subsystem_without_coordinator_times_out_with_a_clear_error(tmp_path):
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    cluster = Cluster(tmp_path)
-    try:
-        router = cluster.start("router", ["router", "--listen", endpoint])
-        wait_for_port("127.0.0.1", port, 20, router.popen)
-        t0 = time.monotonic()
-        proc = subprocess.run([sys.executable, "-m", "odfdist", "subsystem", "--run-id", "lonely", "--index", "1",
-                               "--connect", endpoint, "--config-timeout-s", "2"],
-                              capture_output=True, text=True, timeout=60)
-    finally:
-        cluster.stop(grace_s=0.5)
+def test_subsystem_without_coordinator_times_out_with_a_clear_error(router):
+    endpoint, _ = router
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "odfdist", "subsystem", "--run-id", "lonely", "--index", "1",
+                           "--connect", endpoint, "--config-timeout-s", "2"],
+                          capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1
     assert "no configuration for run 'lonely'" in proc.stderr
     assert time.monotonic() - t0 < 30

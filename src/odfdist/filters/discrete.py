@@ -175,6 +175,14 @@ def _information_fusion(covs: Sequence[np.ndarray], states: Sequence[np.ndarray]
     return Pf, weights, sum(s @ W.T for s, W in zip(states, weights))
 
 
+def sharing_factors(groups: Sequence[Sequence[int]], betas: Sequence[float] | None) -> list[float]:
+    """Carlson's information-sharing factors: equal by default; positive and summing to 1."""
+    betas = [1.0 / len(groups)] * len(groups) if betas is None else list(betas)
+    if len(betas) != len(groups) or abs(sum(betas) - 1) > 1e-12 or min(betas) <= 0:
+        raise ValueError(f"betas: {betas} must be {len(groups)} positive factors summing to 1")
+    return betas
+
+
 def federated_reset(model: DiscreteModel, P0: np.ndarray, groups: Sequence[Sequence[int]], steps: int,
                     betas: Sequence[float] | None = None, name: str = "federated_reset") -> LinearGainFilter:
     """Carlson federated filter with fusion and reset every step (a linear-gain filter).
@@ -182,10 +190,7 @@ def federated_reset(model: DiscreteModel, P0: np.ndarray, groups: Sequence[Seque
     groups : the measurement indices of each local filter (disjoint, covering all).
     betas : information-sharing factors, summing to 1 (default equal).
     """
-    L = len(groups)
-    betas = [1.0 / L] * L if betas is None else list(betas)
-    if abs(sum(betas) - 1) > 1e-12 or min(betas) <= 0:
-        raise ValueError(f"betas: {betas} must be positive and sum to 1")
+    betas = sharing_factors(groups, betas)
     n, m = model.Phi.shape[0], model.C.shape[0]
     B = np.empty((steps, n, m))
     gains = np.empty((steps, n, m))
@@ -248,10 +253,8 @@ class FederatedNoReset:
 
 def federated_no_reset(model: DiscreteModel, P0: np.ndarray, groups: Sequence[Sequence[int]], steps: int,
                        betas: Sequence[float] | None = None, name: str = "federated") -> FederatedNoReset:
+    betas = sharing_factors(groups, betas)
     L = len(groups)
-    betas = [1.0 / L] * L if betas is None else list(betas)
-    if abs(sum(betas) - 1) > 1e-12 or min(betas) <= 0:
-        raise ValueError(f"betas: {betas} must be positive and sum to 1")
     n = model.Phi.shape[0]
     mmax = max(len(g) for g in groups)
     local_B = np.zeros((steps, L, n, mmax))
