@@ -466,6 +466,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=1)
         p.add_argument("--ready-timeout-s", type=float, default=60.0)
         p.add_argument("--step-timeout-s", type=float, default=10.0)
+        p.add_argument("--dashboard", type=int, default=None, metavar="PORT",
+                       help="serve the dashboard on this port (0: any free port)")
+        p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard address (0.0.0.0 in a container)")
+        p.add_argument("--dashboard-hold-s", type=float, default=0.0,
+                       help="keep the dashboard up this long after the run ends")
+        p.add_argument("--bench-json", default=None, help="benchmark results to show (default out/bench or docs/bench)")
 
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
     service(p, router=True)

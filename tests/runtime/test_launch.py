@@ -64,20 +64,6 @@ def test_three_subsystem_decomposition(capsys, tmp_path):
     assert report["max_rel_diff"] < 1e-9
 
 
-@pytest.fixture
-def router(tmp_path):
-    """A running router: (its endpoint, the cluster to start more services in)."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    cluster = Cluster(tmp_path)
-    try:
-        proc = cluster.start("router", ["router", "--listen", endpoint])
-        wait_for_port("127.0.0.1", port, 20, proc.popen)
-        yield endpoint, cluster
-    finally:
-        cluster.stop(grace_s=0.5)
-
-
 def test_subsystem_with_an_index_the_run_lacks_exits_with_a_clear_error(router):
     endpoint, cluster = router
     cluster.start("coordinator", ["coordinator", "--run-id", "wrongidx", "--connect", endpoint,

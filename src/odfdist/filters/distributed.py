@@ -225,7 +225,10 @@ class CentralizedReference:
     x^_(k+1) = Phi x^_k + B K_E,k nu_k with K_E,k = V blockdiag(K~_i,k) U.
     """
 
-    def __init__(self, parts: dict, P0: np.ndarray) -> None:
+    def __init__(self, parts: dict, P0: np.ndarray, track_covariance: bool = False) -> None:
+        """track_covariance: also propagate the exact error covariance of x^ (``self.P``, scaled),
+        P <- (Phi - B K C) P (Phi - B K C)^T + Qd + B K Rd K^T B^T."""
+        self.P = P0.copy() if track_covariance else None
         self.dec: OverlappingDecomposition = parts["decomposition"]
         self.model: DiscreteModel = parts["model"]
         self.B = parts["B"]
@@ -258,6 +261,12 @@ class CentralizedReference:
             K, self._next_K = self._next_K, None
         nu = z_scaled - self.model.C @ self.x
         self.x = self.model.Phi @ self.x + self.B @ (K @ nu)
+        if self.P is not None:
+            m = self.model
+            BK = self.B @ K
+            F = m.Phi - BK @ m.C
+            P = F @ self.P @ F.T + m.Qd + BK @ m.Rd @ BK.T
+            self.P = 0.5 * (P + P.T)
         return self.x
 
 

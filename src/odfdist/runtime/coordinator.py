@@ -42,13 +42,16 @@ class StepRecord:
 
 
 class Coordinator:
-    def __init__(self, svc: Service, config: RunConfig) -> None:
+    def __init__(self, svc: Service, config: RunConfig, dashboard=None) -> None:
         self.svc = svc
         self.config = config
+        self.dashboard = dashboard
         scaled = config.system.scaled()
+        self.S = config.system.state_scale
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
         self.dec = parts["decomposition"]
-        self.reference = CentralizedReference(parts, config.P0)
+        self.C_scaled = scaled.C
+        self.reference = CentralizedReference(parts, config.P0, track_covariance=dashboard is not None)
         self.N = config.system.measurement_scale
         self.K = config.n_subsystems
         self.step = 0   # estimates of x^_step are complete; waiting for x^_(step + 1)
@@ -99,6 +102,9 @@ class Coordinator:
                 self.svc.rejected["duplicate"] += 1
                 return
             rec.estimates[index] = msg.body["x"]
+            if self.dashboard is not None:
+                latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else None
+                self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
 
     def advance_reference(self) -> None:
         """Step the centralized estimator as far as the measurements allow, before the subsystems' estimates
@@ -121,6 +127,12 @@ class Coordinator:
             x = self.dec.V @ np.concatenate([rec.estimates[i] for i in range(1, self.K + 1)])
             self.contracted[k + 1] = x
             self.latency_ms.append((time.time_ns() - rec.t_measurement_ns) / 1e6)
+            if self.dashboard is not None:
+                nu = rec.z / self.N - self.C_scaled @ self.contracted[k]
+                sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S \
+                    if self.reference_step == k + 1 else np.full(len(self.S), np.nan)
+                self.dashboard.record_step(k + 1, x * self.S, sigma,
+                                           float(np.abs(x - self.centralized[k + 1]).max()), nu)
             del self.pending[k]
             self.step += 1
             done.append(k)
@@ -170,9 +182,11 @@ def serve_config(queryable, body_bytes: bytes) -> None:
 
 
 def run_coordinator(session, config: RunConfig, run: str, report_path: str | None, ready_timeout_s: float,
-                    step_timeout_s: float, stop_event: threading.Event) -> int:
+                    step_timeout_s: float, stop_event: threading.Event, dashboard=None, hold_s: float = 0.0) -> int:
+    """dashboard: a DashboardState to record into; hold_s: keep watching liveliness (and the
+    dashboard up) this long after the run ends."""
     svc = Service("coordinator", run, session, stop_event)
-    coord = Coordinator(svc, config)
+    coord = Coordinator(svc, config, dashboard)
     config_bytes = wire.encode("config", run, 0, "coordinator", config.body())
     queryable = session.declare_queryable(svc.keys.config)
     m = config.system.n_measurements
@@ -191,6 +205,8 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
             item = svc.next_message(0.02 if phase == "waiting" else 0.5)
             if isinstance(item, LivelinessChange):
                 service = item.key.rsplit("/", 1)[1]
+                if dashboard is not None and service.startswith("subsystem-"):
+                    dashboard.subsystem(service, alive=item.alive)
                 if item.alive:
                     coord.alive.add(service)
                 else:
@@ -203,6 +219,8 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                 if all(s in coord.ready for s in coord.expected):
                     log.info("all %d services ready; starting %d steps", len(coord.expected), config.steps)
                     phase = "running"
+                    if dashboard is not None:
+                        dashboard.set_phase("running")
                     t_start = time.perf_counter()
                     svc.send(svc.keys.control, "control", 0, {"command": "start"})
                     last_progress = last_nudge = time.monotonic()
@@ -234,6 +252,15 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
         error = str(exc)
         log.error("%s", error)
     wall_s = time.perf_counter() - t_start
+    if dashboard is not None:
+        dashboard.set_phase("failed" if error else "completed", error)
+        hold_until = time.monotonic() + hold_s
+        while time.monotonic() < hold_until and not stop_event.is_set():
+            item = svc.next_message(0.2)
+            if isinstance(item, LivelinessChange):
+                service = item.key.rsplit("/", 1)[1]
+                if service.startswith("subsystem-"):
+                    dashboard.subsystem(service, alive=item.alive)
     svc.send(svc.keys.control, "control", coord.step, {"command": "stop"})
     # collect the services' final counters
     end = time.monotonic() + 5.0
@@ -279,8 +306,35 @@ def main(args) -> int:
     config = config_from_args(args)
     stop = threading.Event()
     install_stop_signals(stop)
+    state = server = None
+    if args.dashboard is not None:
+        from .dashboard import Dashboard, DashboardState, find_bench
+
+        state = DashboardState(
+            run_id=args.run_id, mode=config.mode, steps=config.steps, rate_hz=config.rate_hz,
+            state_names=config.system.state_names, measurement_names=config.system.measurement_names,
+            state_units=state_units(args.scenario, config.system.state_names),
+            subsystems={subsystem_name(i + 1): s for i, s in enumerate(config.subsystems)},
+            bench_path=find_bench(args.bench_json))
+        server = Dashboard(state, args.dashboard_host, args.dashboard)
+        log.info("dashboard on http://%s:%d/", args.dashboard_host, server.port)
     conf = session_config("coordinator", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
                           mode=args.zenoh_mode)
-    with zenoh.open(conf) as session:
-        return run_coordinator(session, config, args.run_id, args.report, args.ready_timeout_s,
-                               args.step_timeout_s, stop)
+    try:
+        with zenoh.open(conf) as session:
+            return run_coordinator(session, config, args.run_id, args.report, args.ready_timeout_s,
+                                   args.step_timeout_s, stop, state, args.dashboard_hold_s)
+    finally:
+        if server is not None:
+            server.close()
+
+
+def state_units(scenario_name: str, names) -> dict[str, str]:
+    """Display units of the alignment model's states, from the scenario's length unit."""
+    from ..model.alignment import STATE_UNIT_KIND
+    from ..model.scenario import load_scenario
+    from ..model.units import LENGTH_UNIT_LABEL
+
+    L = LENGTH_UNIT_LABEL[load_scenario(scenario_name).units]
+    label = {"velocity": f"{L}/s", "angle": "rad", "accel": f"{L}/s^2", "rate": "rad/s"}
+    return {s: label[STATE_UNIT_KIND[s]] for s in names if s in STATE_UNIT_KIND}

@@ -136,7 +136,8 @@ def launch(args) -> dict:
             "coordinator", *common, "--scenario", args.scenario, "--duration-s", repr(args.duration_s),
             "--rate-hz", repr(args.rate_hz), "--mode", args.mode, "--decomposition", args.decomposition,
             "--seed", str(args.seed), "--report", str(report_path),
-            "--ready-timeout-s", repr(args.ready_timeout_s), "--step-timeout-s", repr(args.step_timeout_s)])
+            "--ready-timeout-s", repr(args.ready_timeout_s), "--step-timeout-s", repr(args.step_timeout_s),
+            *dashboard_args(args)])
         cluster.start("source", ["source", *common, "--speed", repr(args.speed)])
         k = n_subsystems(args)
         for i in range(1, k + 1):
@@ -167,6 +168,14 @@ def launch(args) -> dict:
     if report["steps"] != report["steps_planned"]:
         raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
     return report
+
+
+def dashboard_args(args) -> list[str]:
+    if getattr(args, "dashboard", None) is None:
+        return []
+    out = ["--dashboard", str(args.dashboard), "--dashboard-host", args.dashboard_host,
+           "--dashboard-hold-s", repr(args.dashboard_hold_s)]
+    return out + (["--bench-json", args.bench_json] if args.bench_json else [])
 
 
 def n_subsystems(args) -> int:

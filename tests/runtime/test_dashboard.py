@@ -1,0 +1,90 @@
+"""The dashboard in a real headless Chromium: plots fill with arriving data, a stopped subsystem shows as down."""
+
+import json
+import os
+import shutil
+import signal
+import time
+import urllib.request
+
+import pytest
+
+from odfdist.runtime.launch import free_port
+
+CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+if not (CHROMIUM and CHROMEDRIVER):
+    if os.environ.get("CI"):
+        raise RuntimeError("CI must install Debian's chromium and chromium-driver (.ci/run does)")
+    pytest.skip("chromium and chromedriver are not installed here", allow_module_level=True)
+
+from selenium import webdriver  # noqa: E402
+from selenium.webdriver.chrome.service import Service as ChromeService  # noqa: E402
+from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+
+
+def get_json(url):
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+@pytest.fixture
+def browser(tmp_path):
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 f"--user-data-dir={tmp_path / 'chrome'}", "--window-size=1300,1600"):
+        opts.add_argument(flag)
+    driver = webdriver.Chrome(service=ChromeService(CHROMEDRIVER), options=opts)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def test_dashboard_streams_estimates_and_marks_a_stopped_subsystem_down(router, browser, tmp_path):
+    endpoint, cluster = router
+    port = free_port()
+    common = ["--run-id", "dash", "--connect", endpoint]
+    cluster.start("coordinator", ["coordinator", *common, "--duration-s", "120", "--dashboard", str(port),
+                                  "--dashboard-hold-s", "60", "--step-timeout-s", "60"])
+    cluster.start("source", ["source", *common, "--speed", "4"])  # 40 steps/s: a 30 s run
+    subs = {i: cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)]) for i in (1, 2)}
+    url = f"http://127.0.0.1:{port}/"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            if get_json(url + "state")["count"] > 20:
+                break
+        except OSError:
+            pass
+        assert time.monotonic() < deadline, "the run did not start"
+        time.sleep(0.2)
+
+    browser.get(url)
+    wait = WebDriverWait(browser, 20, poll_frequency=0.2)
+    # read the DOM in one script call: the page rebuilds the status rows on every event
+    attr = lambda element_id, name: browser.execute_script(
+        "const e = document.getElementById(arguments[0]); return e ? e.getAttribute(arguments[1]) : null;",
+        element_id, name)
+    text = lambda element_id: browser.execute_script(
+        "const e = document.getElementById(arguments[0]); return e ? e.textContent : '';", element_id)
+    points = lambda: int(attr("state-phiD", "data-points") or 0)
+    wait.until(lambda d: points() > 20)
+    first = points()
+    wait.until(lambda d: points() > first + 20)  # data keeps arriving through the event stream
+    for name in ("diff", "innov"):
+        assert int(attr(name, "data-points")) > 20
+    assert attr("status-subsystem-2", "data-state") == "up"
+
+    os.kill(subs[2].popen.pid, signal.SIGKILL)
+    wait.until(lambda d: attr("status-subsystem-2", "data-state") == "down")
+    assert "down" in text("status-subsystem-2")
+    assert attr("status-subsystem-1", "data-state") == "up"
+    assert "subsystem-2 is gone" in text("error")
+    shot = tmp_path / "dashboard.png"
+    browser.save_screenshot(str(shot))
+    assert shot.stat().st_size > 10_000
+    artifacts = os.environ.get("ODFDIST_ARTIFACTS")
+    if artifacts:
+        shutil.copy(shot, os.path.join(artifacts, "dashboard.png"))
