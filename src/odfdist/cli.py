@@ -472,6 +472,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--dashboard-hold-s", type=float, default=0.0,
                        help="keep the dashboard up this long after the run ends")
         p.add_argument("--bench-json", default=None, help="benchmark results to show (default out/bench or docs/bench)")
+        p.add_argument("--recover-timeout-s", type=float, default=30.0,
+                       help="a lost service pauses the run this long, waiting for it to restart (0: fail at once)")
 
     p = sub.add_parser("router", help="a Zenoh router (Python session in router mode)")
     service(p, router=True)
@@ -519,6 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout-s", type=float, default=900.0, help="give up after this long")
     p.add_argument("--speed", type=float, default=0.0,
                    help="source pace in times real time (1 = the measurement rate; default 0: as fast as possible)")
+    p.add_argument("--restart", action="store_true",
+                   help="restart a source or subsystem that exits; it resumes from the coordinator's checkpoint")
+    p.add_argument("--max-restarts", type=int, default=5, help="restarts per service with --restart (default 5)")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("claims", help="the sweep and the noise-rank study behind docs/paper-claims.md")

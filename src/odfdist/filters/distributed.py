@@ -97,6 +97,18 @@ class SubsystemFilter:
         """c_i = V_i K~_i nu~_i, (n_i,)."""
         return (self.current_gain() @ nu) * self.inv_multiplicity
 
+    def restore(self, x: np.ndarray, P: np.ndarray | None) -> None:
+        """Resume from a checkpoint: x^[S_i] and, in time-varying mode, the prior covariance."""
+        if x.shape != (self.n_states,):
+            raise ValueError(f"checkpoint x: shape {x.shape}, expected ({self.n_states},)")
+        self.x = np.array(x, dtype=float)
+        if self.mode == "time-varying":
+            if P is None or P.shape != (self.n_states, self.n_states):
+                raise ValueError(f"checkpoint P: shape {None if P is None else P.shape}, expected "
+                                 f"({self.n_states}, {self.n_states})")
+            self.kalman.P = np.array(P, dtype=float)
+            self._gain = None
+
     def after_send(self) -> None:
         """Off the critical path, once this step's messages are out: in time-varying mode,
         advance the covariance with this step's gain and prepare the next step's gain."""
@@ -242,12 +254,27 @@ class CentralizedReference:
             self.kalmans = subsystem_kalmans(self.dec, self.model.dt_s, P0)
         self.x = np.zeros(self.model.Phi.shape[0])
         self._next_K: np.ndarray | None = None
+        self.k = 0                      # steps taken
+        self.covariance_history: dict[int, list[np.ndarray]] = {}  # step -> each subsystem's prior P
+
+    HISTORY = 64
+
+    def subsystem_covariances(self, k: int) -> list[np.ndarray] | None:
+        """Each subsystem's prior covariance at step k (time-varying mode; kept for the last HISTORY
+        steps): what a restarted subsystem resumes from."""
+        if self.mode == "fixed":
+            return None
+        if k == self.k and self._next_K is None:
+            return [s.P.copy() for s in self.kalmans]
+        return self.covariance_history.get(k)
 
     def prepare(self) -> None:
         """Compute the next step's contracted gain ahead of its measurement (time-varying mode),
         so that a caller can do it while waiting."""
         if self.mode == "fixed" or self._next_K is not None:
             return
+        self.covariance_history[self.k] = [s.P.copy() for s in self.kalmans]
+        self.covariance_history.pop(self.k - self.HISTORY, None)
         gains = [s.gain() for s in self.kalmans]
         self._next_K = self.dec.contract_gain(gains)
         for s, g in zip(self.kalmans, gains):
@@ -261,6 +288,7 @@ class CentralizedReference:
             K, self._next_K = self._next_K, None
         nu = z_scaled - self.model.C @ self.x
         self.x = self.model.Phi @ self.x + self.B @ (K @ nu)
+        self.k += 1
         if self.P is not None:
             m = self.model
             BK = self.B @ K

@@ -64,6 +64,9 @@ class Coordinator:
         self.done: dict[str, dict] = {}
         self.alive: set[str] = set()
         self.nudges = 0
+        self.recoveries: list[dict] = []
+        # each subsystem's states at the last completed step (what a restarted one resumes from)
+        self.checkpoints = {i: (0, np.zeros(len(config.subsystems[i - 1]))) for i in range(1, config.n_subsystems + 1)}
         self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
 
     # ---------------------------------------------------------------- messages
@@ -125,6 +128,8 @@ class Coordinator:
                 break
             k = self.step
             x = self.dec.V @ np.concatenate([rec.estimates[i] for i in range(1, self.K + 1)])
+            for i in range(1, self.K + 1):
+                self.checkpoints[i] = (k + 1, rec.estimates[i])
             self.contracted[k + 1] = x
             self.latency_ms.append((time.time_ns() - rec.t_measurement_ns) / 1e6)
             if self.dashboard is not None:
@@ -138,6 +143,23 @@ class Coordinator:
             done.append(k)
         return done
 
+    def checkpoint_reply(self, key: str) -> bytes | None:
+        """The checkpoint message for ``odf/<run>/checkpoint/<index>``, or None."""
+        try:
+            index = int(key.rsplit("/", 1)[1])
+        except ValueError:
+            return None
+        if index not in self.checkpoints:
+            return None
+        step, x = self.checkpoints[index]
+        P = np.zeros((0, 0))
+        if self.config.mode == "time-varying":
+            covs = self.reference.subsystem_covariances(step)
+            if covs is None:
+                return None
+            P = covs[index - 1]
+        return wire.encode("checkpoint", self.svc.run, step, "coordinator", {"index": index, "x": x, "P": P})
+
     # ---------------------------------------------------------------- report
     def report(self, wall_s: float) -> dict:
         diff = np.abs(self.contracted - self.centralized)
@@ -147,9 +169,12 @@ class Coordinator:
         messages = self.svc.sent_messages + sum(d.get("sent_messages", 0) for d in services.values())
         nbytes = self.svc.sent_bytes + sum(d.get("sent_bytes", 0) for d in services.values())
         rejected = dict(self.svc.rejected)
+        faults = dict(self.svc.faults.counts)
         for d in services.values():
             for reason, count in d.get("rejected", {}).items():
                 rejected[reason] = rejected.get(reason, 0) + count
+            for action, count in d.get("faults_injected", {}).items():
+                faults[action] = faults.get(action, 0) + count
         lat = sorted(self.latency_ms)
         subsystems = []
         for i in range(1, self.K + 1):
@@ -165,7 +190,8 @@ class Coordinator:
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "messages": messages, "bytes": nbytes,
             "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
-            "rejected": rejected, "nudges": self.nudges,
+            "rejected": rejected, "nudges": self.nudges, "recoveries": self.recoveries,
+            "faults_injected": faults,
             "subsystems": subsystems,
             "source_pid": self.ready.get("source", {}).get("pid"),
             "coordinator_pid": os.getpid(),
@@ -173,22 +199,30 @@ class Coordinator:
         }
 
 
-def serve_config(queryable, body_bytes: bytes) -> None:
+def serve_queries(queryable, reply) -> None:
+    """Answer every pending query of a queryable (polled from the main loop, never in a callback)."""
     while True:
         query = queryable.try_recv()
         if query is None:
             return
-        query.reply(query.key_expr, body_bytes)
+        payload = reply(str(query.key_expr))
+        if payload is None:
+            query.reply_err(b"no such checkpoint")
+        else:
+            query.reply(query.key_expr, payload)
 
 
 def run_coordinator(session, config: RunConfig, run: str, report_path: str | None, ready_timeout_s: float,
-                    step_timeout_s: float, stop_event: threading.Event, dashboard=None, hold_s: float = 0.0) -> int:
+                    step_timeout_s: float, stop_event: threading.Event, dashboard=None, hold_s: float = 0.0,
+                    recover_timeout_s: float = 30.0) -> int:
     """dashboard: a DashboardState to record into; hold_s: keep watching liveliness (and the
-    dashboard up) this long after the run ends."""
+    dashboard up) this long after the run ends; recover_timeout_s: how long a run stays paused
+    after a service is lost, waiting for it to come back (0: fail at once)."""
     svc = Service("coordinator", run, session, stop_event)
     coord = Coordinator(svc, config, dashboard)
     config_bytes = wire.encode("config", run, 0, "coordinator", config.body())
-    queryable = session.declare_queryable(svc.keys.config)
+    config_queries = session.declare_queryable(svc.keys.config)
+    checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
     m = config.system.n_measurements
     svc.subscribe(svc.keys.status(), "status")
     svc.subscribe(svc.keys.measurement, "measurement", shapes=lambda: {"z": (m,)})
@@ -199,10 +233,13 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
     error = None
     phase = "waiting"
     deadline = time.monotonic() + ready_timeout_s
+    lost: dict[str, dict] = {}   # service -> {"at": monotonic time, "step": k, ...} while paused
     try:
         while not stop_event.is_set():
-            serve_config(queryable, config_bytes)
-            item = svc.next_message(0.02 if phase == "waiting" else 0.5)
+            serve_queries(config_queries, lambda key: config_bytes)
+            serve_queries(checkpoint_queries, coord.checkpoint_reply)
+            item = svc.next_message(0.02 if phase != "running" else 0.5)
+            now = time.monotonic()
             if isinstance(item, LivelinessChange):
                 service = item.key.rsplit("/", 1)[1]
                 if dashboard is not None and service.startswith("subsystem-"):
@@ -211,8 +248,16 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                     coord.alive.add(service)
                 else:
                     coord.alive.discard(service)
-                    if phase == "running" and service in coord.expected:
-                        raise ServiceError(f"{service} is gone (liveliness lost) at step {coord.step}")
+                    if phase in ("running", "paused") and service in coord.expected and service not in lost:
+                        notice = f"{service} is gone (liveliness lost) at step {coord.step}"
+                        if recover_timeout_s <= 0:
+                            raise ServiceError(notice)
+                        log.warning("%s; pausing up to %g s for it to restart", notice, recover_timeout_s)
+                        lost[service] = {"service": service, "at": now, "step": coord.step, "wall": time.time()}
+                        coord.ready.pop(service, None)
+                        phase = "paused"
+                        if dashboard is not None:
+                            dashboard.set_phase("paused", notice + "; waiting for it to restart")
             elif isinstance(item, tuple):
                 coord.handle(*item)
             if phase == "waiting":
@@ -224,10 +269,31 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                     t_start = time.perf_counter()
                     svc.send(svc.keys.control, "control", 0, {"command": "start"})
                     last_progress = last_nudge = time.monotonic()
-                elif time.monotonic() > deadline:
+                elif now > deadline:
                     missing = [s for s in coord.expected if s not in coord.ready]
                     raise ServiceError(f"not ready within {ready_timeout_s:g} s: {missing}")
                 continue
+            if phase == "paused":
+                back = [s for s in lost if s in coord.alive and s in coord.ready]
+                for service in back:
+                    entry = lost.pop(service)
+                    entry["paused_s"] = now - entry["at"]
+                    entry["resumed_step"] = coord.step
+                    del entry["at"]
+                    coord.recoveries.append(entry)
+                    log.info("%s is back after %.2f s; resuming at step %d", service, entry["paused_s"], coord.step)
+                if lost:
+                    overdue = [s for s, e in lost.items() if now - e["at"] > recover_timeout_s]
+                    if overdue:
+                        raise ServiceError(f"{overdue} did not come back within {recover_timeout_s:g} s "
+                                           f"(lost at step {lost[overdue[0]]['step']})")
+                    continue
+                phase = "running"
+                if dashboard is not None:
+                    dashboard.set_phase("running")
+                # restarting services wait for start; everyone repeats what the last step needs
+                svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
+                last_progress = last_nudge = now
             completed = coord.complete_steps()
             for k in completed:
                 svc.send(svc.keys.control, "control", k, {"command": "ack"})
@@ -323,7 +389,7 @@ def main(args) -> int:
     try:
         with zenoh.open(conf) as session:
             return run_coordinator(session, config, args.run_id, args.report, args.ready_timeout_s,
-                                   args.step_timeout_s, stop, state, args.dashboard_hold_s)
+                                   args.step_timeout_s, stop, state, args.dashboard_hold_s, args.recover_timeout_s)
     finally:
         if server is not None:
             server.close()

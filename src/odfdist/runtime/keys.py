@@ -12,6 +12,7 @@ key                                what                                        p
 ``odf/<run>/exchange/<to>/<from>`` compensation + correction, step k           subsystem <from>
 ``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
 ``odf/<run>/alive/<service>``      liveliness token                            every service
+``odf/<run>/checkpoint/<index>``   a subsystem's states at the last step (queryable) coordinator
 ``odf/<run>/gain/request/<index>`` a subsystem model to solve (bench)          bench
 ``odf/<run>/gain/reply/<index>``   the subsystem's gain and solve time         gain worker <index>
 =================================  ==========================================  ==========
@@ -69,6 +70,9 @@ class Keys:
 
     def alive(self, service: str = "*") -> str:
         return f"{self.root}/alive/{service}"
+
+    def checkpoint(self, index: int | str) -> str:
+        return f"{self.root}/checkpoint/{index}"
 
     def gain_request(self, index: int | str = "*") -> str:
         return f"{self.root}/gain/request/{index}"

@@ -50,6 +50,9 @@ class Proc:
     name: str
     popen: subprocess.Popen
     log_path: Path
+    argv: list[str] = field(default_factory=list)
+    env: dict[str, str] | None = None
+    restarts: int = 0
 
     def tail(self, lines: int = 12) -> str:
         try:
@@ -68,13 +71,23 @@ class Cluster:
     def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> Proc:
         log_path = self.log_dir / f"{name}.log"
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-        with open(log_path, "wb") as log_file:
-            popen = subprocess.Popen([sys.executable, "-m", "odfdist", *argv], stdout=log_file,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                     start_new_session=True)
-        proc = Proc(name, popen, log_path)
+        proc = Proc(name, self._spawn(argv, env, log_path, "wb"), log_path, list(argv), env)
         self.procs.append(proc)
         return proc
+
+    @staticmethod
+    def _spawn(argv, env, log_path, mode) -> subprocess.Popen:
+        with open(log_path, mode) as log_file:
+            return subprocess.Popen([sys.executable, "-m", "odfdist", *argv], stdout=log_file,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                    start_new_session=True)
+
+    def restart(self, proc: Proc) -> None:
+        """Start a service that exited again, with the same arguments (its log continues)."""
+        proc.restarts += 1
+        with open(proc.log_path, "ab") as f:
+            f.write(f"--- restart {proc.restarts} (previous exit status {proc.popen.returncode}) ---\n".encode())
+        proc.popen = self._spawn(proc.argv, proc.env, proc.log_path, "ab")
 
     def failed(self, exclude: tuple[str, ...] = ()) -> Proc | None:
         for p in self.procs:
@@ -137,13 +150,19 @@ def launch(args) -> dict:
             "--rate-hz", repr(args.rate_hz), "--mode", args.mode, "--decomposition", args.decomposition,
             "--seed", str(args.seed), "--report", str(report_path),
             "--ready-timeout-s", repr(args.ready_timeout_s), "--step-timeout-s", repr(args.step_timeout_s),
-            *dashboard_args(args)])
+            "--recover-timeout-s", repr(args.recover_timeout_s if args.restart else 0.0), *dashboard_args(args)])
         cluster.start("source", ["source", *common, "--speed", repr(args.speed)])
         k = n_subsystems(args)
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)])
         deadline = time.monotonic() + args.timeout_s
         while coordinator.popen.poll() is None:
+            if args.restart:
+                for p in cluster.procs:
+                    # a crash (non-zero status); a service told to stop exits with 0
+                    if p.name not in ("coordinator", "router") and p.popen.poll() not in (None, 0) \
+                            and p.restarts < args.max_restarts:
+                        cluster.restart(p)
             bad = cluster.failed(exclude=("coordinator",))
             if bad is not None:
                 raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
@@ -160,11 +179,12 @@ def launch(args) -> dict:
     if report is None:
         raise LaunchError(f"no report from the coordinator in {report_path}")
     bad = cluster.failed()
-    if bad is not None:
+    if bad is not None and not (args.restart and bad.name not in ("coordinator", "router")):
         raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
     report["launch_wall_s"] = time.perf_counter() - t0
     report["log_dir"] = str(log_dir)
     report["processes"] = {p.name: p.popen.pid for p in cluster.procs}
+    report["restarts"] = {p.name: p.restarts for p in cluster.procs if p.restarts}
     if report["steps"] != report["steps_planned"]:
         raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
     return report

@@ -85,8 +85,10 @@ def run_source(session, run: str, recorded: np.ndarray | None, config_timeout_s:
         _, msg = item
         command = msg.body["command"]
         if command == "start":
-            if t_start is None:
-                t_start = time.monotonic()
+            # a start for step s (sent again when a paused run resumes) means steps < s are done
+            if msg.step - 1 > acked:
+                store.acknowledge(msg.step - 1)
+                acked = msg.step - 1
         elif command == "ack":
             if msg.step > acked:
                 store.acknowledge(msg.step)
@@ -95,8 +97,8 @@ def run_source(session, run: str, recorded: np.ndarray | None, config_timeout_s:
             break
         else:
             continue
-        if t_start is None:
-            continue
+        if t_start is None:  # the first start, or (after a restart of this source) the first ack
+            t_start = time.monotonic() - (acked + 1) / (config.rate_hz * speed) if speed > 0 else time.monotonic()
         k = acked + 1
         if k < config.steps:
             if speed > 0:

@@ -55,6 +55,18 @@ class SubsystemService:
         names = self.config.system.state_names
         return [names[i] for i in self.filter.state_idx]
 
+    def restore(self, msg: wire.Message) -> None:
+        """Start (or restart) from the coordinator's checkpoint: the states at its last completed step."""
+        P = msg.body["P"] if self.config.mode == "time-varying" else None
+        try:
+            self.filter.restore(msg.body["x"], P)
+        except ValueError as exc:
+            raise ServiceError(f"checkpoint from the coordinator does not fit subsystem {self.index}: {exc}") from None
+        self.step = msg.step
+        self.measurements = {k: v for k, v in self.measurements.items() if k >= self.step}
+        if self.step:
+            log.info("resuming from the coordinator's checkpoint at step %d", self.step)
+
     def accept(self, msg: wire.Message) -> None:
         """Buffer a measurement or exchange by step; reject (and count) duplicates and late ones.
 
@@ -144,11 +156,12 @@ def run_subsystem(session, run: str, index: int, config_timeout_s: float, stop_e
     sub = SubsystemService(svc, config, index)
     m = config.system.n_measurements
     n_of = {j + 1: len(config.subsystems[j]) for j in range(config.n_subsystems)}
+    sub.restore(svc.query(svc.keys.checkpoint(index), "checkpoint", config_timeout_s, "checkpoint"))
     svc.subscribe(svc.keys.measurement, "measurement", shapes=lambda: {"z": (m,)})
     svc.subscribe(svc.keys.exchange(index), "exchange",
                   shapes=lambda: {"compensation": (n_of[index],), "correction": (n_of[index],)})
     token = svc.declare_alive()
-    ready = {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "index": index}
+    ready = {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "index": index, "step": sub.step}
     svc.send_status("ready", ready)
     last_ready = time.monotonic()
     log.info("ready: %d states %s, gain in %.3g s", len(sub.state_names), sub.state_names, sub.gain_time_s)

@@ -19,6 +19,8 @@ Message types
 ``measurement``  source -> subsystems, coordinator: z_k in the system's units
 ``exchange``     subsystem i -> subsystem j: compensation and correction for step k (scaled)
 ``estimate``     subsystem -> coordinator: x^[S_i] at step k (scaled)
+``checkpoint``   coordinator -> a (re)starting subsystem (reply to a query): its states x^[S_i] at the last
+                 completed step, and its prior covariance in time-varying mode (else an empty array)
 ``gain_request`` bench -> gain worker: one subsystem model (scaled A, W = G Q G^T, C, R) to solve
 ``gain_reply``   gain worker -> bench: its gain K~_i, the solve time and the ARE residual (or an error)
 """
@@ -47,6 +49,7 @@ SCHEMAS: dict[str, dict[str, str]] = {
     "measurement": {"z": "array"},
     "exchange": {"to": "int", "compensation": "array", "correction": "array"},
     "estimate": {"index": "int", "x": "array"},
+    "checkpoint": {"index": "int", "x": "array", "P": "array"},
     "gain_request": {"job": "int", "A": "array", "W": "array", "C": "array", "R": "array"},
     "gain_reply": {"job": "int", "K": "array", "solve_time_s": "float", "solve_cpu_s": "float", "residual": "float",
                    "error": "str"},
