@@ -407,6 +407,28 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_make_certs(args) -> int:
+    from pathlib import Path
+
+    from .runtime.security import make_test_pki, secure_configs
+    from .runtime.zconfig import check_endpoints
+
+    check_endpoints("--listen", [args.listen])
+    check_endpoints("--connect", [args.connect])
+    out = Path(args.out)
+    try:
+        make_test_pki(out, args.host or ["localhost", "127.0.0.1"])
+        secure_configs(out, args.run_id, args.listen, args.connect)
+    except RuntimeError as exc:
+        print(f"odfdist make-certs: error: {exc}", file=sys.stderr)
+        return 1
+    payload = {"dir": str(out), "files": sorted(p.name for p in out.iterdir())}
+    emit(args, payload, f"wrote {', '.join(payload['files'])} to {out}\n"
+         f"router:   odfdist router --zenoh-config {out / 'router.json5'}\n"
+         f"services: --zenoh-config {out / 'service.json5'} --zenoh-mode client")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="odfdist", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -494,6 +516,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", default=None, help="write the JSON report here (default: stdout)")
     p.set_defaults(func=run_service)
 
+    p = sub.add_parser("make-certs", help="a test CA, router certificate, credentials and TLS/ACL Zenoh configs")
+    p.add_argument("out", help="folder to write into")
+    p.add_argument("--run-id", required=True, help="the run the access-control list is for")
+    p.add_argument("--host", action="append", help="router host name or address (repeat; default localhost, 127.0.0.1)")
+    p.add_argument("--listen", default="tls/localhost:7447", help="the router's TLS endpoint")
+    p.add_argument("--connect", default="tls/localhost:7447", help="the endpoint the services connect to")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_make_certs)
+
     p = sub.add_parser("gain-worker", help="solves subsystem gains on request (used by bench)")
     service(p)
     p.add_argument("--index", type=int, required=True)
@@ -513,6 +544,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subsystems", type=int, default=None, help="K: use the scenario's K-subsystem decomposition")
     p.add_argument("--json", action="store_true")
     p.add_argument("--router", default=None, help="use a running router at this endpoint instead of starting one")
+    p.add_argument("--service-zenoh-config", default=None,
+                   help="Zenoh configuration file for every service (e.g. make-certs' service.json5)")
     p.add_argument("--run-id", default=None)
     p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None,
                    help="services as Zenoh peers (default, direct links) or clients of the router")

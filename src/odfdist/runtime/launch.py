@@ -145,6 +145,8 @@ def launch(args) -> dict:
         common = ["--run-id", run_id, "--connect", endpoint, "--log-level", args.log_level]
         if args.zenoh_mode:
             common += ["--zenoh-mode", args.zenoh_mode]
+        if getattr(args, "service_zenoh_config", None):
+            common += ["--zenoh-config", args.service_zenoh_config]
         coordinator = cluster.start("coordinator", [
             "coordinator", *common, "--scenario", args.scenario, "--duration-s", repr(args.duration_s),
             "--rate-hz", repr(args.rate_hz), "--mode", args.mode, "--decomposition", args.decomposition,
