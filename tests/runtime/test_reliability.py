@@ -20,7 +20,29 @@ from odfdist.runtime.zconfig import session_config
 from .test_launch import processes_with
 
 
+LAUNCHED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def stop_leftover_launches():
+    """A failed test must not leave a run behind: SIGTERM makes launch stop its services."""
+    yield
+    while LAUNCHED:
+        proc = LAUNCHED.pop()
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
 def start_launch(run_id, tmp_path, *extra, env=None):
+    LAUNCHED.append(_popen(run_id, tmp_path, *extra, env=env))
+    return LAUNCHED[-1]
+
+
+def _popen(run_id, tmp_path, *extra, env=None):
     return subprocess.Popen([sys.executable, "-m", "odfdist", "launch", "--run-id", run_id, "--log-dir",
                              str(tmp_path / "logs"), "--json", *extra], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
@@ -172,3 +194,30 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
     # every malformed message was counted where it arrived: subsystem 1 for its exchange key; both
     # subsystems and the coordinator for the measurement key
     assert sum(rejected.values()) >= 10_000 + 3 * 10_000
+
+
+def test_router_crash_pauses_the_run_and_it_resumes_exactly(tmp_path):
+    # services as clients: all traffic through the router, so its crash cuts everyone off
+    proc = start_launch("rcrash", tmp_path, "--duration-s", "40", "--speed", "5", "--restart",
+                        "--zenoh-mode", "client")
+    pid_of("rcrash", "subsystem --run-id rcrash")  # the run is up
+    router_pid = None
+    for entry in os.listdir("/proc"):  # the router launch started: its child with "router --listen"
+        if not entry.isdigit():
+            continue
+        try:
+            ppid = int(open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()[1])
+            cmd = open(f"/proc/{entry}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == proc.pid and " router --listen " in cmd:
+            router_pid = int(entry)
+    assert router_pid is not None
+    time.sleep(2.0)
+    killed_at = time.time()
+    os.kill(router_pid, signal.SIGKILL)
+    report = finish(proc)
+    assert report["steps"] == 400 and report["max_rel_diff"] < 1e-9
+    assert report["restarts"] == {"router": 1}
+    assert {r["service"] for r in report["recoveries"]} == {"source", "subsystem-1", "subsystem-2"}
+    assert all(r["wall"] - killed_at < 2.0 for r in report["recoveries"])

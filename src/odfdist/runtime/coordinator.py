@@ -254,7 +254,6 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                             raise ServiceError(notice)
                         log.warning("%s; pausing up to %g s for it to restart", notice, recover_timeout_s)
                         lost[service] = {"service": service, "at": now, "step": coord.step, "wall": time.time()}
-                        coord.ready.pop(service, None)
                         phase = "paused"
                         if dashboard is not None:
                             dashboard.set_phase("paused", notice + "; waiting for it to restart")
@@ -274,7 +273,9 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                     raise ServiceError(f"not ready within {ready_timeout_s:g} s: {missing}")
                 continue
             if phase == "paused":
-                back = [s for s in lost if s in coord.alive and s in coord.ready]
+                # alive again: a restarted service restores its checkpoint before it declares its
+                # liveliness token, and a reconnected one never lost its state
+                back = [s for s in lost if s in coord.alive]
                 for service in back:
                     entry = lost.pop(service)
                     entry["paused_s"] = now - entry["at"]

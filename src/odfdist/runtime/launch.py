@@ -134,6 +134,11 @@ def launch(args) -> dict:
     cluster = Cluster(log_dir)
     report_path = log_dir / "report.json"
     t0 = time.perf_counter()
+
+    def interrupted(signum, frame):  # stop the services too: they run in sessions of their own
+        raise LaunchError(f"interrupted by signal {signum}")
+
+    previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         if args.router:
             endpoint = args.router
@@ -161,8 +166,9 @@ def launch(args) -> dict:
         while coordinator.popen.poll() is None:
             if args.restart:
                 for p in cluster.procs:
-                    # a crash (non-zero status); a service told to stop exits with 0
-                    if p.name not in ("coordinator", "router") and p.popen.poll() not in (None, 0) \
+                    # a crash (non-zero status); a service told to stop exits with 0.  The router
+                    # comes back on the same endpoint, and the sessions reconnect to it.
+                    if p.name != "coordinator" and p.popen.poll() not in (None, 0) \
                             and p.restarts < args.max_restarts:
                         cluster.restart(p)
             bad = cluster.failed(exclude=("coordinator",))
@@ -177,11 +183,13 @@ def launch(args) -> dict:
             raise LaunchError(f"coordinator exited with status {coordinator.popen.returncode}: {why}")
     finally:
         cluster.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     report = _read_report(report_path)
     if report is None:
         raise LaunchError(f"no report from the coordinator in {report_path}")
     bad = cluster.failed()
-    if bad is not None and not (args.restart and bad.name not in ("coordinator", "router")):
+    if bad is not None and not (args.restart and bad.name != "coordinator"):
         raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
     report["launch_wall_s"] = time.perf_counter() - t0
     report["log_dir"] = str(log_dir)

@@ -175,7 +175,7 @@ def run_subsystem(session, run: str, index: int, config_timeout_s: float, stop_e
             continue
         _, msg = item
         if msg.type == "control":
-            if msg.body["command"] == "start":
+            if msg.body["command"] in ("start", "ack"):  # an ack: the run is under way (a restart joined it)
                 started = True
             elif msg.body["command"] == "stop":
                 break
