@@ -20,20 +20,7 @@ import sys
 import tempfile
 import time
 
-
-def children(parent: int) -> dict[int, str]:
-    out = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            ppid = int(open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()[1])
-            cmd = open(f"/proc/{entry}/cmdline", "rb").read().replace(b"\0", b" ").decode()
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == parent:
-            out[int(entry)] = cmd
-    return out
+from odfdist.runtime.launch import child_processes as children
 
 
 def run(name: str, kill: str | None, extra=(), env=None) -> dict:

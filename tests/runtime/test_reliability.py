@@ -201,17 +201,8 @@ def test_router_crash_pauses_the_run_and_it_resumes_exactly(tmp_path):
     proc = start_launch("rcrash", tmp_path, "--duration-s", "40", "--speed", "5", "--restart",
                         "--zenoh-mode", "client")
     pid_of("rcrash", "subsystem --run-id rcrash")  # the run is up
-    router_pid = None
-    for entry in os.listdir("/proc"):  # the router launch started: its child with "router --listen"
-        if not entry.isdigit():
-            continue
-        try:
-            ppid = int(open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()[1])
-            cmd = open(f"/proc/{entry}/cmdline", "rb").read().replace(b"\0", b" ").decode()
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == proc.pid and " router --listen " in cmd:
-            router_pid = int(entry)
+    from odfdist.runtime.launch import child_processes
+    router_pid = next((p for p, cmd in child_processes(proc.pid).items() if " router --listen " in cmd), None)
     assert router_pid is not None
     time.sleep(2.0)
     killed_at = time.time()
