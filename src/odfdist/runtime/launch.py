@@ -69,6 +69,7 @@ class Proc:
     argv: list[str] = field(default_factory=list)
     env: dict[str, str] | None = None
     restarts: int = 0
+    prefix: list[str] = field(default_factory=list)
 
     def tail(self, lines: int = 12) -> str:
         try:
@@ -84,17 +85,21 @@ class Cluster:
     log_dir: Path
     procs: list[Proc] = field(default_factory=list)
 
-    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> Proc:
+    def start(self, name: str, argv: list[str], env: dict[str, str] | None = None,
+              prefix: list[str] | None = None) -> Proc:
+        """Start ``python -m odfdist ARGV`` as service ``name``; ``prefix`` runs it through another
+        command (``["ip", "netns", "exec", NS]`` puts it on a test host of its own)."""
         log_path = self.log_dir / f"{name}.log"
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-        proc = Proc(name, self._spawn(argv, env, log_path, "wb"), log_path, list(argv), env)
+        prefix = list(prefix or [])
+        proc = Proc(name, self._spawn(argv, env, log_path, "wb", prefix), log_path, list(argv), env, prefix=prefix)
         self.procs.append(proc)
         return proc
 
     @staticmethod
-    def _spawn(argv, env, log_path, mode) -> subprocess.Popen:
+    def _spawn(argv, env, log_path, mode, prefix=()) -> subprocess.Popen:
         with open(log_path, mode) as log_file:
-            return subprocess.Popen([sys.executable, "-m", "odfdist", *argv], stdout=log_file,
+            return subprocess.Popen([*prefix, sys.executable, "-m", "odfdist", *argv], stdout=log_file,
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                     start_new_session=True)
 
@@ -103,7 +108,7 @@ class Cluster:
         proc.restarts += 1
         with open(proc.log_path, "ab") as f:
             f.write(f"--- restart {proc.restarts} (previous exit status {proc.popen.returncode}) ---\n".encode())
-        proc.popen = self._spawn(proc.argv, proc.env, proc.log_path, "ab")
+        proc.popen = self._spawn(proc.argv, proc.env, proc.log_path, "ab", proc.prefix)
 
     def failed(self, exclude: tuple[str, ...] = ()) -> Proc | None:
         for p in self.procs:
