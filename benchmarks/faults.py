@@ -73,6 +73,8 @@ def main() -> None:
         run("kill -9 subsystem 2 (time-varying)", "--index 2", ["--mode", "time-varying"]),
         run("kill -9 subsystem 1", "--index 1"),
         run("kill -9 source", " source "),
+        run("kill -9 coordinator", " coordinator "),
+        run("kill -9 coordinator (time-varying)", " coordinator ", ["--mode", "time-varying"]),
         run("kill -9 router (services as peers)", " router "),
         run("kill -9 router (services as clients)", " router ", ["--zenoh-mode", "client"]),
         run("2% lost, 3% duplicated, 3% reordered messages", None, env=faults),

@@ -514,6 +514,8 @@ def build_parser() -> argparse.ArgumentParser:
     service(p)
     run_args(p)
     p.add_argument("--report", default=None, help="write the JSON report here (default: stdout)")
+    p.add_argument("--state-dir", default=None,
+                   help="keep this coordinator's state here every step; a restarted coordinator resumes from it")
     p.set_defaults(func=run_service)
 
     p = sub.add_parser("make-certs", help="a test CA, router certificate, credentials and TLS/ACL Zenoh configs")

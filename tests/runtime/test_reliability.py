@@ -72,12 +72,13 @@ def pid_of(run_id, needle, timeout=30):
     ("subsystem-2", "subsystem --run-id", "fixed"),
     ("subsystem-2", "subsystem --run-id", "time-varying"),
     ("source", "source --run-id", "fixed"),
+    ("coordinator", "coordinator --run-id", "time-varying"),
 ])
 def test_kill_9_at_a_random_step_resumes_from_the_checkpoint(tmp_path, service, needle, mode):
     run_id = f"crash{service[:3]}{mode[:3]}"
     proc = start_launch(run_id, tmp_path, "--duration-s", "40", "--speed", "5", "--mode", mode, "--restart")
     target = needle + f" {run_id}" + (" --connect" if service == "source" else "")
-    pid = pid_of(run_id, target if service == "source" else f"--index 2")
+    pid = pid_of(run_id, f"--index 2" if service.startswith("subsystem") else target)
     time.sleep(1.5 + random.Random(run_id).random() * 2.5)  # a random step, some 80 to 200 steps in
     killed_at = time.time()
     os.kill(pid, signal.SIGKILL)
@@ -85,6 +86,12 @@ def test_kill_9_at_a_random_step_resumes_from_the_checkpoint(tmp_path, service, 
     assert report["steps"] == 400 and report["error"] is None
     assert report["max_rel_diff"] < 1e-9
     assert report["restarts"] == {service: 1}
+    if service == "coordinator":
+        # the restarted coordinator resumed from its state dir: the comparison covers every step
+        log = (tmp_path / "logs" / "coordinator.log").read_text()
+        assert "resuming run" in log and report["coordinator_pid"] != pid
+        assert processes_with(run_id) == []
+        return
     (recovery,) = report["recoveries"]
     assert recovery["service"] == service
     assert recovery["wall"] - killed_at < 2.0          # noticed through liveliness within 2 s

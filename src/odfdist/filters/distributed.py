@@ -259,6 +259,22 @@ class CentralizedReference:
 
     HISTORY = 64
 
+    def state(self) -> dict:
+        """The mutable part of the estimator, for a checkpoint (everything else follows from the run)."""
+        return {"x": self.x.copy(), "k": self.k, "P": None if self.P is None else self.P.copy(),
+                "kalman_P": None if self.kalmans is None else [s.P.copy() for s in self.kalmans],
+                "history": {k: [P.copy() for P in v] for k, v in self.covariance_history.items()},
+                "next_K": None if self._next_K is None else self._next_K.copy()}
+
+    def restore(self, state: dict) -> None:
+        self.x, self.k, self._next_K = state["x"], state["k"], state["next_K"]
+        if self.P is not None and state["P"] is not None:
+            self.P = state["P"]
+        if self.kalmans is not None:
+            for s, P in zip(self.kalmans, state["kalman_P"]):
+                s.P = P
+        self.covariance_history = state["history"]
+
     def subsystem_covariances(self, k: int) -> list[np.ndarray] | None:
         """Each subsystem's prior covariance at step k (time-varying mode; kept for the last HISTORY
         steps): what a restarted subsystem resumes from."""

@@ -42,7 +42,7 @@ class StepRecord:
 
 
 class Coordinator:
-    def __init__(self, svc: Service, config: RunConfig, dashboard=None) -> None:
+    def __init__(self, svc: Service, config: RunConfig, dashboard=None, state_dir: Path | None = None) -> None:
         self.svc = svc
         self.config = config
         self.dashboard = dashboard
@@ -57,9 +57,11 @@ class Coordinator:
         self.step = 0   # estimates of x^_step are complete; waiting for x^_(step + 1)
         self.reference_step = 0  # the centralized estimator has produced x^_reference_step
         self.pending: dict[int, StepRecord] = {}
-        self.contracted = np.zeros((config.steps + 1, config.system.n_states))
-        self.centralized = np.zeros_like(self.contracted)
-        self.latency_ms: list[float] = []
+        self.state_dir = state_dir
+        self.resumed = False
+        self.contracted = self._array("contracted", (config.steps + 1, config.system.n_states))
+        self.centralized = self._array("centralized", (config.steps + 1, config.system.n_states))
+        self.latency = self._array("latency_ms", (config.steps,))
         self.ready: dict[str, dict] = {}
         self.done: dict[str, dict] = {}
         self.alive: set[str] = set()
@@ -131,7 +133,7 @@ class Coordinator:
             for i in range(1, self.K + 1):
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
             self.contracted[k + 1] = x
-            self.latency_ms.append((time.time_ns() - rec.t_measurement_ns) / 1e6)
+            self.latency[k] = (time.time_ns() - rec.t_measurement_ns) / 1e6
             if self.dashboard is not None:
                 nu = rec.z / self.N - self.C_scaled @ self.contracted[k]
                 sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S \
@@ -142,6 +144,49 @@ class Coordinator:
             self.step += 1
             done.append(k)
         return done
+
+    # ---------------------------------------------------------------- own checkpoint
+    def _array(self, name: str, shape: tuple) -> np.ndarray:
+        """A plain array, or with --state-dir one on disk (written as the run goes, kept across a restart)."""
+        if self.state_dir is None:
+            return np.zeros(shape)
+        path = self.state_dir / f"{name}.npy"
+        if path.exists() and (self.state_dir / "state.pkl").exists():
+            arr = np.lib.format.open_memmap(path, mode="r+")
+            if arr.shape == shape:
+                return arr
+        return np.lib.format.open_memmap(path, mode="w+", dtype=float, shape=shape)
+
+    def persist(self) -> None:
+        """Write this coordinator's state at the completed step (atomically), so that a restarted
+        coordinator resumes the run where this one stopped."""
+        if self.state_dir is None:
+            return
+        import pickle
+
+        state = {"run": self.svc.run, "step": self.step, "reference_step": self.reference_step,
+                 "reference": self.reference.state(), "checkpoints": self.checkpoints,
+                 "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready}
+        tmp = self.state_dir / "state.pkl.tmp"
+        tmp.write_bytes(pickle.dumps(state))
+        os.replace(tmp, self.state_dir / "state.pkl")
+
+    def resume(self) -> bool:
+        """Load the state a previous coordinator of this run left; True if there was one."""
+        if self.state_dir is None or not (self.state_dir / "state.pkl").exists():
+            return False
+        import pickle
+
+        state = pickle.loads((self.state_dir / "state.pkl").read_bytes())
+        if state["run"] != self.svc.run:
+            raise ServiceError(f"--state-dir holds run {state['run']!r}, not {self.svc.run!r}")
+        self.step = self.reference_step = state["step"]
+        self.reference.restore(state["reference"])
+        self.checkpoints = state["checkpoints"]
+        self.nudges, self.recoveries, self.ready = state["nudges"], state["recoveries"], state["ready"]
+        self.resumed = True
+        log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
+        return True
 
     def checkpoint_reply(self, key: str) -> bytes | None:
         """The checkpoint message for ``odf/<run>/checkpoint/<index>``, or None."""
@@ -175,7 +220,7 @@ class Coordinator:
                 rejected[reason] = rejected.get(reason, 0) + count
             for action, count in d.get("faults_injected", {}).items():
                 faults[action] = faults.get(action, 0) + count
-        lat = sorted(self.latency_ms)
+        lat = sorted(float(v) for v in self.latency[: self.step] if v > 0)
         subsystems = []
         for i in range(1, self.K + 1):
             r = self.ready.get(subsystem_name(i), {})
@@ -214,12 +259,13 @@ def serve_queries(queryable, reply) -> None:
 
 def run_coordinator(session, config: RunConfig, run: str, report_path: str | None, ready_timeout_s: float,
                     step_timeout_s: float, stop_event: threading.Event, dashboard=None, hold_s: float = 0.0,
-                    recover_timeout_s: float = 30.0) -> int:
+                    recover_timeout_s: float = 30.0, state_dir: Path | None = None) -> int:
     """dashboard: a DashboardState to record into; hold_s: keep watching liveliness (and the
     dashboard up) this long after the run ends; recover_timeout_s: how long a run stays paused
     after a service is lost, waiting for it to come back (0: fail at once)."""
     svc = Service("coordinator", run, session, stop_event)
-    coord = Coordinator(svc, config, dashboard)
+    coord = Coordinator(svc, config, dashboard, state_dir)
+    resumed = coord.resume()
     config_bytes = wire.encode("config", run, 0, "coordinator", config.body())
     config_queries = session.declare_queryable(svc.keys.config)
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
@@ -233,11 +279,22 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
     error = None
     phase = "waiting"
     deadline = time.monotonic() + ready_timeout_s
+    if resumed:
+        # the services are running: tell them where the run stands; the source repeats the first
+        # unacknowledged measurement and the subsystems re-send what this coordinator never got
+        phase = "running"
+        if dashboard is not None:
+            dashboard.set_phase("running")
+        last_progress = last_nudge = time.monotonic()
+        started_at_resume = True
     lost: dict[str, dict] = {}   # service -> {"at": monotonic time, "step": k, ...} while paused
     try:
         while not stop_event.is_set():
             serve_queries(config_queries, lambda key: config_bytes)
             serve_queries(checkpoint_queries, coord.checkpoint_reply)
+            if resumed and started_at_resume:
+                svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
+                started_at_resume = False
             item = svc.next_message(0.02 if phase != "running" else 0.5)
             now = time.monotonic()
             if isinstance(item, LivelinessChange):
@@ -296,6 +353,8 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
                 svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
                 last_progress = last_nudge = now
             completed = coord.complete_steps()
+            if completed:
+                coord.persist()  # before the ack: a successor never resumes behind what was acknowledged
             for k in completed:
                 svc.send(svc.keys.control, "control", k, {"command": "ack"})
             coord.reference.prepare()  # while the source sends the next measurement
@@ -390,7 +449,8 @@ def main(args) -> int:
     try:
         with zenoh.open(conf) as session:
             return run_coordinator(session, config, args.run_id, args.report, args.ready_timeout_s,
-                                   args.step_timeout_s, stop, state, args.dashboard_hold_s, args.recover_timeout_s)
+                                   args.step_timeout_s, stop, state, args.dashboard_hold_s, args.recover_timeout_s,
+                                   Path(args.state_dir) if args.state_dir else None)
     finally:
         if server is not None:
             server.close()

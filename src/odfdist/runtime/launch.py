@@ -169,6 +169,9 @@ def launch(args) -> dict:
             router = cluster.start("router", ["router", "--listen", endpoint])
             wait_for_port("127.0.0.1", port, 20.0, router.popen)
         common = ["--run-id", run_id, "--connect", endpoint, "--log-level", args.log_level]
+        state_dir = log_dir / "coordinator-state"
+        if args.restart:
+            state_dir.mkdir(exist_ok=True)
         if args.zenoh_mode:
             common += ["--zenoh-mode", args.zenoh_mode]
         if getattr(args, "service_zenoh_config", None):
@@ -178,18 +181,26 @@ def launch(args) -> dict:
             "--rate-hz", repr(args.rate_hz), "--mode", args.mode, "--decomposition", args.decomposition,
             "--seed", str(args.seed), "--report", str(report_path),
             "--ready-timeout-s", repr(args.ready_timeout_s), "--step-timeout-s", repr(args.step_timeout_s),
-            "--recover-timeout-s", repr(args.recover_timeout_s if args.restart else 0.0), *dashboard_args(args)])
+            "--recover-timeout-s", repr(args.recover_timeout_s if args.restart else 0.0), *dashboard_args(args),
+            *(["--state-dir", str(state_dir)] if args.restart else [])])
         cluster.start("source", ["source", *common, "--speed", repr(args.speed)])
         k = n_subsystems(args)
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)])
         deadline = time.monotonic() + args.timeout_s
-        while coordinator.popen.poll() is None:
+        while True:
+            if coordinator.popen.poll() is not None:
+                # killed (negative status) or crashed: with --restart it resumes from its state dir;
+                # 0 is a completed run and 3 a run that failed for a reason of its own
+                if not (args.restart and coordinator.popen.returncode not in (0, 3)
+                        and coordinator.restarts < args.max_restarts):
+                    break
+                cluster.restart(coordinator)
             if args.restart:
                 for p in cluster.procs:
                     # a crash (non-zero status); a service told to stop exits with 0.  The router
                     # comes back on the same endpoint, and the sessions reconnect to it.
-                    if p.name != "coordinator" and p.popen.poll() not in (None, 0) \
+                    if p.name not in ("coordinator",) and p.popen.poll() not in (None, 0) \
                             and p.restarts < args.max_restarts:
                         cluster.restart(p)
             bad = cluster.failed(exclude=("coordinator",))
