@@ -81,6 +81,7 @@ def test_paper_scenario_across_hosts_and_a_cut_link(hosts, tmp_path, cut_s):
         coordinator = cluster.procs[1].popen
         if cut_s:
             time.sleep(4.0)  # the run is under way
+            cut_at = time.time()
             ip("netns", "exec", p + "r", "ip", "link", "set", p + "br", "down")  # cut subsystem 2's host off
             time.sleep(cut_s)
             ip("netns", "exec", p + "r", "ip", "link", "set", p + "br", "up")
@@ -91,3 +92,12 @@ def test_paper_scenario_across_hosts_and_a_cut_link(hosts, tmp_path, cut_s):
     assert result["error"] is None, result["error"]
     assert result["steps"] == 300 and result["max_rel_diff"] < 1e-9   # nothing lost across the cut
     assert {s["pid"] for s in result["subsystems"]} == {cluster.procs[3].popen.pid, cluster.procs[4].popen.pid}
+    if cut_s:
+        # the 1.5 s lease closes the silent session: the coordinator notices within 2 s, pauses,
+        # and resumes when the link is back and the session re-established
+        (recovery,) = result["recoveries"]
+        assert recovery["service"] == "subsystem-2"
+        assert recovery["wall"] - cut_at < 2.0
+        assert recovery["paused_s"] > 0.5
+    else:
+        assert result["recoveries"] == []

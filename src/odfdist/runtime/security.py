@@ -82,7 +82,8 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str) -> dict[st
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
-            "link": {"tls": {"listen_certificate": str(out / "router.pem"), "listen_private_key": str(out / "router.key")}},
+            "link": {"tls": {"listen_certificate": str(out / "router.pem"), "listen_private_key": str(out / "router.key")},
+                     "tx": {"lease": 1500, "keep_alive": 4}},
             "auth": {"usrpwd": {"user": "router", "password": secrets.token_urlsafe(18),
                                 "dictionary_file": str(creds)}},
         },
@@ -109,7 +110,8 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str) -> dict[st
     def client(user: str) -> dict:
         return {"mode": "client", "connect": {"endpoints": [connect]},
                 "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-                "transport": {"link": {"tls": {"root_ca_certificate": str(out / "ca.pem")}},
+                "transport": {"link": {"tls": {"root_ca_certificate": str(out / "ca.pem")},
+                                       "tx": {"lease": 1500, "keep_alive": 4}},
                               "auth": {"usrpwd": {"user": user, "password": passwords[user]}}}}
 
     (out / "router.json5").write_text(json.dumps(router, indent=2))
