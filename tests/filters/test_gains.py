@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
-from scipy.linalg import block_diag
 
 from odfdist.decomposition import decompose
 from odfdist.filters import decomposed_filter, design_filters, fixed_gain_error_covariance, full_filter, rms_ratios

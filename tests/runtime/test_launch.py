@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from odfdist.cli import main
-from odfdist.runtime.launch import Cluster, free_port, wait_for_port
 
 
 def processes_with(text: str) -> list[int]:

@@ -78,7 +78,7 @@ def test_kill_9_at_a_random_step_resumes_from_the_checkpoint(tmp_path, service, 
     run_id = f"crash{service[:3]}{mode[:3]}"
     proc = start_launch(run_id, tmp_path, "--duration-s", "40", "--speed", "5", "--mode", mode, "--restart")
     target = needle + f" {run_id}" + (" --connect" if service == "source" else "")
-    pid = pid_of(run_id, f"--index 2" if service.startswith("subsystem") else target)
+    pid = pid_of(run_id, "--index 2" if service.startswith("subsystem") else target)
     time.sleep(1.5 + random.Random(run_id).random() * 2.5)  # a random step, some 80 to 200 steps in
     killed_at = time.time()
     os.kill(pid, signal.SIGKILL)

@@ -127,8 +127,9 @@ def fixed_gain_filter(name: str, model: DiscreteModel, K: np.ndarray, P0: np.nda
     return LinearGainFilter(name, model, B, actual_covariance(model, B, P0))
 
 
-def kalman_filter(model: DiscreteModel, P0: np.ndarray, steps: int, name: str = "full_kf") -> LinearGainFilter:
-    """The time-varying discrete Kalman filter of the full system."""
+def _covariance_filter(model: DiscreteModel, P0: np.ndarray, steps: int, name: str, update) -> LinearGainFilter:
+    """A filter that carries its own covariance: ``update(P_prior) -> (K, P_posterior)`` each step,
+    then B_k = Phi K and P <- Phi P_posterior Phi^T + Qd."""
     n, m = model.Phi.shape[0], model.C.shape[0]
     B = np.empty((steps, n, m))
     gains = np.empty((steps, n, m))
@@ -136,13 +137,23 @@ def kalman_filter(model: DiscreteModel, P0: np.ndarray, steps: int, name: str = 
     P = P0.copy()
     own[0] = P
     for k in range(steps):
-        K = kalman_gain(P, model.C, model.Rd)
+        K, P_post = update(P)
         gains[k] = K
         B[k] = model.Phi @ K
-        P = model.Phi @ joseph_update(P, K, model.C, model.Rd) @ model.Phi.T + model.Qd
+        P = model.Phi @ P_post @ model.Phi.T + model.Qd
         P = 0.5 * (P + P.T)
         own[k + 1] = P
     return LinearGainFilter(name, model, B, actual_covariance(model, B, P0), filter_cov=own, gains=gains)
+
+
+def kalman_filter(model: DiscreteModel, P0: np.ndarray, steps: int, name: str = "full_kf") -> LinearGainFilter:
+    """The time-varying discrete Kalman filter of the full system."""
+
+    def update(P):
+        K = kalman_gain(P, model.C, model.Rd)
+        return K, joseph_update(P, K, model.C, model.Rd)
+
+    return _covariance_filter(model, P0, steps, name, update)
 
 
 def time_varying_odf(dec: OverlappingDecomposition, model: DiscreteModel, P0: np.ndarray, steps: int,
@@ -192,12 +203,8 @@ def federated_reset(model: DiscreteModel, P0: np.ndarray, groups: Sequence[Seque
     """
     betas = sharing_factors(groups, betas)
     n, m = model.Phi.shape[0], model.C.shape[0]
-    B = np.empty((steps, n, m))
-    gains = np.empty((steps, n, m))
-    own = np.empty((steps + 1, n, n))
-    P = P0.copy()
-    own[0] = P
-    for k in range(steps):
+
+    def update(P):
         locals_post = []
         local_K = []
         for g, beta in zip(groups, betas):
@@ -211,12 +218,9 @@ def federated_reset(model: DiscreteModel, P0: np.ndarray, groups: Sequence[Seque
         K = np.zeros((n, m))
         for (g, Ki), W in zip(local_K, weights):
             K[:, g] += W @ Ki
-        gains[k] = K
-        B[k] = model.Phi @ K
-        P = model.Phi @ Pf @ model.Phi.T + model.Qd
-        P = 0.5 * (P + P.T)
-        own[k + 1] = P
-    return LinearGainFilter(name, model, B, actual_covariance(model, B, P0), filter_cov=own, gains=gains)
+        return K, Pf
+
+    return _covariance_filter(model, P0, steps, name, update)
 
 
 @dataclass

@@ -26,6 +26,7 @@ quantities are in the scaled coordinates of the system (x_s = S^-1 x, z_s = N^-1
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -35,7 +36,7 @@ from ..decomposition.overlapping import OverlappingDecomposition, decompose
 from ..model.discretize import DiscreteModel, discretize
 from ..model.system import LinearStochasticSystem
 from .discrete import SubsystemKalman
-from .gains import subsystem_gains
+from .riccati import solve_filter_are
 
 MODES = ("fixed", "time-varying")
 
@@ -210,8 +211,6 @@ def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequen
     gains: dict[int, np.ndarray] = {}
     times: dict[int, float] = {}
     if mode == "fixed":
-        from ..filters.riccati import solve_filter_are
-        import time
         for i, sub in enumerate(dec.subsystems):
             if only is not None and i != only:
                 continue

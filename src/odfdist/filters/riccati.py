@@ -185,23 +185,22 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
     scale = np.ones(n) if scale is None else scale
     S, N, As, Ws, Cs, Rs = scaled_problem(A, W, C, R, scale)
     max_real = None
-    if method == "auto":
-        method = "sign" if n >= SIGN_FROM_N else "hamiltonian"
-        if method == "sign":
-            try:
-                Ps = _sign_solve(As, Ws, Cs, Rs)
-            except RiccatiError:
-                method = "hamiltonian"
-    if method == "hamiltonian":
-        # the closed-loop eigenvalues are the stable eigenvalues of the Hamiltonian
-        Ps, max_real = _hamiltonian_solve(As, Ws, Cs, Rs)
-    elif method == "sign" and "Ps" not in locals():
+    Ps = None
+    if method == "auto" and n >= SIGN_FROM_N:
+        try:
+            Ps = _sign_solve(As, Ws, Cs, Rs)
+        except RiccatiError:
+            pass  # e.g. eigenvalues too near the imaginary axis: the Schur method decides
+    elif method == "sign":
         Ps = _sign_solve(As, Ws, Cs, Rs)
     elif method == "scipy":
         try:
             Ps = scipy.linalg.solve_continuous_are(As.T, Cs.T, Ws, Rs)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise RiccatiError(f"no stabilizing solution: {exc}") from None
+    if Ps is None:  # "hamiltonian", or "auto" below SIGN_FROM_N states or after the sign method gave up
+        # the closed-loop eigenvalues are the stable eigenvalues of the Hamiltonian
+        Ps, max_real = _hamiltonian_solve(As, Ws, Cs, Rs)
     Rinv_Cs = np.linalg.solve(Rs, Cs)
     PC = Ps @ Cs.T
     PCRC = PC @ (Rinv_Cs @ Ps)

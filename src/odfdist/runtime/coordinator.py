@@ -58,7 +58,6 @@ class Coordinator:
         self.reference_step = 0  # the centralized estimator has produced x^_reference_step
         self.pending: dict[int, StepRecord] = {}
         self.state_dir = state_dir
-        self.resumed = False
         self.contracted = self._array("contracted", (config.steps + 1, config.system.n_states))
         self.centralized = self._array("centralized", (config.steps + 1, config.system.n_states))
         self.latency = self._array("latency_ms", (config.steps,))
@@ -184,7 +183,6 @@ class Coordinator:
         self.reference.restore(state["reference"])
         self.checkpoints = state["checkpoints"]
         self.nudges, self.recoveries, self.ready = state["nudges"], state["recoveries"], state["ready"]
-        self.resumed = True
         log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
         return True
 
@@ -286,15 +284,12 @@ def run_coordinator(session, config: RunConfig, run: str, report_path: str | Non
         if dashboard is not None:
             dashboard.set_phase("running")
         last_progress = last_nudge = time.monotonic()
-        started_at_resume = True
+        svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
     lost: dict[str, dict] = {}   # service -> {"at": monotonic time, "step": k, ...} while paused
     try:
         while not stop_event.is_set():
             serve_queries(config_queries, lambda key: config_bytes)
             serve_queries(checkpoint_queries, coord.checkpoint_reply)
-            if resumed and started_at_resume:
-                svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
-                started_at_resume = False
             item = svc.next_message(0.02 if phase != "running" else 0.5)
             now = time.monotonic()
             if isinstance(item, LivelinessChange):

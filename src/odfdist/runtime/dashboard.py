@@ -21,8 +21,6 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
-
 EVENT_PERIOD_S = 0.2
 MAX_POINTS = 1500
 
@@ -173,7 +171,3 @@ class Dashboard:
         self.stop.set()
         self.server.shutdown()
         self.server.server_close()
-
-
-def natural_sigma(P_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.clip(np.diag(P_scaled), 0.0, None)) * scale

@@ -200,7 +200,7 @@ def launch(args) -> dict:
                 for p in cluster.procs:
                     # a crash (non-zero status); a service told to stop exits with 0.  The router
                     # comes back on the same endpoint, and the sessions reconnect to it.
-                    if p.name not in ("coordinator",) and p.popen.poll() not in (None, 0) \
+                    if p.name != "coordinator" and p.popen.poll() not in (None, 0) \
                             and p.restarts < args.max_restarts:
                         cluster.restart(p)
             bad = cluster.failed(exclude=("coordinator",))

@@ -106,11 +106,11 @@ class SubsystemService:
 
     def resend(self, k: int) -> None:
         """Publish again what this filter sent for step k (kept for the last HISTORY steps)."""
-        for key, to, msg_type, step, body in self.sent.get(k, []):
+        for key, msg_type, step, body in self.sent.get(k, []):
             self.svc.send(key, msg_type, step, body)
 
-    def remember(self, k: int, key: str, to: int | None, msg_type: str, step: int, body: dict) -> None:
-        self.sent.setdefault(k, []).append((key, to, msg_type, step, body))
+    def remember(self, k: int, key: str, msg_type: str, step: int, body: dict) -> None:
+        self.sent.setdefault(k, []).append((key, msg_type, step, body))
         for old in [s for s in self.sent if s < k - HISTORY]:
             del self.sent[old]
 
@@ -124,7 +124,7 @@ class SubsystemService:
                 key = self.svc.keys.exchange(j + 1, self.index)
                 body = {"to": j + 1, "compensation": comp, "correction": corr}
                 self.svc.send(key, "exchange", self.step, body)
-                self.remember(self.step, key, j + 1, "exchange", self.step, body)
+                self.remember(self.step, key, "exchange", self.step, body)
             f.after_send()
         if self.correction is None:
             return False
@@ -137,7 +137,7 @@ class SubsystemService:
         self.correction = None
         key, body = self.svc.keys.estimate(self.index), {"index": self.index, "x": x}
         self.svc.send(key, "estimate", self.step + 1, body)
-        self.remember(self.step, key, None, "estimate", self.step + 1, body)
+        self.remember(self.step, key, "estimate", self.step + 1, body)
         self.step += 1
         return True
 

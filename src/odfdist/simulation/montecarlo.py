@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..decomposition.overlapping import assign_measurements, decompose
+from ..decomposition.overlapping import decompose
 from ..filters.discrete import (
     federated_no_reset, federated_reset, fixed_gain_filter, kalman_filter, time_varying_odf,
 )
