@@ -369,7 +369,7 @@ def cmd_bench(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     try:
         summary = run_bench(sizes, args.subsystems, args.repeats, progress=progress_bar("bench"),
-                            zenoh_mode=args.zenoh_mode)
+                            zenoh_mode=args.zenoh_mode, tuned=not args.untuned)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     except RuntimeError as exc:
@@ -391,6 +391,8 @@ def cmd_bench(args) -> int:
         f"{ins['speedup_critical']:.2f} (cubic model {ins['cubic_model']:.2f})",
         f"  ODF parallel, end to end  {ins['odf_parallel_end_to_end_s'] * 1e6:9.1f} us   speedup "
         f"{ins['speedup_end_to_end']:.2f}",
+        f"  non-decomposed, in worker {ins['full_in_worker_s'] * 1e6:9.1f} us   against the critical path: "
+        f"{ins['speedup_critical_in_workers']:.2f} (both solved in a worker that waited for the request)",
         f"  slowest subsystem, warm   {ins['odf_critical_warm_s'] * 1e6:9.1f} us   speedup "
         f"{ins['speedup_critical_warm']:.2f} (each solve timed back to back in one process, as the full one)",
         "",
@@ -530,14 +532,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("gain-worker", help="solves subsystem gains on request (used by bench)")
     service(p)
     p.add_argument("--index", type=int, required=True)
+    p.add_argument("--tuning", choices=["on", "off"], default="on",
+                   help="large temporaries on the C heap, SCHED_BATCH for the solving thread (runtime/tuning.py)")
+    p.add_argument("--cpu", type=int, default=None, help="run on this CPU only (Linux affinity)")
     p.set_defaults(func=run_service)
 
     p = sub.add_parser("bench", help="gain-synthesis speed: non-decomposed against sequential and parallel ODF")
     p.add_argument("--sizes", default="50,100,200,400,800", help="chain sizes n (even), comma-separated")
     p.add_argument("--subsystems", type=int, default=8, help="K subsystems for the chain (default 8)")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5, help="timed runs of each path (after 2 untimed ones)")
     p.add_argument("--out", default="out/bench", help="where bench.json and speedup.png go")
     p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None)
+    p.add_argument("--untuned", action="store_true",
+                   help="leave out the process settings of runtime/tuning.py (for comparison)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -47,6 +47,30 @@ def test_random_systems_match_scipy(n, m, seed):
         np.testing.assert_allclose(sol.P, ref, rtol=1e-6, atol=1e-8 * np.abs(ref).max())
 
 
+@given(st.integers(1, 6), st.integers(2, 3), st.integers(0, 2**32 - 1))
+@settings(max_examples=40, deadline=None)
+def test_correlated_measurement_noise_matches_scipy(n, m, seed):
+    # a full R (correlated measurement noises) takes the Cholesky path of R^-1 C; a diagonal
+    # one none, so both must agree with scipy
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    C = rng.normal(size=(m, n))
+    G = rng.normal(size=(n, n))
+    W = G @ G.T + 0.1 * np.eye(n)
+    L = rng.normal(size=(m, m))
+    R = L @ L.T + 0.5 * np.eye(m)
+    ref = scipy.linalg.solve_continuous_are(A.T, C.T, W, R)
+    for method in ("hamiltonian", "sign"):
+        sol = solve_filter_are(A, W, C, R, method=method)
+        np.testing.assert_allclose(sol.P, ref, rtol=1e-6, atol=1e-8 * np.abs(ref).max())
+        np.testing.assert_allclose(sol.K, ref @ C.T @ np.linalg.inv(R), rtol=1e-6, atol=1e-8 * np.abs(sol.K).max())
+
+
+def test_indefinite_measurement_noise_is_named():
+    with pytest.raises(ValueError, match="R: not positive definite"):
+        solve_filter_are(np.eye(2) * -1.0, np.eye(2), np.eye(2), [[1.0, 2.0], [2.0, 1.0]])
+
+
 @pytest.mark.parametrize("n", [60, 120])
 def test_sign_and_schur_agree_on_the_chain(n):
     from odfdist.model.chain import oscillator_chain

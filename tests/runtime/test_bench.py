@@ -23,9 +23,15 @@ def test_bench_on_tiny_systems(tmp_path, capsys):
         assert abs(r["parallel_efficiency"] - r["odf_sequential_s"] / r["odf_parallel_s"] / r["cores_used"]) < 1e-12
         # the ODF never beats the optimal filter, and stays finite (stable) on the chain
         assert 1 - 1e-9 <= r["suboptimality"] < 2
+    assert ins["speedup_critical_in_workers"] > 0 and summary["details"]["tuned"] is True
     for row in summary["details"]["chain"]:
         # the gain from the worker processes is the one solved in process
         assert row["odf"]["gain_parallel_equals_sequential"] < 1e-9
+        # the sequential ODF is the faster of its two measurements (its best case)
+        odf = row["odf"]
+        both = [odf["sequential_in_one_worker_plus_contraction"], odf["sequential_in_this_process"]]
+        assert odf["sequential"]["median"] == min(d["median"] for d in both)
+        assert all(d["min"] <= d["median"] <= d["max"] for d in both + [odf["parallel_end_to_end"]])
         sizes = row["odf"]["subsystem_sizes"]
         assert abs(row["odf"]["cubic_model_critical"] - row["n"] ** 3 / max(sizes) ** 3) < 1e-9
 

@@ -16,6 +16,7 @@ as an independent reference.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,13 +45,29 @@ class RiccatiSolution:
 
 
 def scaled_problem(A, W, C, R, scale):
-    S = np.asarray(scale, dtype=float)
+    """(S, N, A_s, W_s, C_s, R_s) of the module docstring; ``scale`` None means S = 1."""
     N = np.sqrt(np.diag(R))
-    As = A * S[None, :] / S[:, None]
-    Ws = W / np.outer(S, S)
-    Cs = C * S[None, :] / N[:, None]
-    Rs = R / np.outer(N, N)
-    return S, N, As, Ws, Cs, Rs
+    Rs = R / N[:, None] / N[None, :]
+    if scale is None:
+        return np.ones(A.shape[0]), N, A, W, C / N[:, None], Rs
+    S = np.asarray(scale, dtype=float)
+    inv_S = 1.0 / S
+    return S, N, A * S[None, :] * inv_S[:, None], W * inv_S[:, None] * inv_S[None, :], C * S[None, :] / N[:, None], Rs
+
+
+def _solve_rs(Rs: np.ndarray, Cs: np.ndarray) -> np.ndarray:
+    """R_s^-1 C_s (m, n): R_s has a unit diagonal, so a diagonal R needs no solve at all."""
+    if np.count_nonzero(Rs) == Rs.shape[0]:
+        return Cs
+    c, x, info = lapack.dposv(Rs, Cs)
+    if info != 0:
+        raise ValueError(f"R: not positive definite (Cholesky failed at column {info})")
+    return x
+
+
+def _frobenius(M: np.ndarray) -> float:
+    v = M.ravel()
+    return math.sqrt(float(np.dot(v, v)))
 
 
 _LWORK: dict[int, int] = {}
@@ -76,48 +93,48 @@ def ordered_stable_schur(H: np.ndarray):
                                             lwork=lwork, overwrite_a=1)
     if info != 0:
         raise RiccatiError(f"Schur decomposition of the Hamiltonian failed (LAPACK dgees info {info})")
-    scale = max(float(np.abs(wr).max()), float(np.abs(wi).max()), 1e-300)
-    on_axis = np.abs(wr) <= 1e-13 * scale
-    if on_axis.any():
+    abs_wr = np.abs(wr)
+    scale = max(float(abs_wr.max()), float(np.abs(wi).max()), 1e-300)
+    if abs_wr.min() <= 1e-13 * scale:
+        on_axis = abs_wr <= 1e-13 * scale
         raise RiccatiError(
             "no stabilizing solution: the Hamiltonian has eigenvalues on the imaginary axis "
             f"({[complex(a, b) for a, b in zip(wr[on_axis][:4], wi[on_axis][:4])]}); some mode is "
             "undetectable or has no noise input")
-    select = (wr < 0).astype(np.int32)
-    stable = int(select.sum())
+    stable_mask = wr < 0
+    stable = np.count_nonzero(stable_mask)
     if stable != n:
         raise RiccatiError(f"no stabilizing solution: the Hamiltonian has {stable} stable eigenvalues, expected {n}")
-    if not select[:n].all():
-        T, Z, wr, wi, m, _, _, info = lapack.dtrsen(select, T, Z, job="N", overwrite_t=1, overwrite_q=1)
+    if np.count_nonzero(stable_mask[:n]) != n:
+        T, Z, wr, wi, m, _, _, info = lapack.dtrsen(stable_mask.astype(np.int32), T, Z, job="N", overwrite_t=1,
+                                                    overwrite_q=1)
         if info != 0 or m != n:
             raise RiccatiError(f"reordering the Schur form failed (LAPACK dtrsen info {info})")
     return Z, wr[:n]
 
 
-def _hamiltonian_solve(As, Ws, Cs, Rs):
+def _hamiltonian_solve(As, Ws, CRC):
     n = As.shape[0]
-    H = _hamiltonian(As, Ws, Cs, Rs)
-    Z, stable_wr = ordered_stable_schur(H)
-    U11, U21 = Z[:n, :n], Z[n:, :n]
+    Z, stable_wr = ordered_stable_schur(_hamiltonian(As, Ws, CRC))
     # P = U21 U11^-1, i.e. U11^T P = U21^T
-    lu, piv, Pt, info = lapack.dgesv(U11.T, U21.T)
+    lu, piv, Pt, info = lapack.dgesv(Z[:n, :n].T, Z[n:, :n].T)
     if info != 0:
         raise RiccatiError("no stabilizing solution: the stable subspace basis is singular")
     return 0.5 * (Pt.T + Pt), float(stable_wr.max())
 
 
-def _hamiltonian(As, Ws, Cs, Rs) -> np.ndarray:
+def _hamiltonian(As, Ws, CRC) -> np.ndarray:
+    """The (2n, 2n) Hamiltonian [[A^T, -C^T R^-1 C], [-W, -A]] (Fortran order, for LAPACK)."""
     n = As.shape[0]
-    CRC = Cs.T @ np.linalg.solve(Rs, Cs)
     H = np.empty((2 * n, 2 * n), order="F")
     H[:n, :n] = As.T
-    H[:n, n:] = -CRC
-    H[n:, :n] = -Ws
-    H[n:, n:] = -As
+    np.negative(CRC, out=H[:n, n:])
+    np.negative(Ws, out=H[n:, :n])
+    np.negative(As, out=H[n:, n:])
     return H
 
 
-def _sign_solve(As, Ws, Cs, Rs, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
+def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
     """P from the matrix sign function of the Hamiltonian (Newton iteration, determinant scaling).
 
     Z <- (Z / c + c Z^-1) / 2 converges to sign(H); the stable invariant subspace [I; P] is the
@@ -125,7 +142,7 @@ def _sign_solve(As, Ws, Cs, Rs, tol: float = 1e-12, max_iterations: int = 60) ->
     and one inverse, BLAS-3 throughout, which beats the Schur method from a few tens of states.
     """
     n = As.shape[0]
-    Z = _hamiltonian(As, Ws, Cs, Rs)
+    Z = _hamiltonian(As, Ws, CRC)
     N = 2 * n
     scaling = True
     for _ in range(max_iterations):
@@ -182,31 +199,32 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
         raise ValueError(f"method: {method!r} is not one of {list(METHODS)}")
     A, W, C, R = (np.asarray(M, dtype=float) for M in (A, W, C, R))
     n = A.shape[0]
-    scale = np.ones(n) if scale is None else scale
     S, N, As, Ws, Cs, Rs = scaled_problem(A, W, C, R, scale)
+    Rinv_Cs = _solve_rs(Rs, Cs)
+    CRC = Cs.T @ Rinv_Cs
     max_real = None
     Ps = None
     if method == "auto" and n >= SIGN_FROM_N:
         try:
-            Ps = _sign_solve(As, Ws, Cs, Rs)
+            Ps = _sign_solve(As, Ws, CRC)
         except RiccatiError:
             pass  # e.g. eigenvalues too near the imaginary axis: the Schur method decides
     elif method == "sign":
-        Ps = _sign_solve(As, Ws, Cs, Rs)
+        Ps = _sign_solve(As, Ws, CRC)
     elif method == "scipy":
         try:
             Ps = scipy.linalg.solve_continuous_are(As.T, Cs.T, Ws, Rs)
+            Ps = 0.5 * (Ps + Ps.T)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise RiccatiError(f"no stabilizing solution: {exc}") from None
     if Ps is None:  # "hamiltonian", or "auto" below SIGN_FROM_N states or after the sign method gave up
         # the closed-loop eigenvalues are the stable eigenvalues of the Hamiltonian
-        Ps, max_real = _hamiltonian_solve(As, Ws, Cs, Rs)
-    Rinv_Cs = np.linalg.solve(Rs, Cs)
-    PC = Ps @ Cs.T
-    PCRC = PC @ (Rinv_Cs @ Ps)
-    res = As @ Ps + Ps @ As.T + Ws - PCRC
-    denom = 2 * np.linalg.norm(As @ Ps) + np.linalg.norm(Ws) + np.linalg.norm(PCRC)
-    residual = float(np.linalg.norm(res) / denom) if denom > 0 else float(np.linalg.norm(res))
+        Ps, max_real = _hamiltonian_solve(As, Ws, CRC)
+    AP = As @ Ps
+    PCRC = Ps @ CRC @ Ps
+    res = AP + AP.T + Ws - PCRC  # Ps is symmetric, so P A^T = (A P)^T
+    denom = 2 * _frobenius(AP) + _frobenius(Ws) + _frobenius(PCRC)
+    residual = _frobenius(res) / denom if denom > 0 else _frobenius(res)
     if not residual < RESIDUAL_TOL:
         raise RiccatiError(f"ARE residual {residual:.3g} (scaled, relative) exceeds {RESIDUAL_TOL:g}")
     Ks = Ps @ Rinv_Cs.T
@@ -214,6 +232,6 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
         max_real = float(np.linalg.eigvals(As - Ks @ Cs).real.max()) if check_stability else float("nan")
     if max_real >= 0:
         raise RiccatiError(f"ARE solution is not stabilizing: max real part of eig(A - K C) is {max_real:.3g}")
-    P = Ps * np.outer(S, S)
+    P = Ps * S[:, None] * S[None, :]
     K = Ks * S[:, None] / N[None, :]
     return RiccatiSolution(P=P, K=K, residual=residual, closed_loop_max_real=max_real)

@@ -26,6 +26,7 @@ for the sequential ODF).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import statistics
@@ -45,19 +46,47 @@ from ..model.chain import chain_decompositions, oscillator_chain
 from ..model.discretize import discretize
 from ..model.scenario import load_scenario
 from ..model.system import LinearStochasticSystem
+from .tuning import blas_threads, heap_for_large_arrays
 
 
 def stats(values: list[float]) -> dict:
     return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
-def timed(fn: Callable[[], object], repeats: int) -> tuple[list[float], object]:
+#: untimed runs before the timed ones, for every timed path
+WARMUPS = 2
+
+
+def timed(fn: Callable[[], object], repeats: int, warmups: int = 0,
+          measured: bool = False) -> tuple[list[float], object]:
+    """(seconds of each of ``repeats`` calls after ``warmups`` untimed ones, the last result).
+
+    measured: ``fn`` returns (seconds, result) itself, e.g. a solve time reported by a worker.
+    """
     times, result = [], None
-    for _ in range(repeats):
+    for i in range(warmups + repeats):
         t0 = time.perf_counter()
         result = fn()
-        times.append(time.perf_counter() - t0)
+        elapsed = time.perf_counter() - t0
+        if measured:
+            elapsed = result[0]
+        if i >= warmups:
+            times.append(elapsed)
     return times, result
+
+
+@dataclass(frozen=True)
+class SubsystemRequest:
+    """The arrays of one gain request: A (n, n), W = G Q G^T (n, n), C (m, n), R (m, m)."""
+
+    A: np.ndarray
+    W: np.ndarray
+    C: np.ndarray
+    R: np.ndarray
+
+    @classmethod
+    def of(cls, system: LinearStochasticSystem) -> "SubsystemRequest":
+        return cls(system.A, system.W, system.C, system.R)
 
 
 @dataclass
@@ -87,7 +116,8 @@ def suboptimality(system: LinearStochasticSystem, K: np.ndarray, P_opt: np.ndarr
     return float(np.trace(err.P) / np.trace(P_opt))
 
 
-def time_varying_costs(case: Case, dec: OverlappingDecomposition, repeats: int, dt_s: float = 0.1) -> dict:
+def time_varying_costs(case: Case, dec: OverlappingDecomposition, repeats: int, dt_s: float = 0.1,
+                       cores: int | None = None) -> dict:
     """Seconds per covariance step: the full filter against each subsystem's own recursion."""
     s = case.system
     full = discretize(s.A, s.W, s.C, s.R, dt_s)
@@ -97,7 +127,8 @@ def time_varying_costs(case: Case, dec: OverlappingDecomposition, repeats: int, 
         K = kalman_gain(P, full.C, full.Rd)
         return full.Phi @ joseph_update(P, K, full.C, full.Rd) @ full.Phi.T + full.Qd
 
-    central, _ = timed(central_step, repeats)
+    with blas_threads(cores):  # the centralized step gets all cores, as the full solve
+        central, _ = timed(central_step, repeats, WARMUPS)
     subs = []
     for i, sub in enumerate(dec.subsystems):
         m = dec.subsystem_model(i)
@@ -106,7 +137,7 @@ def time_varying_costs(case: Case, dec: OverlappingDecomposition, repeats: int, 
         def sub_step(kal=kal):
             kal.advance(kal.gain())
 
-        subs.append(statistics.median(timed(sub_step, repeats)[0]))
+        subs.append(statistics.median(timed(sub_step, repeats, WARMUPS)[0]))
     c = statistics.median(central)
     return {"central_step_s": c, "subsystem_step_critical_s": max(subs), "subsystem_step_sequential_s": sum(subs),
             "speedup_critical": c / max(subs), "speedup_sequential": c / sum(subs)}
@@ -115,7 +146,7 @@ def time_varying_costs(case: Case, dec: OverlappingDecomposition, repeats: int, 
 class WorkerPool:
     """Gain workers over Zenoh: a router and one worker process per subsystem index."""
 
-    def __init__(self, k: int, log_dir: Path, zenoh_mode: str | None = None) -> None:
+    def __init__(self, k: int, log_dir: Path, zenoh_mode: str | None = None, tuned: bool = True) -> None:
         import zenoh
 
         from .keys import Keys
@@ -135,14 +166,18 @@ class WorkerPool:
         self.keys = Keys(self.run)
         self.svc.subscribe(self.keys.gain_reply(), "gain_reply")
         self.svc.subscribe(self.keys.status(), "status")
-        common = ["--run-id", self.run, "--connect", endpoint, "--log-level", "WARNING"]
+        common = ["--run-id", self.run, "--connect", endpoint, "--log-level", "WARNING",
+                  "--tuning", "on" if tuned else "off"]
         if zenoh_mode:
             common += ["--zenoh-mode", zenoh_mode]
         one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        # tuned: worker i on CPU (i - 1) mod cores, the same number of workers on each core
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
         spawned = {}
         for i in range(1, k + 1):
             spawned[f"gain-worker-{i}"] = time.perf_counter()
-            self.cluster.start(f"gain-worker-{i}", ["gain-worker", *common, "--index", str(i)], env=one_thread)
+            pin = ["--cpu", str(cpus[(i - 1) % len(cpus)])] if tuned and cpus else []
+            self.cluster.start(f"gain-worker-{i}", ["gain-worker", *common, "--index", str(i), *pin], env=one_thread)
         ready: dict[str, float] = {}
         deadline = time.monotonic() + 120
         while len(ready) < k:
@@ -160,7 +195,8 @@ class WorkerPool:
         self.svc.send(self.keys.control, "control", 0, {"command": "start"})
         self.job = 0
 
-    def request(self, assignments: list[tuple[int, LinearStochasticSystem]]) -> tuple[float, dict[int, dict]]:
+    def request(self, assignments: list[tuple[int, "SubsystemRequest | LinearStochasticSystem"]]
+                ) -> tuple[float, dict[int, dict]]:
         """Send each (worker, model) and wait for every reply: (wall s from first send to last reply, replies)."""
         self.job += 1
         t0 = time.perf_counter()
@@ -186,7 +222,9 @@ class WorkerPool:
         """One subsystem per worker: (end-to-end s incl. contraction, critical-path CPU s, K_E)."""
         if len(dec.subsystems) > self.k:
             raise ValueError(f"subsystems: {len(dec.subsystems)} subsystems but {self.k} workers")
-        models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
+        # the subsystem models (A~_ii, G~_i Q G~_i^T, C~_i, R~_i) exist before the clock starts;
+        # from there: encoding, messages, the solves, the replies and the contraction
+        models = [SubsystemRequest.of(dec.subsystem_model(i)) for i in range(len(dec.subsystems))]
         t0 = time.perf_counter()
         _, replies = self.request([(i + 1, m) for i, m in enumerate(models)])
         K = dec.contract_gain([replies[i + 1]["K"] for i in range(len(models))])
@@ -212,35 +250,49 @@ class WorkerPool:
             self.cluster.stop(grace_s=3.0)
 
 
-def bench_case(case: Case, pool: WorkerPool, repeats: int) -> dict:
-    """Time one system; every timed path runs once untimed first (LAPACK workspace queries, caches).
+def bench_case(case: Case, pool: WorkerPool, repeats: int, cores: int | None = None) -> dict:
+    """Time one system; every timed path runs WARMUPS times untimed first.
 
-    The non-decomposed solve is timed both here (default BLAS threads) and in a worker (one
-    thread); the faster is the reference, so the centralized filter gets its best case.
+    The first solves in a fresh worker are up to twice as slow (first-touch page faults,
+    LAPACK workspace queries, Zenoh buffers growing), for every path alike.
+    The non-decomposed solve is timed both here (``cores`` BLAS threads; None: the default)
+    and in a worker (one thread); the faster is the reference, so the centralized filter gets
+    its best case.  The sequential ODF is likewise the faster of: the subsystem solves one
+    after the other in one worker, plus the contraction; all of it in this process.
+    Everything else in this process runs with one BLAS thread (see tuning.py).
     """
     s = case.system
-    solve_filter_are(s.A, s.W, s.C, s.R, check_stability=False)
-    here_times, full = timed(lambda: solve_filter_are(s.A, s.W, s.C, s.R, check_stability=False), repeats)
-    pool.solve_in_one_worker([s])
-    worker_times = [pool.solve_in_one_worker([s])[0] for _ in range(repeats)]
+    solve = lambda m: solve_filter_are(m.A, m.W, m.C, m.R, check_stability=False)
+    with blas_threads(cores):
+        here_times, full = timed(lambda: solve(s), repeats, WARMUPS)
+    worker_times = timed(lambda: pool.solve_in_one_worker([s]), repeats, WARMUPS, measured=True)[0]
     full_s = min(statistics.median(here_times), statistics.median(worker_times))
     out = {"n": s.n_states, "full_here": stats(here_times), "full_one_thread": stats(worker_times), "full_s": full_s}
     for name, dec in case.decompositions.items():
         models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
-        pool.solve_in_one_worker(models)
-        seq = [pool.solve_in_one_worker(models) for _ in range(repeats)]
-        K_seq = dec.contract_gain(seq[-1][1])
-        pool.solve_parallel(dec)
-        par = [pool.solve_parallel(dec) for _ in range(repeats)]
+        # rounds of sequential and parallel runs, so that both see the machine in the same state;
+        # in each round every path runs WARMUPS times untimed first (a process idle while
+        # another computed is slow again at first)
+        in_worker, in_process, par = [], [], []
+        for _ in range(repeats):
+            in_worker.append(timed(lambda: pool.solve_in_one_worker(models), 1, WARMUPS, measured=True)[1])
+            in_process += timed(lambda: dec.contract_gain([solve(m).K for m in models]), 1, WARMUPS)[0]
+            par.append(timed(lambda: pool.solve_parallel(dec), 1, WARMUPS, measured=True)[1])
+        gains = in_worker[-1][1]
+        contraction, K_seq = timed(lambda: dec.contract_gain(gains), repeats, WARMUPS)
+        seq = [w[0] + statistics.median(contraction) for w in in_worker]
         K_par = par[-1][2]
         # each subsystem's solve timed alone, back to back in this process, as the full solve here
-        warm = [statistics.median(timed(lambda m=m: solve_filter_are(m.A, m.W, m.C, m.R, check_stability=False),
-                                        repeats)[0]) for m in models]
+        warm = [statistics.median(timed(lambda m=m: solve(m), repeats, WARMUPS)[0]) for m in models]
         sizes = [sub.n_states for sub in dec.subsystems]
         n = s.n_states
+        sequential = min((stats(seq), stats(in_process)), key=lambda d: d["median"])
         out[name] = {
             "k": len(sizes), "subsystem_sizes": sizes,
-            "sequential": stats([q[0] for q in seq]),
+            "sequential": sequential,
+            "sequential_in_one_worker_plus_contraction": stats(seq),
+            "sequential_in_this_process": stats(in_process),
+            "contraction": stats(contraction),
             "parallel_end_to_end": stats([p[0] for p in par]),
             "parallel_critical": stats([p[1] for p in par]),
             "critical_warm_s": max(warm),
@@ -250,7 +302,7 @@ def bench_case(case: Case, pool: WorkerPool, repeats: int) -> dict:
             "suboptimality": suboptimality(s, K_seq, full.P),
         }
     # one covariance step is cheap: many repeats, so that one slow outlier does not set the median
-    out["time_varying"] = time_varying_costs(case, case.decompositions["odf"], max(repeats, 20))
+    out["time_varying"] = time_varying_costs(case, case.decompositions["odf"], max(repeats, 20), cores=cores)
     return out
 
 
@@ -269,6 +321,8 @@ def summarize(results: dict, cores: int) -> dict:
             "odf_parallel_end_to_end_s": med(odf["parallel_end_to_end"]),
             "speedup_critical": full / med(odf["parallel_critical"]),
             "speedup_end_to_end": full / med(odf["parallel_end_to_end"]),
+            "full_in_worker_s": med(ins["full_one_thread"]),
+            "speedup_critical_in_workers": med(ins["full_one_thread"]) / med(odf["parallel_critical"]),
             "odf_critical_warm_s": odf["critical_warm_s"],
             "speedup_critical_warm": full / odf["critical_warm_s"],
             "cubic_model": odf["cubic_model_critical"],
@@ -304,7 +358,8 @@ def summarize(results: dict, cores: int) -> dict:
 
 
 def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Path | None = None,
-              zenoh_mode: str | None = None) -> dict:
+              zenoh_mode: str | None = None, tuned: bool = True) -> dict:
+    """Run every case; ``tuned=False`` leaves out the process settings of tuning.py (for comparison)."""
     import scipy.linalg
 
     for n in sizes:
@@ -315,26 +370,32 @@ def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Pa
     log_dir = log_dir or Path(tempfile.mkdtemp(prefix="odfdist-bench-"))
     cases = [ins_case()] + [chain_case(n, k) for n in sizes]
     # the INS model solves in well under a millisecond: many more repeats for stable medians
-    repeats_for = lambda case: max(repeats, 200) if case.label == "ins" else repeats
-    pool = WorkerPool(max(k, 2), log_dir, zenoh_mode)
-    results = {"startup_s": stats(pool.startup_s), "chain": []}
+    repeats_for = lambda case: max(repeats, 500) if case.label == "ins" else repeats
+    cores = os.cpu_count() or 1
+    if tuned:
+        heap_for_large_arrays()
+    pool = WorkerPool(max(k, 2), log_dir, zenoh_mode, tuned=tuned)
+    results = {"startup_s": stats(pool.startup_s), "chain": [], "tuned": tuned}
+    # one BLAS thread here but for the non-decomposed solve timed here: spinning BLAS threads
+    # of this process would take the cores of the workers
+    limit = blas_threads(1) if tuned else contextlib.nullcontext()
     try:
-        total = len(cases)
-        for done, case in enumerate(cases):
-            row = bench_case(case, pool, repeats_for(case))
-            if case.label == "ins":
-                s = case.system
-                scipy_times, _ = timed(lambda: scipy.linalg.solve_continuous_are(s.A.T, s.C.T, s.W, s.R),
-                                       repeats_for(case))
-                results["ins"] = row
-                results["ins_scipy_s"] = statistics.median(scipy_times)
-            else:
-                results["chain"].append(row)
-            if progress:
-                progress(done + 1, total)
+        with limit:
+            for done, case in enumerate(cases):
+                row = bench_case(case, pool, repeats_for(case), cores if tuned else None)
+                if case.label == "ins":
+                    s = case.system
+                    scipy_times, _ = timed(lambda: scipy.linalg.solve_continuous_are(s.A.T, s.C.T, s.W, s.R),
+                                           repeats_for(case))
+                    results["ins"] = row
+                    results["ins_scipy_s"] = statistics.median(scipy_times)
+                else:
+                    results["chain"].append(row)
+                if progress:
+                    progress(done + 1, len(cases))
     finally:
         pool.close()
-    return summarize(results, os.cpu_count() or 1)
+    return summarize(results, cores)
 
 
 def speedup_figure(summary: dict, path: Path) -> Path:

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..filters.riccati import RiccatiError, solve_filter_are
 from .service import Service, install_stop_signals, setup_logging
+from .tuning import batch_scheduling, heap_for_large_arrays, pin_to_cpu
 
 log = logging.getLogger("odfdist")
 
@@ -73,9 +74,15 @@ def main(args) -> int:
     from .zconfig import session_config, split_endpoints
 
     setup_logging(f"gain-worker-{args.index}", args.log_level)
+    if args.tuning == "on":
+        heap_for_large_arrays()
+    if args.cpu is not None:
+        pin_to_cpu(args.cpu)  # before the session, so that its threads stay on this CPU too
     stop = threading.Event()
     install_stop_signals(stop)
     conf = session_config("subsystem", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
                           mode=args.zenoh_mode)
     with zenoh.open(conf) as session:
+        if args.tuning == "on":
+            batch_scheduling()  # this (solving) thread only; the session's threads exist already
         return run_worker(session, args.run_id, args.index, stop)
