@@ -218,13 +218,18 @@ class WorkerPool:
             raise RuntimeError(f"gain workers failed: {errors}")
         return wall, replies
 
-    def solve_parallel(self, dec: OverlappingDecomposition) -> tuple[float, float, np.ndarray]:
-        """One subsystem per worker: (end-to-end s incl. contraction, critical-path CPU s, K_E)."""
+    def solve_parallel(self, dec: OverlappingDecomposition, prepared: bool = True) -> tuple[float, float, np.ndarray]:
+        """One subsystem per worker: (end-to-end s incl. contraction, critical-path CPU s, K_E).
+
+        prepared: the subsystem models (A~_ii, G~_i Q G~_i^T, C~_i, R~_i) exist before the clock
+        starts; from there: encoding, messages, the solves, the replies and the contraction.
+        False forms each W~_i while sending (benchmarks/tuning.py shows what that costs).
+        """
         if len(dec.subsystems) > self.k:
             raise ValueError(f"subsystems: {len(dec.subsystems)} subsystems but {self.k} workers")
-        # the subsystem models (A~_ii, G~_i Q G~_i^T, C~_i, R~_i) exist before the clock starts;
-        # from there: encoding, messages, the solves, the replies and the contraction
-        models = [SubsystemRequest.of(dec.subsystem_model(i)) for i in range(len(dec.subsystems))]
+        models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
+        if prepared:
+            models = [SubsystemRequest.of(m) for m in models]
         t0 = time.perf_counter()
         _, replies = self.request([(i + 1, m) for i, m in enumerate(models)])
         K = dec.contract_gain([replies[i + 1]["K"] for i in range(len(models))])
