@@ -30,35 +30,23 @@ def test_paper_full_system_matches_scipy_and_checks_residual(paper_system):
     assert lean.residual < 1e-10
 
 
-@given(st.integers(1, 7), st.integers(1, 3), st.integers(0, 2**32 - 1))
-@settings(max_examples=60, deadline=None)
-def test_random_systems_match_scipy(n, m, seed):
+@given(st.integers(1, 7), st.integers(1, 3), st.booleans(), st.integers(0, 2**32 - 1))
+@settings(max_examples=80, deadline=None)
+def test_random_systems_match_scipy(n, m, correlated, seed):
     # well-posed problems (full-rank noise, moderate R): both solvers then reach residuals far
-    # below the 1e-8 check; ill-conditioned random draws would test conditioning, not the solver
+    # below the 1e-8 check; ill-conditioned random draws would test conditioning, not the solver.
+    # A full R (correlated measurement noises) takes the Cholesky path of R^-1 C, a diagonal one
+    # none: both must agree with scipy
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(n, n))
     C = rng.normal(size=(m, n))
     G = rng.normal(size=(n, n))
     W = G @ G.T + 0.1 * np.eye(n)
-    R = np.diag(rng.uniform(0.5, 2.0, m))
-    ref = scipy.linalg.solve_continuous_are(A.T, C.T, W, R)
-    for method in ("hamiltonian", "sign"):
-        sol = solve_filter_are(A, W, C, R, method=method)
-        np.testing.assert_allclose(sol.P, ref, rtol=1e-6, atol=1e-8 * np.abs(ref).max())
-
-
-@given(st.integers(1, 6), st.integers(2, 3), st.integers(0, 2**32 - 1))
-@settings(max_examples=40, deadline=None)
-def test_correlated_measurement_noise_matches_scipy(n, m, seed):
-    # a full R (correlated measurement noises) takes the Cholesky path of R^-1 C; a diagonal
-    # one none, so both must agree with scipy
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n))
-    C = rng.normal(size=(m, n))
-    G = rng.normal(size=(n, n))
-    W = G @ G.T + 0.1 * np.eye(n)
-    L = rng.normal(size=(m, m))
-    R = L @ L.T + 0.5 * np.eye(m)
+    if correlated:
+        L = rng.normal(size=(m, m))
+        R = L @ L.T + 0.5 * np.eye(m)
+    else:
+        R = np.diag(rng.uniform(0.5, 2.0, m))
     ref = scipy.linalg.solve_continuous_are(A.T, C.T, W, R)
     for method in ("hamiltonian", "sign"):
         sol = solve_filter_are(A, W, C, R, method=method)
