@@ -144,18 +144,23 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
     n = As.shape[0]
     Z = _hamiltonian(As, Ws, CRC)
     N = 2 * n
+    step = np.empty_like(Z)  # Z_next - Z; updated in place, as Z, to keep the working set small
+    z_flat, step_flat = Z.ravel(order="K"), step.ravel(order="K")
     scaling = True
     for _ in range(max_iterations):
         lu, piv, info = lapack.dgetrf(Z)
         if info != 0:
             raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
-        inv, info = lapack.dgetri(lu, piv)
+        c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
+        inv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
         if info != 0:
             raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
-        c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
-        Z_next = 0.5 * (Z / c + c * inv)
-        change = np.abs(Z_next - Z).sum(axis=0).max() / np.abs(Z_next).sum(axis=0).max()
-        Z = Z_next
+        # Z_next - Z = (c/2) Z^-1 + (1/(2c) - 1) Z
+        np.multiply(Z, 0.5 / c - 1.0, out=step)
+        step += inv.__imul__(0.5 * c)
+        Z += step
+        # relative change in the Frobenius norm (one BLAS dot each, no temporaries)
+        change = math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(z_flat, z_flat)))
         if change < 1e-2:
             scaling = False  # near convergence, plain Newton converges quadratically
         if change < tol:

@@ -4,10 +4,11 @@ For the paper's INS model and for the oscillator-chain family (:mod:`odfdist.mod
 at each size n, in one run:
 
 * ``full``: the non-decomposed filter's ARE (scaled; ``solve_filter_are`` with its automatic
-  choice of Schur or sign-function method), timed both in this process with the default BLAS
-  threads and in one worker with one thread; the faster of the two is the reference;
+  choice of Schur or sign-function method), timed both in this process with every core's BLAS
+  thread and in one worker with one thread; the faster of the two is the reference;
 * ``odf_sequential``: every subsystem ARE of the overlapping decomposition solved one after the
-  other in one worker process (one BLAS thread);
+  other, plus the contraction: the faster of in one worker process and in this process (one
+  BLAS thread each);
 * ``odf_parallel``: one gain-worker process per subsystem, already running (interpreter
   start-up is measured once and reported on its own), each with one BLAS thread.  *Critical
   path* = the slowest subsystem's solve, in CPU time (with more workers than cores the wall
@@ -19,9 +20,11 @@ at each size n, in one run:
 * time-varying mode: one covariance step (gain, Joseph update, prediction) of the full filter
   against one step of each subsystem's own recursion (in process).
 
-Each timing is the minimum, median and maximum over ``repeats``; ratios use medians and sit
-beside the cubic-cost model (n^3 against max n_i^3 for the critical path, against sum n_i^3
-for the sequential ODF).
+Each timing is the minimum, median and maximum over ``repeats``, every timed run after
+``WARMUPS`` untimed ones of the same path, the sequential and parallel ODF in alternating
+rounds; ratios use medians and sit beside the cubic-cost model (n^3 against max n_i^3 for
+the critical path, against sum n_i^3 for the sequential ODF).  The process settings of
+:mod:`odfdist.runtime.tuning` apply unless ``tuned=False`` (``--untuned``).
 """
 
 from __future__ import annotations
@@ -275,20 +278,21 @@ def bench_case(case: Case, pool: WorkerPool, repeats: int, cores: int | None = N
     out = {"n": s.n_states, "full_here": stats(here_times), "full_one_thread": stats(worker_times), "full_s": full_s}
     for name, dec in case.decompositions.items():
         models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
+        requests = [SubsystemRequest.of(m) for m in models]  # W~_i formed once, as for the workers
         # rounds of sequential and parallel runs, so that both see the machine in the same state;
         # in each round every path runs WARMUPS times untimed first (a process idle while
         # another computed is slow again at first)
         in_worker, in_process, par = [], [], []
         for _ in range(repeats):
             in_worker.append(timed(lambda: pool.solve_in_one_worker(models), 1, WARMUPS, measured=True)[1])
-            in_process += timed(lambda: dec.contract_gain([solve(m).K for m in models]), 1, WARMUPS)[0]
+            in_process += timed(lambda: dec.contract_gain([solve(m).K for m in requests]), 1, WARMUPS)[0]
             par.append(timed(lambda: pool.solve_parallel(dec), 1, WARMUPS, measured=True)[1])
         gains = in_worker[-1][1]
         contraction, K_seq = timed(lambda: dec.contract_gain(gains), repeats, WARMUPS)
         seq = [w[0] + statistics.median(contraction) for w in in_worker]
         K_par = par[-1][2]
         # each subsystem's solve timed alone, back to back in this process, as the full solve here
-        warm = [statistics.median(timed(lambda m=m: solve(m), repeats, WARMUPS)[0]) for m in models]
+        warm = [statistics.median(timed(lambda m=m: solve(m), repeats, WARMUPS)[0]) for m in requests]
         sizes = [sub.n_states for sub in dec.subsystems]
         n = s.n_states
         sequential = min((stats(seq), stats(in_process)), key=lambda d: d["median"])
