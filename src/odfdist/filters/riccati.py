@@ -134,6 +134,15 @@ def _hamiltonian(As, Ws, CRC) -> np.ndarray:
     return H
 
 
+#: Hamiltonian dimension 2n from which the sign iteration inverts by dgetrs on the identity
+#: instead of dgetri.  Measured (dgetri against dgetrs, ms), one BLAS thread: 0.85 / 1.21 at
+#: 208, 6.1 / 7.3 at 416, 19.6 / 16.5 at 600, 70 / 37 at 832, 219 / 91 at 1,200; two threads:
+#: 0.75 / 0.68 at 208, 5.5 / 3.9 at 416, 122 / 47 at 1,200.  From 400 on, so that a
+#: multithreaded solve of 200 states and more (the bench's non-decomposed reference) gets the
+#: faster one, at a cost of up to 20% in the inversion for one thread between 400 and 600.
+INVERSE_BY_SOLVE_FROM = 400
+
+
 def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
     """P from the matrix sign function of the Hamiltonian (Newton iteration, determinant scaling).
 
@@ -145,6 +154,9 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
     Z = _hamiltonian(As, Ws, CRC)
     N = 2 * n
     step = np.empty_like(Z)  # Z_next - Z; updated in place, as Z, to keep the working set small
+    # Z^-1 from the LU factors: dgetri below INVERSE_BY_SOLVE_FROM, two triangular solves on
+    # the identity (dgetrs, BLAS-3 trsm) from there, where dgetri falls far behind
+    identity = np.asfortranarray(np.eye(N)) if N >= INVERSE_BY_SOLVE_FROM else None
     z_flat, step_flat = Z.ravel(order="K"), step.ravel(order="K")
     scaling = True
     for _ in range(max_iterations):
@@ -152,7 +164,10 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
         if info != 0:
             raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
         c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
-        inv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
+        if identity is not None:
+            inv, info = lapack.dgetrs(lu, piv, identity)
+        else:
+            inv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
         if info != 0:
             raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
         # Z_next - Z = (c/2) Z^-1 + (1/(2c) - 1) Z
