@@ -153,11 +153,12 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
     n = As.shape[0]
     Z = _hamiltonian(As, Ws, CRC)
     N = 2 * n
-    step = np.empty_like(Z)  # Z_next - Z; updated in place, as Z, to keep the working set small
     # Z^-1 from the LU factors: dgetri below INVERSE_BY_SOLVE_FROM, two triangular solves on
     # the identity (dgetrs, BLAS-3 trsm) from there, where dgetri falls far behind
     identity = np.asfortranarray(np.eye(N)) if N >= INVERSE_BY_SOLVE_FROM else None
-    z_flat, step_flat = Z.ravel(order="K"), step.ravel(order="K")
+    # below it, Z is updated in place through one step buffer: a 104-state solve 12.4 -> 10.5 ms
+    step = np.empty_like(Z) if identity is None else None
+    z_flat, step_flat = Z.ravel(order="K"), (step.ravel(order="K") if step is not None else None)
     scaling = True
     for _ in range(max_iterations):
         lu, piv, info = lapack.dgetrf(Z)
@@ -170,12 +171,20 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
             inv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
         if info != 0:
             raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
-        # Z_next - Z = (c/2) Z^-1 + (1/(2c) - 1) Z
-        np.multiply(Z, 0.5 / c - 1.0, out=step)
-        step += inv.__imul__(0.5 * c)
-        Z += step
-        # relative change in the Frobenius norm (one BLAS dot each, no temporaries)
-        change = math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(z_flat, z_flat)))
+        if identity is None:
+            # Z_next - Z = (c/2) Z^-1 + (1/(2c) - 1) Z, in place; relative change in the
+            # Frobenius norm (one BLAS dot each, no temporaries)
+            np.multiply(Z, 0.5 / c - 1.0, out=step)
+            step += inv.__imul__(0.5 * c)
+            Z += step
+            change = math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(z_flat, z_flat)))
+        else:
+            # with new arrays each step: measured 1.9 s against 2.3 s in place at 2n = 1,600 (two
+            # threads; the LU and the solves themselves run slower on the updated arrays, for a
+            # reason not pinned down)
+            Z_next = 0.5 * (Z / c + c * inv)
+            change = np.abs(Z_next - Z).sum(axis=0).max() / np.abs(Z_next).sum(axis=0).max()
+            Z = Z_next
         if change < 1e-2:
             scaling = False  # near convergence, plain Newton converges quadratically
         if change < tol:
