@@ -261,8 +261,8 @@ class WorkerPool:
 def bench_case(case: Case, pool: WorkerPool, repeats: int, cores: int | None = None) -> dict:
     """Time one system; every timed path runs WARMUPS times untimed first.
 
-    The first solves in a fresh worker are up to twice as slow (first-touch page faults,
-    LAPACK workspace queries, Zenoh buffers growing), for every path alike.
+    The first runs after the workers start were measured up to twice as slow as later ones
+    (probably first-touch page faults and buffers growing), for every path alike.
     The non-decomposed solve is timed both here (``cores`` BLAS threads; None: the default)
     and in a worker (one thread); the faster is the reference, so the centralized filter gets
     its best case.  The sequential ODF is likewise the faster of: the subsystem solves one
