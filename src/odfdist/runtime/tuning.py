@@ -8,10 +8,12 @@ whether eight gain workers share two cores well:
   core the workers need.  The bench process therefore runs with one BLAS thread except for
   the non-decomposed solve it times with all of them (``blas_threads``), and each worker has
   one thread of its own.
-* **The C heap.**  glibc serves blocks above 128 kB (one 104-state Hamiltonian is 346 kB) by
-  mmap and gives them back at once, so each temporary costs fresh page faults, dear in a VM.
-  ``heap_for_large_arrays`` raises the mmap and trim thresholds (``mallopt``) so that such
-  blocks are reused from the heap.  Elsewhere than glibc it does nothing.
+* **The C heap.**  glibc serves blocks above its mmap threshold (128 kB at start, raised at
+  run time only by what is freed; one 104-state Hamiltonian is 346 kB) by mmap and unmaps
+  them when freed, so such temporaries can cost fresh page faults, dear in a VM.
+  ``heap_for_large_arrays`` raises the mmap and trim thresholds (``mallopt``) so that they
+  are reused from the heap (measured together with the worker settings below:
+  benchmarks/tuning.py).  Elsewhere than glibc it does nothing.
 
 Two settings for the workers: ``pin_to_cpu`` spreads them evenly over the cores, and ``batch_scheduling`` marks it CPU-bound
 (Linux SCHED_BATCH), so that with more workers than cores the scheduler gives each longer
