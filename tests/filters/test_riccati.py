@@ -59,11 +59,11 @@ def test_indefinite_measurement_noise_is_named():
         solve_filter_are(np.eye(2) * -1.0, np.eye(2), np.eye(2), [[1.0, 2.0], [2.0, 1.0]])
 
 
-@pytest.mark.parametrize("n", [60, 120, 204])  # 204: the sign iteration inverts by dgetrs (2n >= 400)
+@pytest.mark.parametrize("n", [60, 120, 204])  # 204: 2n >= 400, the LU form of the sign iteration
 def test_sign_and_schur_agree_on_the_chain(n, monkeypatch):
     from odfdist.filters import riccati
     from odfdist.model.chain import oscillator_chain
-    calls = {"dgetri": 0, "dgetrs": 0}
+    calls = {"dsytri": 0, "dgetrs": 0}
     for name in calls:
         def counted(*args, _name=name, _real=getattr(riccati.lapack, name), **kwargs):
             calls[_name] += 1
@@ -71,12 +71,12 @@ def test_sign_and_schur_agree_on_the_chain(n, monkeypatch):
         monkeypatch.setattr(riccati.lapack, name, counted)
     s = oscillator_chain(n, kappa=1.0, r=1.0)
     a = solve_filter_are(s.A, s.W, s.C, s.R, method="sign")
-    by_solve = 2 * n >= riccati.INVERSE_BY_SOLVE_FROM
+    symmetric = 2 * n < riccati.SYMMETRIC_SIGN_BELOW
     # one dgetrs at the end solves for P; the iterations invert by one routine or the other
-    if by_solve:
-        assert calls["dgetri"] == 0 and calls["dgetrs"] > 1
+    if symmetric:
+        assert calls["dsytri"] > 0 and calls["dgetrs"] <= 1
     else:
-        assert calls["dgetri"] > 0 and calls["dgetrs"] <= 1
+        assert calls["dsytri"] == 0 and calls["dgetrs"] > 1
     b = solve_filter_are(s.A, s.W, s.C, s.R, method="hamiltonian")
     np.testing.assert_allclose(a.P, b.P, rtol=1e-8, atol=1e-10 * np.abs(b.P).max())
     assert a.closed_loop_max_real < 0 and np.isclose(a.closed_loop_max_real, b.closed_loop_max_real, rtol=1e-6)

@@ -134,57 +134,67 @@ def _hamiltonian(As, Ws, CRC) -> np.ndarray:
     return H
 
 
-#: Hamiltonian dimension 2n from which the sign iteration inverts by dgetrs on the identity
-#: instead of dgetri.  Measured (dgetri against dgetrs, ms), one BLAS thread: 0.85 / 1.21 at
-#: 208, 6.1 / 7.3 at 416, 19.6 / 16.5 at 600, 70 / 37 at 832, 219 / 91 at 1,200; two threads:
-#: 0.75 / 0.68 at 208, 5.5 / 3.9 at 416, 122 / 47 at 1,200.  From 400 on, so that a
-#: multithreaded solve of 200 states and more (the bench's non-decomposed reference) gets the
-#: faster one, at a cost of up to 20% in the inversion for one thread between 400 and 600.
-INVERSE_BY_SOLVE_FROM = 400
+#: Hamiltonian dimension 2n below which the sign iteration runs on the symmetric J H.
+#: Measured per step (ms; one BLAS thread): at 208, dsytrf + dsytri 1.1 against dgetrf +
+#: dgetri 1.85 (dgetri alone 0.85 in a quieter minute); at 1,600, 309 against dgetrf +
+#: dgetrs 298 (two threads 198 against 183): the symmetric inverse (dsytri, unblocked) falls
+#: behind as the size grows, as dgetri does against dgetrs (0.85 / 1.21 ms at 208, 6.1 / 7.3
+#: at 416, 70 / 37 at 832, 219 / 91 at 1,200).
+SYMMETRIC_SIGN_BELOW = 400
 
 
-def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
-    """P from the matrix sign function of the Hamiltonian (Newton iteration, determinant scaling).
+def _log_abs_det_ldl(ldl: np.ndarray, ipiv: np.ndarray) -> float:
+    """log |det W| from dsytrf's factors (upper storage): D has 1 x 1 and 2 x 2 blocks."""
+    d = np.diag(ldl)
+    in_block = np.zeros(d.shape[0], dtype=bool)
+    total = 0.0
+    neg = np.flatnonzero(ipiv < 0)  # 2 x 2 blocks: two consecutive equal negative entries
+    for k in neg[::2]:
+        a, b, c = ldl[k, k], ldl[k, k + 1], ldl[k + 1, k + 1]
+        total += math.log(abs(a * c - b * b))
+        in_block[k] = in_block[k + 1] = True
+    return total + float(np.log(np.abs(d[~in_block])).sum())
 
-    Z <- (Z / c + c Z^-1) / 2 converges to sign(H); the stable invariant subspace [I; P] is the
-    null space of sign(H) + I (J. D. Roberts, 1971/1980).  Each step is one LU factorization
-    and one inverse, BLAS-3 throughout, which beats the Schur method from a few tens of states.
+
+def _sign_iterate_symmetric(H: np.ndarray, tol: float, max_iterations: int) -> np.ndarray:
+    """sign(H) for a Hamiltonian H (2n, 2n), iterating on the symmetric W = J H (R. Byers, 1987).
+
+    With J = [[0, I], [-I, 0]], J Z^-1 = J W^-1 J, so Newton's step becomes
+    W <- (W / c + c J W^-1 J) / 2 and each step is one symmetric indefinite factorization and
+    inverse (dsytrf, dsytri: about half the flops of LU and inverse).  sign(H) = J^T W.
     """
-    n = As.shape[0]
-    Z = _hamiltonian(As, Ws, CRC)
-    N = 2 * n
-    # Z^-1 from the LU factors: dgetri below INVERSE_BY_SOLVE_FROM, two triangular solves on
-    # the identity (dgetrs, BLAS-3 trsm) from there, where dgetri falls far behind
-    identity = np.asfortranarray(np.eye(N)) if N >= INVERSE_BY_SOLVE_FROM else None
-    # below it, Z is updated in place through one step buffer: a 104-state solve 12.4 -> 10.5 ms
-    step = np.empty_like(Z) if identity is None else None
-    z_flat, step_flat = Z.ravel(order="K"), (step.ravel(order="K") if step is not None else None)
+    N = H.shape[0]
+    n = N // 2
+    W = np.empty((N, N), order="F")
+    W[:n], W[n:] = H[n:], -H[:n]  # J H
+    W = 0.5 * (W + W.T)
+    lwork = _SYTRF_LWORK.get(N)
+    if lwork is None:
+        lwork = _SYTRF_LWORK[N] = max(int(lapack.dsytrf_lwork(N)[0]), N)
+    # W and the step W_next - W are updated in place (small working set); V's lower triangle
+    # is filled from its upper one through precomputed indices
+    step = np.empty_like(W)
+    w_flat, step_flat = W.ravel(order="K"), step.ravel(order="K")
+    lower = np.tril_indices(N, -1)
     scaling = True
     for _ in range(max_iterations):
-        lu, piv, info = lapack.dgetrf(Z)
+        ldl, ipiv, info = lapack.dsytrf(W, lwork=lwork)
         if info != 0:
             raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
-        c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
-        if identity is not None:
-            inv, info = lapack.dgetrs(lu, piv, identity)
-        else:
-            inv, info = lapack.dgetri(lu, piv, overwrite_lu=1)
+        c = math.exp(_log_abs_det_ldl(ldl, ipiv) / N) if scaling else 1.0
+        V, info = lapack.dsytri(ldl, ipiv, overwrite_a=1)  # W^-1, upper triangle
         if info != 0:
             raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
-        if identity is None:
-            # Z_next - Z = (c/2) Z^-1 + (1/(2c) - 1) Z, in place; relative change in the
-            # Frobenius norm (one BLAS dot each, no temporaries)
-            np.multiply(Z, 0.5 / c - 1.0, out=step)
-            step += inv.__imul__(0.5 * c)
-            Z += step
-            change = math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(z_flat, z_flat)))
-        else:
-            # with new arrays each step: measured 1.9 s against 2.3 s in place at 2n = 1,600 (two
-            # threads; the LU and the solves themselves run slower on the updated arrays, for a
-            # reason not pinned down)
-            Z_next = 0.5 * (Z / c + c * inv)
-            change = np.abs(Z_next - Z).sum(axis=0).max() / np.abs(Z_next).sum(axis=0).max()
-            Z = Z_next
+        V[lower] = V.T[lower]
+        # step = (c/2) J V J + (1/(2c) - 1) W, with J V J = [[-V22, V21], [V12, -V11]]
+        half_c = 0.5 * c
+        np.multiply(V[n:, n:], -half_c, out=step[:n, :n])
+        np.multiply(V[n:, :n], half_c, out=step[:n, n:])
+        np.multiply(V[:n, n:], half_c, out=step[n:, :n])
+        np.multiply(V[:n, :n], -half_c, out=step[n:, n:])
+        step += W * (0.5 / c - 1.0)
+        W += step
+        change = math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(w_flat, w_flat)))
         if change < 1e-2:
             scaling = False  # near convergence, plain Newton converges quadratically
         if change < tol:
@@ -192,6 +202,57 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
     else:
         raise RiccatiError(f"sign iteration did not converge in {max_iterations} steps "
                            "(eigenvalues of the Hamiltonian near the imaginary axis)")
+    Z = np.empty_like(W)
+    Z[:n], Z[n:] = -W[n:], W[:n]  # J^T W
+    return Z
+
+
+def _sign_iterate_lu(H: np.ndarray, tol: float, max_iterations: int) -> np.ndarray:
+    """sign(H) by Newton's iteration Z <- (Z / c + c Z^-1) / 2 with LU (dgetrf) and Z^-1 by two
+    triangular solves on the identity (dgetrs, BLAS-3 trsm)."""
+    N = H.shape[0]
+    Z = H
+    identity = np.asfortranarray(np.eye(N))
+    scaling = True
+    for _ in range(max_iterations):
+        lu, piv, info = lapack.dgetrf(Z)
+        if info != 0:
+            raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
+        c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
+        inv, info = lapack.dgetrs(lu, piv, identity)
+        if info != 0:
+            raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
+        Z_next = 0.5 * (Z / c + c * inv)
+        change = np.abs(Z_next - Z).sum(axis=0).max() / np.abs(Z_next).sum(axis=0).max()
+        Z = Z_next
+        if change < 1e-2:
+            scaling = False  # near convergence, plain Newton converges quadratically
+        if change < tol:
+            break
+    else:
+        raise RiccatiError(f"sign iteration did not converge in {max_iterations} steps "
+                           "(eigenvalues of the Hamiltonian near the imaginary axis)")
+    return Z
+
+
+_SYTRF_LWORK: dict[int, int] = {}
+
+
+def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
+    """P from the matrix sign function of the Hamiltonian (Newton iteration, determinant scaling).
+
+    Z <- (Z / c + c Z^-1) / 2 converges to sign(H); the stable invariant subspace [I; P] is the
+    null space of sign(H) + I (J. D. Roberts, 1971/1980).  BLAS-3 throughout, which beats the
+    Schur method from a few tens of states.  Below a Hamiltonian of SYMMETRIC_SIGN_BELOW the
+    iteration runs on the symmetric J H (dsytrf + dsytri), from there by LU and triangular
+    solves (dgetrf + dgetrs), the faster at each size (module constants).
+    """
+    n = As.shape[0]
+    H = _hamiltonian(As, Ws, CRC)
+    if 2 * n < SYMMETRIC_SIGN_BELOW:
+        Z = _sign_iterate_symmetric(H, tol, max_iterations)
+    else:
+        Z = _sign_iterate_lu(H, tol, max_iterations)
     # (sign(H) + I) [I; P] = 0.  Its first block row, S12 P = -(S11 + I), determines P when S12
     # is well conditioned (the usual case); otherwise use both block rows in least squares.
     I = np.eye(n)
