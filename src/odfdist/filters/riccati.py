@@ -156,6 +156,25 @@ def _log_abs_det_ldl(ldl: np.ndarray, ipiv: np.ndarray) -> float:
     return total + float(np.log(np.abs(d[~in_block])).sum())
 
 
+_SINGULAR_HAMILTONIAN = "no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)"
+_SINGULAR_STEP = "no stabilizing solution: sign iteration hit a singular matrix"
+
+
+def _newton_until_converged(newton_step, tol: float, max_iterations: int) -> None:
+    """Call ``newton_step(scaling)`` (it returns the relative change) until the change is below
+    ``tol``; determinant scaling until the change is below 1e-2, where plain Newton converges
+    quadratically."""
+    scaling = True
+    for _ in range(max_iterations):
+        change = newton_step(scaling)
+        if change < 1e-2:
+            scaling = False
+        if change < tol:
+            return
+    raise RiccatiError(f"sign iteration did not converge in {max_iterations} steps "
+                       "(eigenvalues of the Hamiltonian near the imaginary axis)")
+
+
 def _sign_iterate_symmetric(H: np.ndarray, tol: float, max_iterations: int) -> np.ndarray:
     """sign(H) for a Hamiltonian H (2n, 2n), iterating on the symmetric W = J H (R. Byers, 1987).
 
@@ -176,15 +195,15 @@ def _sign_iterate_symmetric(H: np.ndarray, tol: float, max_iterations: int) -> n
     step = np.empty_like(W)
     w_flat, step_flat = W.ravel(order="K"), step.ravel(order="K")
     lower = np.tril_indices(N, -1)
-    scaling = True
-    for _ in range(max_iterations):
+    def newton_step(scaling: bool) -> float:
+        nonlocal W, step  # both updated in place (+=): w_flat, step_flat stay views of them
         ldl, ipiv, info = lapack.dsytrf(W, lwork=lwork)
         if info != 0:
-            raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
+            raise RiccatiError(_SINGULAR_HAMILTONIAN)
         c = math.exp(_log_abs_det_ldl(ldl, ipiv) / N) if scaling else 1.0
         V, info = lapack.dsytri(ldl, ipiv, overwrite_a=1)  # W^-1, upper triangle
         if info != 0:
-            raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
+            raise RiccatiError(_SINGULAR_STEP)
         V[lower] = V.T[lower]
         # step = (c/2) J V J + (1/(2c) - 1) W, with J V J = [[-V22, V21], [V12, -V11]]
         half_c = 0.5 * c
@@ -194,14 +213,9 @@ def _sign_iterate_symmetric(H: np.ndarray, tol: float, max_iterations: int) -> n
         np.multiply(V[:n, :n], -half_c, out=step[n:, n:])
         step += W * (0.5 / c - 1.0)
         W += step
-        change = math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(w_flat, w_flat)))
-        if change < 1e-2:
-            scaling = False  # near convergence, plain Newton converges quadratically
-        if change < tol:
-            break
-    else:
-        raise RiccatiError(f"sign iteration did not converge in {max_iterations} steps "
-                           "(eigenvalues of the Hamiltonian near the imaginary axis)")
+        return math.sqrt(float(np.dot(step_flat, step_flat)) / float(np.dot(w_flat, w_flat)))
+
+    _newton_until_converged(newton_step, tol, max_iterations)
     Z = np.empty_like(W)
     Z[:n], Z[n:] = -W[n:], W[:n]  # J^T W
     return Z
@@ -213,25 +227,21 @@ def _sign_iterate_lu(H: np.ndarray, tol: float, max_iterations: int) -> np.ndarr
     N = H.shape[0]
     Z = H
     identity = np.asfortranarray(np.eye(N))
-    scaling = True
-    for _ in range(max_iterations):
+    def newton_step(scaling: bool) -> float:
+        nonlocal Z
         lu, piv, info = lapack.dgetrf(Z)
         if info != 0:
-            raise RiccatiError("no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)")
+            raise RiccatiError(_SINGULAR_HAMILTONIAN)
         c = float(np.exp(np.log(np.abs(np.diag(lu))).sum() / N)) if scaling else 1.0
         inv, info = lapack.dgetrs(lu, piv, identity)
         if info != 0:
-            raise RiccatiError("no stabilizing solution: sign iteration hit a singular matrix")
+            raise RiccatiError(_SINGULAR_STEP)
         Z_next = 0.5 * (Z / c + c * inv)
         change = np.abs(Z_next - Z).sum(axis=0).max() / np.abs(Z_next).sum(axis=0).max()
         Z = Z_next
-        if change < 1e-2:
-            scaling = False  # near convergence, plain Newton converges quadratically
-        if change < tol:
-            break
-    else:
-        raise RiccatiError(f"sign iteration did not converge in {max_iterations} steps "
-                           "(eigenvalues of the Hamiltonian near the imaginary axis)")
+        return change
+
+    _newton_until_converged(newton_step, tol, max_iterations)
     return Z
 
 
