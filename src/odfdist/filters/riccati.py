@@ -10,8 +10,10 @@ The solver is lean: one real Schur decomposition of the 2n x 2n Hamiltonian by L
 directly (dgees, then dtrsen to put the stable eigenvalues first), the solution from one
 LU solve, and the closed-loop eigenvalues read off the Schur form; none of the
 general-purpose wrapper's balancing, extended pencil and argument handling, which
-dominate at n = 10.  ``method="scipy"`` uses scipy.linalg.solve_continuous_are instead,
-as an independent reference.
+dominate at n = 10.  From SIGN_FROM_N states on, ``method="auto"`` uses the matrix sign
+function instead (Newton's iteration: on the symmetric J H below a Hamiltonian of
+SYMMETRIC_SIGN_BELOW, by LU and triangular solves from there).  ``method="scipy"`` uses
+scipy.linalg.solve_continuous_are, as an independent reference.
 """
 
 from __future__ import annotations
