@@ -25,7 +25,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from odfdist.runtime.bench import WorkerPool, chain_case
+from odfdist.runtime.bench import SubsystemRequest, WorkerPool, chain_case, warmed
 from odfdist.runtime.tuning import blas_threads
 
 
@@ -37,6 +37,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     dec = chain_case(args.n, args.subsystems).decompositions["odf"]
+    systems = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]  # W~_i formed while sending
+    requests = [SubsystemRequest.of(m) for m in systems]                    # W~_i formed already
     log_dir = Path(tempfile.mkdtemp(prefix="odfdist-tuning-"))
     (log_dir / "plain").mkdir()
     (log_dir / "tuned").mkdir()
@@ -45,18 +47,16 @@ def main() -> None:
         tuned = WorkerPool(args.subsystems, log_dir / "tuned", tuned=True)
         try:
             settings = [
-                ("plain workers, W formed while sending, default BLAS threads here", plain, False, None),
-                ("plain workers, requests formed before the clock", plain, True, None),
-                ("  and one BLAS thread in this process", plain, True, 1),
-                ("  and tuned workers (heap, SCHED_BATCH, pinned)", tuned, True, 1),
+                ("plain workers, W formed while sending, default BLAS threads here", plain, systems, None),
+                ("plain workers, requests formed before the clock", plain, requests, None),
+                ("  and one BLAS thread in this process", plain, requests, 1),
+                ("  and tuned workers (heap, SCHED_BATCH, pinned)", tuned, requests, 1),
             ]
             times: dict[str, list[float]] = {name: [] for name, *_ in settings}
             for _ in range(args.rounds):
-                for name, pool, prepared, threads in settings:
+                for name, pool, models, threads in settings:
                     with blas_threads(threads) if threads else contextlib.nullcontext():
-                        for _ in range(2):
-                            pool.solve_parallel(dec, prepared)
-                        times[name].append(pool.solve_parallel(dec, prepared)[0])
+                        times[name].append(warmed(lambda: pool.solve_parallel(dec, models))[0])
         finally:
             tuned.close()
     finally:

@@ -60,6 +60,13 @@ def stats(values: list[float]) -> dict:
 WARMUPS = 2
 
 
+def warmed(fn: Callable[[], object], warmups: int = WARMUPS) -> object:
+    """``fn()`` after ``warmups`` untimed calls of it."""
+    for _ in range(warmups):
+        fn()
+    return fn()
+
+
 def timed(fn: Callable[[], object], repeats: int, warmups: int = 0,
           measured: bool = False) -> tuple[list[float], object]:
     """(seconds of each of ``repeats`` calls after ``warmups`` untimed ones, the last result).
@@ -221,24 +228,24 @@ class WorkerPool:
             raise RuntimeError(f"gain workers failed: {errors}")
         return wall, replies
 
-    def solve_parallel(self, dec: OverlappingDecomposition, prepared: bool = True) -> tuple[float, float, np.ndarray]:
-        """One subsystem per worker: (end-to-end s incl. contraction, critical-path CPU s, K_E).
+    def solve_parallel(self, dec: OverlappingDecomposition, models: list["SubsystemRequest | LinearStochasticSystem"]
+                       ) -> tuple[float, float, np.ndarray]:
+        """Subsystem i's model to worker i: (end-to-end s incl. contraction, critical-path CPU s, K_E).
 
-        prepared: the subsystem models (A~_ii, G~_i Q G~_i^T, C~_i, R~_i) exist before the clock
-        starts; from there: encoding, messages, the solves, the replies and the contraction.
-        False forms each W~_i while sending (benchmarks/tuning.py shows what that costs).
+        The clock starts with the models in hand; from there: encoding, messages, the solves,
+        the replies and the contraction.  SubsystemRequest models carry W~_i = G~_i Q G~_i^T
+        formed already; LinearStochasticSystem ones form it while sending
+        (benchmarks/tuning.py shows what that costs).
         """
-        if len(dec.subsystems) > self.k:
-            raise ValueError(f"subsystems: {len(dec.subsystems)} subsystems but {self.k} workers")
-        models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
-        if prepared:
-            models = [SubsystemRequest.of(m) for m in models]
+        if len(models) != len(dec.subsystems) or len(models) > self.k:
+            raise ValueError(f"models: {len(models)} for {len(dec.subsystems)} subsystems and {self.k} workers")
         t0 = time.perf_counter()
         _, replies = self.request([(i + 1, m) for i, m in enumerate(models)])
         K = dec.contract_gain([replies[i + 1]["K"] for i in range(len(models))])
         return time.perf_counter() - t0, max(r["solve_cpu_s"] for r in replies.values()), K
 
-    def solve_in_one_worker(self, models: list[LinearStochasticSystem]) -> tuple[float, list[np.ndarray]]:
+    def solve_in_one_worker(self, models: list["SubsystemRequest | LinearStochasticSystem"]
+                            ) -> tuple[float, list[np.ndarray]]:
         """All models one after the other in worker 1 (one process, one BLAS thread): (sum of solve s, gains)."""
         total, gains = 0.0, []
         for m in models:
@@ -277,16 +284,16 @@ def bench_case(case: Case, pool: WorkerPool, repeats: int, cores: int | None = N
     full_s = min(statistics.median(here_times), statistics.median(worker_times))
     out = {"n": s.n_states, "full_here": stats(here_times), "full_one_thread": stats(worker_times), "full_s": full_s}
     for name, dec in case.decompositions.items():
-        models = [dec.subsystem_model(i) for i in range(len(dec.subsystems))]
-        requests = [SubsystemRequest.of(m) for m in models]  # W~_i formed once, as for the workers
+        # W~_i formed once, before any clock starts, for every path
+        requests = [SubsystemRequest.of(dec.subsystem_model(i)) for i in range(len(dec.subsystems))]
         # rounds of sequential and parallel runs, so that both see the machine in the same state;
         # in each round every path runs WARMUPS times untimed first (a process idle while
         # another computed is slow again at first)
         in_worker, in_process, par = [], [], []
         for _ in range(repeats):
-            in_worker.append(timed(lambda: pool.solve_in_one_worker(models), 1, WARMUPS, measured=True)[1])
+            in_worker.append(warmed(lambda: pool.solve_in_one_worker(requests)))
             in_process += timed(lambda: dec.contract_gain([solve(m).K for m in requests]), 1, WARMUPS)[0]
-            par.append(timed(lambda: pool.solve_parallel(dec), 1, WARMUPS, measured=True)[1])
+            par.append(warmed(lambda: pool.solve_parallel(dec, requests)))
         gains = in_worker[-1][1]
         contraction, K_seq = timed(lambda: dec.contract_gain(gains), repeats, WARMUPS)
         seq = [w[0] + statistics.median(contraction) for w in in_worker]
