@@ -72,7 +72,8 @@ def _frobenius(M: np.ndarray) -> float:
     return math.sqrt(float(np.dot(v, v)))
 
 
-_LWORK: dict[int, int] = {}
+_LWORK: dict[int, int] = {}        # dgees workspace by Hamiltonian dimension
+_SYTRF_LWORK: dict[int, int] = {}  # dsytrf workspace by Hamiltonian dimension
 
 
 def _no_select(wr, wi):  # dgees needs a callback even when it does not sort
@@ -197,6 +198,7 @@ def _sign_iterate_symmetric(H: np.ndarray, tol: float, max_iterations: int) -> n
     step = np.empty_like(W)
     w_flat, step_flat = W.ravel(order="K"), step.ravel(order="K")
     lower = np.tril_indices(N, -1)
+
     def newton_step(scaling: bool) -> float:
         nonlocal W, step  # both updated in place (+=): w_flat, step_flat stay views of them
         ldl, ipiv, info = lapack.dsytrf(W, lwork=lwork)
@@ -229,6 +231,7 @@ def _sign_iterate_lu(H: np.ndarray, tol: float, max_iterations: int) -> np.ndarr
     N = H.shape[0]
     Z = H
     identity = np.asfortranarray(np.eye(N))
+
     def newton_step(scaling: bool) -> float:
         nonlocal Z
         lu, piv, info = lapack.dgetrf(Z)
@@ -246,8 +249,6 @@ def _sign_iterate_lu(H: np.ndarray, tol: float, max_iterations: int) -> np.ndarr
     _newton_until_converged(newton_step, tol, max_iterations)
     return Z
 
-
-_SYTRF_LWORK: dict[int, int] = {}
 
 
 def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np.ndarray:
