@@ -20,7 +20,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from odfdist.filters import riccati
-from odfdist.runtime.bench import ins_case
+from odfdist.bench.synthesis import ins_case
 
 
 def times_us(fn, calls: int) -> dict:

@@ -1,5 +1,5 @@
 """odfdist service configurations and entry points (installed as ``odfdist_services``).
 
-``<service>.json5`` is the Zenoh configuration of each service; ``python -m
-odfdist_services.<service>`` (or ``odfdist <service>``) starts it.
+``router.json5`` is the router's Zenoh configuration and ``peer.json5`` that of every other
+service; ``python -m odfdist_services.<service>`` (or ``odfdist <service>``) starts one.
 """

@@ -17,9 +17,13 @@ def run_json(capsys, *argv):
 
 def test_analyze_json(capsys):
     out = run_json(capsys, "analyze", "--sensors", "aN=-1/20,aE=-1/20,bN=0,bE=-1/30,bD=0", "--lat-deg", "37.5")
-    assert {"full", "ordinary", "overlapping", "controllable", "unobservable", "paper"} <= set(out)
+    assert {"full", "decompositions", "controllable", "unobservable", "paper"} <= set(out)
     assert out["full"] == {**out["full"], "observable": True, "rank": 10, "n": 10}
-    assert [s["states"] for s in out["overlapping"]["subsystems"]][1] == ["uN", "phiE", "phiD", "epsD", "epsE", "nablaN"]
+    # every decomposition the scenario names is reported, with each subsystem's own ARE
+    assert {"ordinary", "odf"} <= set(out["decompositions"])
+    odf = out["decompositions"]["odf"]
+    assert [s["states"] for s in odf["subsystems"]][1] == ["uN", "phiE", "phiD", "epsD", "epsE", "nablaN"]
+    assert odf["stabilizing_are"] is True and all(s["stabilizing_are"]["exists"] for s in odf["subsystems"])
     assert out["paper"] == {"full": True, "gamma": True, "pi": True}
     assert out["controllable"] is True and out["unobservable"] == []
 
@@ -62,7 +66,7 @@ def test_gains_json_matches_library(capsys, paper, paper_system):
     (["analyze", "--sensors", "aN=banana"], "banana"),
     (["analyze", "--sensors", "aN"], "NAME=VALUE"),
     (["analyze", "--q", "epsN=-1"], "epsN"),
-    (["analyze", "--lat-deg", "91"], "lat_deg"),
+    (["analyze", "--lat-deg", "91"], "--lat-deg"),
     (["sweep", "--values", "0,zero"], "zero"),
     (["gains", "--scenario", "/nonexistent/file.toml"], "/nonexistent/file.toml"),
 ])

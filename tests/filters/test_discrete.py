@@ -6,7 +6,8 @@ import scipy.linalg
 
 from odfdist.decomposition import decompose
 from odfdist.filters.discrete import actual_covariance, kalman_gain
-from odfdist.simulation.montecarlo import build_filters, prepare
+from odfdist.model.setup import prepare
+from odfdist.simulation.montecarlo import build_filters
 
 
 @pytest.fixture(scope="module")

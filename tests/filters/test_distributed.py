@@ -5,7 +5,7 @@ import pytest
 
 from odfdist.filters.distributed import CentralizedReference, build_plan, plan_parts, run_in_process
 from odfdist.model import LinearStochasticSystem
-from odfdist.simulation.montecarlo import prepare
+from odfdist.model.setup import prepare
 from odfdist.simulation.truth import TruthSimulator
 
 MODES = ["fixed", "time-varying"]

@@ -75,7 +75,7 @@ def test_subsystem_with_an_index_the_run_lacks_exits_with_a_clear_error(router):
 
 @pytest.mark.parametrize("argv, needle", [
     (["source", "--run-id", "r1", "--connect", "127.0.0.1:7447"], "--connect"),
-    (["subsystem", "--run-id", "bad/id", "--index", "1"], "run id"),
+    (["subsystem", "--run-id", "bad/id", "--index", "1"], "--run-id"),
     (["subsystem", "--run-id", "r1", "--index", "0"], "--index"),
 ])
 def test_services_reject_bad_arguments(argv, needle):
@@ -106,5 +106,6 @@ def test_launch_fails_clearly_when_a_service_fails(capsys, tmp_path):
     code = main(["launch", "--scenario", str(scenario), "--decomposition", "broken", "--duration-s", "5",
                  "--log-dir", str(tmp_path / "logs")])
     err = capsys.readouterr().err
-    assert code == 1
-    assert "coordinator exited with status 1" in err and "stabilizing" in err
+    # found before any process starts, naming the subsystem and the modes to blame, on one line
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert "subsystem 3 of 3" in err and "stabilizing" in err and "no noise" in err

@@ -112,8 +112,7 @@ def test_lost_duplicated_and_reordered_messages_leave_the_estimate_exact(tmp_pat
     assert report["rejected"].get("duplicate", 0) + report["rejected"].get("late", 0) > 0
 
 
-VALID = wire.encode("exchange", "bad1", 3, "subsystem-2",
-                    {"to": 1, "compensation": np.zeros(7), "correction": np.zeros(7)})
+VALID = wire.encode(wire.Exchange(1, np.zeros(7), np.zeros(7)), run="bad1", step=3, sender="subsystem-2")
 
 
 def mutations():
@@ -152,7 +151,8 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
     collect(drawn)  # hypothesis draws the payloads first; they are then sent at full rate
 
     def well_formed(p):
-        for expect, shapes in (("exchange", {"compensation": (7,), "correction": (7,)}), ("measurement", {"z": (2,)})):
+        for expect, shapes in ((wire.Exchange, {"compensation": (7,), "correction": (7,)}),
+                               (wire.Measurement, {"z": (2,)})):
             try:
                 wire.decode(p, run="bad1", expect=expect, shapes=shapes)
                 return True

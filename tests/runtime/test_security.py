@@ -32,7 +32,8 @@ def secured(tmp_path, capsys):
 def config(pki, name, **changes):
     import zenoh
 
-    data = json.loads((pki / name).read_text())
+    text = (pki / name).read_text()
+    data = json.loads("\n".join(line for line in text.splitlines() if not line.startswith("//")))
     for path, value in changes.items():
         node = data
         *head, last = path.split("/")

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..model.system import LinearStochasticSystem
 from .exact import krylov_rank, submatrix, transpose
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ def observability(system: LinearStochasticSystem, states: Sequence[str] | None =
         lookup = {m: i for i, m in enumerate(system.measurement_names)}
         unknown = [m for m in measurements if m not in lookup]
         if unknown:
-            raise ValueError(f"unknown measurement(s) {unknown}; known: {list(system.measurement_names)}")
+            raise InputError(f"unknown measurement(s) {unknown}; known: {list(system.measurement_names)}")
         m_idx = [lookup[m] for m in measurements]
     names = [system.state_names[i] for i in s_idx]
     return observability_rank_exact(submatrix(ex.A, s_idx, s_idx), submatrix(ex.C, m_idx, s_idx), names)

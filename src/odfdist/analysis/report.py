@@ -8,7 +8,8 @@ from fractions import Fraction
 import numpy as np
 
 from ..decomposition.overlapping import decompose
-from ..filters.riccati import RiccatiError, solve_filter_are
+from ..filters.gains import solve_or_explain
+from ..filters.riccati import RiccatiError
 from ..model.alignment import PARAMETER_NAMES, PARAMETER_TO_SENSOR, SENSOR_STATES
 from ..model.scenario import Scenario
 from .observability import controllability, observability, pbh_observability
@@ -20,27 +21,31 @@ def scenario_parameters(scenario: Scenario) -> dict[str, Fraction]:
 
 
 def _decomposition_report(system, subsystem_states) -> dict:
+    """Each subsystem's exact observability and whether its own ARE (eq. 3-12 on A~_ii) is solvable."""
     dec = decompose(system, subsystem_states)
     subs = []
-    for sub in dec.subsystems:
+    for i, sub in enumerate(dec.subsystems):
         r = observability(system, sub.state_names, sub.measurement_names)
         subs.append({
             "states": list(sub.state_names), "measurements": list(sub.measurement_names),
             "observable": r.complete, "rank": r.rank, "n": r.n,
             "unobservable": [dict(d) for d in r.directions],
+            "stabilizing_are": stabilizing_are(dec.subsystem_model(i), f"subsystem {i + 1}"),
         })
     return {
         "observable": all(s["observable"] for s in subs),
+        "stabilizing_are": all(s["stabilizing_are"]["exists"] for s in subs),
         "rank": sum(s["rank"] for s in subs),
         "n": sum(s["n"] for s in subs),
         "subsystems": subs,
     }
 
 
-def stabilizing_are(system) -> dict:
-    """Does the filter ARE of the full system have a stabilizing solution, and is it positive definite?"""
+def stabilizing_are(system, what: str = "full system") -> dict:
+    """Does the filter ARE of ``system`` have a stabilizing solution, and is it positive definite?
+    ``reason`` says why not, naming the modes to blame."""
     try:
-        sol = solve_filter_are(system.A, system.W, system.C, system.R, system.state_scale)
+        sol = solve_or_explain(system, what)
     except RiccatiError as exc:
         return {"exists": False, "positive_definite": False, "reason": str(exc)}
     S = system.state_scale
@@ -48,7 +53,8 @@ def stabilizing_are(system) -> dict:
     return {"exists": True, "positive_definite": min_eig > 1e-12, "min_scaled_eigenvalue": min_eig, "reason": None}
 
 
-def analyze_scenario(scenario: Scenario, ordinary: str = "ordinary", overlapping: str = "odf") -> dict:
+def analyze_scenario(scenario: Scenario) -> dict:
+    """Full system and every decomposition the scenario names (``decompositions``, by name)."""
     system = scenario.system()
     full = observability(system)
     pbh = pbh_observability(system)
@@ -63,8 +69,8 @@ def analyze_scenario(scenario: Scenario, ordinary: str = "ordinary", overlapping
             "pbh": {"observable": pbh.observable, "min_relative_singular_value": pbh.min_relative_singular_value,
                     "tol": pbh.tol, "rank_deficient_eigenvalues": [str(e) for e in pbh.rank_deficient]},
         },
-        "ordinary": _decomposition_report(system, scenario.decomposition_states(ordinary)),
-        "overlapping": _decomposition_report(system, scenario.decomposition_states(overlapping)),
+        "decompositions": {name: _decomposition_report(system, states)
+                           for name, states in scenario.decompositions.items()},
         "controllable": ctrb.complete,
         "controllability": {"rank": ctrb.rank, "n": ctrb.n, "uncontrollable": [dict(d) for d in ctrb.directions]},
         "unobservable": [dict(d) for d in full.directions],

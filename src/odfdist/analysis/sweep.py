@@ -24,19 +24,20 @@ from ..model.scenario import Scenario
 from ..model.sensors import to_fraction
 from .exact import krylov_rank, submatrix
 from .paper_conditions import paper_full_observable, paper_gamma, paper_pi
+from ..errors import InputError
 
 #: (computed key, paper key) pairs compared in each case.
 COMPARISONS = (("full", "paper_full"), ("ordinary", "paper_gamma"), ("overlapping", "paper_pi"))
 
 
-def parse_values(text: str) -> list[Fraction]:
-    """'0,-1/2,-1/3' -> [0, -1/2, -1/3] exactly; duplicates are an error."""
+def parse_values(text: str, name: str = "values") -> list[Fraction]:
+    """'0,-1/2,-1/3' -> [0, -1/2, -1/3] exactly; duplicates are an error (``name`` in messages)."""
     items = [t for t in (part.strip() for part in text.split(",")) if t]
     if not items:
-        raise ValueError(f"--values: {text!r} holds no value")
-    values = [to_fraction(item, "--values") for item in items]
+        raise InputError(f"{name}: {text!r} holds no value")
+    values = [to_fraction(item, name) for item in items]
     if len(set(values)) != len(values):
-        raise ValueError(f"--values: {text!r} repeats a value")
+        raise InputError(f"{name}: {text!r} repeats a value")
     return values
 
 

@@ -33,10 +33,11 @@ from typing import Sequence
 import numpy as np
 from scipy.linalg import block_diag
 
+from ..errors import InputError
 from ..model.system import LinearStochasticSystem
 
 
-class DecompositionError(ValueError):
+class DecompositionError(InputError):
     """A decomposition does not fit its system; the message says which subsystem and why."""
 
 

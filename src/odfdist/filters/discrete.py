@@ -34,6 +34,7 @@ import numpy as np
 
 from ..decomposition.overlapping import OverlappingDecomposition
 from ..model.discretize import DiscreteModel, discretize
+from ..errors import InputError
 
 
 def joseph_update(P: np.ndarray, K: np.ndarray, C: np.ndarray, Rd: np.ndarray) -> np.ndarray:
@@ -190,7 +191,7 @@ def sharing_factors(groups: Sequence[Sequence[int]], betas: Sequence[float] | No
     """Carlson's information-sharing factors: equal by default; positive and summing to 1."""
     betas = [1.0 / len(groups)] * len(groups) if betas is None else list(betas)
     if len(betas) != len(groups) or abs(sum(betas) - 1) > 1e-12 or min(betas) <= 0:
-        raise ValueError(f"betas: {betas} must be {len(groups)} positive factors summing to 1")
+        raise InputError(f"betas: {betas} must be {len(groups)} positive factors summing to 1")
     return betas
 
 

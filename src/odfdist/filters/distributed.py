@@ -35,15 +35,16 @@ import numpy as np
 from ..decomposition.overlapping import OverlappingDecomposition, decompose
 from ..model.discretize import DiscreteModel, discretize
 from ..model.system import LinearStochasticSystem
+from ..errors import InputError
 from .discrete import SubsystemKalman
-from .riccati import solve_filter_are
+from .gains import solve_or_explain
 
 MODES = ("fixed", "time-varying")
 
 
 def check_mode(mode: str) -> str:
     if mode not in MODES:
-        raise ValueError(f"mode: {mode!r} is not one of {list(MODES)}")
+        raise InputError(f"mode: {mode!r} is not one of {list(MODES)}")
     return mode
 
 
@@ -101,11 +102,11 @@ class SubsystemFilter:
     def restore(self, x: np.ndarray, P: np.ndarray | None) -> None:
         """Resume from a checkpoint: x^[S_i] and, in time-varying mode, the prior covariance."""
         if x.shape != (self.n_states,):
-            raise ValueError(f"checkpoint x: shape {x.shape}, expected ({self.n_states},)")
+            raise InputError(f"checkpoint x: shape {x.shape}, expected ({self.n_states},)")
         self.x = np.array(x, dtype=float)
         if self.mode == "time-varying":
             if P is None or P.shape != (self.n_states, self.n_states):
-                raise ValueError(f"checkpoint P: shape {None if P is None else P.shape}, expected "
+                raise InputError(f"checkpoint P: shape {None if P is None else P.shape}, expected "
                                  f"({self.n_states}, {self.n_states})")
             self.kalman.P = np.array(P, dtype=float)
             self._gain = None
@@ -216,7 +217,8 @@ def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequen
                 continue
             m_i = dec.subsystem_model(i)
             t0 = time.perf_counter()
-            gains[i] = solve_filter_are(m_i.A, m_i.W, m_i.C, m_i.R, m_i.state_scale).K
+            what = f"subsystem {i + 1} of {len(dec.subsystems)} (states {', '.join(sub.state_names)})"
+            gains[i] = solve_or_explain(m_i, what).K
             times[i] = time.perf_counter() - t0
     return {"decomposition": dec, "model": model, "B": B, "mode": mode, "gains": gains, "gain_time_s": times}
 

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..errors import NumericalError
+
 RESIDUAL_TOL = 1e-8
 
 
-class UnstableFilterError(ArithmeticError):
+class UnstableFilterError(NumericalError):
     """A - K C is not Hurwitz: the filter has no steady-state error covariance."""
 
 

@@ -25,10 +25,13 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg import lapack
 
+from ..errors import NumericalError
+from ..errors import InputError
+
 RESIDUAL_TOL = 1e-8
 
 
-class RiccatiError(ArithmeticError):
+class RiccatiError(NumericalError):
     """The ARE has no stabilizing solution, or the one found fails its residual check."""
 
 
@@ -63,7 +66,7 @@ def _solve_rs(Rs: np.ndarray, Cs: np.ndarray) -> np.ndarray:
         return Cs
     c, x, info = lapack.dposv(Rs, Cs)
     if info != 0:
-        raise ValueError(f"R: not positive definite (Cholesky failed at column {info})")
+        raise InputError(f"R: not positive definite (Cholesky failed at column {info})")
     return x
 
 
@@ -299,7 +302,7 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
     Raises RiccatiError if no stabilizing solution exists or the residual check fails.
     """
     if method not in METHODS:
-        raise ValueError(f"method: {method!r} is not one of {list(METHODS)}")
+        raise InputError(f"method: {method!r} is not one of {list(METHODS)}")
     A, W, C, R = (np.asarray(M, dtype=float) for M in (A, W, C, R))
     n = A.shape[0]
     S, N, As, Ws, Cs, Rs = scaled_problem(A, W, C, R, scale)

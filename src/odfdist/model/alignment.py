@@ -23,9 +23,11 @@ from typing import Mapping
 
 import numpy as np
 
+from ..errors import InputError
 from .earth import EARTH_RATE_RAD_S, check_latitude, earth_rate_ned_exact
 from .sensors import SensorModel, to_fraction
 from .system import ExactMatrices, LinearStochasticSystem
+from .units import LENGTH_UNIT_LABEL
 
 #: State order: the spec's groups x1 (subsystem 1 only), x2 (overlapped), x3 (subsystem 2 only).
 GROUP_X1 = ("vE", "phiN", "epsN", "nablaE")
@@ -47,6 +49,27 @@ STATE_UNIT_KIND = {
     "nablaN": "accel", "nablaE": "accel",
     "epsN": "rate", "epsE": "rate", "epsD": "rate",
 }
+#: What each state is, in words (the paper's eq. 2-1 and 2-2).
+STATE_DESCRIPTION = {
+    "uN": "north velocity error u_N", "vE": "east velocity error v_E",
+    "phiN": "north tilt phi_N", "phiE": "east tilt phi_E", "phiD": "heading error phi_D",
+    "nablaN": "north accel. error nabla_N", "nablaE": "east accel. error nabla_E",
+    "epsN": "north gyro error eps_N", "epsE": "east gyro error eps_E", "epsD": "down gyro error eps_D",
+}
+
+
+def state_units(names, units: str, *, display: bool = False) -> dict[str, tuple[float, str]]:
+    """{state: (factor, label)} for the states of the alignment model among ``names``.
+
+    units : the scenario's length unit ("ft" or "si").  display=False: the model's own units
+    (factor 1: length/s, rad, length/s^2, rad/s); display=True: units for plots and tables
+    (mrad, 1e-3 length/s^2, deg/h), a value in model units times ``factor`` is in ``label``.
+    """
+    L = LENGTH_UNIT_LABEL[units]
+    kinds = ({"velocity": (1.0, f"{L}/s"), "angle": (1e3, "mrad"), "accel": (1e3, f"1e-3 {L}/s^2"),
+              "rate": (180 / np.pi * 3600, "deg/h")} if display else
+             {"velocity": (1.0, f"{L}/s"), "angle": (1.0, "rad"), "accel": (1.0, f"{L}/s^2"), "rate": (1.0, "rad/s")})
+    return {s: kinds[STATE_UNIT_KIND[s]] for s in names if s in STATE_UNIT_KIND}
 
 
 def alignment_matrices_exact(
@@ -115,13 +138,13 @@ def build_alignment_model(
     check_latitude(lat_deg)
     missing = [s for s in SENSOR_STATES if s not in sensors]
     if missing:
-        raise ValueError(f"sensors: no model for {missing}; need all of {list(SENSOR_STATES)}")
+        raise InputError(f"sensors: no model for {missing}; need all of {list(SENSOR_STATES)}")
     unknown = [s for s in sensors if s not in SENSOR_STATES]
     if unknown:
-        raise ValueError(f"sensors: unknown sensor state(s) {unknown}; known: {list(SENSOR_STATES)}")
+        raise InputError(f"sensors: unknown sensor state(s) {unknown}; known: {list(SENSOR_STATES)}")
     g_exact = to_fraction(gravity, "gravity")
     if g_exact <= 0:
-        raise ValueError(f"gravity: {gravity!r} must be > 0")
+        raise InputError(f"gravity: {gravity!r} must be > 0")
     omega_n, omega_d = earth_rate_ned_exact(lat_deg, earth_rate_rad_s)
     alphas = {s: sensors[s].alpha_per_s for s in SENSOR_STATES}
     A_exact, C_exact = alignment_matrices_exact(alphas, omega_n, omega_d, g_exact)
@@ -136,19 +159,19 @@ def build_alignment_model(
     R = np.zeros((2, 2))
     for row, name in enumerate(MEASUREMENT_NAMES):
         if name not in measurement_noise_psd:
-            raise ValueError(f"measurement_noise_psd: no value for measurement {name!r}")
+            raise InputError(f"measurement_noise_psd: no value for measurement {name!r}")
         value = measurement_noise_psd[name]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not np.isfinite(value):
-            raise ValueError(f"measurement_noise_psd.{name}: {value!r} must be a positive number")
+            raise InputError(f"measurement_noise_psd.{name}: {value!r} must be a positive number")
         R[row, row] = float(value)
 
     scale = np.empty(10)
     for name in NAVIGATION_STATES:
         if name not in nav_sigma:
-            raise ValueError(f"nav_sigma: no value for state {name!r}")
+            raise InputError(f"nav_sigma: no value for state {name!r}")
         value = nav_sigma[name]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not np.isfinite(value):
-            raise ValueError(f"nav_sigma.{name}: {value!r} must be a positive number")
+            raise InputError(f"nav_sigma.{name}: {value!r} must be a positive number")
         scale[idx[name]] = float(value)
     for sensor in SENSOR_STATES:
         scale[idx[sensor]] = sensors[sensor].sigma

@@ -17,13 +17,14 @@ from __future__ import annotations
 import numpy as np
 
 from .system import LinearStochasticSystem
+from ..errors import InputError
 
 
 def oscillator_chain(n_states: int, *, kappa: float = 0.2, zeta: float = 0.05, q: float = 1.0,
                      r: float = 0.05, seed: int = 0) -> LinearStochasticSystem:
     """The chain with n_states = 2 B states (B blocks); omega_b drawn in [0.5, 1.5] rad/s from ``seed``."""
     if isinstance(n_states, bool) or not isinstance(n_states, (int, np.integer)) or n_states < 4 or n_states % 2:
-        raise ValueError(f"n_states: {n_states!r} must be an even integer >= 4")
+        raise InputError(f"n_states: {n_states!r} must be an even integer >= 4")
     B = n_states // 2
     rng = np.random.default_rng(seed)
     omega = rng.uniform(0.5, 1.5, B)
@@ -57,7 +58,7 @@ def chain_decompositions(system: LinearStochasticSystem, k: int, overlap_blocks:
     """
     B = system.n_states // 2
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= B:
-        raise ValueError(f"subsystems: {k!r} must be an integer from 1 to the number of blocks {B}")
+        raise InputError(f"subsystems: {k!r} must be an integer from 1 to the number of blocks {B}")
     edges = np.linspace(0, B, k + 1).round().astype(int)
     names = system.state_names
 

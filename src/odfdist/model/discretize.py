@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from ..errors import InputError
 
 
 def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -24,7 +25,7 @@ def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.
     W = np.asarray(W, dtype=float)
     n = A.shape[0]
     if not dt_s > 0:
-        raise ValueError(f"dt_s: {dt_s!r} must be > 0")
+        raise InputError(f"dt_s: {dt_s!r} must be > 0")
     block = np.zeros((2 * n, 2 * n))
     block[:n, :n] = -A
     block[:n, n:] = W

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from fractions import Fraction
+from ..errors import InputError
 
 #: WGS-84 Earth rotation rate, rad/s (the value the spec fixes for the paper scenario).
 EARTH_RATE_RAD_S = 7.2921151467e-5
@@ -13,14 +14,14 @@ GRAVITY_FT_S2 = 32.174
 GRAVITY_M_S2 = 9.80665
 
 
-def check_latitude(lat_deg: float) -> float:
-    """Return ``lat_deg`` as float, or raise naming the field and the value."""
+def check_latitude(lat_deg: float, name: str = "lat_deg") -> float:
+    """Return ``lat_deg`` as float, or raise naming the field (``name``) and the value."""
     try:
         lat = float(lat_deg)
     except (TypeError, ValueError):
-        raise ValueError(f"lat_deg: {lat_deg!r} is not a number") from None
+        raise InputError(f"{name}: {lat_deg!r} is not a number") from None
     if not math.isfinite(lat) or not -90.0 < lat < 90.0:
-        raise ValueError(f"lat_deg: {lat_deg!r} must lie strictly between -90 and 90 degrees")
+        raise InputError(f"{name}: {lat_deg!r} must lie strictly between -90 and 90 degrees")
     return lat
 
 

@@ -17,6 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..errors import InputError
 from .alignment import NAVIGATION_STATES, PARAMETER_TO_SENSOR, SENSOR_STATES, STATE_NAMES, build_alignment_model
 from .earth import EARTH_RATE_RAD_S, check_latitude
 from .sensors import KINDS, SensorModel, to_fraction
@@ -30,7 +31,7 @@ TOP_LEVEL_KEYS = {
 SENSOR_KEYS = {"model", "sigma", "tau_s", "q"}
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """A scenario file or argument is invalid; the message names the field and value."""
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
+from ..errors import InputError
 
 KINDS = ("random-constant", "random-walk", "gauss-markov")
 
@@ -23,21 +24,21 @@ def to_fraction(value, field: str) -> Fraction:
     Floats go through their shortest decimal repr, so 0.05 means 1/20, as written.
     """
     if isinstance(value, bool):
-        raise ValueError(f"{field}: {value!r} is not a number")
+        raise InputError(f"{field}: {value!r} is not a number")
     if isinstance(value, Fraction):
         return value
     if isinstance(value, int):
         return Fraction(value)
     if isinstance(value, float):
         if not math.isfinite(value):
-            raise ValueError(f"{field}: {value!r} is not finite")
+            raise InputError(f"{field}: {value!r} is not finite")
         return Fraction(repr(value))
     if isinstance(value, str):
         try:
             return Fraction(value.strip())
         except (ValueError, ZeroDivisionError):
-            raise ValueError(f"{field}: {value!r} is not a number or a fraction like -1/20") from None
-    raise ValueError(f"{field}: {value!r} is not a number")
+            raise InputError(f"{field}: {value!r} is not a number or a fraction like -1/20") from None
+    raise InputError(f"{field}: {value!r} is not a number")
 
 
 @dataclass(frozen=True)
@@ -59,11 +60,11 @@ class SensorModel:
         for name in ("q", "sigma"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{name}: {value!r} is not a finite number")
+                raise InputError(f"{name}: {value!r} is not a finite number")
         if self.q < 0:
-            raise ValueError(f"q: {self.q!r} must be >= 0")
+            raise InputError(f"q: {self.q!r} must be >= 0")
         if self.sigma <= 0:
-            raise ValueError(f"sigma: {self.sigma!r} must be > 0")
+            raise InputError(f"sigma: {self.sigma!r} must be > 0")
         object.__setattr__(self, "q", float(self.q))
         object.__setattr__(self, "sigma", float(self.sigma))
 
@@ -74,14 +75,14 @@ class SensorModel:
     @classmethod
     def random_walk(cls, sigma: float, q: float) -> "SensorModel":
         if q <= 0:
-            raise ValueError(f"q: {q!r} must be > 0 for a random walk (q = 0 is a random constant)")
+            raise InputError(f"q: {q!r} must be > 0 for a random walk (q = 0 is a random constant)")
         return cls(Fraction(0), q, sigma)
 
     @classmethod
     def gauss_markov(cls, sigma: float, tau_s, q: float | None = None) -> "SensorModel":
         tau = to_fraction(tau_s, "tau_s")
         if tau <= 0:
-            raise ValueError(f"tau_s: {tau_s!r} must be > 0 s")
+            raise InputError(f"tau_s: {tau_s!r} must be > 0 s")
         if q is None:
             q = 2.0 * float(sigma) ** 2 / float(tau)
         return cls(-1 / tau, q, sigma)

@@ -15,6 +15,7 @@ from fractions import Fraction
 from typing import Sequence
 
 import numpy as np
+from ..errors import InputError
 
 ExactMatrix = tuple[tuple[Fraction, ...], ...]
 
@@ -46,14 +47,14 @@ def _names(field_name: str, names: Sequence[str], expected: int | None = None) -
     names = tuple(names)
     for name in names:
         if not isinstance(name, str) or not name:
-            raise ValueError(f"{field_name}: every name must be a non-empty string, got {name!r}")
+            raise InputError(f"{field_name}: every name must be a non-empty string, got {name!r}")
     seen = set()
     for name in names:
         if name in seen:
-            raise ValueError(f"{field_name}: name {name!r} appears more than once in {list(names)}")
+            raise InputError(f"{field_name}: name {name!r} appears more than once in {list(names)}")
         seen.add(name)
     if expected is not None and len(names) != expected:
-        raise ValueError(f"{field_name}: {len(names)} names given, expected {expected}")
+        raise InputError(f"{field_name}: {len(names)} names given, expected {expected}")
     return names
 
 
@@ -61,14 +62,14 @@ def _matrix(field_name: str, value, shape: tuple[int, int]) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{field_name}: not a numeric matrix ({exc})") from None
+        raise InputError(f"{field_name}: not a numeric matrix ({exc})") from None
     if arr.ndim == 1 and 0 in shape:
         arr = arr.reshape(shape)
     if arr.ndim != 2 or arr.shape != shape:
-        raise ValueError(f"{field_name}: shape {arr.shape}, expected {shape}")
+        raise InputError(f"{field_name}: shape {arr.shape}, expected {shape}")
     if not np.all(np.isfinite(arr)):
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
-        raise ValueError(f"{field_name}: entry {bad} is {arr[bad]!r}; entries must be finite")
+        raise InputError(f"{field_name}: entry {bad} is {arr[bad]!r}; entries must be finite")
     arr.setflags(write=False)
     return arr
 
@@ -78,13 +79,13 @@ def _check_covariance(field_name: str, M: np.ndarray, definite: bool) -> None:
         return
     asym = np.max(np.abs(M - M.T))
     if asym > 1e-12 * max(1.0, np.max(np.abs(M))):
-        raise ValueError(f"{field_name}: not symmetric (largest |M - M^T| = {asym:.3g})")
+        raise InputError(f"{field_name}: not symmetric (largest |M - M^T| = {asym:.3g})")
     eig = np.linalg.eigvalsh(M)
     floor = -1e-12 * max(1.0, float(np.max(np.abs(eig))))
     if definite and eig.min() <= 0:
-        raise ValueError(f"{field_name}: must be positive definite, smallest eigenvalue {eig.min():.6g}")
+        raise InputError(f"{field_name}: must be positive definite, smallest eigenvalue {eig.min():.6g}")
     if eig.min() < floor:
-        raise ValueError(f"{field_name}: must be positive semidefinite, smallest eigenvalue {eig.min():.6g}")
+        raise InputError(f"{field_name}: must be positive semidefinite, smallest eigenvalue {eig.min():.6g}")
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class LinearStochasticSystem:
         states = _names("state_names", self.state_names)
         n = len(states)
         if n == 0:
-            raise ValueError("state_names: a system needs at least one state")
+            raise InputError("state_names: a system needs at least one state")
         meas = _names("measurement_names", self.measurement_names)
         noises = _names("noise_names", self.noise_names)
         m, p = len(meas), len(noises)
@@ -140,18 +141,18 @@ class LinearStochasticSystem:
         else:
             scale = np.array(self.state_scale, dtype=float).reshape(-1)
             if scale.shape != (n,):
-                raise ValueError(f"state_scale: shape {scale.shape}, expected ({n},)")
+                raise InputError(f"state_scale: shape {scale.shape}, expected ({n},)")
             bad = np.flatnonzero(~(np.isfinite(scale) & (scale > 0)))
             if bad.size:
                 i = int(bad[0])
-                raise ValueError(f"state_scale[{states[i]}] = {scale[i]!r}; must be a positive finite number")
+                raise InputError(f"state_scale[{states[i]}] = {scale[i]!r}; must be a positive finite number")
         scale.setflags(write=False)
         object.__setattr__(self, "state_scale", scale)
         if self.exact is not None:
             for name, rows, cols in (("A", n, n), ("G", n, p), ("Q", p, p), ("C", m, n)):
                 mat = getattr(self.exact, name)
                 if len(mat) != rows or any(len(r) != cols for r in mat):
-                    raise ValueError(f"exact.{name}: shape does not match {name} {(rows, cols)}")
+                    raise InputError(f"exact.{name}: shape does not match {name} {(rows, cols)}")
 
     @property
     def n_states(self) -> int:
@@ -210,7 +211,7 @@ class LinearStochasticSystem:
         out = []
         for name in names_list:
             if name not in lookup:
-                raise ValueError(f"unknown state {name!r}; the system's states are {list(self.state_names)}")
+                raise InputError(f"unknown state {name!r}; the system's states are {list(self.state_names)}")
             out.append(lookup[name])
         return out[0] if isinstance(names, str) else out
 
@@ -218,5 +219,5 @@ class LinearStochasticSystem:
         """Map an (n,) vector to {state name: value}."""
         vector = np.asarray(vector, dtype=float).reshape(-1)
         if vector.shape != (self.n_states,):
-            raise ValueError(f"vector: shape {vector.shape}, expected ({self.n_states},)")
+            raise InputError(f"vector: shape {vector.shape}, expected ({self.n_states},)")
         return {s: float(v) for s, v in zip(self.state_names, vector)}

@@ -6,6 +6,8 @@ two: angles are in rad, gyro drifts in rad/s, times in s in both.
 
 from __future__ import annotations
 
+from ..errors import InputError
+
 FT_TO_M = 0.3048
 
 #: unit system name -> metres per length unit
@@ -15,7 +17,7 @@ LENGTH_UNIT_LABEL = {"ft": "ft", "si": "m"}
 
 def check_units(units: str) -> str:
     if units not in LENGTH_UNIT_M:
-        raise ValueError(f"units: {units!r} is not one of {sorted(LENGTH_UNIT_M)}")
+        raise InputError(f"units: {units!r} is not one of {sorted(LENGTH_UNIT_M)}")
     return units
 
 

@@ -6,32 +6,77 @@
 * Every step: receives each subsystem's local estimate, contracts them (x^ = V x~), runs
   the centralized eq. (3-15) estimator in-process on the same measurement, records the
   difference, and acknowledges the step (the source then sends the next measurement).
-* Watches liveliness: a service that disappears during the run, or a step that makes no
-  progress within ``--step-timeout-s``, ends the run with an error.
+* Watches liveliness: a service that disappears pauses the run until it comes back (or
+  ends it after ``--recover-timeout-s``); a step that makes no progress is nudged (the last
+  control message repeated) and ends the run after ``--step-timeout-s``.
 * At the end publishes ``stop``, collects every service's counters and writes the report.
+
+:class:`Coordinator` is the state machine (phases :class:`Phase`); it is driven by
+``on_message``, ``on_liveliness`` and ``tick(now)`` and sends through a small transport, so
+it runs under a fake service and clock in the unit tests as it does over Zenoh here.
 """
 
 from __future__ import annotations
 
+import enum
 import json
 import logging
 import os
 import statistics
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from ..filters.distributed import CentralizedReference, plan_parts
 from . import wire
-from .keys import subsystem_name
+from .keys import Keys, sender_index, subsystem_name
 from .runconfig import RunConfig
-from .service import LivelinessChange, Service, ServiceError, install_stop_signals, setup_logging
+from .service import LivelinessChange, Received, Service, ServiceError, open_service
+from .spec import RunSpec, ServiceOptions
 
 log = logging.getLogger("odfdist")
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
+COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
+PROGRESS_S = 0.5  # a progress line on stdout this often
+
+
+class Phase(enum.Enum):
+    WAITING = "waiting"       # for every service's ready
+    RUNNING = "running"
+    PAUSED = "paused"         # a service is gone; waiting for it to come back
+    COMPLETED = "completed"
+    FAILED = "failed"
+
+
+class Transport(Protocol):
+    """What the coordinator needs of its service: the run's keys, sending, counters."""
+
+    run: str
+    keys: Keys
+    rejected: Counter
+
+    def send(self, key: str, body: wire.Body, step: int) -> None: ...
+
+
+class NullDashboard:
+    """The dashboard interface, doing nothing (a run without ``--dashboard``)."""
+
+    active = False
+
+    def set_phase(self, phase: str, error: str | None = None) -> None:
+        pass
+
+    def subsystem(self, name: str, *, alive: bool | None = None, step: int | None = None,
+                  latency_ms: float | None = None) -> None:
+        pass
+
+    def record_step(self, k: int, x, sigma, diff: float, innovation) -> None:
+        pass
 
 
 @dataclass
@@ -41,17 +86,31 @@ class StepRecord:
     t_measurement_ns: int | None = None
 
 
+@dataclass
+class Lost:
+    """A service whose liveliness went away while the run was under way."""
+
+    service: str
+    at: float        # monotonic s
+    step: int
+    wall: float      # time.time() s
+
+
 class Coordinator:
-    def __init__(self, svc: Service, config: RunConfig, dashboard=None, state_dir: Path | None = None) -> None:
+    """The run's state machine: phase, steps, counters; the centralized reference beside it."""
+
+    def __init__(self, svc: Transport, config: RunConfig, spec: RunSpec, dashboard=None,
+                 state_dir: Path | None = None) -> None:
         self.svc = svc
         self.config = config
-        self.dashboard = dashboard
+        self.spec = spec
+        self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
         self.S = config.system.state_scale
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
         self.dec = parts["decomposition"]
         self.C_scaled = scaled.C
-        self.reference = CentralizedReference(parts, config.P0, track_covariance=dashboard is not None)
+        self.reference = CentralizedReference(parts, config.P0, track_covariance=self.dashboard.active)
         self.N = config.system.measurement_scale
         self.K = config.n_subsystems
         self.step = 0   # estimates of x^_step are complete; waiting for x^_(step + 1)
@@ -66,50 +125,172 @@ class Coordinator:
         self.alive: set[str] = set()
         self.nudges = 0
         self.recoveries: list[dict] = []
+        self.lost: dict[str, Lost] = {}
         # each subsystem's states at the last completed step (what a restarted one resumes from)
         self.checkpoints = {i: (0, np.zeros(len(config.subsystems[i - 1]))) for i in range(1, config.n_subsystems + 1)}
         self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
+        self.phase = Phase.WAITING
+        self.error: str | None = None
+        self.t_begin = self.t_running = self.t_end = 0.0
+        self.last_progress = self.last_nudge = 0.0
 
-    # ---------------------------------------------------------------- messages
-    def handle(self, key: str, msg: wire.Message) -> None:
-        if msg.type == "status":
-            state = msg.body["state"]
-            entry = {"pid": msg.body["pid"], **msg.body["detail"]}
-            if state == "ready":
-                self.ready[msg.sender] = entry
-            elif state == "done":
-                self.done[msg.sender] = entry
-            else:
-                raise ServiceError(f"{msg.sender} reported an error: {msg.body['detail']}")
-        elif msg.type == "measurement":
+    # ---------------------------------------------------------------- phases
+    @property
+    def finished(self) -> bool:
+        return self.phase in (Phase.COMPLETED, Phase.FAILED)
+
+    @property
+    def wait_s(self) -> float:
+        """How long the main loop may wait for the next message before calling tick again."""
+        return 0.02 if self.phase is Phase.WAITING else 0.1
+
+    def _set_phase(self, phase: Phase, now: float, notice: str | None = None) -> None:
+        self.phase = phase
+        if phase is Phase.FAILED:
+            self.error = notice
+            log.error("%s", notice)
+        if self.finished:
+            self.t_end = now
+        self.dashboard.set_phase(phase.value, notice)
+
+    def _fail(self, now: float, why: str) -> None:
+        self._set_phase(Phase.FAILED, now, why)
+
+    def _send_control(self, command: wire.Command, step: int) -> None:
+        self.svc.send(self.svc.keys.control, wire.Control(command), step)
+
+    def begin(self, now: float, resumed: bool = False) -> None:
+        """Start waiting for the services; a resumed coordinator tells them where the run stands
+        (the source repeats the first unacknowledged measurement, the subsystems re-send what
+        this coordinator never got)."""
+        self.t_begin = self.t_running = now
+        if resumed:
+            self._start_running(now)
+
+    def _start_running(self, now: float) -> None:
+        self._set_phase(Phase.RUNNING, now)
+        self.last_progress = self.last_nudge = now
+        self._send_control(wire.Command.START, self.step)
+
+    # ---------------------------------------------------------------- inputs
+    def on_message(self, item: Received, now: float) -> None:
+        msg = item.message
+        body = msg.body
+        if isinstance(body, wire.Status):
+            entry = {"pid": body.pid, **body.detail}
+            (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
+        elif isinstance(body, wire.Measurement):
             k = msg.step
             if k < self.step or (k in self.pending and self.pending[k].z is not None):
                 self.svc.rejected["duplicate" if k >= self.step else "late"] += 1
                 return
+            if k >= self.config.steps:
+                self.svc.rejected["step"] += 1
+                return
             rec = self.pending.setdefault(k, StepRecord())
-            rec.z, rec.t_measurement_ns = msg.body["z"], msg.t_ns
+            rec.z, rec.t_measurement_ns = body.z, msg.t_ns
             self.advance_reference()
-        elif msg.type == "estimate":
-            k = msg.step - 1  # an estimate of x^_(k+1) completes step k
-            index = msg.body["index"]
-            n_i = len(self.config.subsystems[index - 1]) if 1 <= index <= self.K else -1
-            if n_i < 0 or msg.sender != subsystem_name(index) or msg.body["x"].shape != (n_i,):
-                self.svc.rejected["field"] += 1
-                log.warning("rejected estimate from %s: index %r / shape %s do not fit", msg.sender, index,
-                            msg.body["x"].shape)
-                return
-            if k < self.step:
-                self.svc.rejected["late"] += 1
-                return
-            rec = self.pending.setdefault(k, StepRecord())
-            if index in rec.estimates:
-                self.svc.rejected["duplicate"] += 1
-                return
-            rec.estimates[index] = msg.body["x"]
-            if self.dashboard is not None:
-                latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else None
-                self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
+        elif isinstance(body, wire.Estimate):
+            self._on_estimate(msg, body)
 
+    def _on_estimate(self, msg: wire.Message, body: wire.Estimate) -> None:
+        k = msg.step - 1  # an estimate of x^_(k+1) completes step k
+        index = body.index
+        n_i = len(self.config.subsystems[index - 1]) if 1 <= index <= self.K else -1
+        if n_i < 0 or sender_index(msg.sender) != index or body.x.shape != (n_i,):
+            self.svc.rejected["field"] += 1
+            log.warning("rejected estimate from %s: index %r / shape %s do not fit", msg.sender, index, body.x.shape)
+            return
+        if k < self.step:
+            self.svc.rejected["late"] += 1
+            return
+        if k >= self.config.steps:
+            self.svc.rejected["step"] += 1
+            return
+        rec = self.pending.setdefault(k, StepRecord())
+        if index in rec.estimates:
+            self.svc.rejected["duplicate"] += 1
+            return
+        rec.estimates[index] = body.x
+        latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else None
+        self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
+
+    def on_liveliness(self, change: LivelinessChange, now: float) -> None:
+        service = change.service
+        if service.startswith("subsystem-"):
+            self.dashboard.subsystem(service, alive=change.alive)
+        if change.alive:
+            self.alive.add(service)
+            return
+        self.alive.discard(service)
+        if self.phase in (Phase.RUNNING, Phase.PAUSED) and service in self.expected and service not in self.lost:
+            notice = f"{service} is gone (liveliness lost) at step {self.step}"
+            if self.spec.recover_timeout_s <= 0:
+                self._fail(now, notice)
+                return
+            log.warning("%s; pausing up to %g s for it to restart", notice, self.spec.recover_timeout_s)
+            self.lost[service] = Lost(service, now, self.step, time.time())
+            self._set_phase(Phase.PAUSED, now, notice + "; waiting for it to restart")
+
+    # ---------------------------------------------------------------- time
+    def tick(self, now: float) -> list[int]:
+        """Advance whatever the messages and the clock allow; returns the steps completed."""
+        if self.phase is Phase.WAITING:
+            if all(s in self.ready for s in self.expected):
+                log.info("all %d services ready; starting %d steps", len(self.expected), self.config.steps)
+                self.t_running = now
+                self._start_running(now)
+            elif now - self.t_begin > self.spec.ready_timeout_s:
+                missing = [s for s in self.expected if s not in self.ready]
+                self._fail(now, f"not ready within --ready-timeout-s {self.spec.ready_timeout_s:g}: {missing}")
+            return []
+        if self.phase is Phase.PAUSED:
+            self._recover(now)
+            if self.phase is not Phase.RUNNING:
+                return []
+        if self.phase is not Phase.RUNNING:
+            return []
+        completed = self.complete_steps()
+        if completed:
+            self.persist()  # before the ack: a successor never resumes behind what was acknowledged
+            self.last_progress = now
+        for k in completed:
+            self._send_control(wire.Command.ACK, k)
+        self.reference.prepare()  # while the source sends the next measurement
+        if self.step >= self.config.steps:
+            self._set_phase(Phase.COMPLETED, now)
+            return completed
+        if not completed and now - self.last_progress > NUDGE_S and now - self.last_nudge > NUDGE_S:
+            # a message was lost (or a declaration was not yet known when it was sent): repeat
+            # the last control message; every service handles repeats idempotently
+            self.nudges += 1
+            self.last_nudge = now
+            if self.step == 0:
+                self._send_control(wire.Command.START, 0)
+            else:
+                self._send_control(wire.Command.ACK, self.step - 1)
+        if now - self.last_progress > self.spec.step_timeout_s:
+            self._fail(now, f"no progress for --step-timeout-s {self.spec.step_timeout_s:g} at step {self.step}")
+        return completed
+
+    def _recover(self, now: float) -> None:
+        """Alive again: a restarted service restores its checkpoint before it declares its
+        liveliness token, and a reconnected one never lost its state."""
+        for service in [s for s in self.lost if s in self.alive]:
+            entry = self.lost.pop(service)
+            self.recoveries.append({"service": service, "step": entry.step, "wall": entry.wall,
+                                    "paused_s": now - entry.at, "resumed_step": self.step})
+            log.info("%s is back after %.2f s; resuming at step %d", service, now - entry.at, self.step)
+        if self.lost:
+            overdue = [s for s, e in self.lost.items() if now - e.at > self.spec.recover_timeout_s]
+            if overdue:
+                self._fail(now, f"{overdue} did not come back within --recover-timeout-s "
+                                f"{self.spec.recover_timeout_s:g} (lost at step {self.lost[overdue[0]].step})")
+            return
+        # restarting services wait for start; everyone repeats what the last step needs
+        self._start_running(now)
+
+    # ---------------------------------------------------------------- steps
     def advance_reference(self) -> None:
         """Step the centralized estimator as far as the measurements allow, before the subsystems' estimates
         arrive, so that it is off the critical path."""
@@ -133,7 +314,7 @@ class Coordinator:
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
             self.contracted[k + 1] = x
             self.latency[k] = (time.time_ns() - rec.t_measurement_ns) / 1e6
-            if self.dashboard is not None:
+            if self.dashboard.active:
                 nu = rec.z / self.N - self.C_scaled @ self.contracted[k]
                 sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S \
                     if self.reference_step == k + 1 else np.full(len(self.S), np.nan)
@@ -188,10 +369,8 @@ class Coordinator:
 
     def checkpoint_reply(self, key: str) -> bytes | None:
         """The checkpoint message for ``odf/<run>/checkpoint/<index>``, or None."""
-        try:
-            index = int(key.rsplit("/", 1)[1])
-        except ValueError:
-            return None
+        tail = key.rsplit("/", 1)[1]
+        index = int(tail) if tail.isascii() and tail.isdigit() else -1
         if index not in self.checkpoints:
             return None
         step, x = self.checkpoints[index]
@@ -201,23 +380,23 @@ class Coordinator:
             if covs is None:
                 return None
             P = covs[index - 1]
-        return wire.encode("checkpoint", self.svc.run, step, "coordinator", {"index": index, "x": x, "P": P})
+        return wire.encode(wire.Checkpoint(index, x, P), run=self.svc.run, step=step, sender="coordinator")
 
     # ---------------------------------------------------------------- report
-    def report(self, wall_s: float) -> dict:
-        diff = np.abs(self.contracted - self.centralized)
-        scale = np.maximum(np.abs(self.centralized).max(axis=1), 1e-300)
-        rel = diff.max(axis=1)[1:] / scale[1:]
+    def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
+        """The run's JSON report; ``sent``: this coordinator's (messages, bytes)."""
+        diff = np.abs(self.contracted[: self.step + 1] - self.centralized[: self.step + 1])
+        scale = np.maximum(np.abs(self.centralized[: self.step + 1]).max(axis=1), 1e-300)
+        rel = diff.max(axis=1)[1:] / scale[1:] if self.step else np.zeros(0)
         services = {**self.done}
-        messages = self.svc.sent_messages + sum(d.get("sent_messages", 0) for d in services.values())
-        nbytes = self.svc.sent_bytes + sum(d.get("sent_bytes", 0) for d in services.values())
-        rejected = dict(self.svc.rejected)
-        faults = dict(self.svc.faults.counts)
+        messages = sent[0] + sum(_count(d.get("sent_messages")) for d in services.values())
+        nbytes = sent[1] + sum(_count(d.get("sent_bytes")) for d in services.values())
+        rejected = Counter(self.svc.rejected)
+        faults = Counter(faults)
         for d in services.values():
-            for reason, count in d.get("rejected", {}).items():
-                rejected[reason] = rejected.get(reason, 0) + count
-            for action, count in d.get("faults_injected", {}).items():
-                faults[action] = faults.get(action, 0) + count
+            for table, total in ((d.get("rejected"), rejected), (d.get("faults_injected"), faults)):
+                for reason, count in (table.items() if isinstance(table, dict) else ()):
+                    total[str(reason)] += _count(count)
         lat = sorted(float(v) for v in self.latency[: self.step] if v > 0)
         subsystems = []
         for i in range(1, self.K + 1):
@@ -228,18 +407,26 @@ class Coordinator:
         return {
             "run_id": self.svc.run, "scenario": self.config.scenario, "mode": self.config.mode,
             "rate_hz": self.config.rate_hz, "steps": steps, "steps_planned": self.config.steps,
-            "max_abs_diff": float(diff.max()), "max_rel_diff": float(rel.max()) if rel.size else 0.0,
+            "phase": self.phase.value, "error": self.error,
+            # None where no step was completed: nothing was compared
+            "max_abs_diff": float(diff.max()) if steps else None,
+            "max_rel_diff": float(rel.max()) if steps else None,
             "latency_ms": {"median": statistics.median(lat) if lat else None,
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "messages": messages, "bytes": nbytes,
             "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
-            "rejected": rejected, "nudges": self.nudges, "recoveries": self.recoveries,
-            "faults_injected": faults,
+            "rejected": dict(rejected), "nudges": self.nudges, "recoveries": self.recoveries,
+            "faults_injected": dict(faults),
             "subsystems": subsystems,
             "source_pid": self.ready.get("source", {}).get("pid"),
             "coordinator_pid": os.getpid(),
-            "wall_s": wall_s,
+            "wall_s": (self.t_end or self.t_running) - self.t_running,
         }
+
+
+def _count(value) -> int:
+    """A counter from another service's report: an int, else 0 (never trusted to be one)."""
+    return value if type(value) is int and value >= 0 else 0
 
 
 def serve_queries(queryable, reply) -> None:
@@ -255,208 +442,92 @@ def serve_queries(queryable, reply) -> None:
             query.reply(query.key_expr, payload)
 
 
-def run_coordinator(session, config: RunConfig, run: str, report_path: str | None, ready_timeout_s: float,
-                    step_timeout_s: float, stop_event: threading.Event, dashboard=None, hold_s: float = 0.0,
-                    recover_timeout_s: float = 30.0, state_dir: Path | None = None) -> int:
-    """dashboard: a DashboardState to record into; hold_s: keep watching liveliness (and the
-    dashboard up) this long after the run ends; recover_timeout_s: how long a run stays paused
-    after a service is lost, waiting for it to come back (0: fail at once)."""
-    svc = Service("coordinator", run, session, stop_event)
-    coord = Coordinator(svc, config, dashboard, state_dir)
+def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event: threading.Event,
+                    dashboard=None) -> int:
+    """Run the coordinator until the run completes or fails; writes the report.
+
+    dashboard: a DashboardState to record into (None: none).  Exit status 0 for a completed
+    run, 3 for a run that failed (the report says why).
+    """
+    config = spec.config()
+    svc = Service("coordinator", options.run_id, session, stop_event)
+    coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None)
     resumed = coord.resume()
-    config_bytes = wire.encode("config", run, 0, "coordinator", config.body())
+    config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator")
     config_queries = session.declare_queryable(svc.keys.config)
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
     m = config.system.n_measurements
-    svc.subscribe(svc.keys.status(), "status")
-    svc.subscribe(svc.keys.measurement, "measurement", shapes=lambda: {"z": (m,)})
-    svc.subscribe(svc.keys.estimate(), "estimate")
+    svc.subscribe(svc.keys.status(), wire.Status)
+    svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
+    svc.subscribe(svc.keys.estimate(), wire.Estimate)
     svc.watch_liveliness()
     token = svc.declare_alive()
-    t_start = time.perf_counter()
-    error = None
-    phase = "waiting"
-    deadline = time.monotonic() + ready_timeout_s
-    if resumed:
-        # the services are running: tell them where the run stands; the source repeats the first
-        # unacknowledged measurement and the subsystems re-send what this coordinator never got
-        phase = "running"
-        if dashboard is not None:
-            dashboard.set_phase("running")
-        last_progress = last_nudge = time.monotonic()
-        svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
-    lost: dict[str, dict] = {}   # service -> {"at": monotonic time, "step": k, ...} while paused
-    try:
-        while not stop_event.is_set():
-            serve_queries(config_queries, lambda key: config_bytes)
-            serve_queries(checkpoint_queries, coord.checkpoint_reply)
-            item = svc.next_message(0.02 if phase != "running" else 0.5)
-            now = time.monotonic()
-            if isinstance(item, LivelinessChange):
-                service = item.key.rsplit("/", 1)[1]
-                if dashboard is not None and service.startswith("subsystem-"):
-                    dashboard.subsystem(service, alive=item.alive)
-                if item.alive:
-                    coord.alive.add(service)
-                else:
-                    coord.alive.discard(service)
-                    if phase in ("running", "paused") and service in coord.expected and service not in lost:
-                        notice = f"{service} is gone (liveliness lost) at step {coord.step}"
-                        if recover_timeout_s <= 0:
-                            raise ServiceError(notice)
-                        log.warning("%s; pausing up to %g s for it to restart", notice, recover_timeout_s)
-                        lost[service] = {"service": service, "at": now, "step": coord.step, "wall": time.time()}
-                        phase = "paused"
-                        if dashboard is not None:
-                            dashboard.set_phase("paused", notice + "; waiting for it to restart")
-            elif isinstance(item, tuple):
-                coord.handle(*item)
-            if phase == "waiting":
-                if all(s in coord.ready for s in coord.expected):
-                    log.info("all %d services ready; starting %d steps", len(coord.expected), config.steps)
-                    phase = "running"
-                    if dashboard is not None:
-                        dashboard.set_phase("running")
-                    t_start = time.perf_counter()
-                    svc.send(svc.keys.control, "control", 0, {"command": "start"})
-                    last_progress = last_nudge = time.monotonic()
-                elif now > deadline:
-                    missing = [s for s in coord.expected if s not in coord.ready]
-                    raise ServiceError(f"not ready within {ready_timeout_s:g} s: {missing}")
-                continue
-            if phase == "paused":
-                # alive again: a restarted service restores its checkpoint before it declares its
-                # liveliness token, and a reconnected one never lost its state
-                back = [s for s in lost if s in coord.alive]
-                for service in back:
-                    entry = lost.pop(service)
-                    entry["paused_s"] = now - entry["at"]
-                    entry["resumed_step"] = coord.step
-                    del entry["at"]
-                    coord.recoveries.append(entry)
-                    log.info("%s is back after %.2f s; resuming at step %d", service, entry["paused_s"], coord.step)
-                if lost:
-                    overdue = [s for s, e in lost.items() if now - e["at"] > recover_timeout_s]
-                    if overdue:
-                        raise ServiceError(f"{overdue} did not come back within {recover_timeout_s:g} s "
-                                           f"(lost at step {lost[overdue[0]]['step']})")
-                    continue
-                phase = "running"
-                if dashboard is not None:
-                    dashboard.set_phase("running")
-                # restarting services wait for start; everyone repeats what the last step needs
-                svc.send(svc.keys.control, "control", coord.step, {"command": "start"})
-                last_progress = last_nudge = now
-            completed = coord.complete_steps()
-            if completed:
-                coord.persist()  # before the ack: a successor never resumes behind what was acknowledged
-            for k in completed:
-                svc.send(svc.keys.control, "control", k, {"command": "ack"})
-            coord.reference.prepare()  # while the source sends the next measurement
-            if coord.step >= config.steps:
-                break
-            now = time.monotonic()
-            if completed:
-                last_progress = now
-            elif now - last_progress > NUDGE_S and now - last_nudge > NUDGE_S:
-                # a message was lost (or a declaration was not yet known when it was sent):
-                # repeat the last control message; every service handles repeats idempotently
-                coord.nudges += 1
-                last_nudge = now
-                if coord.step == 0:
-                    svc.send(svc.keys.control, "control", 0, {"command": "start"})
-                else:
-                    svc.send(svc.keys.control, "control", coord.step - 1, {"command": "ack"})
-            if now - last_progress > step_timeout_s:
-                raise ServiceError(f"no progress for {step_timeout_s:g} s at step {coord.step}")
-    except ServiceError as exc:
-        error = str(exc)
-        log.error("%s", error)
-    wall_s = time.perf_counter() - t_start
-    if dashboard is not None:
-        dashboard.set_phase("failed" if error else "completed", error)
-        hold_until = time.monotonic() + hold_s
-        while time.monotonic() < hold_until and not stop_event.is_set():
-            item = svc.next_message(0.2)
-            if isinstance(item, LivelinessChange):
-                service = item.key.rsplit("/", 1)[1]
-                if service.startswith("subsystem-"):
-                    dashboard.subsystem(service, alive=item.alive)
-    svc.send(svc.keys.control, "control", coord.step, {"command": "stop"})
+    coord.begin(time.monotonic(), resumed)
+    next_progress = 0.0
+    while not stop_event.is_set() and not coord.finished:
+        serve_queries(config_queries, lambda key: config_bytes)
+        serve_queries(checkpoint_queries, coord.checkpoint_reply)
+        item = svc.next_message(coord.wait_s)
+        now = time.monotonic()
+        if isinstance(item, Received):
+            coord.on_message(item, now)
+        elif isinstance(item, LivelinessChange):
+            coord.on_liveliness(item, now)
+        coord.tick(now)
+        if now > next_progress and coord.phase is not Phase.WAITING:
+            # launch reads these lines from the log for its progress bar
+            print(f"progress: {coord.step}/{config.steps} {coord.phase.value}", flush=True)
+            next_progress = now + PROGRESS_S
+    if not coord.finished:
+        coord._fail(time.monotonic(), f"stopped by a signal at step {coord.step}")
+    hold_until = time.monotonic() + (spec.dashboard.hold_s if spec.dashboard and dashboard is not None else 0.0)
+    while time.monotonic() < hold_until and not stop_event.is_set():
+        item = svc.next_message(0.2)
+        if isinstance(item, LivelinessChange):
+            coord.on_liveliness(item, time.monotonic())
+    svc.send(svc.keys.control, wire.Control(wire.Command.STOP), coord.step)
     # collect the services' final counters
-    end = time.monotonic() + 5.0
+    end = time.monotonic() + COLLECT_S
     while time.monotonic() < end and not all(s in coord.done for s in coord.expected if s in coord.ready):
         item = svc.next_message(0.2)
-        if isinstance(item, tuple) and item[1].type == "status":
-            try:
-                coord.handle(*item)
-            except ServiceError:
-                pass
-    report = coord.report(wall_s)
-    report["error"] = error
+        if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
+            coord.on_message(item, time.monotonic())
+    report = coord.report((svc.sent_messages, svc.sent_bytes), dict(svc.faults.counts))
     text = json.dumps(report, indent=2)
-    if report_path:
-        Path(report_path).write_text(text)
+    if spec.report_path:
+        Path(spec.report_path).write_text(text)
     else:
         print(text)
     token.undeclare()
-    if error:
+    if coord.error:
         return 3
     log.info("done: %d steps, max rel diff %.3g, median latency %.3g ms", report["steps"], report["max_rel_diff"],
              report["latency_ms"]["median"] or float("nan"))
     return 0
 
 
-def config_from_args(args) -> RunConfig:
+def main(options: ServiceOptions, spec: RunSpec) -> int:
     from ..model.scenario import load_scenario
-    from ..simulation.montecarlo import check_run_arguments, prepare
+    from ..model.alignment import state_units
 
-    scenario = load_scenario(args.scenario)
-    steps = check_run_arguments(args.duration_s, args.rate_hz, 1)
-    setup = prepare(scenario, args.duration_s, args.rate_hz)
-    subsystems = scenario.decomposition_states(args.decomposition)
-    return RunConfig(setup.system, setup.P0, subsystems, args.mode, args.rate_hz, steps, args.seed, scenario.name)
-
-
-def main(args) -> int:
-    import zenoh
-
-    from .zconfig import session_config, split_endpoints
-
-    setup_logging("coordinator", args.log_level)
-    config = config_from_args(args)
-    stop = threading.Event()
-    install_stop_signals(stop)
     state = server = None
-    if args.dashboard is not None:
-        from .dashboard import Dashboard, DashboardState, find_bench
+    with open_service("coordinator", options) as (session, stop):
+        if spec.dashboard is not None:
+            from .dashboard import Dashboard, DashboardState, find_bench
 
-        state = DashboardState(
-            run_id=args.run_id, mode=config.mode, steps=config.steps, rate_hz=config.rate_hz,
-            state_names=config.system.state_names, measurement_names=config.system.measurement_names,
-            state_units=state_units(args.scenario, config.system.state_names),
-            subsystems={subsystem_name(i + 1): s for i, s in enumerate(config.subsystems)},
-            bench_path=find_bench(args.bench_json))
-        server = Dashboard(state, args.dashboard_host, args.dashboard)
-        log.info("dashboard on http://%s:%d/", args.dashboard_host, server.port)
-    conf = session_config("coordinator", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
-                          mode=args.zenoh_mode)
-    try:
-        with zenoh.open(conf) as session:
-            return run_coordinator(session, config, args.run_id, args.report, args.ready_timeout_s,
-                                   args.step_timeout_s, stop, state, args.dashboard_hold_s, args.recover_timeout_s,
-                                   Path(args.state_dir) if args.state_dir else None)
-    finally:
-        if server is not None:
-            server.close()
-
-
-def state_units(scenario_name: str, names) -> dict[str, str]:
-    """Display units of the alignment model's states, from the scenario's length unit."""
-    from ..model.alignment import STATE_UNIT_KIND
-    from ..model.scenario import load_scenario
-    from ..model.units import LENGTH_UNIT_LABEL
-
-    L = LENGTH_UNIT_LABEL[load_scenario(scenario_name).units]
-    label = {"velocity": f"{L}/s", "angle": "rad", "accel": f"{L}/s^2", "rate": "rad/s"}
-    return {s: label[STATE_UNIT_KIND[s]] for s in names if s in STATE_UNIT_KIND}
+            config = spec.config()
+            state = DashboardState(
+                run_id=options.run_id, mode=config.mode, steps=config.steps, rate_hz=config.rate_hz,
+                state_names=config.system.state_names, measurement_names=config.system.measurement_names,
+                state_units={s: label for s, (_, label) in
+                             state_units(config.system.state_names, load_scenario(spec.scenario).units).items()},
+                subsystems={subsystem_name(i + 1): s for i, s in enumerate(config.subsystems)},
+                bench_path=find_bench(spec.dashboard.bench_json))
+            server = Dashboard(state, spec.dashboard.host, spec.dashboard.port)
+            # launch reads this line from the log to print the address
+            print(f"dashboard: http://{spec.dashboard.host}:{server.port}/", flush=True)
+        try:
+            return run_coordinator(session, options, spec, stop, state)
+        finally:
+            if server is not None:
+                server.close()

@@ -20,6 +20,7 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
+from ..errors import InputError
 
 EVENT_PERIOD_S = 0.2
 MAX_POINTS = 1500
@@ -27,6 +28,8 @@ MAX_POINTS = 1500
 
 class DashboardState:
     """What the page shows; every method takes the lock briefly."""
+
+    active = True   # the coordinator tracks the exact error covariance for the 1-sigma bands
 
     def __init__(self, *, run_id: str, mode: str, steps: int, rate_hz: float, state_names, measurement_names,
                  state_units, subsystems, bench_path: Path | None) -> None:
@@ -158,7 +161,7 @@ class Dashboard:
         try:
             self.server = ThreadingHTTPServer((host, port), make_handler(state, self.stop))
         except OSError as exc:
-            raise ValueError(f"--dashboard: cannot listen on {host}:{port}: {exc}") from None
+            raise InputError(f"--dashboard: cannot listen on {host}:{port}: {exc}") from None
         self.server.daemon_threads = True
         self.thread = threading.Thread(target=self.server.serve_forever, name="dashboard", daemon=True)
         self.thread.start()

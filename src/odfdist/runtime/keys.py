@@ -24,20 +24,29 @@ sender in the key lets an access-control list allow each service only its own ke
 from __future__ import annotations
 
 import re
+from ..errors import InputError
 
 PREFIX = "odf"
 RUN_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
-def check_run_id(run: str) -> str:
+def check_run_id(run: str, name: str = "run id") -> str:
+    """A run id is part of every key expression and of file names: 1 to 64 of A-Z a-z 0-9 _ -."""
     if not isinstance(run, str) or not RUN_ID_PATTERN.match(run):
-        raise ValueError(f"run id: {run!r} must be 1 to 64 of A-Z a-z 0-9 _ -")
+        raise InputError(f"{name}: {run!r} must be 1 to 64 of A-Z a-z 0-9 _ - (it is part of key expressions "
+                         "and file names)")
     return run
 
 
 def subsystem_name(index: int) -> str:
     """Service name of 1-based subsystem ``index``."""
     return f"subsystem-{index}"
+
+
+def sender_index(sender: str) -> int:
+    """The 1-based index of a ``subsystem-<i>`` service name; -1 for any other name."""
+    head, _, tail = sender.rpartition("-")
+    return int(tail) if head == "subsystem" and tail.isascii() and tail.isdigit() else -1
 
 
 class Keys:

@@ -12,18 +12,23 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Callable
+
+from ..errors import InputError, OdfdistError
+from .spec import LaunchSpec
 
 
-class LaunchError(RuntimeError):
-    pass
+class LaunchError(OdfdistError):
+    """The run did not complete; the message says which service failed and how, or why."""
 
 
 def child_processes(parent: int) -> dict[int, str]:
@@ -116,6 +121,12 @@ class Cluster:
                 return p
         return None
 
+    def kill(self) -> None:
+        """SIGKILL every process at once (launch interrupted a second time)."""
+        for p in self.procs:
+            if p.popen.poll() is None:
+                _signal(p.popen, signal.SIGKILL)
+
     def stop(self, grace_s: float = 5.0) -> None:
         """Wait for the services to end by themselves, then SIGTERM, then SIGKILL; router last."""
         order = [p for p in self.procs if p.name != "router"] + [p for p in self.procs if p.name == "router"]
@@ -147,107 +158,206 @@ def _signal(popen: subprocess.Popen, sig: int) -> None:
         pass
 
 
-def launch(args) -> dict:
-    """Run everything; returns the coordinator's report with launch's own fields added."""
-    run_id = args.run_id or f"r{secrets.token_hex(6)}"
-    log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix=f"odfdist-{run_id}-"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+def how_it_ended(returncode: int) -> str:
+    """'was killed by SIGKILL' or 'exited with status 1'."""
+    if returncode < 0:
+        try:
+            return f"was killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"was killed by signal {-returncode}"
+    return f"exited with status {returncode}"
+
+
+def prepare_log_dir(path: str | None, run_id: str) -> tuple[Path, bool]:
+    """(the run's log folder, whether it is a temporary one to remove at the end)."""
+    if path is None:
+        return Path(tempfile.mkdtemp(prefix=f"odfdist-{run_id}-")), True
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--log-dir: {path!r} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--log-dir: cannot create {path!r}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"--log-dir: {path!r} is not writable")
+    (folder / "report.json").unlink(missing_ok=True)  # an earlier run's report must never stand for this one
+    return folder, False
+
+
+def check_router(endpoint: str, timeout_s: float = 3.0) -> None:
+    """A tcp/tls router endpoint must accept connections (so an unreachable one is named at once)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto not in ("tcp", "tls"):
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return
+    except OSError as exc:
+        raise LaunchError(f"--router: nothing accepts connections at {endpoint} ({exc.strerror or exc}): "
+                          "start the router first, or leave out --router to have launch start one") from None
+
+
+class Progress:
+    """Reads the coordinator's progress and dashboard lines from its log as the run goes."""
+
+    def __init__(self, proc: Proc, on_step: Callable[[int, int], None] | None,
+                 on_notice: Callable[[str], None] | None) -> None:
+        self.proc, self.on_step, self.on_notice = proc, on_step, on_notice
+        self.offset = 0
+        self.step = 0
+        self.steps = 0
+
+    def poll(self) -> None:
+        try:
+            with open(self.proc.log_path, "rb") as f:
+                f.seek(self.offset)
+                chunk = f.read()
+        except OSError:
+            return
+        end = chunk.rfind(b"\n") + 1
+        self.offset += end
+        for line in chunk[:end].decode(errors="replace").splitlines():
+            if line.startswith("progress: "):
+                done, _, total = line.split()[1].partition("/")
+                if done.isdigit() and total.isdigit():
+                    self.step, self.steps = int(done), int(total)
+                    if self.on_step is not None:
+                        self.on_step(self.step, self.steps)
+            elif line.startswith("dashboard: ") and self.on_notice is not None:
+                self.on_notice(line)
+
+
+def check_run_plan(spec: LaunchSpec) -> None:
+    """Build the run here first (scenario, decomposition, every subsystem's gain in fixed mode),
+    so that a run that cannot work fails with one line before any process starts."""
+    from ..filters.distributed import plan_parts
+
+    config = spec.run.config()
+    plan_parts(config.system.scaled(), config.subsystems, config.mode, config.rate_hz)
+
+
+def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
+           on_notice: Callable[[str], None] | None = None) -> dict:
+    """Run everything; returns the coordinator's report with launch's own fields added.
+
+    on_step(k, steps) : called as the run progresses; on_notice(text) : a line for the user
+    (the dashboard's address).  A temporary log folder is removed after a completed run and
+    kept (and named in the error) after a failed one.
+    """
+    run_id = spec.run_id or f"r{secrets.token_hex(6)}"
+    check_run_plan(spec)
+    if spec.router:
+        check_router(spec.router)
+    log_dir, temporary = prepare_log_dir(spec.log_dir, run_id)
     cluster = Cluster(log_dir)
     report_path = log_dir / "report.json"
     t0 = time.perf_counter()
+    signals = []
 
     def interrupted(signum, frame):  # stop the services too: they run in sessions of their own
-        raise LaunchError(f"interrupted by signal {signum}")
+        signals.append(signum)
+        if len(signals) > 1:   # a second Ctrl-C: no more waiting
+            cluster.kill()
+        raise LaunchError(f"interrupted by {signal.Signals(signum).name}")
 
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGTERM, signal.SIGINT)}
+    completed = False
     try:
-        if args.router:
-            endpoint = args.router
+        if spec.router:
+            endpoint = spec.router
         else:
             port = free_port()
             endpoint = f"tcp/127.0.0.1:{port}"
             router = cluster.start("router", ["router", "--listen", endpoint])
             wait_for_port("127.0.0.1", port, 20.0, router.popen)
-        common = ["--run-id", run_id, "--connect", endpoint, "--log-level", args.log_level]
+        common = ["--run-id", run_id, "--connect", endpoint, "--log-level", spec.log_level]
+        if spec.zenoh_mode:
+            common += ["--zenoh-mode", spec.zenoh_mode]
+        if spec.service_zenoh_config:
+            common += ["--zenoh-config", spec.service_zenoh_config]
         state_dir = log_dir / "coordinator-state"
-        if args.restart:
+        if spec.restart:
             state_dir.mkdir(exist_ok=True)
-        if args.zenoh_mode:
-            common += ["--zenoh-mode", args.zenoh_mode]
-        if getattr(args, "service_zenoh_config", None):
-            common += ["--zenoh-config", args.service_zenoh_config]
-        coordinator = cluster.start("coordinator", [
-            "coordinator", *common, "--scenario", args.scenario, "--duration-s", repr(args.duration_s),
-            "--rate-hz", repr(args.rate_hz), "--mode", args.mode, "--decomposition", args.decomposition,
-            "--seed", str(args.seed), "--report", str(report_path),
-            "--ready-timeout-s", repr(args.ready_timeout_s), "--step-timeout-s", repr(args.step_timeout_s),
-            "--recover-timeout-s", repr(args.recover_timeout_s if args.restart else 0.0), *dashboard_args(args),
-            *(["--state-dir", str(state_dir)] if args.restart else [])])
-        cluster.start("source", ["source", *common, "--speed", repr(args.speed)])
-        k = n_subsystems(args)
+        run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if spec.restart else None,
+                      recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0)
+        spec_path = log_dir / "spec.json"
+        spec_path.write_text(run.to_json())
+        coordinator = cluster.start("coordinator", ["coordinator", *common, "--spec", str(spec_path)])
+        progress = Progress(coordinator, on_step, on_notice)
+        cluster.start("source", ["source", *common, "--speed", repr(spec.speed)])
+        k = len(run.subsystem_states())
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)])
-        deadline = time.monotonic() + args.timeout_s
+        deadline = time.monotonic() + spec.timeout_s
         while True:
+            progress.poll()
             if coordinator.popen.poll() is not None:
                 # killed (negative status) or crashed: with --restart it resumes from its state dir;
                 # 0 is a completed run and 3 a run that failed for a reason of its own
-                if not (args.restart and coordinator.popen.returncode not in (0, 3)
-                        and coordinator.restarts < args.max_restarts):
+                if not (spec.restart and coordinator.popen.returncode not in (0, 3)
+                        and coordinator.restarts < spec.max_restarts):
                     break
                 cluster.restart(coordinator)
-            if args.restart:
+            if spec.restart:
                 for p in cluster.procs:
                     # a crash (non-zero status); a service told to stop exits with 0.  The router
                     # comes back on the same endpoint, and the sessions reconnect to it.
                     if p.name != "coordinator" and p.popen.poll() not in (None, 0) \
-                            and p.restarts < args.max_restarts:
+                            and p.restarts < spec.max_restarts:
                         cluster.restart(p)
             bad = cluster.failed(exclude=("coordinator",))
             if bad is not None:
-                raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
+                raise LaunchError(_service_failed(bad, progress, spec))
             if time.monotonic() > deadline:
-                raise LaunchError(f"the run did not complete within --timeout-s {args.timeout_s:g}")
+                raise LaunchError(f"the run did not complete within --timeout-s {spec.timeout_s:g} "
+                                  f"(at step {progress.step} of {progress.steps or '?'})")
             time.sleep(0.05)
+        progress.poll()
         if coordinator.popen.returncode != 0:
             report = _read_report(report_path)
             why = (report or {}).get("error") or coordinator.tail()
-            raise LaunchError(f"coordinator exited with status {coordinator.popen.returncode}: {why}")
+            raise LaunchError(f"coordinator {how_it_ended(coordinator.popen.returncode)}: {why}")
+        report = _read_report(report_path)
+        if report is None:
+            raise LaunchError(f"no report from the coordinator in {report_path}")
+        if report["steps"] != report["steps_planned"]:
+            raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
+        completed = True
+    except LaunchError as exc:
+        raise LaunchError(f"{exc}\nlogs kept in {log_dir}") from None
     finally:
         cluster.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    report = _read_report(report_path)
-    if report is None:
-        raise LaunchError(f"no report from the coordinator in {report_path}")
+        if completed and temporary:
+            shutil.rmtree(log_dir, ignore_errors=True)
     bad = cluster.failed()
-    if bad is not None and not (args.restart and bad.name != "coordinator"):
-        raise LaunchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
+    if bad is not None and not (spec.restart and bad.name != "coordinator"):
+        raise LaunchError(_service_failed(bad, progress, spec) + f"\nlogs kept in {log_dir}")
     report["launch_wall_s"] = time.perf_counter() - t0
-    report["log_dir"] = str(log_dir)
+    report["log_dir"] = None if temporary else str(log_dir)
     report["processes"] = {p.name: p.popen.pid for p in cluster.procs}
     report["restarts"] = {p.name: p.restarts for p in cluster.procs if p.restarts}
-    if report["steps"] != report["steps_planned"]:
-        raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
     return report
 
 
-def dashboard_args(args) -> list[str]:
-    if getattr(args, "dashboard", None) is None:
-        return []
-    out = ["--dashboard", str(args.dashboard), "--dashboard-host", args.dashboard_host,
-           "--dashboard-hold-s", repr(args.dashboard_hold_s)]
-    return out + (["--bench-json", args.bench_json] if args.bench_json else [])
-
-
-def n_subsystems(args) -> int:
-    from ..model.scenario import load_scenario
-
-    return len(load_scenario(args.scenario).decomposition_states(args.decomposition))
+def _service_failed(proc: Proc, progress: Progress, spec: LaunchSpec) -> str:
+    where = f" at step {progress.step} of {progress.steps}" if progress.steps else " before the run started"
+    text = f"{proc.name} {how_it_ended(proc.popen.returncode)}{where}"
+    if proc.popen.returncode < 0 and not spec.restart:
+        text += ("; nothing restarts it without --restart (launch --restart restarts a crashed service, "
+                 "which resumes from the coordinator's checkpoint)")
+    elif proc.popen.returncode < 0:
+        text += f"; restarted {proc.restarts} times, the most --max-restarts {spec.max_restarts} allows"
+    tail = proc.tail()
+    return text + (f":\n{tail}" if tail and proc.popen.returncode > 0 else "")
 
 
 def _read_report(path: Path) -> dict | None:
     try:
-        return json.loads(path.read_text())
+        report = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
+    return report if isinstance(report, dict) else None

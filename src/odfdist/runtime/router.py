@@ -7,24 +7,16 @@ Where a user has zenohd, ``zenohd -c services/router.json5`` does the same job a
 from __future__ import annotations
 
 import logging
-import threading
 
-from .service import install_stop_signals, setup_logging
+from .service import open_service
+from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
 
 
-def main(args) -> int:
-    import zenoh
-
-    from .zconfig import session_config, split_endpoints
-
-    setup_logging("router", args.log_level)
-    stop = threading.Event()
-    install_stop_signals(stop)
-    listen = split_endpoints(args.listen) or None
-    conf = session_config("router", connect=[], listen=listen, path=args.zenoh_config)
-    with zenoh.open(conf) as session:
+def main(options: ServiceOptions, listen: list[str]) -> int:
+    """Serve until SIGTERM or SIGINT; ``listen``: endpoints (empty: the configuration's)."""
+    with open_service("router", options, listen=listen or None) as (session, stop):
         log.info("router %s listening on %s", session.zid(), listen or "the configured endpoints")
         while not stop.wait(0.5):
             pass

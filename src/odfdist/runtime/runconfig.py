@@ -6,9 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..decomposition.overlapping import DecompositionError, decompose
+from ..decomposition.overlapping import decompose
 from ..filters.distributed import check_mode
 from ..model.system import LinearStochasticSystem
+from ..errors import InputError
 from . import wire
 
 
@@ -30,35 +31,33 @@ class RunConfig:
         check_mode(self.mode)
         n = self.system.n_states
         if self.P0.shape != (n, n):
-            raise ValueError(f"P0: shape {self.P0.shape}, expected {(n, n)}")
+            raise InputError(f"P0: shape {self.P0.shape}, expected {(n, n)}")
         if not self.rate_hz > 0:
-            raise ValueError(f"rate_hz: {self.rate_hz!r} must be > 0")
+            raise InputError(f"rate_hz: {self.rate_hz!r} must be > 0")
         if self.steps < 1:
-            raise ValueError(f"steps: {self.steps!r} must be >= 1")
+            raise InputError(f"steps: {self.steps!r} must be >= 1")
         decompose(self.system, self.subsystems)  # raises DecompositionError naming the problem
 
     @property
     def n_subsystems(self) -> int:
         return len(self.subsystems)
 
-    def body(self) -> dict:
-        return {"system": wire.encode_system(self.system), "P0": self.P0, "subsystems": [list(s) for s in self.subsystems],
-                "mode": self.mode, "rate_hz": float(self.rate_hz), "steps": int(self.steps), "seed": int(self.seed),
-                "scenario": self.scenario}
+    def message(self) -> wire.Config:
+        return wire.Config(wire.encode_system(self.system), self.P0, [list(s) for s in self.subsystems], self.mode,
+                           float(self.rate_hz), int(self.steps), int(self.seed), self.scenario)
 
     @classmethod
     def from_message(cls, msg: wire.Message) -> "RunConfig":
         b = msg.body
-        system = wire.decode_system(b["system"])
+        system = wire.decode_system(b.system)
         n = system.n_states
-        P0 = b["P0"]
-        if P0.shape != (n, n):
-            raise wire.WireError("shape", f"config.P0: shape {P0.shape}, expected {(n, n)}")
-        subs = b["subsystems"]
+        if b.P0.shape != (n, n):
+            raise wire.WireError("shape", f"config.P0: shape {b.P0.shape}, expected {(n, n)}")
+        subs = b.subsystems
         if not all(isinstance(s, list) and all(isinstance(x, str) for x in s) for s in subs):
             raise wire.WireError("field", f"config.subsystems: {subs!r} is not a list of state-name lists")
         try:
-            return cls(system, np.array(P0), tuple(tuple(s) for s in subs), b["mode"], float(b["rate_hz"]),
-                       int(b["steps"]), int(b["seed"]), b["scenario"])
-        except (ValueError, DecompositionError) as exc:
+            return cls(system, np.array(b.P0), tuple(tuple(s) for s in subs), b.mode, float(b.rate_hz),
+                       b.steps, b.seed, b.scenario)
+        except InputError as exc:
             raise wire.WireError("field", f"config: {exc}") from None

@@ -25,7 +25,9 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from ..errors import OdfdistError
 from .keys import check_run_id
+from .zconfig import ACL_RUN_MARK
 
 SERVICE_USER = "odfdist"
 OBSERVER_USER = "observer"
@@ -33,12 +35,16 @@ SERVICE_MESSAGES = ["put", "delete", "declare_subscriber", "query", "declare_que
                     "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
 
 
+class SecurityError(OdfdistError):
+    """The certificates or configurations could not be made."""
+
+
 def _openssl(*args: str, cwd: Path) -> None:
     if shutil.which("openssl") is None:
-        raise RuntimeError("make-certs needs the openssl command (Debian package openssl)")
+        raise SecurityError("make-certs needs the openssl command (Debian package openssl)")
     proc = subprocess.run(["openssl", *args], cwd=cwd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError(f"openssl {args[0]} failed: {proc.stderr.strip()}")
+        raise SecurityError(f"openssl {args[0]} failed: {proc.stderr.strip()}")
 
 
 def make_test_pki(out: Path, hosts: list[str], days: int = 365) -> None:
@@ -114,9 +120,11 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str) -> dict[st
                                        "tx": {"lease": 1500, "keep_alive": 4}},
                               "auth": {"usrpwd": {"user": user, "password": passwords[user]}}}}
 
-    (out / "router.json5").write_text(json.dumps(router, indent=2))
+    router_path = out / "router.json5"
+    router_path.write_text(json.dumps(router, indent=2))
+    router_path.chmod(0o600)
     for name, user in (("service.json5", SERVICE_USER), ("observer.json5", OBSERVER_USER)):
         path = out / name
-        path.write_text(json.dumps(client(user), indent=2))
+        path.write_text(f"{ACL_RUN_MARK}{run_id}\n" + json.dumps(client(user), indent=2))
         path.chmod(0o600)
     return passwords

@@ -3,7 +3,8 @@
 Zenoh callbacks only decode and hand off: the subscriber callback unpacks and validates
 the message (:func:`odfdist.runtime.wire.decode`) and puts it, or the reason it was
 rejected, on a ``queue.Queue``; the service's main loop does everything else, Zenoh
-calls included.
+calls included.  :func:`open_service` opens a service's session the same way for every
+service (logging, stop signals, the router reachable or a one-line error).
 """
 
 from __future__ import annotations
@@ -16,11 +17,14 @@ import sys
 import threading
 import time
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
+from ..errors import OdfdistError
 from . import wire
 from .keys import Keys
+from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
 
@@ -45,12 +49,29 @@ class Rejected:
 
 
 @dataclass(frozen=True)
+class Received:
+    """A message that passed :func:`wire.decode`, with the key it arrived on."""
+
+    key: str
+    message: wire.Message
+
+
+@dataclass(frozen=True)
 class LivelinessChange:
+    """A service's liveliness token appeared (alive) or went away."""
+
     key: str
     alive: bool
 
+    @property
+    def service(self) -> str:
+        return self.key.rsplit("/", 1)[1]
 
-class ServiceError(RuntimeError):
+
+InboxItem = Received | LivelinessChange
+
+
+class ServiceError(OdfdistError):
     """A service cannot go on; the message says why (exit status 1)."""
 
 
@@ -69,7 +90,10 @@ class FaultInjector:
             out = {}
             for item in filter(None, (p.strip() for p in os.environ.get(var, "").split(","))):
                 kind, _, prob = item.partition("=")
-                out[kind] = float(prob)
+                try:
+                    out[kind] = float(prob)
+                except ValueError:
+                    raise ServiceError(f"{var}: {item!r} is not TYPE=PROBABILITY") from None
             return out
 
         self.drop = parse("ODFDIST_FAULT_DROP")
@@ -109,7 +133,7 @@ class Service:
         self._log_windows: dict[str, list] = {}
 
     # ------------------------------------------------------------ receiving
-    def subscribe(self, key: str, expect: str | tuple[str, ...], shapes: Callable[[], Mapping] | None = None) -> None:
+    def subscribe(self, key: str, expect: type | tuple[type, ...], shapes: Callable[[], Mapping] | None = None) -> None:
         run = self.run
 
         def on_sample(sample) -> None:
@@ -125,7 +149,7 @@ class Service:
                 self.rejected["malformed"] += 1
                 self.inbox.put(Rejected(key_text, "malformed", f"{type(exc).__name__}: {exc}"))
                 return
-            self.inbox.put((key_text, msg))
+            self.inbox.put(Received(key_text, msg))
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
@@ -141,8 +165,8 @@ class Service:
     def declare_alive(self):
         return self.session.liveliness().declare_token(self.keys.alive(self.name))
 
-    def next_message(self, timeout: float):
-        """The next inbox item (a (key, Message), Rejected or LivelinessChange), or None on timeout.
+    def next_message(self, timeout: float) -> InboxItem | None:
+        """The next inbox item (Received or LivelinessChange), or None on timeout.
 
         Rejections are counted and logged here, then the next item is returned.
         """
@@ -160,8 +184,8 @@ class Service:
             if isinstance(item, Rejected):
                 self.log_rejection(item)
                 continue
-            if isinstance(item, tuple):
-                self.received[item[1].type] += 1
+            if isinstance(item, Received):
+                self.received[item.message.type] += 1
             return item
 
     LOG_BURST = 20          # log lines per reason per LOG_WINDOW_S; the rest are summed up
@@ -190,10 +214,11 @@ class Service:
                 key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         return self._publishers[key]
 
-    def send(self, key: str, msg_type: str, step: int, body: Mapping[str, Any]) -> None:
-        payload = wire.encode(msg_type, self.run, step, self.name, body)
+    def send(self, key: str, body: wire.Body, step: int) -> None:
+        """Publish one message (body checked against its schema by :func:`wire.encode`)."""
+        payload = wire.encode(body, run=self.run, step=step, sender=self.name)
         if self.faults.active:
-            action = self.faults.plan(msg_type)
+            action = self.faults.plan(body.TYPE)
             if action == "drop":
                 return
             if action == "delay":
@@ -213,20 +238,28 @@ class Service:
         self.sent_messages += 1
         self.sent_bytes += len(payload)
 
-    def send_status(self, state: str, detail: Mapping[str, Any] | None = None, step: int = 0) -> None:
-        self.send(self.keys.status(self.name), "status", step, {"state": state, "pid": os.getpid(),
-                                                                "detail": dict(detail or {})})
+    def send_status(self, state: wire.ServiceState, detail: Mapping[str, Any] | None = None, step: int = 0) -> None:
+        self.send(self.keys.status(self.name), wire.Status(state, os.getpid(), dict(detail or {})), step)
 
     def counters(self) -> dict:
         return {"sent_messages": self.sent_messages, "sent_bytes": self.sent_bytes,
                 "received": dict(self.received), "rejected": dict(self.rejected),
                 "faults_injected": dict(self.faults.counts)}
 
-    def query(self, key: str, expect: str, timeout_s: float, what: str) -> wire.Message:
-        """Query the coordinator (``config``, ``checkpoint``), retrying until ``timeout_s``."""
+    def query(self, key: str, expect: type, timeout_s: float, what: str) -> wire.Message:
+        """Query the coordinator (``config``, ``checkpoint``), retrying until ``timeout_s``.
+
+        After a few seconds without a reply it logs once that the coordinator is not seen,
+        so a wrong run id or router shows long before the time-out.
+        """
         deadline = time.monotonic() + timeout_s
+        warn_at = time.monotonic() + min(5.0, timeout_s / 2)
         last_error = "no reply"
         while time.monotonic() < deadline and not self.stop_event.is_set():
+            if warn_at is not None and time.monotonic() > warn_at:
+                log.warning("no %s from the coordinator of run %r yet (%s): is it running, with this --run-id, "
+                            "on the same router?", what, self.run, last_error)
+                warn_at = None
             for reply in self.session.get(key, timeout=2.0):
                 if reply.ok is None:
                     last_error = str(reply.err.payload.to_string()) if reply.err else "error reply"
@@ -236,12 +269,12 @@ class Service:
                 except wire.WireError as exc:
                     last_error = str(exc)
                     self.rejected[exc.reason] += 1
-            time.sleep(0.2)
+            self.stop_event.wait(0.2)
         raise ServiceError(f"no {what} for run {self.run!r} from the coordinator within {timeout_s:g} s "
                            f"(last: {last_error})")
 
     def fetch_config(self, timeout_s: float) -> wire.Message:
-        return self.query(self.keys.config, "config", timeout_s, "configuration")
+        return self.query(self.keys.config, wire.Config, timeout_s, "configuration")
 
 
 def install_stop_signals(stop_event: threading.Event) -> None:
@@ -250,3 +283,43 @@ def install_stop_signals(stop_event: threading.Event) -> None:
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+
+
+ROUTER_WAIT_S = 5.0   # a peer whose router is not connected within this long stops with an error
+
+
+@contextmanager
+def open_service(service: str, options: ServiceOptions, *, log_name: str | None = None,
+                 listen: list[str] | None = None) -> Iterator[tuple[Any, threading.Event]]:
+    """Logging, stop signals and the Zenoh session of one service: yields (session, stop event).
+
+    ``service`` picks the shipped Zenoh configuration (``router`` or a peer service); a
+    service that connects to a router waits up to ROUTER_WAIT_S for it and otherwise stops
+    with a ServiceError naming the endpoints (a peer session opens without one).
+    """
+    import zenoh
+
+    from .zconfig import check_acl_run, session_config
+
+    setup_logging(log_name or service, options.log_level)
+    stop = threading.Event()
+    install_stop_signals(stop)
+    connect = list(options.connect) if service != "router" else []
+    conf = session_config(service, connect=connect or None, listen=listen, path=options.zenoh_config,
+                          mode=options.zenoh_mode)
+    if options.run_id:
+        check_acl_run(options.zenoh_config, options.run_id)
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise ServiceError(f"cannot open a Zenoh session (--connect {','.join(connect) or 'from the configuration'}):"
+                           f" {str(exc).split(' at /')[0]}") from None
+    with session:
+        if service != "router" and (connect or options.zenoh_config is None):
+            deadline = time.monotonic() + ROUTER_WAIT_S
+            while not list(session.info.routers_zid()):
+                if time.monotonic() > deadline or stop.is_set():
+                    raise ServiceError(f"no router reachable at --connect {','.join(connect) or '(configured)'} "
+                                       f"within {ROUTER_WAIT_S:g} s: is the router running there?")
+                time.sleep(0.05)
+        yield session, stop

@@ -11,16 +11,42 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.checks import check_number
 from ..model.discretize import discretize
 from ..simulation.truth import TruthSimulator
+from . import wire
 from .runconfig import RunConfig
-from .service import Service, ServiceError, install_stop_signals, setup_logging
+from .service import Received, Service, ServiceError, open_service
+from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
 READY_REPEAT_S = 1.0
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """recorded : (steps, m) measurements in the system's units, or None for the truth simulation;
+    speed : publish z_k no earlier than k / (rate_hz * speed) s after start (0: as soon as step
+    k - 1 is acknowledged)."""
+
+    recorded: np.ndarray | None = None
+    speed: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_number(self.speed, "--speed", minimum=0)
+
+
+def read_recorded(path: str) -> np.ndarray:
+    """``z`` (steps, m) of an .npz file, for ``--from-file``."""
+    try:
+        with np.load(path) as data:
+            return np.array(data["z"], dtype=float)
+    except (OSError, KeyError, ValueError) as exc:
+        raise ServiceError(f"--from-file: cannot read z from {path!r}: {exc}") from None
 
 
 class MeasurementStore:
@@ -56,47 +82,43 @@ class MeasurementStore:
             del self.kept[step]
 
 
-def run_source(session, run: str, recorded: np.ndarray | None, config_timeout_s: float,
-               stop_event: threading.Event, speed: float = 0.0) -> int:
+def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: threading.Event) -> int:
     """Publish z_(acked + 1) on ``start`` and on every ``ack``.
 
     Idempotent: a repeated start or ack (the coordinator repeats them when a step makes no
     progress) re-publishes the first unacknowledged measurement, so a lost one is sent again.
-    speed: publish z_k no earlier than k / (rate_hz * speed) s after start (0: as soon as
-    step k - 1 is acknowledged).
     """
-    svc = Service("source", run, session, stop_event)
-    svc.subscribe(svc.keys.control, "control")
+    svc = Service("source", options.run_id, session, stop_event)
+    svc.subscribe(svc.keys.control, wire.Control)
     token = svc.declare_alive()
-    config = RunConfig.from_message(svc.fetch_config(config_timeout_s))
-    store = MeasurementStore(config, recorded)
-    svc.send_status("ready", {"steps": config.steps})
+    config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
+    store = MeasurementStore(config, spec.recorded)
+    svc.send_status(wire.ServiceState.READY, {"steps": config.steps})
     last_ready = time.monotonic()
     log.info("ready: %d steps at %g Hz", config.steps, config.rate_hz)
     acked = -1
     t_start = None
+    speed = spec.speed
     while not stop_event.is_set():
         item = svc.next_message(0.5)
         if t_start is None and time.monotonic() - last_ready > READY_REPEAT_S:
-            svc.send_status("ready", {"steps": config.steps})  # until the coordinator starts the run
+            svc.send_status(wire.ServiceState.READY, {"steps": config.steps})  # until the coordinator starts
             last_ready = time.monotonic()
-        if item is None or not isinstance(item, tuple):
+        if not isinstance(item, Received):
             continue
-        _, msg = item
-        command = msg.body["command"]
-        if command == "start":
+        msg = item.message
+        command = msg.body.command
+        if command is wire.Command.START:
             # a start for step s (sent again when a paused run resumes) means steps < s are done
             if msg.step - 1 > acked:
                 store.acknowledge(msg.step - 1)
                 acked = msg.step - 1
-        elif command == "ack":
+        elif command is wire.Command.ACK:
             if msg.step > acked:
                 store.acknowledge(msg.step)
                 acked = msg.step
-        elif command == "stop":
+        else:  # STOP
             break
-        else:
-            continue
         if t_start is None:  # the first start, or (after a restart of this source) the first ack
             t_start = time.monotonic() - (acked + 1) / (config.rate_hz * speed) if speed > 0 else time.monotonic()
         k = acked + 1
@@ -105,27 +127,12 @@ def run_source(session, run: str, recorded: np.ndarray | None, config_timeout_s:
                 delay = t_start + k / (config.rate_hz * speed) - time.monotonic()
                 if delay > 0:
                     stop_event.wait(delay)
-            svc.send(svc.keys.measurement, "measurement", k, {"z": store.get(k)})
-    svc.send_status("done", svc.counters())
+            svc.send(svc.keys.measurement, wire.Measurement(store.get(k)), k)
+    svc.send_status(wire.ServiceState.DONE, svc.counters())
     token.undeclare()
     return 0
 
 
-def main(args) -> int:
-    import zenoh
-
-    from .zconfig import session_config, split_endpoints
-
-    setup_logging("source", args.log_level)
-    recorded = None
-    if args.from_file:
-        try:
-            recorded = np.load(args.from_file)["z"]
-        except (OSError, KeyError, ValueError) as exc:
-            raise ServiceError(f"--from-file: cannot read z from {args.from_file!r}: {exc}") from None
-    stop = threading.Event()
-    install_stop_signals(stop)
-    conf = session_config("source", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
-                          mode=args.zenoh_mode)
-    with zenoh.open(conf) as session:
-        return run_source(session, args.run_id, recorded, args.config_timeout_s, stop, args.speed)
+def main(options: ServiceOptions, spec: SourceSpec) -> int:
+    with open_service("source", options) as (session, stop):
+        return run_source(session, options, spec, stop)

@@ -14,14 +14,17 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..filters.distributed import build_subsystem, plan_parts
+from ..model.checks import check_int
 from . import wire
-from .keys import subsystem_name
+from .keys import sender_index, subsystem_name
 from .runconfig import RunConfig
-from .service import Service, ServiceError, install_stop_signals, setup_logging
+from .service import Received, Service, ServiceError, open_service
+from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
 HISTORY = 8          # steps of sent messages kept for re-sending
@@ -48,7 +51,7 @@ class SubsystemService:
         self.exchanges: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self.correction: np.ndarray | None = None
         self.inbound = {j + 1 for j in self.filter.inbound_from}
-        self.sent: dict[int, list] = {}   # step -> what was published for it, for re-sending
+        self.sent: dict[int, list[tuple[str, wire.Body, int]]] = {}   # step -> (key, body, step) published
 
     @property
     def state_names(self) -> list[str]:
@@ -57,9 +60,9 @@ class SubsystemService:
 
     def restore(self, msg: wire.Message) -> None:
         """Start (or restart) from the coordinator's checkpoint: the states at its last completed step."""
-        P = msg.body["P"] if self.config.mode == "time-varying" else None
+        P = msg.body.P if self.config.mode == "time-varying" else None
         try:
-            self.filter.restore(msg.body["x"], P)
+            self.filter.restore(msg.body.x, P)
         except ValueError as exc:
             raise ServiceError(f"checkpoint from the coordinator does not fit subsystem {self.index}: {exc}") from None
         self.step = msg.step
@@ -76,7 +79,8 @@ class SubsystemService:
         filter re-sends what it sent for that step, and the receivers drop what they already have.
         Only a repeated measurement triggers re-sending, so re-sent messages never trigger more.
         """
-        if msg.type == "measurement":
+        body = msg.body
+        if isinstance(body, wire.Measurement):
             k = msg.step
             consumed = k < self.step or (k == self.step and self.correction is not None)
             if consumed or k in self.measurements:
@@ -86,12 +90,12 @@ class SubsystemService:
                 if consumed:
                     self.resend(k)
                 return
-            self.measurements[k] = msg.body["z"] / self.N
+            self.measurements[k] = body.z / self.N
             return
-        sender = _sender_index(msg.sender)
-        if sender not in self.inbound or msg.body["to"] != self.index:
+        sender = sender_index(msg.sender)
+        if sender not in self.inbound or body.to != self.index:
             self.svc.rejected["sender"] += 1
-            log.warning("rejected exchange from %r to %r: not a peer of %s", msg.sender, msg.body["to"], self.svc.name)
+            log.warning("rejected exchange from %r to %r: not a peer of %s", msg.sender, body.to, self.svc.name)
             return
         if msg.step < self.step:
             self.svc.rejected["late"] += 1
@@ -102,15 +106,17 @@ class SubsystemService:
             self.svc.rejected["duplicate"] += 1
             log.warning("rejected exchange for step %d from %s: duplicate", msg.step, msg.sender)
             return
-        slot[sender] = (msg.body["compensation"], msg.body["correction"])
+        slot[sender] = (body.compensation, body.correction)
 
     def resend(self, k: int) -> None:
         """Publish again what this filter sent for step k (kept for the last HISTORY steps)."""
-        for key, msg_type, step, body in self.sent.get(k, []):
-            self.svc.send(key, msg_type, step, body)
+        for key, body, step in self.sent.get(k, []):
+            self.svc.send(key, body, step)
 
-    def remember(self, k: int, key: str, msg_type: str, step: int, body: dict) -> None:
-        self.sent.setdefault(k, []).append((key, msg_type, step, body))
+    def publish(self, k: int, key: str, body: wire.Body, step: int) -> None:
+        """Send, and keep what was sent for step k for re-sending."""
+        self.svc.send(key, body, step)
+        self.sent.setdefault(k, []).append((key, body, step))
         for old in [s for s in self.sent if s < k - HISTORY]:
             del self.sent[old]
 
@@ -121,10 +127,8 @@ class SubsystemService:
             z = self.measurements.pop(self.step)
             self.correction = f.correction(f.innovation(z))
             for j, (comp, corr) in f.messages(self.correction).items():
-                key = self.svc.keys.exchange(j + 1, self.index)
-                body = {"to": j + 1, "compensation": comp, "correction": corr}
-                self.svc.send(key, "exchange", self.step, body)
-                self.remember(self.step, key, "exchange", self.step, body)
+                self.publish(self.step, self.svc.keys.exchange(j + 1, self.index), wire.Exchange(j + 1, comp, corr),
+                             self.step)
             f.after_send()
         if self.correction is None:
             return False
@@ -135,71 +139,61 @@ class SubsystemService:
         x = f.advance(self.correction, received)
         self.exchanges.pop(self.step, None)
         self.correction = None
-        key, body = self.svc.keys.estimate(self.index), {"index": self.index, "x": x}
-        self.svc.send(key, "estimate", self.step + 1, body)
-        self.remember(self.step, key, "estimate", self.step + 1, body)
+        self.publish(self.step, self.svc.keys.estimate(self.index), wire.Estimate(self.index, x), self.step + 1)
         self.step += 1
         return True
 
 
-def _sender_index(sender: str) -> int:
-    try:
-        return int(sender.rsplit("-", 1)[1]) if sender.startswith("subsystem-") else -1
-    except ValueError:
-        return -1
+@dataclass(frozen=True)
+class SubsystemSpec:
+    """index : the subsystem this service filters, 1 .. K of the run's decomposition."""
+
+    index: int
+
+    def __post_init__(self) -> None:
+        check_int(self.index, "--index", minimum=1)
 
 
-def run_subsystem(session, run: str, index: int, config_timeout_s: float, stop_event: threading.Event) -> int:
-    svc = Service(subsystem_name(index), run, session, stop_event)
-    svc.subscribe(svc.keys.control, "control")
-    config = RunConfig.from_message(svc.fetch_config(config_timeout_s))
+def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_event: threading.Event) -> int:
+    index = spec.index
+    svc = Service(subsystem_name(index), options.run_id, session, stop_event)
+    svc.subscribe(svc.keys.control, wire.Control)
+    config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     sub = SubsystemService(svc, config, index)
     m = config.system.n_measurements
     n_of = {j + 1: len(config.subsystems[j]) for j in range(config.n_subsystems)}
-    sub.restore(svc.query(svc.keys.checkpoint(index), "checkpoint", config_timeout_s, "checkpoint"))
-    svc.subscribe(svc.keys.measurement, "measurement", shapes=lambda: {"z": (m,)})
-    svc.subscribe(svc.keys.exchange(index), "exchange",
+    sub.restore(svc.query(svc.keys.checkpoint(index), wire.Checkpoint, options.config_timeout_s, "checkpoint"))
+    svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
+    svc.subscribe(svc.keys.exchange(index), wire.Exchange,
                   shapes=lambda: {"compensation": (n_of[index],), "correction": (n_of[index],)})
     token = svc.declare_alive()
     ready = {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "index": index, "step": sub.step}
-    svc.send_status("ready", ready)
+    svc.send_status(wire.ServiceState.READY, ready)
     last_ready = time.monotonic()
     log.info("ready: %d states %s, gain in %.3g s", len(sub.state_names), sub.state_names, sub.gain_time_s)
     started = False
     while not stop_event.is_set():
         item = svc.next_message(0.5)
         if not started and time.monotonic() - last_ready > READY_REPEAT_S:
-            svc.send_status("ready", ready)  # until the coordinator starts the run
+            svc.send_status(wire.ServiceState.READY, ready)  # until the coordinator starts the run
             last_ready = time.monotonic()
-        if item is None or not isinstance(item, tuple):
+        if not isinstance(item, Received):
             continue
-        _, msg = item
-        if msg.type == "control":
-            if msg.body["command"] in ("start", "ack"):  # an ack: the run is under way (a restart joined it)
-                started = True
-            elif msg.body["command"] == "stop":
+        msg = item.message
+        if isinstance(msg.body, wire.Control):
+            if msg.body.command is wire.Command.STOP:
                 break
+            started = True   # start, or an ack: the run is under way (a restarted subsystem joined it)
         else:
             sub.accept(msg)
         if started:
             while sub.progress():
                 pass
-    svc.send_status("done", {**svc.counters(), "step": sub.step})
+    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step})
     token.undeclare()
     return 0
 
 
-def main(args) -> int:
-    import zenoh
-
-    from .zconfig import session_config, split_endpoints
-
-    setup_logging(subsystem_name(args.index), args.log_level)
-    if args.index < 1:
-        raise ServiceError(f"--index: {args.index} must be >= 1")
-    stop = threading.Event()
-    install_stop_signals(stop)
-    conf = session_config("subsystem", connect=split_endpoints(args.connect) or None, path=args.zenoh_config,
-                          mode=args.zenoh_mode)
-    with zenoh.open(conf) as session:
-        return run_subsystem(session, args.run_id, args.index, args.config_timeout_s, stop)
+def main(options: ServiceOptions, spec: SubsystemSpec) -> int:
+    with open_service("subsystem", options, log_name=subsystem_name(spec.index)) as (session, stop):
+        return run_subsystem(session, options, spec, stop)

@@ -5,60 +5,53 @@ A message is a msgpack map, the *envelope*::
     {"v": SCHEMA_VERSION, "type": <message type>, "run": <run id>, "step": <int >= 0>,
      "sender": <service name>, "t_ns": <sender's time.time_ns() at send>, "body": {...}}
 
+The body of each message type is one frozen dataclass below; its fields and their types
+are the schema (a misspelt field fails where the message is built, at the sender).
 Arrays travel as ``{"shape": [..], "dtype": "<f8", "data": <bytes>}`` (C order, little
-endian float64).  Each message type names its body fields and their kinds below
-(:data:`SCHEMAS`); :func:`decode` checks all of it and raises :class:`WireError` with a
-short ``reason`` code (counted by the services) and a message naming the field and the
-value.  Arrays must be finite.  Shapes are checked against what the receiver expects.
+endian float64) and must be finite; enums travel as their string values.
+:func:`decode` checks all of it and raises :class:`WireError` with a short ``reason`` code
+(counted by the services) and a message naming the field and the value.  Shapes are
+checked against what the receiver expects.
 
-Message types
--------------
-``config``       coordinator -> all (reply to a query): the run's system, decomposition, mode, rate, steps, seed
-``status``       any -> coordinator: ready / done / error, with pid, gain time, counters
-``control``      coordinator -> all: start, stop, ack (step k completed)
-``measurement``  source -> subsystems, coordinator: z_k in the system's units
-``exchange``     subsystem i -> subsystem j: compensation and correction for step k (scaled)
-``estimate``     subsystem -> coordinator: x^[S_i] at step k (scaled)
-``checkpoint``   coordinator -> a (re)starting subsystem (reply to a query): its states x^[S_i] at the last
-                 completed step, and its prior covariance in time-varying mode (else an empty array)
-``gain_request`` bench -> gain worker: one subsystem model (scaled A, W = G Q G^T, C, R) to solve
-``gain_reply``   gain worker -> bench: its gain K~_i, the solve time and the ARE residual (or an error)
+Message types (``TYPE`` of each body class)
+-------------------------------------------
+``config``       :class:`Config`       coordinator -> all (reply to a query): system, decomposition, mode, rate, steps, seed
+``status``       :class:`Status`       any -> coordinator: ready / done, with pid and details (gain time, counters)
+``control``      :class:`Control`      coordinator -> all: start, stop, ack (step k completed)
+``measurement``  :class:`Measurement`  source -> subsystems, coordinator: z_k in the system's units
+``exchange``     :class:`Exchange`     subsystem i -> subsystem j: compensation and correction for step k (scaled)
+``estimate``     :class:`Estimate`     subsystem -> coordinator: x^[S_i] at step k (scaled)
+``checkpoint``   :class:`Checkpoint`   coordinator -> a (re)starting subsystem (reply to a query): its states
+                                       x^[S_i] at the last completed step, and its prior covariance in
+                                       time-varying mode (else an empty array)
+``gain_request`` :class:`GainRequest`  bench -> gain worker: one subsystem model (scaled A, W = G Q G^T, C, R)
+``gain_reply``   :class:`GainReply`    gain worker -> bench: its gain K~_i, the solve time and the ARE
+                                       residual (or an error)
 """
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import math
 import time
+import typing
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import msgpack
 import numpy as np
+
+from ..errors import InputError
 
 SCHEMA_VERSION = 1
 ENVELOPE_KEYS = ("v", "type", "run", "step", "sender", "t_ns", "body")
 ENVELOPE_SET = frozenset(ENVELOPE_KEYS)
 ARRAY_KEYS = frozenset(("shape", "dtype", "data"))
-
-# field kinds: "array", "int", "float", "str", "bool", "list", "map", "any"
-SCHEMAS: dict[str, dict[str, str]] = {
-    "config": {"system": "map", "P0": "array", "subsystems": "list", "mode": "str", "rate_hz": "float",
-               "steps": "int", "seed": "int", "scenario": "str"},
-    "status": {"state": "str", "pid": "int", "detail": "map"},
-    "control": {"command": "str"},
-    "measurement": {"z": "array"},
-    "exchange": {"to": "int", "compensation": "array", "correction": "array"},
-    "estimate": {"index": "int", "x": "array"},
-    "checkpoint": {"index": "int", "x": "array", "P": "array"},
-    "gain_request": {"job": "int", "A": "array", "W": "array", "C": "array", "R": "array"},
-    "gain_reply": {"job": "int", "K": "array", "solve_time_s": "float", "solve_cpu_s": "float", "residual": "float",
-                   "error": "str"},
-}
-STATUS_STATES = ("ready", "done", "error")
-CONTROL_COMMANDS = ("start", "stop", "ack", "pause", "resume")
+MAX_STEP = 2**53   # steps beyond this are absurd (and lose precision in JSON reports)
 
 
-class WireError(ValueError):
+class WireError(InputError):
     """A received message was rejected; ``reason`` is a short code for counting."""
 
     def __init__(self, reason: str, message: str) -> None:
@@ -66,6 +59,114 @@ class WireError(ValueError):
         self.reason = reason
 
 
+class Command(str, enum.Enum):
+    """What a control message tells every service."""
+
+    START = "start"   # begin (or resume) at the message's step
+    STOP = "stop"     # the run is over: report counters and exit
+    ACK = "ack"       # step k is complete: the source sends z_(k+1)
+
+
+class ServiceState(str, enum.Enum):
+    READY = "ready"   # configured, waiting for start (repeated until the run starts)
+    DONE = "done"     # stopped; ``detail`` holds the final counters
+
+
+# ------------------------------------------------------------------ message bodies
+@dataclass(frozen=True)
+class Config:
+    TYPE: ClassVar[str] = "config"
+    system: dict          # encode_system() of the run's system, natural units
+    P0: np.ndarray        # (n, n) initial covariance, scaled coordinates
+    subsystems: list      # state names of each subsystem, 1-based subsystem i is subsystems[i - 1]
+    mode: str             # "fixed" | "time-varying"
+    rate_hz: float
+    steps: int
+    seed: int
+    scenario: str
+
+
+@dataclass(frozen=True)
+class Status:
+    TYPE: ClassVar[str] = "status"
+    state: ServiceState
+    pid: int
+    detail: dict          # ready: states, gain_time_s, index, step; done: the service's counters
+
+
+@dataclass(frozen=True)
+class Control:
+    TYPE: ClassVar[str] = "control"
+    command: Command
+
+
+@dataclass(frozen=True)
+class Measurement:
+    TYPE: ClassVar[str] = "measurement"
+    z: np.ndarray         # (m,) in the system's units
+
+
+@dataclass(frozen=True)
+class Exchange:
+    TYPE: ClassVar[str] = "exchange"
+    to: int               # the receiving subsystem, 1-based
+    compensation: np.ndarray   # (n_to,) scaled
+    correction: np.ndarray     # (n_to,) scaled
+
+
+@dataclass(frozen=True)
+class Estimate:
+    TYPE: ClassVar[str] = "estimate"
+    index: int            # the sending subsystem, 1-based
+    x: np.ndarray         # (n_i,) x^[S_i], scaled
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    TYPE: ClassVar[str] = "checkpoint"
+    index: int
+    x: np.ndarray         # (n_i,) states at the message's step, scaled
+    P: np.ndarray         # (n_i, n_i) prior covariance in time-varying mode, else (0, 0)
+
+
+@dataclass(frozen=True)
+class GainRequest:
+    TYPE: ClassVar[str] = "gain_request"
+    job: int
+    A: np.ndarray
+    W: np.ndarray
+    C: np.ndarray
+    R: np.ndarray
+
+
+@dataclass(frozen=True)
+class GainReply:
+    TYPE: ClassVar[str] = "gain_reply"
+    job: int
+    K: np.ndarray
+    solve_time_s: float
+    solve_cpu_s: float
+    residual: float
+    error: str            # empty when the solve succeeded
+
+
+Body = typing.Union[Config, Status, Control, Measurement, Exchange, Estimate, Checkpoint, GainRequest, GainReply]
+BODY_TYPES: dict[str, type] = {cls.TYPE: cls for cls in typing.get_args(Body)}
+
+_KIND_OF_TYPE = {np.ndarray: "array", int: "int", float: "float", str: "str", bool: "bool", list: "list", dict: "map"}
+
+
+def _fields(cls: type) -> dict[str, Any]:
+    """{field name: kind string or Enum class} of a body class."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: (hints[f.name] if isinstance(hints[f.name], type) and issubclass(hints[f.name], enum.Enum)
+                     else _KIND_OF_TYPE[hints[f.name]]) for f in dataclasses.fields(cls)}
+
+
+SCHEMAS: dict[str, dict[str, Any]] = {name: _fields(cls) for name, cls in BODY_TYPES.items()}
+
+
+# ------------------------------------------------------------------ arrays
 def encode_array(a) -> dict:
     arr = np.ascontiguousarray(np.asarray(a, dtype="<f8"))
     return {"shape": list(arr.shape), "dtype": "<f8", "data": arr.tobytes()}
@@ -78,7 +179,7 @@ def decode_array(field: str, value: Any, shape: tuple | None = None) -> np.ndarr
     if type(dims) is not list or not all(type(d) is int and d >= 0 for d in dims):
         raise WireError("shape", f"{field}.shape: {_short(dims)} is not a list of non-negative ints")
     if dtype != "<f8":
-        raise WireError("dtype", f"{field}.dtype: {dtype!r}, expected '<f8'")
+        raise WireError("dtype", f"{field}.dtype: {_short(dtype)}, expected '<f8'")
     if not isinstance(data, bytes):
         raise WireError("field", f"{field}.data: not bytes")
     count = math.prod(dims)
@@ -97,26 +198,6 @@ def _short(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def encode(msg_type: str, run: str, step: int, sender: str, body: Mapping[str, Any]) -> bytes:
-    """Build and pack a message; arrays in ``body`` (numpy) are encoded as array objects."""
-    if msg_type not in SCHEMAS:
-        raise ValueError(f"msg_type: unknown message type {msg_type!r}")
-    packed_body = {k: (encode_array(v) if isinstance(v, np.ndarray) else v) for k, v in body.items()}
-    return msgpack.packb({"v": SCHEMA_VERSION, "type": msg_type, "run": run, "step": int(step),
-                          "sender": sender, "t_ns": time.time_ns(), "body": packed_body}, use_bin_type=True)
-
-
-@dataclass(frozen=True)
-class Message:
-    type: str
-    run: str
-    step: int
-    sender: str
-    t_ns: int
-    body: dict
-    nbytes: int
-
-
 _KIND_CHECK = {
     "int": lambda v: type(v) is int,
     "float": lambda v: (type(v) is float or type(v) is int) and math.isfinite(v),
@@ -124,16 +205,72 @@ _KIND_CHECK = {
     "bool": lambda v: type(v) is bool,
     "list": lambda v: type(v) is list,
     "map": lambda v: type(v) is dict,
-    "any": lambda v: True,
 }
 
 
-def decode(payload: bytes, *, run: str | None = None, expect: str | tuple[str, ...] | None = None,
+def _check_step(step: Any) -> int:
+    if type(step) is not int or not 0 <= step <= MAX_STEP:
+        raise WireError("field", f"step: {_short(step)} is not an int in 0 .. 2^53")
+    return step
+
+
+# ------------------------------------------------------------------ encoding
+def encode(body: Body, *, run: str, step: int, sender: str) -> bytes:
+    """Pack one message; every field of ``body`` is checked against its type first.
+
+    Raises WireError naming the field when a body does not fit its schema, so a bug shows
+    at the sender rather than as a receiver's timeout.
+    """
+    schema = SCHEMAS.get(getattr(body, "TYPE", None))
+    if schema is None or type(body) is not BODY_TYPES[body.TYPE]:
+        raise WireError("type", f"body: {type(body).__name__} is not a message body type")
+    packed = {}
+    for name, kind in schema.items():
+        value = getattr(body, name)
+        if kind == "array":
+            arr = np.asarray(value, dtype=float)
+            if not np.isfinite(arr).all():
+                raise WireError("nonfinite", f"{body.TYPE}.{name}: contains NaN or Inf")
+            packed[name] = encode_array(arr)
+        elif isinstance(kind, type):
+            try:
+                packed[name] = kind(value).value
+            except ValueError:
+                raise WireError("field", f"{body.TYPE}.{name}: {_short(value)} not in "
+                                         f"{[e.value for e in kind]}") from None
+        else:
+            if kind in ("int", "float") and isinstance(value, (np.integer, np.floating)):
+                value = value.item()
+            if not _KIND_CHECK[kind](value):
+                raise WireError("field", f"{body.TYPE}.{name}: {_short(value)} is not of kind {kind}")
+            packed[name] = value
+    return msgpack.packb({"v": SCHEMA_VERSION, "type": body.TYPE, "run": run, "step": _check_step(int(step)),
+                          "sender": sender, "t_ns": time.time_ns(), "body": packed}, use_bin_type=True)
+
+
+@dataclass(frozen=True)
+class Message:
+    """One received message: the envelope's fields and the typed body."""
+
+    run: str
+    step: int
+    sender: str
+    t_ns: int
+    body: Body
+    nbytes: int
+
+    @property
+    def type(self) -> str:
+        return self.body.TYPE
+
+
+# ------------------------------------------------------------------ decoding
+def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type, ...] | None = None,
            shapes: Mapping[str, tuple] | None = None, max_bytes: int = 64 * 1024 * 1024) -> Message:
     """Unpack and validate one message.
 
     run : reject a message of another run (reason "run").
-    expect : the message type(s) this receiver accepts (reason "type").
+    expect : the body class(es) this receiver accepts (reason "type").
     shapes : expected shapes of array fields, by field name (reason "shape").
     """
     if not isinstance(payload, (bytes, bytearray)):
@@ -146,7 +283,7 @@ def decode(payload: bytes, *, run: str | None = None, expect: str | tuple[str, .
         raise WireError("malformed", f"payload: not msgpack ({type(exc).__name__}: {exc})") from None
     if not isinstance(raw, dict):
         raise WireError("malformed", f"payload: top level is {type(raw).__name__}, expected a map")
-    if "v" in raw and raw.get("v") != SCHEMA_VERSION:
+    if "v" in raw and (type(raw["v"]) is not int or raw["v"] != SCHEMA_VERSION):
         raise WireError("version", f"v: schema version {_short(raw.get('v'))}, expected {SCHEMA_VERSION}")
     if len(raw) != len(ENVELOPE_KEYS) or not ENVELOPE_SET.issuperset(raw):
         missing = [k for k in ENVELOPE_KEYS if k not in raw]
@@ -154,17 +291,17 @@ def decode(payload: bytes, *, run: str | None = None, expect: str | tuple[str, .
             raise WireError("field", f"envelope: missing {missing}")
         raise WireError("field", f"envelope: unknown keys {_short(sorted(set(raw) - ENVELOPE_SET, key=str))}")
     msg_type = raw["type"]
-    if msg_type not in SCHEMAS:
+    if type(msg_type) is not str or msg_type not in BODY_TYPES:
         raise WireError("type", f"type: unknown message type {_short(msg_type)}")
-    if expect is not None and msg_type not in ((expect,) if isinstance(expect, str) else expect):
-        raise WireError("type", f"type: {msg_type!r} not accepted here (expected {expect})")
+    cls = BODY_TYPES[msg_type]
+    if expect is not None and cls not in ((expect,) if isinstance(expect, type) else expect):
+        names = [c.TYPE for c in ((expect,) if isinstance(expect, type) else expect)]
+        raise WireError("type", f"type: {msg_type!r} not accepted here (expected {names})")
     if not isinstance(raw["run"], str):
         raise WireError("field", f"run: {_short(raw['run'])} is not a string")
     if run is not None and raw["run"] != run:
         raise WireError("run", f"run: unknown run id {_short(raw['run'])} (this run is {run!r})")
-    step = raw["step"]
-    if not _KIND_CHECK["int"](step) or step < 0:
-        raise WireError("field", f"step: {_short(step)} is not a non-negative int")
+    step = _check_step(raw["step"])
     if not isinstance(raw["sender"], str) or not _KIND_CHECK["int"](raw["t_ns"]):
         raise WireError("field", f"sender/t_ns: {_short(raw['sender'])}/{_short(raw['t_ns'])} malformed")
     body = raw["body"]
@@ -182,15 +319,17 @@ def decode(payload: bytes, *, run: str | None = None, expect: str | tuple[str, .
         value = body[name]
         if kind == "array":
             out[name] = decode_array(f"{msg_type}.{name}", value, shapes.get(name))
+        elif isinstance(kind, type):
+            try:
+                out[name] = kind(value)
+            except (ValueError, TypeError):
+                raise WireError("field", f"{msg_type}.{name}: {_short(value)} not in "
+                                         f"{[e.value for e in kind]}") from None
         elif not _KIND_CHECK[kind](value):
             raise WireError("field", f"{msg_type}.{name}: {_short(value)} is not of kind {kind}")
         else:
             out[name] = value
-    if msg_type == "status" and out["state"] not in STATUS_STATES:
-        raise WireError("field", f"status.state: {out['state']!r} not in {STATUS_STATES}")
-    if msg_type == "control" and out["command"] not in CONTROL_COMMANDS:
-        raise WireError("field", f"control.command: {out['command']!r} not in {CONTROL_COMMANDS}")
-    return Message(msg_type, raw["run"], step, raw["sender"], raw["t_ns"], out, len(payload))
+    return Message(raw["run"], step, raw["sender"], raw["t_ns"], cls(**out), len(payload))
 
 
 # ------------------------------------------------------------------ system transport

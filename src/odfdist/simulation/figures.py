@@ -6,8 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.alignment import STATE_UNIT_KIND
-from ..model.units import LENGTH_UNIT_LABEL
+from ..model.alignment import STATE_DESCRIPTION, state_units
 from .montecarlo import MonteCarloResult
 
 #: The paper's figure groups (spec, "States").
@@ -15,12 +14,6 @@ PAPER_FIGURES = {
     "fig5_1": ("Fig. 5.1: non-overlapped states", ("epsD", "epsE", "nablaN")),
     "fig5_2": ("Fig. 5.2: overlapped states", ("phiD", "phiE", "uN")),
     "fig5_3": ("Fig. 5.3", ("vE", "phiN", "epsN", "nablaE")),
-}
-STATE_LABEL = {
-    "uN": "north velocity error u_N", "vE": "east velocity error v_E",
-    "phiN": "north tilt phi_N", "phiE": "east tilt phi_E", "phiD": "heading error phi_D",
-    "nablaN": "north accel. error nabla_N", "nablaE": "east accel. error nabla_E",
-    "epsN": "north gyro error eps_N", "epsE": "east gyro error eps_E", "epsD": "down gyro error eps_D",
 }
 FILTER_STYLE = {
     "full_fixed": dict(color="k", lw=1.3, label="non-decomposed (fixed gain)"),
@@ -31,17 +24,6 @@ FILTER_STYLE = {
     "federated_reset": dict(color="tab:purple", lw=1.0, ls=":", label="federated, reset"),
     "federated": dict(color="tab:brown", lw=1.0, ls="-.", label="federated, no reset"),
 }
-
-
-def display_units(units: str) -> dict[str, tuple[float, str]]:
-    """kind -> (factor from model units, label): mrad for angles, deg/h for gyro drift."""
-    L = LENGTH_UNIT_LABEL[units]
-    return {
-        "velocity": (1.0, f"{L}/s"),
-        "angle": (1e3, "mrad"),
-        "accel": (1e3, f"1e-3 {L}/s^2"),
-        "rate": (180 / np.pi * 3600, "deg/h"),
-    }
 
 
 def _pyplot():
@@ -57,19 +39,19 @@ def paper_figures(result: MonteCarloResult, out_dir: Path, solid="full_fixed", d
     """Each state's estimate against time for run 0: non-decomposed solid, ODF dashed, truth dotted."""
     plt = _pyplot()
     names = list(result.setup.system.state_names)
-    units = display_units(result.setup.scenario.units)
+    units = state_units(names, result.setup.scenario.units, display=True)
     t = result.time_s
     paths = []
     for key, (title, states) in PAPER_FIGURES.items():
         fig, axes = plt.subplots(len(states), 1, figsize=(7.5, 2.5 * len(states)), sharex=True)
         for ax, s in zip(axes, states):
             i = names.index(s)
-            f, label = units[STATE_UNIT_KIND[s]]
+            f, label = units[s]
             ax.plot(t, result.estimate_run0[solid][:, i] * f, "k-", lw=1.2, label="non-decomposed")
             ax.plot(t, result.estimate_run0[dashed][:, i] * f, "r--", lw=1.2, label="ODF")
             ax.plot(t, result.truth_run0[:, i] * f, ":", color="0.4", lw=1.2, label="truth")
             ax.set_ylabel(label)
-            ax.set_title(STATE_LABEL[s], fontsize=9)
+            ax.set_title(STATE_DESCRIPTION[s], fontsize=9)
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8, loc="best")
         axes[-1].set_xlabel("time (s)")
@@ -86,17 +68,17 @@ def rms_figure(result: MonteCarloResult, out_dir: Path) -> Path:
     """RMS error against time over all runs, per state and filter; thin lines the exact prediction."""
     plt = _pyplot()
     names = list(result.setup.system.state_names)
-    units = display_units(result.setup.scenario.units)
+    units = state_units(names, result.setup.scenario.units, display=True)
     t = result.time_s
     fig, axes = plt.subplots(5, 2, figsize=(11, 13), sharex=True)
     for ax, s in zip(axes.T.ravel(), names):
         i = names.index(s)
-        f, label = units[STATE_UNIT_KIND[s]]
+        f, label = units[s]
         for name, r in result.rms.items():
             style = FILTER_STYLE.get(name, {})
             ax.semilogy(t[1:], r[1:, i] * f, **style)
             ax.semilogy(t[1:], result.predicted_rms[name][1:, i] * f, color=style.get("color"), lw=0.5, alpha=0.6)
-        ax.set_title(STATE_LABEL[s], fontsize=9)
+        ax.set_title(STATE_DESCRIPTION[s], fontsize=9)
         ax.set_ylabel(f"RMS ({label})")
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].legend(fontsize=7, loc="upper right")

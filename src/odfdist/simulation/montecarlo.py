@@ -26,12 +26,13 @@ from typing import Callable
 import numpy as np
 
 from ..decomposition.overlapping import decompose
+from ..errors import InputError
 from ..filters.discrete import (
     federated_no_reset, federated_reset, fixed_gain_filter, kalman_filter, time_varying_odf,
 )
 from ..filters.gains import design_filters
-from ..model.discretize import DiscreteModel, discretize
 from ..model.scenario import Scenario
+from ..model.setup import AlignmentSetup, prepare
 from ..model.system import LinearStochasticSystem
 from .truth import TruthSimulator
 
@@ -40,53 +41,6 @@ FILTER_NAMES = ("full_fixed", "ordinary_fixed", "odf_fixed", "full_kf", "odf_tv"
 STEADY_STATE_DESIGN = {"full_fixed": "full", "ordinary_fixed": "ordinary", "odf_fixed": "odf",
                        "full_kf": "full", "federated_reset": "full"}
 OPTIMAL = "full_kf"
-
-
-def check_run_arguments(duration_s: float, rate_hz: float, runs: int) -> int:
-    """Validate and return the number of steps; errors name the argument."""
-    for name, value in (("duration_s", duration_s), ("rate_hz", rate_hz)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise ValueError(f"{name}: {value!r} must be a positive number")
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise ValueError(f"runs: {runs!r} must be a positive integer")
-    steps = duration_s * rate_hz
-    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
-        raise ValueError(f"duration_s * rate_hz = {steps!r} must be a whole number of steps >= 1")
-    return int(round(steps))
-
-
-@dataclass
-class AlignmentSetup:
-    """The scenario prepared for simulation: natural and scaled systems, discrete model, P0."""
-
-    scenario: Scenario
-    system: LinearStochasticSystem       # natural units
-    scaled: LinearStochasticSystem       # x_s = S^-1 x, z_s = N^-1 z
-    model: DiscreteModel                 # of the scaled system
-    P0: np.ndarray                       # (n, n) scaled initial covariance
-    rate_hz: float
-    steps: int
-
-    @property
-    def S(self) -> np.ndarray:
-        return self.system.state_scale
-
-    @property
-    def N(self) -> np.ndarray:
-        return self.system.measurement_scale
-
-    def to_scaled_gain(self, K: np.ndarray) -> np.ndarray:
-        """A continuous gain K (n, m) in natural units -> S^-1 K N."""
-        return K * self.N[None, :] / self.S[:, None]
-
-
-def prepare(scenario: Scenario, duration_s: float, rate_hz: float, runs: int = 1) -> AlignmentSetup:
-    steps = check_run_arguments(duration_s, rate_hz, runs)
-    system = scenario.system()
-    scaled = system.scaled()
-    model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / rate_hz)
-    P0 = np.diag((np.array(scenario.initial_sigma_vector()) / system.state_scale) ** 2)
-    return AlignmentSetup(scenario, system, scaled, model, P0, float(rate_hz), steps)
 
 
 def build_filters(setup: AlignmentSetup, names=FILTER_NAMES) -> dict:
@@ -108,7 +62,7 @@ def build_filters(setup: AlignmentSetup, names=FILTER_NAMES) -> dict:
             make = federated_reset if name == "federated_reset" else federated_no_reset
             filters[name] = make(setup.model, setup.P0, groups, setup.steps, name=name)
         else:
-            raise ValueError(f"filter: unknown filter {name!r}; known: {list(FILTER_NAMES)}")
+            raise InputError(f"filter: unknown filter {name!r}; known: {list(FILTER_NAMES)}")
     return filters, designs
 
 

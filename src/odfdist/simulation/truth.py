@@ -12,6 +12,7 @@ from typing import Iterator
 import numpy as np
 
 from ..model.discretize import DiscreteModel
+from ..errors import InputError
 
 
 def psd_sqrt(M: np.ndarray) -> np.ndarray:
@@ -25,7 +26,7 @@ class TruthSimulator:
 
     def __init__(self, model: DiscreteModel, P0: np.ndarray, runs: int, seed: int) -> None:
         if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
-            raise ValueError(f"runs: {runs!r} must be a positive integer")
+            raise InputError(f"runs: {runs!r} must be a positive integer")
         self.model = model
         self.rng = np.random.default_rng(seed)
         self._Lq = psd_sqrt(model.Qd)

@@ -24,12 +24,13 @@ Each timing is the minimum, median and maximum over ``repeats``, every timed run
 ``WARMUPS`` untimed ones of the same path, the sequential and parallel ODF in alternating
 rounds; ratios use medians and sit beside the cubic-cost model (n^3 against max n_i^3 for
 the critical path, against sum n_i^3 for the sequential ODF).  The process settings of
-:mod:`odfdist.runtime.tuning` apply unless ``tuned=False`` (``--untuned``).
+:mod:`odfdist.bench.tuning` apply unless ``tuned=False`` (``--untuned``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import secrets
 import statistics
@@ -42,6 +43,7 @@ from typing import Callable
 import numpy as np
 
 from ..decomposition.overlapping import OverlappingDecomposition, decompose
+from ..errors import InputError, OdfdistError
 from ..filters.discrete import SubsystemKalman, joseph_update, kalman_gain
 from ..filters.lyapunov import UnstableFilterError, fixed_gain_error_covariance
 from ..filters.riccati import solve_filter_are
@@ -49,7 +51,15 @@ from ..model.chain import chain_decompositions, oscillator_chain
 from ..model.discretize import discretize
 from ..model.scenario import load_scenario
 from ..model.system import LinearStochasticSystem
+from ..runtime import wire
+from ..runtime.service import Received
 from .tuning import blas_threads, heap_for_large_arrays
+
+log = logging.getLogger("odfdist")
+
+
+class BenchError(OdfdistError):
+    """The bench cannot complete: a gain worker failed or did not answer."""
 
 
 def stats(values: list[float]) -> dict:
@@ -159,10 +169,10 @@ class WorkerPool:
     def __init__(self, k: int, log_dir: Path, zenoh_mode: str | None = None, tuned: bool = True) -> None:
         import zenoh
 
-        from .keys import Keys
-        from .launch import Cluster, free_port, wait_for_port
-        from .service import Service
-        from .zconfig import session_config
+        from ..runtime.keys import Keys
+        from ..runtime.launch import Cluster, free_port, wait_for_port
+        from ..runtime.service import Service
+        from ..runtime.zconfig import session_config
 
         self.k = k
         self.run = f"b{secrets.token_hex(5)}"
@@ -171,11 +181,11 @@ class WorkerPool:
         endpoint = f"tcp/127.0.0.1:{port}"
         router = self.cluster.start("router", ["router", "--listen", endpoint])
         wait_for_port("127.0.0.1", port, 20.0, router.popen)
-        self.session = zenoh.open(session_config("coordinator", connect=[endpoint], mode=zenoh_mode))
+        self.session = zenoh.open(session_config("bench", connect=[endpoint], mode=zenoh_mode))
         self.svc = Service("bench", self.run, self.session)
         self.keys = Keys(self.run)
-        self.svc.subscribe(self.keys.gain_reply(), "gain_reply")
-        self.svc.subscribe(self.keys.status(), "status")
+        self.svc.subscribe(self.keys.gain_reply(), wire.GainReply)
+        self.svc.subscribe(self.keys.status(), wire.Status)
         common = ["--run-id", self.run, "--connect", endpoint, "--log-level", "WARNING",
                   "--tuning", "on" if tuned else "off"]
         if zenoh_mode:
@@ -193,39 +203,40 @@ class WorkerPool:
         while len(ready) < k:
             if time.monotonic() > deadline:
                 self.close()
-                raise RuntimeError(f"gain workers not ready within 120 s: {sorted(set(spawned) - set(ready))}")
+                raise BenchError(f"gain workers not ready within 120 s: {sorted(set(spawned) - set(ready))}")
             bad = self.cluster.failed()
             if bad is not None:
                 self.close()
-                raise RuntimeError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
+                raise BenchError(f"{bad.name} exited with status {bad.popen.returncode}:\n{bad.tail()}")
             item = self.svc.next_message(0.2)
-            if isinstance(item, tuple) and item[1].type == "status" and item[1].body["state"] == "ready":
-                ready.setdefault(item[1].sender, time.perf_counter() - spawned[item[1].sender])
+            if isinstance(item, Received) and isinstance(item.message.body, wire.Status) \
+                    and item.message.body.state is wire.ServiceState.READY and item.message.sender in spawned:
+                ready.setdefault(item.message.sender, time.perf_counter() - spawned[item.message.sender])
         self.startup_s = list(ready.values())
-        self.svc.send(self.keys.control, "control", 0, {"command": "start"})
+        self.svc.send(self.keys.control, wire.Control(wire.Command.START), 0)
         self.job = 0
 
     def request(self, assignments: list[tuple[int, "SubsystemRequest | LinearStochasticSystem"]]
-                ) -> tuple[float, dict[int, dict]]:
+                ) -> tuple[float, dict[int, wire.GainReply]]:
         """Send each (worker, model) and wait for every reply: (wall s from first send to last reply, replies)."""
         self.job += 1
         t0 = time.perf_counter()
         for worker, m in assignments:
-            self.svc.send(self.keys.gain_request(worker), "gain_request", self.job,
-                          {"job": self.job, "A": m.A, "W": m.W, "C": m.C, "R": m.R})
-        replies: dict[int, dict] = {}
+            self.svc.send(self.keys.gain_request(worker), wire.GainRequest(self.job, m.A, m.W, m.C, m.R), self.job)
+        replies: dict[int, wire.GainReply] = {}
         deadline = time.monotonic() + 900
         while len(replies) < len(assignments):
             item = self.svc.next_message(max(0.0, deadline - time.monotonic()))
             if item is None:
-                raise RuntimeError(f"no gain reply for job {self.job} from workers "
-                                   f"{sorted({w for w, _ in assignments} - set(replies))}")
-            if isinstance(item, tuple) and item[1].type == "gain_reply" and item[1].body["job"] == self.job:
-                replies[int(item[1].sender.rsplit("-", 1)[1])] = item[1].body
+                raise BenchError(f"no gain reply for job {self.job} from workers "
+                                 f"{sorted({w for w, _ in assignments} - set(replies))}")
+            if isinstance(item, Received) and isinstance(item.message.body, wire.GainReply) \
+                    and item.message.body.job == self.job:
+                replies[int(item.message.sender.rsplit("-", 1)[1])] = item.message.body
         wall = time.perf_counter() - t0
-        errors = {i: r["error"] for i, r in replies.items() if r["error"]}
+        errors = {i: r.error for i, r in replies.items() if r.error}
         if errors:
-            raise RuntimeError(f"gain workers failed: {errors}")
+            raise BenchError(f"gain workers failed: {errors}")
         return wall, replies
 
     def solve_parallel(self, dec: OverlappingDecomposition, models: list["SubsystemRequest | LinearStochasticSystem"]
@@ -238,11 +249,11 @@ class WorkerPool:
         (benchmarks/tuning.py shows what that costs).
         """
         if len(models) != len(dec.subsystems) or len(models) > self.k:
-            raise ValueError(f"models: {len(models)} for {len(dec.subsystems)} subsystems and {self.k} workers")
+            raise InputError(f"models: {len(models)} for {len(dec.subsystems)} subsystems and {self.k} workers")
         t0 = time.perf_counter()
         _, replies = self.request([(i + 1, m) for i, m in enumerate(models)])
-        K = dec.contract_gain([replies[i + 1]["K"] for i in range(len(models))])
-        return time.perf_counter() - t0, max(r["solve_cpu_s"] for r in replies.values()), K
+        K = dec.contract_gain([replies[i + 1].K for i in range(len(models))])
+        return time.perf_counter() - t0, max(r.solve_cpu_s for r in replies.values()), K
 
     def solve_in_one_worker(self, models: list["SubsystemRequest | LinearStochasticSystem"]
                             ) -> tuple[float, list[np.ndarray]]:
@@ -250,15 +261,15 @@ class WorkerPool:
         total, gains = 0.0, []
         for m in models:
             _, replies = self.request([(1, m)])
-            total += replies[1]["solve_time_s"]
-            gains.append(replies[1]["K"])
+            total += replies[1].solve_time_s
+            gains.append(replies[1].K)
         return total, gains
 
     def close(self) -> None:
         try:
-            self.svc.send(self.keys.control, "control", 0, {"command": "stop"})
-        except Exception:
-            pass
+            self.svc.send(self.keys.control, wire.Control(wire.Command.STOP), 0)
+        except Exception as exc:  # a session already closed: the workers are stopped by signal below
+            log.debug("stop message not sent: %s", exc)
         try:
             self.session.close()
         finally:
@@ -380,9 +391,9 @@ def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Pa
 
     for n in sizes:
         if n < 4 or n % 2:
-            raise ValueError(f"--sizes: {n} must be an even number >= 4 (the chain has 2 states per block)")
+            raise InputError(f"--sizes: {n} must be an even number >= 4 (the chain has 2 states per block)")
         if k > n // 2:
-            raise ValueError(f"--subsystems: {k} subsystems need at least {k} blocks, n = {n} has {n // 2}")
+            raise InputError(f"--subsystems: {k} subsystems need at least {k} blocks, n = {n} has {n // 2}")
     log_dir = log_dir or Path(tempfile.mkdtemp(prefix="odfdist-bench-"))
     cases = [ins_case()] + [chain_case(n, k) for n in sizes]
     # the INS model solves in well under a millisecond: many more repeats for stable medians

@@ -28,6 +28,7 @@ import ctypes.util
 import os
 import sys
 from contextlib import contextmanager
+from ..errors import InputError
 
 M_TRIM_THRESHOLD = -1   # glibc <malloc.h>
 M_MMAP_THRESHOLD = -3
@@ -71,7 +72,7 @@ def pin_to_cpu(cpu: int) -> None:
     """
     allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     if cpu not in allowed:
-        raise ValueError(f"--cpu: {cpu} is not one of this process's CPUs {allowed}")
+        raise InputError(f"--cpu: {cpu} is not one of this process's CPUs {allowed}")
     os.sched_setaffinity(0, {cpu})
 
 

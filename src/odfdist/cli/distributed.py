@@ -1,0 +1,279 @@
+"""The distributed run: ``launch``, the services one by one, and ``make-certs``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..model.checks import check_int
+from ..runtime.spec import LOG_LEVELS, DashboardSpec, LaunchSpec, RunSpec, ServiceOptions
+from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
+from .common import STATES_HELP, Formatter, UsageError, emit, fmt, output_dir, progress_bar
+
+#: the run options of add_run_options, by argparse dest
+RUN_OPTIONS = ("scenario", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
+               "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
+               "bench_json")
+
+
+# ---------------------------------------------------------------- options to specs
+def service_options(args) -> ServiceOptions:
+    return ServiceOptions(run_id=getattr(args, "run_id", None), connect=tuple(split_endpoints(getattr(args, "connect", None))),
+                          zenoh_config=args.zenoh_config, zenoh_mode=getattr(args, "zenoh_mode", None),
+                          log_level=args.log_level, config_timeout_s=getattr(args, "config_timeout_s", 30.0))
+
+
+def run_spec(args, decomposition: str | None = None) -> RunSpec:
+    dashboard = None
+    if args.dashboard is not None:
+        dashboard = DashboardSpec(args.dashboard, args.dashboard_host, args.dashboard_hold_s, args.bench_json)
+    return RunSpec(scenario=args.scenario, duration_s=args.duration_s, rate_hz=args.rate_hz, mode=args.mode,
+                   decomposition=decomposition or args.decomposition, seed=args.seed,
+                   ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
+                   recover_timeout_s=args.recover_timeout_s, dashboard=dashboard,
+                   report_path=getattr(args, "report", None), state_dir=getattr(args, "state_dir", None))
+
+
+def decomposition_for(args) -> str:
+    """--subsystems K picks the scenario's decomposition with K subsystems (--decomposition first)."""
+    from ..model.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.subsystems is None:
+        scenario.decomposition_states(args.decomposition)  # names the decompositions there are
+        return args.decomposition
+    k = check_int(args.subsystems, "--subsystems", minimum=1)
+    sizes = {n: len(d) for n, d in scenario.decompositions.items()}
+    for name in (args.decomposition, f"odf{k}", *sizes):
+        if sizes.get(name) == k:
+            return name
+    raise UsageError(f"--subsystems: scenario {scenario.name!r} has no decomposition with {k} subsystems; "
+                     f"decompositions and their sizes: {sizes}")
+
+
+# ---------------------------------------------------------------- services
+def cmd_router(args) -> int:
+    from ..runtime import router
+
+    listen = split_endpoints(args.listen)
+    check_endpoints("--listen", listen)
+    return router.main(service_options(args), listen)
+
+
+def cmd_source(args) -> int:
+    from ..runtime import source
+
+    recorded = source.read_recorded(args.from_file) if args.from_file else None
+    return source.main(service_options(args), source.SourceSpec(recorded, args.speed))
+
+
+def cmd_subsystem(args) -> int:
+    from ..runtime import subsystem
+
+    return subsystem.main(service_options(args), subsystem.SubsystemSpec(args.index))
+
+
+def cmd_coordinator(args, parser: argparse.ArgumentParser) -> int:
+    from ..runtime import coordinator
+
+    options = service_options(args)
+    if args.spec:
+        given = [f"--{d.replace('_', '-')}" for d in RUN_OPTIONS + ("report", "state_dir")
+                 if getattr(args, d) != parser.get_default(d)]
+        if given:
+            raise UsageError(f"--spec: the spec file holds the run's options; {', '.join(given)} given too")
+        spec = RunSpec.read(args.spec)
+    else:
+        spec = run_spec(args)
+    return coordinator.main(options, spec)
+
+
+# ---------------------------------------------------------------- launch
+def launch_spec(args) -> LaunchSpec:
+    return LaunchSpec(run=run_spec(args, decomposition_for(args)), run_id=args.run_id, router=args.router,
+                      service_zenoh_config=args.service_zenoh_config, zenoh_mode=args.zenoh_mode,
+                      log_dir=args.log_dir, log_level=args.log_level, timeout_s=args.timeout_s, speed=args.speed,
+                      restart=args.restart, max_restarts=args.max_restarts)
+
+
+def cmd_launch(args) -> int:
+    from ..runtime.launch import launch
+
+    spec = launch_spec(args)
+    report = launch(spec, on_step=progress_bar("run"), on_notice=lambda line: print(line, file=sys.stderr))
+    emit(args, report, launch_summary(report))
+    return 0
+
+
+def launch_summary(report: dict) -> str:
+    """The text launch prints for a report."""
+    lat = report["latency_ms"]
+    where = f"logs and report kept in {report['log_dir']}" if report["log_dir"] else \
+        "logs removed (a temporary folder; --log-dir DIR keeps them)"
+    lines = [
+        f"distributed ODF run {report['run_id']}: {report['steps']} steps at {report['rate_hz']:g} Hz "
+        f"({report['steps'] / report['rate_hz']:g} s of data), {report['mode']} gains, "
+        f"{len(report['subsystems'])} subsystem processes ({report['wall_s']:.1f} s)",
+        f"contracted distributed estimate vs the centralized filter on the same measurements: largest difference "
+        f"{fmt(report['max_rel_diff'], '.3g')} of the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in "
+        "scaled units, each state divided by its initial 1 sigma)",
+        f"per-step latency (measurement published to contracted estimate): median {fmt(lat['median'], '.3f')} ms, "
+        f"p99 {fmt(lat['p99'], '.3f')} ms",
+        f"traffic: {report['messages']} messages, {report['bytes']} bytes "
+        f"({report['messages_per_step']:.1f} messages, {report['bytes_per_step']:.0f} bytes per step)",
+    ]
+    for sub in report["subsystems"]:
+        gain = "" if sub["gain_time_s"] is None else f", gain {sub['gain_time_s'] * 1e3:.2f} ms"
+        lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}{gain}, states {', '.join(sub['states'])}")
+    if report["restarts"] or report["recoveries"]:
+        restarts = ", ".join(f"{name} {count}x" for name, count in report["restarts"].items()) or "none"
+        lines.append(f"restarts: {restarts}; paused for " + (", ".join(
+            f"{r['service']} {r['paused_s']:.2f} s at step {r['step']}" for r in report["recoveries"]) or "nothing"))
+    if sum(report["rejected"].values()):
+        lines.append(f"messages rejected: {report['rejected']}")
+    lines.append(where)
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- make-certs
+def cmd_make_certs(args) -> int:
+    from pathlib import Path
+
+    from ..runtime.keys import check_run_id
+    from ..runtime.security import make_test_pki, secure_configs
+
+    check_run_id(args.run_id, "--run-id")
+    for option, endpoint in (("--listen", args.listen), ("--connect", args.connect)):
+        check_endpoints(option, [endpoint])
+        if not endpoint.startswith("tls/"):
+            raise UsageError(f"{option}: {endpoint!r}: make-certs writes TLS configurations (certificates, "
+                             "passwords); the endpoint must be tls/HOST:PORT")
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise UsageError(f"out: {args.out!r} is not empty (it may hold another run's keys); --force overwrites")
+    out = output_dir(args.out, "out")
+    make_test_pki(out, args.host or ["localhost", "127.0.0.1"])
+    secure_configs(out, args.run_id, args.listen, args.connect)
+    payload = {"dir": str(out), "files": sorted(p.name for p in out.iterdir())}
+    emit(args, payload, f"wrote {', '.join(payload['files'])} to {out}\n"
+         f"router:   odfdist router --zenoh-config {out / 'router.json5'}\n"
+         f"services: --zenoh-config {out / 'service.json5'} --zenoh-mode client --run-id {args.run_id}")
+    return 0
+
+
+# ---------------------------------------------------------------- parsers
+def add_service_options(p: argparse.ArgumentParser, router: bool = False, default_level: str = "INFO") -> None:
+    p.add_argument("--zenoh-config", default=None,
+                   help="a json5 Zenoh configuration instead of the shipped one (services/*.json5)")
+    p.add_argument("--log-level", default=default_level, choices=LOG_LEVELS, help="log messages from this level")
+    if router:
+        p.add_argument("--listen", default=None, help="endpoints to listen on, e.g. tcp/127.0.0.1:7447")
+        return
+    p.add_argument("--connect", default=None, help="router endpoints, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--run-id", required=True, help="the run's id (1 to 64 of A-Z a-z 0-9 _ -)")
+    p.add_argument("--zenoh-mode", choices=ZENOH_MODES, default=None,
+                   help="override the configuration's mode (peer: direct links; client: all via the router)")
+    p.add_argument("--config-timeout-s", type=float, default=30.0,
+                   help="how long to wait for the coordinator's configuration, s")
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper", help="built-in scenario name or a TOML file")
+    p.add_argument("--duration-s", type=float, default=600.0, help="length of the run in data time, s")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
+    p.add_argument("--mode", choices=["fixed", "time-varying"], default="fixed",
+                   help="fixed: the steady-state gains of eq. 3-15, solved by each subsystem at start-up; "
+                        "time-varying: each subsystem's own Kalman covariance recursion")
+    p.add_argument("--decomposition", default="odf", help="the scenario's decomposition, by name")
+    p.add_argument("--seed", type=int, default=1, help="seed of the truth simulation (>= 0)")
+    p.add_argument("--ready-timeout-s", type=float, default=60.0, help="wait this long for every service, s")
+    p.add_argument("--step-timeout-s", type=float, default=10.0, help="a step without progress this long fails, s")
+    p.add_argument("--recover-timeout-s", type=float, default=30.0,
+                   help="a lost service pauses the run this long, waiting for it to restart, s (0: fail at once)")
+    p.add_argument("--dashboard", type=int, default=None, metavar="PORT",
+                   help="serve the dashboard on this port (0: any free port); its address is printed")
+    p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard address (0.0.0.0 in a container)")
+    p.add_argument("--dashboard-hold-s", type=float, default=0.0,
+                   help="keep the dashboard up this long after the run ends, s")
+    p.add_argument("--bench-json", default=None,
+                   help="benchmark results to show (default: out/bench/bench.json, else docs/bench/bench.json)")
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser("launch", formatter_class=Formatter, epilog=STATES_HELP,
+                       help="the whole distributed run: router, source, subsystems, coordinator",
+                       description="The distributed ODF on this machine: a Zenoh router, the measurement source, "
+                                   "one process per subsystem filter and the coordinator, each its own OS process "
+                                   "and Zenoh session.  Prints how closely the contracted distributed estimate "
+                                   "matches the centralized filter on the same measurements, the per-step latency "
+                                   "and the traffic.  Logs go to a temporary folder, removed after a completed run "
+                                   "(--log-dir keeps them).")
+    add_run_options(p)
+    p.add_argument("--subsystems", type=int, default=None,
+                   help="K: use the scenario's decomposition with K subsystems (default: --decomposition)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--router", default=None, help="use a router already running at this endpoint")
+    p.add_argument("--service-zenoh-config", default=None,
+                   help="Zenoh configuration file for every service (e.g. make-certs' service.json5)")
+    p.add_argument("--run-id", default=None, help="the run's id (default: a random one)")
+    p.add_argument("--zenoh-mode", choices=ZENOH_MODES, default=None,
+                   help="services as Zenoh peers (direct links) or clients of the router (default: peers)")
+    p.add_argument("--log-dir", default=None, help="keep the services' logs, spec.json and report.json here")
+    p.add_argument("--log-level", default="WARNING", choices=LOG_LEVELS, help="the services' log level")
+    p.add_argument("--timeout-s", type=float, default=900.0, help="give up after this long, s")
+    p.add_argument("--speed", type=float, default=0.0,
+                   help="source pace in times real time (1 = the measurement rate; 0: as fast as the filters go)")
+    p.add_argument("--restart", action="store_true",
+                   help="restart a crashed service; it resumes from the coordinator's checkpoint")
+    p.add_argument("--max-restarts", type=int, default=5, help="restarts per service with --restart")
+    p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("router", formatter_class=Formatter, help="a Zenoh router (a Python session in router mode)",
+                       description="A Zenoh router for the run's services (zenohd -c services/router.json5 does "
+                                   "the same).")
+    add_service_options(p, router=True)
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("source", formatter_class=Formatter, help="publishes the measurements step by step",
+                       description="Publishes z_k when the coordinator acknowledges step k - 1: from the seeded "
+                                   "truth simulation of the run's system, or from a recorded file.")
+    add_service_options(p)
+    p.add_argument("--from-file", default=None, help="recorded measurements: an .npz holding z (steps, m)")
+    p.add_argument("--speed", type=float, default=0.0,
+                   help="pace: times real time (1 = the measurement rate; 0: as fast as the filters go)")
+    p.set_defaults(func=cmd_source)
+
+    p = sub.add_parser("subsystem", formatter_class=Formatter, help="one overlapped subsystem filter",
+                       description="One subsystem filter of the run's decomposition: its own gain (fixed mode) or "
+                                   "covariance recursion (time-varying mode), exchanging compensation and "
+                                   "correction terms with the other subsystems every step.")
+    add_service_options(p)
+    p.add_argument("--index", type=int, required=True, help="the subsystem, 1 .. K")
+    p.set_defaults(func=cmd_subsystem)
+
+    p = sub.add_parser("coordinator", formatter_class=Formatter,
+                       help="configuration, contraction, centralized comparison, report",
+                       description="Serves the run configuration, contracts the subsystems' estimates, runs the "
+                                   "centralized filter beside them and writes the report.  The run's options come "
+                                   "from --spec (as launch writes it) or from the options below.")
+    add_service_options(p)
+    add_run_options(p)
+    p.add_argument("--spec", default=None, help="a run specification (JSON, as launch writes it)")
+    p.add_argument("--report", default=None, help="write the JSON report here (default: stdout)")
+    p.add_argument("--state-dir", default=None,
+                   help="keep this coordinator's state here every step; a restarted coordinator resumes from it")
+    p.set_defaults(func=lambda args, parser=p: cmd_coordinator(args, parser))
+
+    p = sub.add_parser("make-certs", formatter_class=Formatter,
+                       help="a test CA, router certificate, credentials and TLS/ACL Zenoh configurations",
+                       description="A private CA, the router's certificate, random passwords, and Zenoh "
+                                   "configurations for a router with TLS, authentication and an access-control "
+                                   "list for one run, and for its services (clients of that router).")
+    p.add_argument("out", help="folder to write into (created; must be empty unless --force)")
+    p.add_argument("--run-id", required=True, help="the one run the access-control list allows")
+    p.add_argument("--host", action="append", help="router host name or address (repeat; default localhost, 127.0.0.1)")
+    p.add_argument("--listen", default="tls/localhost:7447", help="the router's TLS endpoint")
+    p.add_argument("--connect", default="tls/localhost:7447", help="the endpoint the services connect to")
+    p.add_argument("--force", action="store_true", help="write into a folder that is not empty")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_make_certs)

@@ -1,0 +1,202 @@
+"""The run specification: every option of a distributed run, in one typed object.
+
+``odfdist launch`` builds one :class:`LaunchSpec` from its command line; the run's own part,
+:class:`RunSpec`, is written once as JSON (``spec.json`` in the log folder) and read by the
+coordinator (``odfdist coordinator --spec FILE``), which derives from it the
+:class:`~odfdist.runtime.runconfig.RunConfig` it hands every other service over Zenoh.  A
+coordinator started by hand builds the same RunSpec from its own options.  Every check
+names the command-line option the user gave, with the value.
+
+:class:`ServiceOptions` is what every service needs to join a run: its id and how to reach
+the router.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+from ..filters.distributed import MODES
+from ..model.checks import check_int, check_number, run_steps
+from .keys import check_run_id
+from .zconfig import ZENOH_MODES, check_endpoints
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+MAX_SEED = 2**32 - 1   # numpy's SeedSequence takes any non-negative int; a 32-bit range is plenty
+
+
+@dataclass(frozen=True)
+class ServiceOptions:
+    """How one service joins a run.
+
+    run_id : the run (None for the router); connect : router endpoints (``tcp/HOST:PORT``);
+    zenoh_config : a json5 configuration instead of the shipped one; zenoh_mode : ``peer`` or
+    ``client`` (None: the configuration's); config_timeout_s : how long to wait for the
+    coordinator's configuration.
+    """
+
+    run_id: str | None = None
+    connect: tuple[str, ...] = ()
+    zenoh_config: str | None = None
+    zenoh_mode: str | None = None
+    log_level: str = "INFO"
+    config_timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.run_id is not None:
+            check_run_id(self.run_id, "--run-id")
+        check_endpoints("--connect", list(self.connect))
+        if self.zenoh_mode is not None and self.zenoh_mode not in ZENOH_MODES:
+            raise InputError(f"--zenoh-mode: {self.zenoh_mode!r} is not one of {list(ZENOH_MODES)}")
+        if self.log_level not in LOG_LEVELS:
+            raise InputError(f"--log-level: {self.log_level!r} is not one of {list(LOG_LEVELS)}")
+        check_number(self.config_timeout_s, "--config-timeout-s", minimum=0, strict=True)
+
+
+@dataclass(frozen=True)
+class DashboardSpec:
+    """port : TCP port (0: any free one); host : address to serve on; hold_s : keep serving this
+    long after the run ends; bench_json : benchmark results to show."""
+
+    port: int = 0
+    host: str = "127.0.0.1"
+    hold_s: float = 0.0
+    bench_json: str | None = None
+
+    def __post_init__(self) -> None:
+        check_int(self.port, "--dashboard", minimum=0, maximum=65535)
+        check_number(self.hold_s, "--dashboard-hold-s", minimum=0)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """The coordinator's part of a run: what to run, how long to wait, where to report.
+
+    scenario : built-in name or TOML path; duration_s, rate_hz : the run's length and
+    measurement rate (a whole number of steps); mode : ``fixed`` (steady-state gains, eq.
+    3-15) or ``time-varying`` (Kalman); decomposition : the scenario's decomposition by name;
+    seed : the truth simulation's seed; the time-outs in s; report_path : where the JSON report
+    goes (None: stdout); state_dir : keep the coordinator's state here (restartable).
+    """
+
+    scenario: str = "paper"
+    duration_s: float = 600.0
+    rate_hz: float = 10.0
+    mode: str = "fixed"
+    decomposition: str = "odf"
+    seed: int = 1
+    ready_timeout_s: float = 60.0
+    step_timeout_s: float = 10.0
+    recover_timeout_s: float = 30.0
+    dashboard: DashboardSpec | None = None
+    report_path: str | None = None
+    state_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        run_steps(self.duration_s, self.rate_hz, duration_name="--duration-s", rate_name="--rate-hz")
+        if self.mode not in MODES:
+            raise InputError(f"--mode: {self.mode!r} is not one of {list(MODES)}")
+        check_int(self.seed, "--seed", minimum=0, maximum=MAX_SEED)
+        check_number(self.ready_timeout_s, "--ready-timeout-s", minimum=0, strict=True)
+        check_number(self.step_timeout_s, "--step-timeout-s", minimum=0, strict=True)
+        check_number(self.recover_timeout_s, "--recover-timeout-s", minimum=0)
+
+    @property
+    def steps(self) -> int:
+        return run_steps(self.duration_s, self.rate_hz)
+
+    # ------------------------------------------------------------ JSON, written once by launch
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2)
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "spec") -> "RunSpec":
+        try:
+            data = json.loads(text)
+        except ValueError as exc:
+            raise InputError(f"{source}: not JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise InputError(f"{source}: top level must be an object")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"{source}: unknown field(s) {unknown}; known: {sorted(known)}")
+        if data.get("dashboard") is not None:
+            if not isinstance(data["dashboard"], dict):
+                raise InputError(f"{source}: dashboard must be an object, got {data['dashboard']!r}")
+            try:
+                data["dashboard"] = DashboardSpec(**data["dashboard"])
+            except TypeError as exc:
+                raise InputError(f"{source}: dashboard: {exc}") from None
+        return cls(**data)
+
+    @classmethod
+    def read(cls, path: str | Path) -> "RunSpec":
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"--spec: cannot read {str(path)!r}: {exc.strerror}") from None
+        return cls.from_json(text, f"--spec {path}")
+
+    def subsystem_states(self) -> tuple[tuple[str, ...], ...]:
+        """The state names of each subsystem of the run's decomposition."""
+        from ..model.scenario import load_scenario
+
+        return load_scenario(self.scenario).decomposition_states(self.decomposition)
+
+    def config(self):
+        """The RunConfig the coordinator serves: the scenario's system, P0 and decomposition."""
+        from ..model.scenario import load_scenario
+        from ..model.setup import prepare
+        from .runconfig import RunConfig
+
+        scenario = load_scenario(self.scenario)
+        setup = prepare(scenario, self.duration_s, self.rate_hz)
+        subsystems = scenario.decomposition_states(self.decomposition)
+        return RunConfig(setup.system, setup.P0, subsystems, self.mode, self.rate_hz, setup.steps, self.seed,
+                         scenario.name)
+
+
+@dataclass(frozen=True)
+class LaunchSpec:
+    """``odfdist launch``: the run, and how launch starts and watches its processes.
+
+    run_id : None: a fresh random id; router : use a router already running at this endpoint;
+    service_zenoh_config : a Zenoh configuration for every service; log_dir : keep logs and the
+    report here (None: a temporary folder, removed at the end); timeout_s : give up after this
+    long; speed : the source's pace in times real time (0: as fast as the filters go);
+    restart : restart a service that crashes, up to max_restarts times each.
+    """
+
+    run: RunSpec = field(default_factory=RunSpec)
+    run_id: str | None = None
+    router: str | None = None
+    service_zenoh_config: str | None = None
+    zenoh_mode: str | None = None
+    log_dir: str | None = None
+    log_level: str = "WARNING"
+    timeout_s: float = 900.0
+    speed: float = 0.0
+    restart: bool = False
+    max_restarts: int = 5
+
+    def __post_init__(self) -> None:
+        if self.run_id is not None:
+            check_run_id(self.run_id, "--run-id")
+        if self.router is not None:
+            check_endpoints("--router", [self.router])
+        if self.zenoh_mode is not None and self.zenoh_mode not in ZENOH_MODES:
+            raise InputError(f"--zenoh-mode: {self.zenoh_mode!r} is not one of {list(ZENOH_MODES)}")
+        if self.log_level not in LOG_LEVELS:
+            raise InputError(f"--log-level: {self.log_level!r} is not one of {list(LOG_LEVELS)}")
+        check_number(self.timeout_s, "--timeout-s", minimum=0, strict=True)
+        check_number(self.speed, "--speed", minimum=0)
+        check_int(self.max_restarts, "--max-restarts", minimum=0)
+        if self.service_zenoh_config is not None and not Path(self.service_zenoh_config).is_file():
+            raise InputError(f"--service-zenoh-config: {self.service_zenoh_config!r} is not a file")
+
+    def with_run(self, **changes: Any) -> "LaunchSpec":
+        return replace(self, run=replace(self.run, **changes))

@@ -1,0 +1,224 @@
+"""The coordinator's state machine under a fake transport and a fake clock (no Zenoh, no processes).
+
+Each test drives ``Coordinator.on_message``, ``on_liveliness`` and ``tick(now)`` as the main
+loop does and checks what it sends, what it counts and which phase it is in.  The subsystems'
+estimates come from the same row-partitioned filters the subsystem services run
+(:func:`odfdist.filters.distributed.build_plan`), so a completed run must match the
+coordinator's own centralized reference to rounding.
+"""
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from odfdist.filters.distributed import build_plan
+from odfdist.runtime import wire
+from odfdist.runtime.coordinator import NUDGE_S, Coordinator, NullDashboard, Phase
+from odfdist.runtime.keys import Keys, subsystem_name
+from odfdist.runtime.service import LivelinessChange, Received
+from odfdist.runtime.spec import RunSpec
+
+
+class FakeTransport:
+    """Records what the coordinator sends; counts rejections like a Service."""
+
+    def __init__(self, run: str = "unit") -> None:
+        self.run = run
+        self.keys = Keys(run)
+        self.rejected = Counter()
+        self.sent: list[tuple[str, wire.Body, int]] = []
+
+    def send(self, key, body, step):
+        wire.encode(body, run=self.run, step=step, sender="coordinator")  # it must fit the schema
+        self.sent.append((key, body, step))
+
+    def controls(self):
+        return [(b.command, step) for _, b, step in self.sent if isinstance(b, wire.Control)]
+
+
+def received(body, step, sender, t_ns=1):
+    return Received("key", wire.Message("unit", step, sender, t_ns, body, 0))
+
+
+class Run:
+    """A coordinator for a short paper-scenario run, with the subsystem filters beside it."""
+
+    def __init__(self, steps=20, mode="fixed", **spec):
+        self.spec = RunSpec(duration_s=steps / 10, rate_hz=10.0, mode=mode, **spec)
+        self.config = self.spec.config()
+        self.transport = FakeTransport()
+        self.coord = Coordinator(self.transport, self.config, self.spec)
+        scaled = self.config.system.scaled()
+        self.plan = build_plan(scaled, self.config.subsystems, mode, 10.0, self.config.P0)
+        self.rng = np.random.default_rng(3)
+        self.N = self.config.system.measurement_scale
+        self.now = 0.0
+        self.coord.begin(self.now)
+
+    def deliver(self, body, step, sender, t_ns=1):
+        self.coord.on_message(received(body, step, sender, t_ns), self.now)
+
+    def ready_all(self):
+        for name in self.coord.expected:
+            self.deliver(wire.Status(wire.ServiceState.READY, 1, {}), 0, name)
+
+    def tick(self, dt=0.01):
+        self.now += dt
+        return self.coord.tick(self.now)
+
+    def estimates(self, z_scaled):
+        """One step of every subsystem filter (the messages they would exchange, in process)."""
+        subs = self.plan.subsystems
+        corrections = [s.correction(s.innovation(z_scaled)) for s in subs]
+        outbound = [s.messages(c) for s, c in zip(subs, corrections)]
+        for s in subs:
+            s.after_send()
+        xs = []
+        for i, s in enumerate(subs):
+            received_terms = [outbound[j][i] for j in sorted(s.inbound_from)]
+            xs.append(s.advance(corrections[i], received_terms))
+        return xs
+
+    def step(self, k):
+        z = self.rng.normal(size=self.config.system.n_measurements)
+        self.deliver(wire.Measurement(z * self.N), k, "source")
+        for i, x in enumerate(self.estimates(z), start=1):
+            self.deliver(wire.Estimate(i, x), k + 1, subsystem_name(i))
+        return self.tick()
+
+
+def test_waits_for_every_service_then_starts():
+    run = Run()
+    run.tick()
+    assert run.coord.phase is Phase.WAITING and run.transport.controls() == []
+    run.ready_all()
+    run.tick()
+    assert run.coord.phase is Phase.RUNNING
+    assert run.transport.controls() == [(wire.Command.START, 0)]
+
+
+def test_a_service_that_never_reports_ready_fails_the_run_after_the_ready_timeout():
+    run = Run(ready_timeout_s=5.0)
+    run.deliver(wire.Status(wire.ServiceState.READY, 1, {}), 0, "source")
+    run.tick(4.0)
+    assert run.coord.phase is Phase.WAITING
+    run.tick(1.5)
+    assert run.coord.phase is Phase.FAILED
+    assert "subsystem-1" in run.coord.error and "--ready-timeout-s" in run.coord.error
+
+
+def test_a_complete_run_acknowledges_every_step_and_matches_the_centralized_filter():
+    run = Run(steps=20)
+    run.ready_all()
+    run.tick()
+    for k in range(20):
+        assert run.step(k) == [k]
+    assert run.coord.phase is Phase.COMPLETED
+    acks = [step for command, step in run.transport.controls() if command is wire.Command.ACK]
+    assert acks == list(range(20))
+    report = run.coord.report((0, 0), {})
+    assert report["steps"] == 20 and report["error"] is None and report["phase"] == "completed"
+    assert report["max_rel_diff"] < 1e-12
+
+
+def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
+    run = Run(steps=5)
+    run.ready_all()
+    run.tick()
+    z = run.rng.normal(size=2)
+    run.deliver(wire.Measurement(z * run.N), 0, "source")
+    run.deliver(wire.Measurement(z * run.N + 1.0), 0, "source")        # duplicate for step 0
+    xs = run.estimates(z)
+    run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")
+    run.deliver(wire.Estimate(1, xs[0] + 1.0), 1, "subsystem-1")       # duplicate estimate
+    run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-1")             # index 2 from subsystem-1
+    run.deliver(wire.Estimate(2, xs[1][:-1]), 1, "subsystem-2")        # wrong shape
+    run.deliver(wire.Measurement(z * run.N), 10**6, "source")           # far beyond the run
+    run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-2")
+    assert run.tick() == [0]
+    run.deliver(wire.Measurement(z * run.N), 0, "source")              # late: step 0 is done
+    assert run.transport.rejected == Counter({"duplicate": 2, "field": 2, "step": 1, "late": 1})
+    np.testing.assert_allclose(run.coord.contracted[1], run.coord.centralized[1], rtol=0, atol=1e-14)
+
+
+def test_a_step_without_progress_is_nudged_then_fails_after_the_step_timeout():
+    run = Run(steps=5, step_timeout_s=2.0)
+    run.ready_all()
+    run.tick()
+    run.step(0)
+    sent = len(run.transport.controls())
+    run.tick(NUDGE_S + 0.01)
+    assert run.transport.controls()[sent:] == [(wire.Command.ACK, 0)]  # the last control, repeated
+    assert run.coord.nudges == 1
+    run.tick(0.01)                                                      # not again at once
+    assert run.coord.nudges == 1
+    for _ in range(10):
+        run.tick(0.3)
+    assert run.coord.phase is Phase.FAILED and "--step-timeout-s" in run.coord.error
+
+
+def test_a_lost_service_pauses_the_run_and_its_return_resumes_it():
+    run = Run(steps=6, recover_timeout_s=10.0)
+    run.ready_all()
+    run.tick()
+    for name in run.coord.expected:
+        run.coord.on_liveliness(LivelinessChange(f"odf/unit/alive/{name}", True), run.now)
+    run.step(0)
+    run.coord.on_liveliness(LivelinessChange("odf/unit/alive/subsystem-2", False), run.now)
+    assert run.coord.phase is Phase.PAUSED
+    run.tick(3.0)
+    assert run.coord.phase is Phase.PAUSED           # no nudges, no time-out while paused
+    run.coord.on_liveliness(LivelinessChange("odf/unit/alive/subsystem-2", True), run.now)
+    run.tick()
+    assert run.coord.phase is Phase.RUNNING
+    assert run.transport.controls()[-1] == (wire.Command.START, 1)   # everyone repeats step 1
+    assert run.coord.recoveries[0]["service"] == "subsystem-2"
+    assert run.coord.recoveries[0]["paused_s"] == pytest.approx(3.01)
+    for k in range(1, 6):
+        run.step(k)
+    assert run.coord.phase is Phase.COMPLETED
+
+
+def test_a_lost_service_that_does_not_return_fails_the_run():
+    run = Run(steps=6, recover_timeout_s=2.0)
+    run.ready_all()
+    run.tick()
+    run.coord.on_liveliness(LivelinessChange("odf/unit/alive/source", True), run.now)
+    run.coord.on_liveliness(LivelinessChange("odf/unit/alive/source", False), run.now)
+    run.tick(2.5)
+    assert run.coord.phase is Phase.FAILED and "source" in run.coord.error
+
+
+def test_without_recovery_a_lost_service_fails_the_run_at_once():
+    run = Run(steps=6, recover_timeout_s=0.0)
+    run.ready_all()
+    run.tick()
+    run.coord.on_liveliness(LivelinessChange("odf/unit/alive/subsystem-1", False), run.now)
+    assert run.coord.phase is Phase.FAILED and "subsystem-1 is gone" in run.coord.error
+
+
+def test_a_report_without_completed_steps_compares_nothing():
+    run = Run(steps=5, ready_timeout_s=1.0)
+    run.tick(2.0)
+    report = run.coord.report((0, 0), {})
+    assert report["phase"] == "failed" and report["steps"] == 0
+    assert report["max_rel_diff"] is None and report["max_abs_diff"] is None
+
+
+def test_service_counters_that_are_not_counts_do_not_break_the_report():
+    run = Run(steps=5)
+    run.deliver(wire.Status(wire.ServiceState.DONE, 1, {"sent_messages": "many", "rejected": {"x": "y"},
+                                                        "sent_bytes": -5}), 0, "source")
+    report = run.coord.report((3, 30), {})
+    assert report["messages"] == 3 and report["bytes"] == 30 and report["rejected"] == {"x": 0}
+
+
+def test_the_null_dashboard_takes_every_call_the_coordinator_makes():
+    run = Run(steps=3)
+    assert isinstance(run.coord.dashboard, NullDashboard) and run.coord.reference.P is None
+    run.ready_all()
+    run.tick()
+    for k in range(3):
+        run.step(k)
+    assert run.coord.phase is Phase.COMPLETED
