@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -77,11 +78,11 @@ def test_analyze_reports_each_subsystem_are(capsys):
 ])
 def test_bad_values_exit_2_with_one_line_naming_the_option(capsys, tmp_path, argv, needle):
     argv = [str(tmp_path / "certs") if a == "DIR" else a for a in argv]
-    before = {p.name for p in Path("/tmp").glob("odfdist-*")}
-    code, _, err = run_cli(capsys, *argv)
+    code, _, err = run_cli(capsys, *argv, *(["--run-id", "badvalue"] if argv[0] == "launch" and
+                                            "--run-id" not in argv else []))
     line = one_error_line(err)
     assert code == 2 and needle in line, line
-    assert {p.name for p in Path("/tmp").glob("odfdist-*")} == before   # no run folder left behind
+    assert list(Path(tempfile.gettempdir()).glob("odfdist-badvalue-*")) == []   # no run folder left behind
     assert not (tmp_path / "certs").exists()
 
 

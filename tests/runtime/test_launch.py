@@ -2,8 +2,10 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -109,3 +111,27 @@ def test_launch_fails_clearly_when_a_service_fails(capsys, tmp_path):
     # found before any process starts, naming the subsystem and the modes to blame, on one line
     assert code == 1 and len(err.strip().splitlines()) == 1
     assert "subsystem 3 of 3" in err and "stabilizing" in err and "no noise" in err
+
+
+def test_launch_prints_the_dashboard_address_for_any_port_and_removes_its_temporary_folder():
+    proc = subprocess.run([sys.executable, "-m", "odfdist", "launch", "--duration-s", "2", "--dashboard", "0",
+                           "--run-id", "dashaddr"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    match = re.search(r"^dashboard: http://127\.0\.0\.1:(\d+)/$", proc.stderr, re.M)
+    assert match and 0 < int(match.group(1)) < 65536
+    assert "logs removed (a temporary folder" in proc.stdout
+    assert list(Path(tempfile.gettempdir()).glob("odfdist-dashaddr-*")) == []
+
+
+def test_the_progress_reader_follows_the_coordinator_log(tmp_path):
+    from odfdist.runtime.launch import Proc, Progress
+
+    log = tmp_path / "coordinator.log"
+    log.write_text("progress: 3/10 running\nprogress: 4/1")       # the last line is still being written
+    seen, notices = [], []
+    progress = Progress(Proc("coordinator", None, log), lambda k, n: seen.append((k, n)), notices.append)
+    progress.poll()
+    with open(log, "a") as f:
+        f.write("0 running\ndashboard: http://127.0.0.1:5/\nprogress: 9/10 paused\n")
+    progress.poll()
+    assert seen == [(3, 10), (4, 10), (9, 10)] and notices == ["dashboard: http://127.0.0.1:5/"]

@@ -15,9 +15,9 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import InputError
 from ..model.system import LinearStochasticSystem
 from .exact import krylov_rank, submatrix, transpose
-from ..errors import InputError
 
 
 @dataclass(frozen=True)

@@ -18,13 +18,18 @@ from fractions import Fraction
 from typing import Callable, Sequence
 
 from ..decomposition.overlapping import assign_measurements
-from ..model.alignment import PARAMETER_NAMES, PARAMETER_TO_SENSOR, STATE_NAMES, alignment_matrices_exact
+from ..errors import InputError
+from ..model.alignment import (
+    PARAMETER_NAMES,
+    PARAMETER_TO_SENSOR,
+    STATE_NAMES,
+    alignment_matrices_exact,
+)
 from ..model.earth import earth_rate_ned_exact
 from ..model.scenario import Scenario
 from ..model.sensors import to_fraction
 from .exact import krylov_rank, submatrix
 from .paper_conditions import paper_full_observable, paper_gamma, paper_pi
-from ..errors import InputError
 
 #: (computed key, paper key) pairs compared in each case.
 COMPARISONS = (("full", "paper_full"), ("ordinary", "paper_gamma"), ("overlapping", "paper_pi"))

@@ -33,6 +33,7 @@ import contextlib
 import logging
 import os
 import secrets
+import shutil
 import statistics
 import tempfile
 import time
@@ -394,6 +395,7 @@ def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Pa
             raise InputError(f"--sizes: {n} must be an even number >= 4 (the chain has 2 states per block)")
         if k > n // 2:
             raise InputError(f"--subsystems: {k} subsystems need at least {k} blocks, n = {n} has {n // 2}")
+    temporary = log_dir is None   # the workers' logs: removed after a completed bench
     log_dir = log_dir or Path(tempfile.mkdtemp(prefix="odfdist-bench-"))
     cases = [ins_case()] + [chain_case(n, k) for n in sizes]
     # the INS model solves in well under a millisecond: many more repeats for stable medians
@@ -422,6 +424,8 @@ def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Pa
                     progress(done + 1, len(cases))
     finally:
         pool.close()
+    if temporary:
+        shutil.rmtree(log_dir, ignore_errors=True)
     return summarize(results, cores)
 
 

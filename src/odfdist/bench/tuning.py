@@ -28,6 +28,7 @@ import ctypes.util
 import os
 import sys
 from contextlib import contextmanager
+
 from ..errors import InputError
 
 M_TRIM_THRESHOLD = -1   # glibc <malloc.h>

@@ -7,7 +7,15 @@ import time
 from ..model.alignment import PARAMETER_NAMES, STATE_DESCRIPTION, state_units
 from ..model.scenario import Scenario
 from .common import (
-    STATES_HELP, Formatter, UsageError, add_scenario_options, emit, fmt, progress_bar, scenario_from_args, yes_no,
+    STATES_HELP,
+    Formatter,
+    UsageError,
+    add_scenario_options,
+    emit,
+    fmt,
+    progress_bar,
+    scenario_from_args,
+    yes_no,
 )
 
 

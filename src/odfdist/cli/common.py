@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Any, Sequence
 
 from ..errors import InputError
 from ..model.alignment import PARAMETER_NAMES, SENSOR_STATES, STATE_DESCRIPTION
+from ..model.checks import output_folder
 from ..model.scenario import Scenario, load_scenario
 from ..model.sensors import to_fraction
 
@@ -94,17 +94,8 @@ def scenario_from_args(args) -> Scenario:
 
 
 def output_dir(path: str, option: str = "--out") -> Path:
-    """A folder to write into: created if needed; an existing file or an unwritable place is refused."""
-    folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise UsageError(f"{option}: {path!r} exists and is not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{option}: cannot create {path!r}: {exc.strerror}") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise UsageError(f"{option}: {path!r} is not writable")
-    return folder
+    """A folder to write into, named ``option`` in errors (created if needed)."""
+    return output_folder(path, option)
 
 
 def json_safe(value: Any) -> Any:

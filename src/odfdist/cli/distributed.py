@@ -6,9 +6,23 @@ import argparse
 import sys
 
 from ..model.checks import check_int
-from ..runtime.spec import LOG_LEVELS, DashboardSpec, LaunchSpec, RunSpec, ServiceOptions
+from ..runtime.spec import (
+    LOG_LEVELS,
+    DashboardSpec,
+    LaunchSpec,
+    RunSpec,
+    ServiceOptions,
+)
 from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
-from .common import STATES_HELP, Formatter, UsageError, emit, fmt, output_dir, progress_bar
+from .common import (
+    STATES_HELP,
+    Formatter,
+    UsageError,
+    emit,
+    fmt,
+    output_dir,
+    progress_bar,
+)
 
 #: the run options of add_run_options, by argparse dest
 RUN_OPTIONS = ("scenario", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",

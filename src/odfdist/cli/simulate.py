@@ -4,14 +4,27 @@ from __future__ import annotations
 
 import time
 
-from .common import STATES_HELP, Formatter, add_scenario_options, dumps, emit, output_dir, progress_bar, \
-    scenario_from_args
+from .common import (
+    STATES_HELP,
+    Formatter,
+    add_scenario_options,
+    dumps,
+    emit,
+    output_dir,
+    progress_bar,
+    scenario_from_args,
+)
 
 
 def cmd_simulate(args) -> int:
     from ..model.checks import check_int
     from ..model.setup import check_run_arguments
-    from ..simulation.figures import nees_figure, paper_figures, rms_figure, save_histories
+    from ..simulation.figures import (
+        nees_figure,
+        paper_figures,
+        rms_figure,
+        save_histories,
+    )
     from ..simulation.montecarlo import run_monte_carlo, summarize
 
     scenario = scenario_from_args(args)

@@ -33,8 +33,8 @@ from typing import Sequence
 import numpy as np
 
 from ..decomposition.overlapping import OverlappingDecomposition
-from ..model.discretize import DiscreteModel, discretize
 from ..errors import InputError
+from ..model.discretize import DiscreteModel, discretize
 
 
 def joseph_update(P: np.ndarray, K: np.ndarray, C: np.ndarray, Rd: np.ndarray) -> np.ndarray:

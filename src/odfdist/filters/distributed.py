@@ -33,9 +33,9 @@ from typing import Sequence
 import numpy as np
 
 from ..decomposition.overlapping import OverlappingDecomposition, decompose
+from ..errors import InputError
 from ..model.discretize import DiscreteModel, discretize
 from ..model.system import LinearStochasticSystem
-from ..errors import InputError
 from .discrete import SubsystemKalman
 from .gains import solve_or_explain
 

@@ -25,8 +25,7 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg import lapack
 
-from ..errors import NumericalError
-from ..errors import InputError
+from ..errors import InputError, NumericalError
 
 RESIDUAL_TOL = 1e-8
 

@@ -29,7 +29,7 @@ from .sensors import SensorModel, to_fraction
 from .system import ExactMatrices, LinearStochasticSystem
 from .units import LENGTH_UNIT_LABEL
 
-#: State order: the spec's groups x1 (subsystem 1 only), x2 (overlapped), x3 (subsystem 2 only).
+#: State order: the groups of eq. (3-10), x1 (subsystem 1 only), x2 (overlapped), x3 (subsystem 2 only).
 GROUP_X1 = ("vE", "phiN", "epsN", "nablaE")
 GROUP_X2 = ("uN", "phiE", "phiD")
 GROUP_X3 = ("epsD", "epsE", "nablaN")

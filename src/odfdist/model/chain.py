@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .system import LinearStochasticSystem
 from ..errors import InputError
+from .system import LinearStochasticSystem
 
 
 def oscillator_chain(n_states: int, *, kappa: float = 0.2, zeta: float = 0.05, q: float = 1.0,

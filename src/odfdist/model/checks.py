@@ -7,6 +7,8 @@ caller passes the name its user knows and no message is rewritten afterwards.
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
@@ -48,3 +50,17 @@ def run_steps(duration_s: float, rate_hz: float, *, duration_name: str = "durati
         raise InputError(f"{duration_name} * {rate_name} = {duration_s:g} * {rate_hz:g} = {steps:g} "
                          "must be a whole number of steps >= 1")
     return int(round(steps))
+
+
+def output_folder(path: str | os.PathLike, name: str) -> Path:
+    """A folder to write into: created if needed; an existing file or an unwritable place is refused."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{name}: {str(path)!r} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot create {str(path)!r}: {exc.strerror}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{name}: {str(path)!r} is not writable")
+    return folder

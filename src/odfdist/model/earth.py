@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 from fractions import Fraction
+
 from ..errors import InputError
 
-#: WGS-84 Earth rotation rate, rad/s (the value the spec fixes for the paper scenario).
+#: WGS-84 Earth rotation rate, rad/s (the paper scenario's value).
 EARTH_RATE_RAD_S = 7.2921151467e-5
-#: Standard gravity, ft/s^2 (the spec's value for the paper scenario).
+#: Standard gravity, ft/s^2 (the paper scenario's value).
 GRAVITY_FT_S2 = 32.174
 #: Standard gravity, m/s^2.
 GRAVITY_M_S2 = 9.80665

@@ -18,7 +18,13 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..errors import InputError
-from .alignment import NAVIGATION_STATES, PARAMETER_TO_SENSOR, SENSOR_STATES, STATE_NAMES, build_alignment_model
+from .alignment import (
+    NAVIGATION_STATES,
+    PARAMETER_TO_SENSOR,
+    SENSOR_STATES,
+    STATE_NAMES,
+    build_alignment_model,
+)
 from .earth import EARTH_RATE_RAD_S, check_latitude
 from .sensors import KINDS, SensorModel, to_fraction
 from .system import LinearStochasticSystem

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
+
 from ..errors import InputError
 
 KINDS = ("random-constant", "random-walk", "gauss-markov")

@@ -15,6 +15,7 @@ from fractions import Fraction
 from typing import Sequence
 
 import numpy as np
+
 from ..errors import InputError
 
 ExactMatrix = tuple[tuple[Fraction, ...], ...]

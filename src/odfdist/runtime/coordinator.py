@@ -507,8 +507,8 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
 
 
 def main(options: ServiceOptions, spec: RunSpec) -> int:
-    from ..model.scenario import load_scenario
     from ..model.alignment import state_units
+    from ..model.scenario import load_scenario
 
     state = server = None
     with open_service("coordinator", options) as (session, stop):

@@ -20,6 +20,7 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
+
 from ..errors import InputError
 
 EVENT_PERIOD_S = 0.2

@@ -24,6 +24,7 @@ sender in the key lets an access-control list allow each service only its own ke
 from __future__ import annotations
 
 import re
+
 from ..errors import InputError
 
 PREFIX = "odf"

@@ -9,6 +9,7 @@ does not complete, makes launch exit non-zero with the failing service's last lo
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -23,7 +24,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from ..errors import InputError, OdfdistError
+from ..errors import OdfdistError
+from ..model.checks import output_folder
 from .spec import LaunchSpec
 
 
@@ -145,17 +147,15 @@ class Cluster:
 
 
 def _wait(popen: subprocess.Popen, deadline: float) -> None:
-    try:
+    """Wait until the deadline; a process still running then is signalled by the caller."""
+    with contextlib.suppress(subprocess.TimeoutExpired):
         popen.wait(timeout=max(0.0, deadline - time.monotonic()))
-    except subprocess.TimeoutExpired:
-        pass
 
 
 def _signal(popen: subprocess.Popen, sig: int) -> None:
-    try:
+    """Signal a service's process group; one that has already exited has nothing left to signal."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(popen.pid, sig)
-    except (ProcessLookupError, PermissionError):
-        pass
 
 
 def how_it_ended(returncode: int) -> str:
@@ -172,15 +172,7 @@ def prepare_log_dir(path: str | None, run_id: str) -> tuple[Path, bool]:
     """(the run's log folder, whether it is a temporary one to remove at the end)."""
     if path is None:
         return Path(tempfile.mkdtemp(prefix=f"odfdist-{run_id}-")), True
-    folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise InputError(f"--log-dir: {path!r} exists and is not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--log-dir: cannot create {path!r}: {exc.strerror}") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"--log-dir: {path!r} is not writable")
+    folder = output_folder(path, "--log-dir")
     (folder / "report.json").unlink(missing_ok=True)  # an earlier run's report must never stand for this one
     return folder, False
 

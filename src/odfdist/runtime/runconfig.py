@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..decomposition.overlapping import decompose
+from ..errors import InputError
 from ..filters.distributed import check_mode
 from ..model.system import LinearStochasticSystem
-from ..errors import InputError
 from . import wire
 
 

@@ -15,6 +15,7 @@ import os
 import re
 from importlib import resources
 from pathlib import Path
+
 from ..errors import InputError
 
 ENDPOINT_PATTERN = re.compile(r"^(tcp|tls|udp|quic)/[^\s/]+:\d{1,5}$")

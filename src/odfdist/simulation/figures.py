@@ -16,9 +16,9 @@ PAPER_FIGURES = {
     "fig5_3": ("Fig. 5.3", ("vE", "phiN", "epsN", "nablaE")),
 }
 FILTER_STYLE = {
-    "full_fixed": dict(color="k", lw=1.3, label="non-decomposed (fixed gain)"),
-    "ordinary_fixed": dict(color="tab:green", lw=1.0, label="ordinary decomposed (fixed gain)"),
-    "odf_fixed": dict(color="tab:red", lw=1.3, ls="--", label="ODF (fixed gain)"),
+    "full_fixed": dict(color="k", lw=1.3, label="non-decomposed (fixed steady-state gain)"),
+    "ordinary_fixed": dict(color="tab:green", lw=1.0, label="ordinary decomposed (fixed steady-state gain)"),
+    "odf_fixed": dict(color="tab:red", lw=1.3, ls="--", label="ODF (fixed steady-state gain)"),
     "full_kf": dict(color="tab:blue", lw=1.3, label="Kalman filter (time-varying)"),
     "odf_tv": dict(color="tab:orange", lw=1.3, ls="--", label="ODF (time-varying)"),
     "federated_reset": dict(color="tab:purple", lw=1.0, ls=":", label="federated, reset"),
@@ -47,15 +47,16 @@ def paper_figures(result: MonteCarloResult, out_dir: Path, solid="full_fixed", d
         for ax, s in zip(axes, states):
             i = names.index(s)
             f, label = units[s]
-            ax.plot(t, result.estimate_run0[solid][:, i] * f, "k-", lw=1.2, label="non-decomposed")
-            ax.plot(t, result.estimate_run0[dashed][:, i] * f, "r--", lw=1.2, label="ODF")
+            ax.plot(t, result.estimate_run0[solid][:, i] * f, "k-", lw=1.2, label=FILTER_STYLE[solid]["label"])
+            ax.plot(t, result.estimate_run0[dashed][:, i] * f, "r--", lw=1.2, label=FILTER_STYLE[dashed]["label"])
             ax.plot(t, result.truth_run0[:, i] * f, ":", color="0.4", lw=1.2, label="truth")
             ax.set_ylabel(label)
             ax.set_title(STATE_DESCRIPTION[s], fontsize=9)
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8, loc="best")
         axes[-1].set_xlabel("time (s)")
-        fig.suptitle(f"{title} (run 0, seed {result.seed})", fontsize=10)
+        fig.suptitle(f"{title} (run 0, seed {result.seed})\nboth filters use fixed steady-state gains from t = 0, as "
+                     "in the paper: slow modes (the heading) take long to settle", fontsize=9)
         fig.tight_layout()
         path = out_dir / f"{key}.png"
         fig.savefig(path, dpi=110)

@@ -28,12 +28,15 @@ import numpy as np
 from ..decomposition.overlapping import decompose
 from ..errors import InputError
 from ..filters.discrete import (
-    federated_no_reset, federated_reset, fixed_gain_filter, kalman_filter, time_varying_odf,
+    federated_no_reset,
+    federated_reset,
+    fixed_gain_filter,
+    kalman_filter,
+    time_varying_odf,
 )
 from ..filters.gains import design_filters
 from ..model.scenario import Scenario
 from ..model.setup import AlignmentSetup, prepare
-from ..model.system import LinearStochasticSystem
 from .truth import TruthSimulator
 
 FILTER_NAMES = ("full_fixed", "ordinary_fixed", "odf_fixed", "full_kf", "odf_tv", "federated_reset", "federated")

@@ -11,8 +11,8 @@ from typing import Iterator
 
 import numpy as np
 
-from ..model.discretize import DiscreteModel
 from ..errors import InputError
+from ..model.discretize import DiscreteModel
 
 
 def psd_sqrt(M: np.ndarray) -> np.ndarray:
