@@ -6,7 +6,7 @@ from pathlib import Path
 import tomllib
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "odfdist"
-NUMERICS = ("model", "analysis", "decomposition", "filters", "simulation")
+NUMERICS = ("model", "analysis", "decomposition", "filters", "simulation", "imu")
 
 
 def imported_modules(path: Path) -> set[str]:

@@ -5,7 +5,8 @@ argument or input file exits with status 2 and one line naming the option or fie
 value; a run that fails exits with status 1 and says why; nothing else is expected to
 escape (anything that does is a bug, and keeps its traceback).
 
-The commands live by concern: :mod:`.analysis` (analyze, sweep, gains, claims),
+The commands live by concern: :mod:`.align` (align, imu-sim), :mod:`.analysis` (analyze, sweep,
+gains, claims),
 :mod:`.simulate`, :mod:`.distributed` (launch, the services, make-certs), :mod:`.bench`.
 """
 
@@ -18,7 +19,7 @@ from importlib import metadata
 from typing import Sequence
 
 from ..errors import InputError, OdfdistError
-from . import analysis, bench, distributed, simulate
+from . import align, analysis, bench, distributed, simulate
 from .common import UsageError
 
 __all__ = ["main", "build_parser", "UsageError"]
@@ -37,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "exact analysis, gains, simulation, and a distributed runtime over Zenoh.")
     parser.add_argument("--version", action="version", version=f"odfdist {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    align.add_commands(sub)
     analysis.add_commands(sub)
     simulate.add_commands(sub)
     distributed.add_commands(sub)

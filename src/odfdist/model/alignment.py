@@ -116,6 +116,7 @@ def build_alignment_model(
     measurement_noise_psd: Mapping[str, float],
     nav_sigma: Mapping[str, float],
     earth_rate_rad_s: float = EARTH_RATE_RAD_S,
+    nav_noise_psd: Mapping[str, float] | None = None,
 ) -> LinearStochasticSystem:
     """Build the named alignment model.
 
@@ -129,11 +130,15 @@ def build_alignment_model(
     nav_sigma : {uN, vE, phiN, phiE, phiD: 1 sigma} used as the numerical scale of
         the navigation states (length/s, rad).  Sensor states use their own sigma.
     earth_rate_rad_s : Omega, rad/s.
+    nav_noise_psd : {navigation state: PSD} white noise driving a navigation state directly,
+        which a real IMU has and the paper's model does not: the velocity random walk on uN,
+        vE ((length/s)^2/s) and the angle random walk on phiN, phiE, phiD (rad^2/s).  One
+        more noise input per entry.
 
     Returns
     -------
-    LinearStochasticSystem with n = 10, m = 2, p = 5 (one noise per sensor state),
-    and exact rational matrices attached.
+    LinearStochasticSystem with n = 10, m = 2, p = 5 (one noise per sensor state) plus one
+    per ``nav_noise_psd`` entry, and exact rational matrices attached.
     """
     check_latitude(lat_deg)
     missing = [s for s in SENSOR_STATES if s not in sensors]
@@ -150,11 +155,19 @@ def build_alignment_model(
     A_exact, C_exact = alignment_matrices_exact(alphas, omega_n, omega_d, g_exact)
 
     idx = {s: i for i, s in enumerate(STATE_NAMES)}
-    G_exact = [[Fraction(0)] * 5 for _ in range(10)]
-    for col, sensor in enumerate(SENSOR_STATES):
-        G_exact[idx[sensor]][col] = Fraction(1)
-    q = [sensors[s].q for s in SENSOR_STATES]
-    Q_exact = [[Fraction(q[i]) if i == j else Fraction(0) for j in range(5)] for i in range(5)]
+    nav_noise = dict(nav_noise_psd or {})
+    for name, value in nav_noise.items():
+        if name not in NAVIGATION_STATES:
+            raise InputError(f"nav_noise_psd.{name}: not a navigation state {list(NAVIGATION_STATES)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0 or not np.isfinite(value):
+            raise InputError(f"nav_noise_psd.{name}: {value!r} must be a finite number >= 0")
+    driven = list(SENSOR_STATES) + list(nav_noise)
+    p = len(driven)
+    G_exact = [[Fraction(0)] * p for _ in range(10)]
+    for col, state in enumerate(driven):
+        G_exact[idx[state]][col] = Fraction(1)
+    q = [sensors[s].q for s in SENSOR_STATES] + [float(nav_noise[s]) for s in nav_noise]
+    Q_exact = [[Fraction(q[i]) if i == j else Fraction(0) for j in range(p)] for i in range(p)]
 
     R = np.zeros((2, 2))
     for row, name in enumerate(MEASUREMENT_NAMES):
@@ -185,7 +198,7 @@ def build_alignment_model(
         R=R,
         state_names=STATE_NAMES,
         measurement_names=MEASUREMENT_NAMES,
-        noise_names=tuple(f"w_{s}" for s in SENSOR_STATES),
+        noise_names=tuple(f"w_{s}" for s in driven),
         state_scale=scale,
         exact=ExactMatrices(
             A=tuple(map(tuple, A_exact)),

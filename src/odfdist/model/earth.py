@@ -40,3 +40,31 @@ def earth_rate_ned_exact(lat_deg: float, earth_rate_rad_s: float = EARTH_RATE_RA
     """
     omega_n, omega_d = earth_rate_ned(lat_deg, earth_rate_rad_s)
     return Fraction(omega_n), Fraction(omega_d)
+
+
+#: WGS-84 ellipsoid and normal gravity (NIMA TR8350.2, eqs. 3-1, 4-1, 4-3)
+WGS84_A_M = 6378137.0
+WGS84_F = 1 / 298.257223563
+WGS84_E2 = 6.69437999014e-3
+WGS84_GAMMA_E = 9.7803253359          # normal gravity at the equator, m/s^2
+WGS84_K = 1.931852652458e-3           # Somigliana's constant
+WGS84_M = 0.00344978650684            # omega^2 a^2 b / GM
+
+
+def normal_gravity(lat_deg: float, height_m: float = 0.0) -> float:
+    """WGS-84 normal gravity magnitude, m/s^2, at geodetic latitude ``lat_deg`` and height
+    ``height_m`` above the ellipsoid: Somigliana's formula with the second-order height
+    correction (TR8350.2 eq. 4-3).  Includes the centrifugal part: it is what an
+    accelerometer at rest measures (up)."""
+    s2 = math.sin(math.radians(check_latitude(lat_deg))) ** 2
+    gamma = WGS84_GAMMA_E * (1 + WGS84_K * s2) / math.sqrt(1 - WGS84_E2 * s2)
+    h = float(height_m)
+    return gamma * (1 - 2 / WGS84_A_M * (1 + WGS84_F + WGS84_M - 2 * WGS84_F * s2) * h + 3 * h * h / WGS84_A_M ** 2)
+
+
+def earth_rate_ned_vector(lat_deg: float, earth_rate_rad_s: float = EARTH_RATE_RAD_S):
+    """(3,) Earth rate in NED, rad/s: (Omega cos L, 0, -Omega sin L)."""
+    import numpy as np
+
+    omega_n, omega_d = earth_rate_ned(lat_deg, earth_rate_rad_s)
+    return np.array([omega_n, 0.0, omega_d])

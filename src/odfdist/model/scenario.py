@@ -54,6 +54,9 @@ class Scenario:
     initial_sigma: Mapping[str, float]
     decompositions: Mapping[str, tuple[tuple[str, ...], ...]] = field(default_factory=dict)
     earth_rate_rad_s: float = EARTH_RATE_RAD_S
+    #: white noise driving navigation states directly (ARW on phi, VRW on velocity); the
+    #: paper's model has none
+    nav_noise_psd: Mapping[str, float] = field(default_factory=dict)
 
     def system(self) -> LinearStochasticSystem:
         """The named alignment model (n = 10, m = 2)."""
@@ -64,6 +67,7 @@ class Scenario:
             measurement_noise_psd=self.measurement_noise_psd,
             nav_sigma=self.initial_sigma,
             earth_rate_rad_s=self.earth_rate_rad_s,
+            nav_noise_psd=self.nav_noise_psd,
         )
 
     def initial_sigma_vector(self) -> list[float]:

@@ -1,0 +1,118 @@
+"""Inertial sensor grades: the error figures that define the alignment filter's model.
+
+A grade gives, 1 sigma per axis: the gyro turn-on bias (deg/h), angle random walk
+(deg/rt-h), accelerometer turn-on bias (ug) and velocity random walk (ug/rt-Hz), and
+optionally a Gauss-Markov correlation time for each bias (s; absent: a random constant).
+
+Presets (per axis, 1 sigma), figures typical of each grade as the textbooks of the field
+tabulate them (P. D. Groves, *Principles of GNSS, Inertial, and Multisensor Integrated
+Navigation Systems*, 2nd ed., 2013, chapter 4; D. H. Titterton and J. L. Weston,
+*Strapdown Inertial Navigation Technology*, 2nd ed., 2004, chapter 4):
+
+``navigation``  0.0035 deg/h, 0.002 deg/rt-h, 25 ug, 5 ug/rt-Hz: a ring-laser-gyro INS
+                (navigation-grade gyro bias below 0.01 deg/h, accelerometer bias tens of ug)
+``tactical``    1 deg/h, 0.125 deg/rt-h, 1000 ug (1 mg), 50 ug/rt-Hz: a tactical-grade IMU
+                (gyro bias 1 to 10 deg/h, accelerometer bias about 1 mg)
+
+A TOML file gives the same keys: ``gyro_bias_deg_h``, ``gyro_arw_deg_rt_h``,
+``accel_bias_ug``, ``accel_vrw_ug_rt_hz``, and optionally ``gyro_bias_tau_s``,
+``accel_bias_tau_s`` and ``name``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import InputError
+from ..model.checks import check_number
+from ..model.earth import EARTH_RATE_RAD_S
+
+DEG = math.pi / 180.0
+UG = 9.80665e-6          # 1 micro-g in m/s^2
+KEYS = ("gyro_bias_deg_h", "gyro_arw_deg_rt_h", "accel_bias_ug", "accel_vrw_ug_rt_hz")
+OPTIONAL = ("gyro_bias_tau_s", "accel_bias_tau_s", "name")
+
+
+@dataclass(frozen=True)
+class Grade:
+    """Sensor error figures, 1 sigma per axis (units in the names)."""
+
+    name: str
+    gyro_bias_deg_h: float
+    gyro_arw_deg_rt_h: float
+    accel_bias_ug: float
+    accel_vrw_ug_rt_hz: float
+    gyro_bias_tau_s: float | None = None
+    accel_bias_tau_s: float | None = None
+
+    # ---------------------------------------------------------------- SI
+    @property
+    def gyro_bias_rad_s(self) -> float:
+        return self.gyro_bias_deg_h * DEG / 3600.0
+
+    @property
+    def arw_rad_rt_s(self) -> float:
+        """Angle random walk as the white-noise density of the rate, rad/s/rt-Hz = rad/rt-s."""
+        return self.gyro_arw_deg_rt_h * DEG / 60.0
+
+    @property
+    def accel_bias_m_s2(self) -> float:
+        return self.accel_bias_ug * UG
+
+    @property
+    def vrw_m_s_rt_s(self) -> float:
+        """Velocity random walk as the white-noise density of specific force, m/s^2/rt-Hz = m/s/rt-s."""
+        return self.accel_vrw_ug_rt_hz * UG
+
+    # ---------------------------------------------------------------- the static limits
+    def level_limit_rad(self, gravity_m_s2: float) -> float:
+        """Tilt 1 sigma no stationary alignment can beat: accelerometer bias / g."""
+        return self.accel_bias_m_s2 / gravity_m_s2
+
+    def heading_limit_rad(self, lat_deg: float, earth_rate_rad_s: float = EARTH_RATE_RAD_S) -> float:
+        """Heading 1 sigma no stationary alignment can beat: east gyro bias / (Omega cos L)."""
+        return self.gyro_bias_rad_s / (earth_rate_rad_s * math.cos(math.radians(lat_deg)))
+
+    def can_gyrocompass(self, lat_deg: float) -> bool:
+        """Whether the gyros can find north: a heading limit below 1 deg."""
+        return self.heading_limit_rad(lat_deg) < DEG
+
+
+PRESETS = {
+    "navigation": Grade("navigation", 0.0035, 0.002, 25.0, 5.0),
+    "tactical": Grade("tactical", 1.0, 0.125, 1000.0, 50.0),
+}
+
+
+def grade_from_mapping(data: dict, source: str) -> Grade:
+    unknown = sorted(set(data) - set(KEYS) - set(OPTIONAL))
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {unknown}; known: {list(KEYS + OPTIONAL)}")
+    missing = [k for k in KEYS if k not in data]
+    if missing:
+        raise InputError(f"{source}: missing {missing}")
+    values = {k: check_number(data[k], f"{source}: {k}", minimum=0, strict=True) for k in KEYS}
+    for k in ("gyro_bias_tau_s", "accel_bias_tau_s"):
+        if k in data:
+            values[k] = check_number(data[k], f"{source}: {k}", minimum=0, strict=True)
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        raise InputError(f"{source}: name = {name!r} must be a string")
+    return Grade(name=name, **values)
+
+
+def load_grade(name_or_path: str) -> Grade:
+    """A preset by name or a TOML file by path (``--grade``)."""
+    if name_or_path in PRESETS:
+        return PRESETS[name_or_path]
+    p = Path(name_or_path)
+    if not p.is_file():
+        raise InputError(f"--grade: {name_or_path!r} is neither a preset {list(PRESETS)} nor a file")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"--grade: {name_or_path!r}: not a readable TOML file ({exc})") from None
+    return grade_from_mapping(data, str(p))

@@ -1,0 +1,387 @@
+"""IMU logs in the formats the field uses, read into one form: :class:`ImuLog`.
+
+Conventions of the result: body axes forward-right-down (FRD), navigation frame
+north-east-down (NED), time in s, gyro and accelerometer either as rates (rad/s, m/s^2)
+or as increments over the preceding interval (rad, m/s) (``sensor_type``).
+
+Formats (``--format``):
+
+``csv``
+    A CSV file with a header naming the columns ``time, gyro_x, gyro_y, gyro_z, accel_x,
+    accel_y, accel_z`` (python-ins / pyins column names), body FRD.  A unit may follow a
+    name in parentheses, ``gyro_x (deg/s)``, and is honoured: gyro rates rad/s, deg/s,
+    deg/h; gyro increments rad, deg; accelerometer rates m/s^2, g, mg; accelerometer
+    increments m/s.  Without a unit: SI.  Rates or increments by ``--sensor-type``.
+``gnss-ins-sim``
+    The output folder of the gnss-ins-sim simulator: ``time.csv`` (``time (sec)``),
+    ``gyro-0.csv`` (``gyro_x (deg/s)``, ...), ``accel-0.csv`` (``accel_x (m/s^2)``, ...),
+    rates, body FRD, NED, gyro including Earth rate; ``ref_att_euler.csv`` (``ref_Yaw
+    (deg)``, ``ref_Pitch (deg)``, ``ref_Roll (deg)``) and ``ref_pos.csv`` (``ref_pos_lat
+    (deg)``, ``ref_pos_lon (deg)``, ``ref_pos_alt (m)``) are read as truth where present.
+``psins``
+    The PSINS array ``[wm_x wm_y wm_z vm_x vm_y vm_z t]``: increments in rad and m/s, body
+    right-front-up (RFU), navigation frame east-north-up; whitespace text, ``.npy`` or
+    ``.mat`` (the one 7-column numeric array in it).  Converted to FRD here.
+
+``auto`` tells them apart: a folder is gnss-ins-sim, a ``.npy``/``.mat`` file or a text
+file of seven numbers a row is PSINS, a CSV with a header is csv.
+
+Every check names the file, the row or column and the value: missing columns, NaN or
+Inf, time not increasing, gaps or uneven sampling beyond ``SAMPLING_TOLERANCE`` of the
+median interval, and an accelerometer magnitude far from gravity (the wrong unit, or
+increments read as rates).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+FORMATS = ("auto", "csv", "gnss-ins-sim", "psins")
+SENSOR_TYPES = ("rate", "increment")
+CSV_COLUMNS = ("time", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
+SAMPLING_TOLERANCE = 0.05     # an interval off the median by more than this fraction is an error
+DEG = math.pi / 180.0
+STANDARD_GRAVITY = 9.80665
+
+#: unit -> factor to SI, by (sensor, sensor type)
+UNITS = {
+    ("gyro", "rate"): {"rad/s": 1.0, "deg/s": DEG, "deg/h": DEG / 3600.0, "dph": DEG / 3600.0},
+    ("gyro", "increment"): {"rad": 1.0, "deg": DEG},
+    ("accel", "rate"): {"m/s^2": 1.0, "m/s2": 1.0, "g": STANDARD_GRAVITY, "mg": STANDARD_GRAVITY / 1e3},
+    ("accel", "increment"): {"m/s": 1.0},
+    ("time", None): {"s": 1.0, "sec": 1.0},
+}
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What a simulated log knows: attitude (deg; heading clockwise from north) and place."""
+
+    roll_deg: float | None = None
+    pitch_deg: float | None = None
+    heading_deg: float | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    height_m: float | None = None
+
+    @property
+    def has_attitude(self) -> bool:
+        return None not in (self.roll_deg, self.pitch_deg, self.heading_deg)
+
+
+@dataclass(frozen=True)
+class ImuLog:
+    """time_s (N,) increasing; gyro, accel (N, 3) body FRD, rates (rad/s, m/s^2) or increments
+    over the preceding interval (rad, m/s) per ``sensor_type``; source: where it came from."""
+
+    time_s: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+    sensor_type: str
+    source: str
+    format: str
+    truth: Truth = Truth()
+
+    @property
+    def dt_s(self) -> float:
+        return float(np.median(np.diff(self.time_s)))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+    @property
+    def samples(self) -> int:
+        return len(self.time_s)
+
+    def rates(self) -> tuple[np.ndarray, np.ndarray]:
+        """(gyro rad/s, accel m/s^2): increments divided by their interval."""
+        if self.sensor_type == "rate":
+            return self.gyro, self.accel
+        return self.gyro / self.dt_s, self.accel / self.dt_s
+
+
+# ---------------------------------------------------------------- reading
+def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None) -> ImuLog:
+    """Read and check one IMU log; ``sensor_type`` None: the format's own (csv: rate)."""
+    if fmt not in FORMATS:
+        raise InputError(f"--format: {fmt!r} is not one of {list(FORMATS)}")
+    if sensor_type is not None and sensor_type not in SENSOR_TYPES:
+        raise InputError(f"--sensor-type: {sensor_type!r} is not one of {list(SENSOR_TYPES)}")
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"IMU log: {str(path)!r} does not exist")
+    if fmt == "auto":
+        fmt = detect_format(p)
+    if fmt == "gnss-ins-sim":
+        log = _read_gnss_ins_sim(p, sensor_type)
+    elif fmt == "psins":
+        log = _read_psins(p, sensor_type)
+    else:
+        log = _read_csv(p, sensor_type or "rate")
+    if fmt != "gnss-ins-sim":
+        log = _with_sidecar_truth(log, p)
+    check_log(log)
+    return log
+
+
+TRUTH_SUFFIX = ".truth.json"   # odfdist imu-sim writes the truth of a csv or PSINS log beside it
+
+
+def _with_sidecar_truth(log: ImuLog, p: Path) -> ImuLog:
+    side = Path(str(p) + TRUTH_SUFFIX)
+    if not side.is_file():
+        return log
+    import json
+    from dataclasses import replace
+
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+        keys = ("roll_deg", "pitch_deg", "heading_deg", "lat_deg", "lon_deg", "height_m")
+        truth = Truth(*(float(data[k]) if data.get(k) is not None else None for k in keys))
+    except (OSError, ValueError, TypeError, AttributeError) as exc:
+        raise InputError(f"{side}: not a truth record ({exc})") from None
+    return replace(log, truth=truth)
+
+
+def detect_format(p: Path) -> str:
+    if p.is_dir():
+        if (p / "gyro-0.csv").is_file() and (p / "accel-0.csv").is_file():
+            return "gnss-ins-sim"
+        raise InputError(f"IMU log: {str(p)!r} is a folder without gyro-0.csv and accel-0.csv (gnss-ins-sim output)")
+    if p.suffix.lower() in (".npy", ".mat"):
+        return "psins"
+    first = _first_line(p)
+    tokens = first.replace(",", " ").split()
+    if not all(_is_float(tok) for tok in tokens):
+        return "csv"          # a header
+    if len(tokens) == 7:
+        return "psins"
+    raise InputError(f"IMU log: {str(p)!r}: cannot tell its format from its first line {first[:60]!r}; "
+                     f"give --format ({', '.join(FORMATS[1:])})")
+
+
+def _first_line(p: Path) -> str:
+    try:
+        with open(p, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.strip() and not line.lstrip().startswith(("#", "%")):
+                    return line.strip()
+    except OSError as exc:
+        raise InputError(f"IMU log: cannot read {str(p)!r}: {exc.strerror}") from None
+    raise InputError(f"IMU log: {str(p)!r} is empty")
+
+
+def _split_header(name: str) -> tuple[str, str | None]:
+    """'gyro_x (deg/s)' -> ('gyro_x', 'deg/s')."""
+    m = re.fullmatch(r"\s*([^()]+?)\s*(?:\(([^()]*)\))?\s*", name)
+    if not m:
+        return name.strip(), None
+    return m.group(1).strip(), (m.group(2).strip() if m.group(2) else None)
+
+
+def _unit_factor(source: str, column: str, unit: str | None, sensor: str, sensor_type: str | None) -> float:
+    table = UNITS[(sensor, sensor_type)]
+    if unit is None:
+        return 1.0
+    if unit not in table:
+        hint = ""
+        other = "increment" if sensor_type == "rate" else "rate"
+        if sensor != "time" and unit in UNITS[(sensor, other)]:
+            hint = f" (a {other} unit: is --sensor-type {other} meant?)"
+        raise InputError(f"{source}: column {column!r}: unit {unit!r} is not one of {list(table)}{hint}")
+    return table[unit]
+
+
+def _numeric_table(source: str, path: Path, rows_iter, ncols: int, first_row: int) -> np.ndarray:
+    data = []
+    for r, row in enumerate(rows_iter, start=first_row):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != ncols:
+            raise InputError(f"{source}: row {r}: {len(row)} values, the header has {ncols}")
+        try:
+            data.append([float(c) for c in row])
+        except ValueError:
+            bad = next(c for c in row if not _is_float(c))
+            raise InputError(f"{source}: row {r}: {bad!r} is not a number") from None
+    if not data:
+        raise InputError(f"{source}: no data rows")
+    return np.array(data)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _read_header_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    source = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise InputError(f"{source}: empty file")
+            table = _numeric_table(source, path, reader, len(header), 2)
+    except OSError as exc:
+        raise InputError(f"IMU log: cannot read {source!r}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{source}: not a text file") from None
+    return header, table
+
+
+def _columns(source: str, header: list[str], table: np.ndarray, wanted: tuple[str, ...],
+             sensor_type: str | None) -> dict[str, np.ndarray]:
+    by_name = {}
+    for i, raw in enumerate(header):
+        name, unit = _split_header(raw)
+        by_name[name] = (i, unit, raw)
+    out = {}
+    for col in wanted:
+        if col not in by_name:
+            raise InputError(f"{source}: no column {col!r} (columns: {[h.strip() for h in header]})")
+        i, unit, raw = by_name[col]
+        sensor = col.split("_")[0] if col != "time" else "time"
+        factor = _unit_factor(source, raw.strip(), unit, sensor, None if sensor == "time" else sensor_type)
+        out[col] = table[:, i] * factor
+    return out
+
+
+def _read_csv(path: Path, sensor_type: str) -> ImuLog:
+    if path.is_dir():
+        raise InputError(f"IMU log: {str(path)!r} is a folder; --format csv reads a file")
+    header, table = _read_header_csv(path)
+    cols = _columns(str(path), header, table, CSV_COLUMNS, sensor_type)
+    _check_finite(str(path), table, header)
+    return ImuLog(cols["time"], np.column_stack([cols[c] for c in CSV_COLUMNS[1:4]]),
+                  np.column_stack([cols[c] for c in CSV_COLUMNS[4:]]), sensor_type, str(path), "csv")
+
+
+def _read_gnss_ins_sim(folder: Path, sensor_type: str | None) -> ImuLog:
+    if sensor_type == "increment":
+        raise InputError("--sensor-type: gnss-ins-sim writes rates (deg/s, m/s^2), not increments")
+    if not folder.is_dir():
+        raise InputError(f"IMU log: {str(folder)!r}: --format gnss-ins-sim reads the simulator's output folder")
+    parts = {}
+    for name, wanted in (("time.csv", ("time",)), ("gyro-0.csv", ("gyro_x", "gyro_y", "gyro_z")),
+                         ("accel-0.csv", ("accel_x", "accel_y", "accel_z"))):
+        f = folder / name
+        if not f.is_file():
+            raise InputError(f"IMU log: {str(folder)!r} has no {name}")
+        header, table = _read_header_csv(f)
+        _check_finite(str(f), table, header)
+        parts.update(_columns(str(f), header, table, wanted, "rate"))
+    n = {len(v) for v in parts.values()}
+    if len(n) != 1:
+        raise InputError(f"IMU log: {str(folder)!r}: time.csv, gyro-0.csv and accel-0.csv have {sorted(n)} rows")
+    truth = Truth()
+    att, pos = folder / "ref_att_euler.csv", folder / "ref_pos.csv"
+    values = {}
+    for f, names in ((att, ("ref_Yaw", "ref_Pitch", "ref_Roll")), (pos, ("ref_pos_lat", "ref_pos_lon", "ref_pos_alt"))):
+        if f.is_file():
+            header, table = _read_header_csv(f)
+            by = {_split_header(h)[0]: table[:, i] for i, h in enumerate(header)}
+            for key in names:
+                if key in by:
+                    values[key] = float(by[key][-1])
+    if values:
+        truth = Truth(values.get("ref_Roll"), values.get("ref_Pitch"),
+                      None if "ref_Yaw" not in values else values["ref_Yaw"] % 360.0,
+                      values.get("ref_pos_lat"), values.get("ref_pos_lon"), values.get("ref_pos_alt"))
+    return ImuLog(parts["time"], np.column_stack([parts[c] for c in ("gyro_x", "gyro_y", "gyro_z")]),
+                  np.column_stack([parts[c] for c in ("accel_x", "accel_y", "accel_z")]), "rate", str(folder),
+                  "gnss-ins-sim", truth)
+
+
+def _read_psins(path: Path, sensor_type: str | None) -> ImuLog:
+    if sensor_type == "rate":
+        raise InputError("--sensor-type: the PSINS array holds increments (rad, m/s), not rates")
+    source = str(path)
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            table = np.load(path, allow_pickle=False)
+        elif suffix == ".mat":
+            from scipy.io import loadmat
+
+            arrays = [v for k, v in loadmat(path).items() if not k.startswith("__") and isinstance(v, np.ndarray)
+                      and v.ndim == 2 and v.shape[1] == 7 and np.issubdtype(v.dtype, np.number)]
+            if len(arrays) != 1:
+                raise InputError(f"{source}: expected one numeric array of 7 columns [wm vm t], found {len(arrays)}")
+            table = arrays[0]
+        else:
+            with open(path, encoding="utf-8") as f:
+                rows = (line.replace(",", " ").split() for line in f
+                        if line.strip() and not line.lstrip().startswith(("#", "%")))
+                table = _numeric_table(source, path, rows, 7, 1)
+    except InputError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise InputError(f"IMU log: cannot read {source!r} as a PSINS array: {exc}") from None
+    table = np.asarray(table, dtype=float)
+    if table.ndim != 2 or table.shape[1] != 7:
+        raise InputError(f"{source}: shape {table.shape}; the PSINS array is [wm_x wm_y wm_z vm_x vm_y vm_z t], "
+                         "7 columns")
+    _check_finite(source, table, ["wm_x", "wm_y", "wm_z", "vm_x", "vm_y", "vm_z", "t"], 1)
+    rfu_to_frd = lambda v: np.column_stack([v[:, 1], v[:, 0], -v[:, 2]])  # noqa: E731
+    return ImuLog(table[:, 6].copy(), rfu_to_frd(table[:, 0:3]), rfu_to_frd(table[:, 3:6]), "increment", source,
+                  "psins")
+
+
+# ---------------------------------------------------------------- checks
+def _check_finite(source: str, table: np.ndarray, header, first_row: int = 2) -> None:
+    """Every value finite; ``first_row``: the file's row number of the table's first row."""
+    bad = np.argwhere(~np.isfinite(table))
+    if len(bad):
+        r, c = (int(v) for v in bad[0])
+        name = header[c].strip() if c < len(header) else str(c)
+        raise InputError(f"{source}: row {r + first_row}, column {name!r}: {float(table[r, c])!r} "
+                         "(every value must be finite)")
+
+
+def check_log(log: ImuLog) -> None:
+    """Time increasing and evenly sampled; specific force near gravity (the unit and the type right)."""
+    src = log.source
+    t = log.time_s
+    if len(t) < 3:
+        raise InputError(f"{src}: {len(t)} samples; an alignment needs many more")
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if len(bad):
+        i = int(bad[0])
+        raise InputError(f"{src}: time does not increase at sample {i + 1}: {t[i]!r} then {t[i + 1]!r}")
+    median = float(np.median(dt))
+    off = np.flatnonzero(np.abs(dt - median) > SAMPLING_TOLERANCE * median)
+    if len(off):
+        i = int(off[0])
+        kind = "a gap" if dt[i] > median else "uneven sampling"
+        raise InputError(f"{src}: {kind} at sample {i + 1} (time {t[i + 1]:.6g} s): interval {dt[i]:.6g} s, the log's "
+                         f"is {median:.6g} s (tolerance {SAMPLING_TOLERANCE:.0%})")
+    accel = log.accel if log.sensor_type == "rate" else log.accel / median
+    magnitude = float(np.linalg.norm(accel.mean(axis=0)))
+    if not 0.9 * 9.78 < magnitude < 1.1 * 9.83:
+        hint = ""
+        g_ratio = magnitude / STANDARD_GRAVITY
+        if 0.9 < magnitude < 1.1:
+            hint = " (is it in g? say so in the header: accel_x (g))"
+        elif log.sensor_type == "rate" and 0.9 < magnitude / (STANDARD_GRAVITY * median) < 1.1:
+            hint = " (increments read as rates? --sensor-type increment)"
+        elif log.sensor_type == "increment" and 0.9 < g_ratio * median < 1.1:
+            hint = " (rates read as increments? --sensor-type rate)"
+        elif 0.9 < magnitude / (STANDARD_GRAVITY / 1e3) < 1.1:
+            hint = " (is it in mg? accel_x (mg))"
+        what = "mean specific force" if log.sensor_type == "rate" else "mean velocity increment / interval"
+        raise InputError(f"{src}: {what} is {magnitude:.6g} m/s^2, far from gravity (about 9.8 m/s^2) for a "
+                         f"vehicle standing still{hint}")

@@ -1,0 +1,107 @@
+"""Strapdown mechanization at a known fixed position, at the filter's rate.
+
+Samples become attitude and velocity increments with coning and sculling corrections (the
+linear-rate model of python-ins' ``compute_increments_from_imu`` for rates; the
+two-sample corrections for increments), and the increments of each filter interval
+(``samples_per_step`` samples) are combined into one, to second order (the multi-sample
+algorithm of Savage, *Strapdown Analytics*, 2000, ch. 7 and 19):
+
+    phi   = sum theta_k + 1/2 sum alpha_(k-1) x theta_k,      alpha_k = sum_(j<=k) theta_j
+    dv_b0 = sum (dv_k + alpha_(k-1) x dv_k)
+
+Then, with the position fixed (the vehicle stands still, so the navigation frame turns
+with the Earth only, omega_in = omega_ie):
+
+    C_nb(k+1) = exp(-[omega_ie x] T) C_nb(k) exp([phi_k x])
+    v(k+1)    = v(k) + (I - 1/2 [omega_ie x] T) C_nb(k) dv_b0,k + (g_n - 2 omega_ie x v(k)) T
+
+with g_n = (0, 0, normal gravity) in NED.  Rotations are scipy ``Rotation`` objects (body
+to NED).  Units: rad, m/s, s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError
+from ..model.earth import earth_rate_ned_vector, normal_gravity
+from .log import ImuLog
+
+
+def sample_increments(log: ImuLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(theta (N-1, 3) rad, dv (N-1, 3) m/s, dt (N-1,) s): the corrected increments of each
+    sample interval (t_(k-1), t_k], dv in the body frame at the interval's start."""
+    gyro, accel = log.gyro, log.accel
+    dt = np.diff(log.time_s)
+    if log.sensor_type == "increment":
+        d_theta, d_v = gyro[1:], accel[1:]
+        coning = np.cross(gyro[:-1], gyro[1:]) / 12
+        sculling = (np.cross(gyro[:-1], accel[1:]) + np.cross(accel[:-1], gyro[1:])) / 12
+    else:
+        a_g, b_g = gyro[:-1], gyro[1:] - gyro[:-1]
+        a_a, b_a = accel[:-1], accel[1:] - accel[:-1]
+        d_theta = (a_g + 0.5 * b_g) * dt[:, None]
+        d_v = (a_a + 0.5 * b_a) * dt[:, None]
+        coning = np.cross(a_g, b_g) * dt[:, None] ** 2 / 12
+        sculling = (np.cross(a_g, b_a) + np.cross(a_a, b_g)) * dt[:, None] ** 2 / 12
+    theta = d_theta + coning
+    dv = d_v + sculling + 0.5 * np.cross(d_theta, d_v)
+    return theta, dv, dt
+
+
+def combine(theta: np.ndarray, dv: np.ndarray, per: int) -> tuple[np.ndarray, np.ndarray]:
+    """Increments of consecutive groups of ``per`` samples as one each: (phi (M, 3), dv_b0 (M, 3))."""
+    m = len(theta) // per
+    th = theta[: m * per].reshape(m, per, 3)
+    v = dv[: m * per].reshape(m, per, 3)
+    alpha = np.cumsum(th, axis=1)
+    before = np.concatenate([np.zeros((m, 1, 3)), alpha[:, :-1]], axis=1)   # alpha_(k-1)
+    phi = alpha[:, -1] + 0.5 * np.cross(before, th).sum(axis=1)
+    dv_b0 = (v + np.cross(before, v)).sum(axis=1)
+    return phi, dv_b0
+
+
+def samples_per_step(log: ImuLog, rate_hz: float) -> int:
+    """Samples per filter step; the filter period must be a whole number of sample intervals."""
+    ratio = 1.0 / (rate_hz * log.dt_s)
+    per = int(round(ratio))
+    if per < 1 or abs(ratio - per) > 1e-6 * max(ratio, 1.0):
+        raise InputError(f"--rate-hz: {rate_hz:g} Hz is not the log's {1 / log.dt_s:g} Hz divided by a whole number")
+    return per
+
+
+@dataclass(frozen=True)
+class Mechanization:
+    """attitude[k] body -> NED and velocity[k] (M + 1, 3) m/s NED at the filter's steps k = 0 .. M,
+    period_s apart, starting from the given attitude and v = 0."""
+
+    attitude: Rotation
+    velocity: np.ndarray
+    period_s: float
+
+
+def mechanize(start: Rotation, phi: np.ndarray, dv_b0: np.ndarray, period_s: float, lat_deg: float,
+              height_m: float) -> Mechanization:
+    """The strapdown equations of the module docstring over M intervals."""
+    m = len(phi)
+    w_ie = earth_rate_ned_vector(lat_deg)
+    g_n = np.array([0.0, 0.0, normal_gravity(lat_deg, height_m)])
+    earth_turn = Rotation.from_rotvec(-w_ie * period_s)
+    body_turns = Rotation.from_rotvec(phi)
+    quats = np.empty((m + 1, 4))
+    attitude = start
+    quats[0] = attitude.as_quat()
+    for k in range(m):
+        attitude = earth_turn * attitude * body_turns[k]
+        quats[k + 1] = attitude.as_quat()
+    rotations = Rotation.from_quat(quats)
+    dv_n = rotations[:-1].apply(dv_b0)
+    dv_n -= 0.5 * period_s * np.cross(w_ie, dv_n)
+    velocity = np.zeros((m + 1, 3))
+    for k in range(m):   # the Coriolis term couples the steps: a short recursion on (3,) vectors
+        v = velocity[k]
+        velocity[k + 1] = v + dv_n[k] + (g_n - 2 * np.cross(w_ie, v)) * period_s
+    return Mechanization(rotations, velocity, period_s)
