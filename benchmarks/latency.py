@@ -1,13 +1,16 @@
 """Benchmark: per-step latency and traffic of the distributed ODF on loopback.
 
-    python benchmarks/latency.py [--duration-s 600] [--repeats 3] [--json]
+    python benchmarks/latency.py [--duration-s 600] [--repeats 3] [--window 1] [--json]
 
 For each combination of filter mode (fixed, time-varying) and Zenoh mode (peer: the
 services connect directly after the router introduces them; client: everything through
 the router), runs ``odfdist launch`` on the paper scenario with two subsystems, as fast
-as the filters go (the source sends z_(k+1) when step k is acknowledged), and reports the
-median and 99th-percentile latency from the source publishing z_k to the coordinator
-holding the contracted estimate x^_(k+1), with messages and bytes per step.
+as the filters go, and reports the median and 99th-percentile latency from the source
+publishing z_k to the coordinator holding the contracted estimate x^_(k+1), with messages
+and bytes per step and the steps per second.  ``--window 1`` (the default here) runs lock-step
+(the source sends z_(k+1) when step k is acknowledged), so the latency is one step's own;
+``--window 8`` (launch's default) lets measurements run ahead, for throughput, and the
+latency then includes the wait in the queue.
 """
 
 from __future__ import annotations
@@ -19,9 +22,10 @@ import subprocess
 import sys
 
 
-def run_once(duration_s: float, mode: str, zenoh_mode: str, subsystems: int) -> dict:
+def run_once(duration_s: float, mode: str, zenoh_mode: str, subsystems: int, window: int) -> dict:
     proc = subprocess.run([sys.executable, "-m", "odfdist", "launch", "--duration-s", str(duration_s),
-                           "--mode", mode, "--zenoh-mode", zenoh_mode, "--subsystems", str(subsystems), "--json"],
+                           "--mode", mode, "--zenoh-mode", zenoh_mode, "--subsystems", str(subsystems), "--json",
+                           "--window", str(window)],
                           capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
         raise SystemExit(f"launch failed: {proc.stderr}")
@@ -33,12 +37,15 @@ def main() -> None:
     ap.add_argument("--duration-s", type=float, default=600)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--subsystems", type=int, default=2)
+    ap.add_argument("--window", type=int, default=1,
+                    help="measurements in flight (1: lock-step, the per-step latency; 8: launch's default, throughput)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = []
     for mode in ("fixed", "time-varying"):
         for zenoh_mode in ("peer", "client"):
-            reports = [run_once(args.duration_s, mode, zenoh_mode, args.subsystems) for _ in range(args.repeats)]
+            reports = [run_once(args.duration_s, mode, zenoh_mode, args.subsystems, args.window)
+                       for _ in range(args.repeats)]
             med = [r["latency_ms"]["median"] for r in reports]
             p99 = [r["latency_ms"]["p99"] for r in reports]
             rows.append({

@@ -82,7 +82,7 @@ class Run:
 
     def step(self, k):
         z = self.rng.normal(size=self.config.system.n_measurements)
-        self.deliver(wire.Measurement(z * self.N), k, "source")
+        self.deliver(wire.Measurement(z * self.N, k / 10), k, "source")
         for i, x in enumerate(self.estimates(z), start=1):
             self.deliver(wire.Estimate(i, x), k + 1, subsystem_name(i))
         return self.tick()
@@ -127,17 +127,17 @@ def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
     run.ready_all()
     run.tick()
     z = run.rng.normal(size=2)
-    run.deliver(wire.Measurement(z * run.N), 0, "source")
-    run.deliver(wire.Measurement(z * run.N + 1.0), 0, "source")        # duplicate for step 0
+    run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")
+    run.deliver(wire.Measurement(z * run.N + 1.0, 0.0), 0, "source")        # duplicate for step 0
     xs = run.estimates(z)
     run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")
     run.deliver(wire.Estimate(1, xs[0] + 1.0), 1, "subsystem-1")       # duplicate estimate
     run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-1")             # index 2 from subsystem-1
     run.deliver(wire.Estimate(2, xs[1][:-1]), 1, "subsystem-2")        # wrong shape
-    run.deliver(wire.Measurement(z * run.N), 10**6, "source")           # far beyond the run
+    run.deliver(wire.Measurement(z * run.N, 0.0), 10**6, "source")           # far beyond the run
     run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-2")
     assert run.tick() == [0]
-    run.deliver(wire.Measurement(z * run.N), 0, "source")              # late: step 0 is done
+    run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # late: step 0 is done
     assert run.transport.rejected == Counter({"duplicate": 2, "field": 2, "step": 1, "late": 1})
     np.testing.assert_allclose(run.coord.contracted[1], run.coord.centralized[1], rtol=0, atol=1e-14)
 

@@ -24,7 +24,7 @@ def test_round_trip_keeps_arrays_and_envelope():
 
 @pytest.mark.parametrize("body", [
     wire.Control(wire.Command.ACK), wire.Status(wire.ServiceState.READY, 12, {"step": 3}),
-    wire.Measurement(np.array([1.5, -2.0])), wire.Estimate(1, np.zeros(3)),
+    wire.Measurement(np.array([1.5, -2.0]), 0.25), wire.Estimate(1, np.zeros(3)),
     wire.Checkpoint(2, np.ones(2), np.zeros((0, 0))),
     wire.GainReply(4, np.eye(2), 0.1, 0.05, 1e-12, ""),
 ])
@@ -45,7 +45,7 @@ def test_a_body_that_does_not_fit_its_schema_fails_at_the_sender():
     with pytest.raises(wire.WireError, match="exchange.to"):
         wire.encode(wire.Exchange("2", np.zeros(2), np.zeros(2)), run="r", step=0, sender="s")
     with pytest.raises(wire.WireError, match="NaN"):
-        wire.encode(wire.Measurement(np.array([np.nan])), run="r", step=0, sender="s")
+        wire.encode(wire.Measurement(np.array([np.nan]), 0.0), run="r", step=0, sender="s")
     with pytest.raises(ValueError):  # not a command
         wire.encode(wire.Control("pause"), run="r", step=0, sender="s")
 

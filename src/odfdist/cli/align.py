@@ -41,24 +41,20 @@ def place_from(args, log) -> tuple[float, float, float, str]:
     return (*filled, "from the log's truth")
 
 
-def result_json(prep, result) -> dict:
-    a = result.attitude
-    return {"filter": result.filter, "gain": result.gain,
-            "roll_deg": float(a.euler_deg[0]), "pitch_deg": float(a.euler_deg[1]), "heading_deg": float(a.euler_deg[2]),
-            "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, a.sigma_deg))),
-            "gyro_drift_ned_deg_h": result.gyro_drift_ned_deg_h.tolist(),
-            "gyro_drift_sigma_deg_h": result.gyro_drift_sigma_deg_h.tolist(),
-            "accel_bias_ne_ug": result.accel_bias_ne_ug.tolist(),
-            "accel_bias_sigma_ug": result.accel_bias_sigma_ug.tolist(), "filter_wall_s": result.wall_s}
+def result_json(prep, run, name: str, gain: str) -> dict:
+    from ..imu.align import estimate_fields, truth_error_fields
+
+    fields = {"filter": name, "gain": gain, **estimate_fields(prep, run.x[-1], run.P[-1], prep.steps),
+              "filter_wall_s": run.wall_s}
+    error = truth_error_fields(prep, fields)
+    return fields if error is None else {**fields, "truth_error_deg": error}
 
 
 FILTER_LABEL = {"odf": "ODF", "kalman": "Kalman filter", "ordinary": "ordinary decomposed", "federated": "federated"}
 
 
 def cmd_align(args) -> int:
-    from ..imu.align import (
-        AlignmentOptions, angle_error_deg, prepare_alignment, run_filter, static_limits_deg, summarize,
-    )
+    from ..imu.align import AlignmentOptions, context_fields, prepare_alignment, run_filter, summarize
     from ..imu.grade import load_grade
     from ..imu.log import read_log
 
@@ -71,37 +67,24 @@ def cmd_align(args) -> int:
     every = max(1, prep.steps // 2000)
     names = [args.filter] + (["kalman"] if args.filter != "kalman" else [])
     gains = {args.filter: args.gain, "kalman": args.gain if args.filter == "kalman" else "time-varying"}
-    results = {}
+    results, fields = {}, {}
     for name in names:
         bar = progress_bar(f"{name} filter") if prep.steps >= 5000 else None
-        results[name] = summarize(prep, run_filter(prep, name, gains[name], progress=bar), every)
-    wall = time.perf_counter() - t0
-    chosen = results[args.filter]
-    limits = static_limits_deg(prep)
-    coarse = prep.coarse.euler_deg
-    payload = {**result_json(prep, chosen),
-               "coarse": {"roll_deg": float(coarse[0]), "pitch_deg": float(coarse[1]), "heading_deg": float(coarse[2]),
-                          "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, prep.coarse_sigma_deg))),
-                          "window_s": prep.coarse.window_s},
-               "limits_deg": limits, "gyrocompass": grade.can_gyrocompass(lat),
-               "samples": log.samples, "duration_s": log.duration_s, "rate_hz": 1 / log.dt_s,
-               "format": log.format, "sensor_type": log.sensor_type,
-               "place": {"lat_deg": lat, "lon_deg": lon, "height_m": height, "source": place_note},
-               "grade": grade.name, "filter_steps": prep.steps, "filter_rate_hz": 1 / prep.mechanization.period_s,
-               "mode": "feed-forward", "wall_s": wall}
+        run = run_filter(prep, name, gains[name], progress=bar)
+        results[name] = summarize(prep, run, every)
+        fields[name] = result_json(prep, run, name, gains[name])
+    context = context_fields(prep)
+    context["place"]["source"] = place_note
+    payload = {**fields[args.filter], **context}
     if args.filter != "kalman":
-        payload["kalman"] = result_json(prep, results["kalman"])
+        payload["kalman"] = fields["kalman"]
     truth = log.truth
     if truth.has_attitude:
-        t = np.array([truth.roll_deg, truth.pitch_deg, truth.heading_deg])
-        payload["truth_deg"] = dict(zip(("roll", "pitch", "heading"), map(float, t)))
-        for key, r in results.items():
-            err = angle_error_deg(r.attitude.euler_deg, t)
-            entry = dict(zip(("roll", "pitch", "heading"), map(float, err)))
-            (payload if key == args.filter else payload["kalman"])["truth_error_deg"] = entry
+        payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
     if args.out:
         out = output_dir(args.out)
-        payload["files"] = [str(p) for p in write_outputs(out, prep, results, limits, truth)]
+        payload["files"] = [str(p) for p in write_outputs(out, prep, results, context["limits_deg"], truth)]
+    payload["wall_s"] = time.perf_counter() - t0
     emit(args, payload, align_text(args, log, prep, results, payload))
     return 0
 
@@ -109,7 +92,7 @@ def cmd_align(args) -> int:
 def align_text(args, log, prep, results, payload) -> str:
     lat, lon, h = payload["place"]["lat_deg"], payload["place"]["lon_deg"], payload["place"]["height_m"]
     c, cs = payload["coarse"], payload["coarse"]["sigma_deg"]
-    lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['rate_hz']:g} Hz "
+    lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
              f"({log.duration_s:g} s), {log.sensor_type}s",
              f"place lat {lat:g} deg, lon {lon:g} deg, height {h:g} m ({payload['place']['source']}); "
              f"grade {payload['grade']}",

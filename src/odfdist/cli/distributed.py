@@ -6,13 +6,7 @@ import argparse
 import sys
 
 from ..model.checks import check_int
-from ..runtime.spec import (
-    LOG_LEVELS,
-    DashboardSpec,
-    LaunchSpec,
-    RunSpec,
-    ServiceOptions,
-)
+from ..runtime.spec import LOG_LEVELS, DashboardSpec, ImuSpec, LaunchSpec, RunSpec, ServiceOptions
 from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
     STATES_HELP,
@@ -27,7 +21,8 @@ from .common import (
 #: the run options of add_run_options, by argparse dest
 RUN_OPTIONS = ("scenario", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
-               "bench_json")
+               "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
+               "zupt_sigma_m_s")
 
 
 # ---------------------------------------------------------------- options to specs
@@ -37,11 +32,25 @@ def service_options(args) -> ServiceOptions:
                           log_level=args.log_level, config_timeout_s=getattr(args, "config_timeout_s", 30.0))
 
 
+def imu_spec(args) -> ImuSpec | None:
+    """--imu PATH and its options; the place from the options, else from the log's own truth."""
+    if args.imu is None:
+        return None
+    from ..imu.log import read_log
+    from .align import place_from
+
+    lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type))
+    return ImuSpec(args.imu, lat, lon, height, args.format, args.sensor_type, args.grade, args.coarse_s,
+                   args.zupt_sigma_m_s)
+
+
 def run_spec(args, decomposition: str | None = None) -> RunSpec:
     dashboard = None
     if args.dashboard is not None:
         dashboard = DashboardSpec(args.dashboard, args.dashboard_host, args.dashboard_hold_s, args.bench_json)
-    return RunSpec(scenario=args.scenario, duration_s=args.duration_s, rate_hz=args.rate_hz, mode=args.mode,
+    imu = imu_spec(args)
+    mode = args.mode or ("time-varying" if imu is not None else "fixed")
+    return RunSpec(scenario=args.scenario, duration_s=args.duration_s, rate_hz=args.rate_hz, mode=mode, imu=imu,
                    decomposition=decomposition or args.decomposition, seed=args.seed,
                    ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
                    recover_timeout_s=args.recover_timeout_s, dashboard=dashboard,
@@ -52,7 +61,7 @@ def decomposition_for(args) -> str:
     """--subsystems K picks the scenario's decomposition with K subsystems (--decomposition first)."""
     from ..model.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario("paper" if getattr(args, "imu", None) else args.scenario)
     if args.subsystems is None:
         scenario.decomposition_states(args.decomposition)  # names the decompositions there are
         return args.decomposition
@@ -78,7 +87,7 @@ def cmd_source(args) -> int:
     from ..runtime import source
 
     recorded = source.read_recorded(args.from_file) if args.from_file else None
-    return source.main(service_options(args), source.SourceSpec(recorded, args.speed))
+    return source.main(service_options(args), source.SourceSpec(recorded, args.speed, args.window))
 
 
 def cmd_subsystem(args) -> int:
@@ -107,6 +116,7 @@ def launch_spec(args) -> LaunchSpec:
     return LaunchSpec(run=run_spec(args, decomposition_for(args)), run_id=args.run_id, router=args.router,
                       service_zenoh_config=args.service_zenoh_config, zenoh_mode=args.zenoh_mode,
                       log_dir=args.log_dir, log_level=args.log_level, timeout_s=args.timeout_s, speed=args.speed,
+                      window=args.window,
                       restart=args.restart, max_restarts=args.max_restarts)
 
 
@@ -145,8 +155,28 @@ def launch_summary(report: dict) -> str:
             f"{r['service']} {r['paused_s']:.2f} s at step {r['step']}" for r in report["recoveries"]) or "nothing"))
     if sum(report["rejected"].values()):
         lines.append(f"messages rejected: {report['rejected']}")
+    if "roll_deg" in report:
+        lines[1:1] = alignment_lines(report)
     lines.append(where)
     return "\n".join(lines)
+
+
+def alignment_lines(report: dict) -> list[str]:
+    """An IMU run's answer: attitude with its actual 1 sigma, biases, beside the Kalman filter."""
+    lines = []
+    for label, r in ((f"ODF ({report['gain']}, distributed)", report),
+                     ("Kalman filter (same measurements)", report["kalman"])):
+        s = r["sigma_deg"]
+        lines.append(f"{label}: roll {r['roll_deg']:.4f} +- {s['roll']:.4f}, pitch {r['pitch_deg']:.4f} +- "
+                     f"{s['pitch']:.4f}, heading {r['heading_deg']:.3f} +- {s['heading']:.3f} deg (1 sigma, actual)"
+                     + ("; error " + ", ".join(f"{v:+.4f}" for v in r["truth_error_deg"].values()) + " deg"
+                        if "truth_error_deg" in r else ""))
+    g, a = report["gyro_drift_ned_deg_h"], report["accel_bias_ne_ug"]
+    lim = report["limits_deg"]
+    lines.append(f"gyro drift NED {g[0]:+.5f}, {g[1]:+.5f}, {g[2]:+.5f} deg/h; accel bias NE {a[0]:+.1f}, "
+                 f"{a[1]:+.1f} ug; static limits: level {lim['level']:.4f}, heading {lim['heading']:.4f} deg"
+                 + ("" if report["gyrocompass"] else " (this grade cannot gyrocompass)"))
+    return lines
 
 
 # ---------------------------------------------------------------- make-certs
@@ -195,9 +225,10 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="built-in scenario name or a TOML file")
     p.add_argument("--duration-s", type=float, default=600.0, help="length of the run in data time, s")
     p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
-    p.add_argument("--mode", choices=["fixed", "time-varying"], default="fixed",
+    p.add_argument("--mode", choices=["fixed", "time-varying"], default=None,
                    help="fixed: the steady-state gains of eq. 3-15, solved by each subsystem at start-up; "
-                        "time-varying: each subsystem's own Kalman covariance recursion")
+                        "time-varying: each subsystem's own Kalman covariance recursion (default: fixed; "
+                        "time-varying with --imu)")
     p.add_argument("--decomposition", default="odf", help="the scenario's decomposition, by name")
     p.add_argument("--seed", type=int, default=1, help="seed of the truth simulation (>= 0)")
     p.add_argument("--ready-timeout-s", type=float, default=60.0, help="wait this long for every service, s")
@@ -211,6 +242,15 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="keep the dashboard up this long after the run ends, s")
     p.add_argument("--bench-json", default=None,
                    help="benchmark results to show (default: out/bench/bench.json, else docs/bench/bench.json)")
+    from .align import add_imu_options
+
+    p.add_argument("--imu", default=None, metavar="IMU_PATH",
+                   help="align this IMU log instead of simulating the scenario (as odfdist align does; the run's "
+                        "length is the log's, --rate-hz the filter's rate, --duration-s is not used)")
+    add_imu_options(p)
+    p.add_argument("--coarse-s", type=float, default=60.0, help="with --imu: the coarse-alignment window, s")
+    p.add_argument("--zupt-sigma-m-s", type=float, default=1e-3,
+                   help="with --imu: 1 sigma of the zero-velocity measurement per filter step, m/s")
 
 
 def add_commands(sub) -> None:
@@ -237,6 +277,9 @@ def add_commands(sub) -> None:
     p.add_argument("--timeout-s", type=float, default=900.0, help="give up after this long, s")
     p.add_argument("--speed", type=float, default=0.0,
                    help="source pace in times real time (1 = the measurement rate; 0: as fast as the filters go)")
+    p.add_argument("--window", type=int, default=8,
+                   help="unpaced: measurements in flight ahead of the last completed step (1: lock-step, as the "
+                        "per-step latency is measured)")
     p.add_argument("--restart", action="store_true",
                    help="restart a crashed service; it resumes from the coordinator's checkpoint")
     p.add_argument("--max-restarts", type=int, default=5, help="restarts per service with --restart")
@@ -255,6 +298,8 @@ def add_commands(sub) -> None:
     p.add_argument("--from-file", default=None, help="recorded measurements: an .npz holding z (steps, m)")
     p.add_argument("--speed", type=float, default=0.0,
                    help="pace: times real time (1 = the measurement rate; 0: as fast as the filters go)")
+    p.add_argument("--window", type=int, default=8,
+                   help="unpaced: measurements published ahead of the last acknowledged step (1: lock-step)")
     p.set_defaults(func=cmd_source)
 
     p = sub.add_parser("subsystem", formatter_class=Formatter, help="one overlapped subsystem filter",

@@ -329,3 +329,54 @@ def angle_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Estimate minus truth, wrapped to [-180, 180) deg."""
     return (np.asarray(estimate) - np.asarray(truth) + 180.0) % 360.0 - 180.0
 
+
+
+# ---------------------------------------------------------------- report fields (align and the coordinator)
+def estimate_fields(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int) -> dict:
+    """The answer at step k from an estimate x (10,) and its actual covariance P (10, 10), natural
+    units: roll/pitch/heading (deg) with 1 sigma, gyro drift NED (deg/h) and accel bias NE (ug)."""
+    a = attitude_from_estimate(prepared, x, P, k)
+    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
+    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
+    sd = np.sqrt(np.clip(np.diag(P), 0, None))
+    return {"roll_deg": float(a.euler_deg[0]), "pitch_deg": float(a.euler_deg[1]),
+            "heading_deg": float(a.euler_deg[2]),
+            "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, a.sigma_deg))),
+            "gyro_drift_ned_deg_h": (-x[eps] / DEG_H).tolist(), "gyro_drift_sigma_deg_h": (sd[eps] / DEG_H).tolist(),
+            "accel_bias_ne_ug": (x[nab] / UG).tolist(), "accel_bias_sigma_ug": (sd[nab] / UG).tolist()}
+
+
+def context_fields(prepared: Prepared) -> dict:
+    """What the alignment was run on: the log, the place, the grade, the coarse alignment, the limits."""
+    log, o, c = prepared.log, prepared.options, prepared.coarse.euler_deg
+    return {"coarse": {"roll_deg": float(c[0]), "pitch_deg": float(c[1]), "heading_deg": float(c[2]),
+                       "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, prepared.coarse_sigma_deg))),
+                       "window_s": prepared.coarse.window_s},
+            "limits_deg": static_limits_deg(prepared), "gyrocompass": o.grade.can_gyrocompass(o.lat_deg),
+            "samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
+            "sensor_type": log.sensor_type, "source": log.source,
+            "place": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m},
+            "grade": o.grade.name, "filter_steps": prepared.steps,
+            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": "feed-forward"}
+
+
+def truth_error_fields(prepared: Prepared, fields: dict) -> dict | None:
+    """{roll, pitch, heading} error against the log's truth, deg, or None without truth."""
+    t = prepared.log.truth
+    if not t.has_attitude:
+        return None
+    err = angle_error_deg([fields["roll_deg"], fields["pitch_deg"], fields["heading_deg"]],
+                          [t.roll_deg, t.pitch_deg, t.heading_deg])
+    return dict(zip(("roll", "pitch", "heading"), map(float, err)))
+
+
+def kalman_on(prepared: Prepared, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The full Kalman filter on measurements z (steps, 2) (vE, uN m/s): its final estimate (10,)
+    and covariance (10, 10), natural units (a run's comparison on what it received)."""
+    setup = prepared.setup
+    f = kalman_filter(setup.model, setup.P0, len(z), name="kalman")
+    state = f.init_state(1)
+    z_scaled = z / setup.N
+    for k in range(len(z)):
+        state = f.step(k, state, z_scaled[k:k + 1])
+    return state[0] * setup.S, f.predicted_cov[len(z)] * np.outer(setup.S, setup.S)

@@ -100,17 +100,24 @@ class Coordinator:
     """The run's state machine: phase, steps, counters; the centralized reference beside it."""
 
     def __init__(self, svc: Transport, config: RunConfig, spec: RunSpec, dashboard=None,
-                 state_dir: Path | None = None) -> None:
+                 state_dir: Path | None = None, prepared=None) -> None:
+        """prepared : for an IMU run, the log prepared as the source prepares it (imu.align.Prepared):
+        the attitude is reported from it and the contracted estimate."""
         self.svc = svc
         self.config = config
         self.spec = spec
+        self.prepared = prepared
         self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
         self.S = config.system.state_scale
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
         self.dec = parts["decomposition"]
         self.C_scaled = scaled.C
-        self.reference = CentralizedReference(parts, config.P0, track_covariance=self.dashboard.active)
+        # the actual error covariance of the contracted estimate: for the 1-sigma bands and the
+        # attitude's 1 sigma of an IMU run
+        self.reference = CentralizedReference(parts, config.P0,
+                                              track_covariance=self.dashboard.active or prepared is not None)
+        self.final_P: np.ndarray | None = None
         self.N = config.system.measurement_scale
         self.K = config.n_subsystems
         self.step = 0   # estimates of x^_step are complete; waiting for x^_(step + 1)
@@ -120,6 +127,7 @@ class Coordinator:
         self.contracted = self._array("contracted", (config.steps + 1, config.system.n_states))
         self.centralized = self._array("centralized", (config.steps + 1, config.system.n_states))
         self.latency = self._array("latency_ms", (config.steps,))
+        self.measured = self._array("measured", (config.steps, config.system.n_measurements))
         self.ready: dict[str, dict] = {}
         self.done: dict[str, dict] = {}
         self.alive: set[str] = set()
@@ -299,7 +307,10 @@ class Coordinator:
             if rec is None or rec.z is None:
                 return
             self.centralized[self.reference_step + 1] = self.reference.step(rec.z / self.N)
+            self.measured[self.reference_step] = rec.z
             self.reference_step += 1
+            if self.reference_step == self.config.steps and self.reference.P is not None:
+                self.final_P = self.reference.P.copy()
 
     def complete_steps(self) -> list[int]:
         """Finish every step whose measurement and K estimates are in; returns the steps done."""
@@ -314,16 +325,46 @@ class Coordinator:
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
             self.contracted[k + 1] = x
             self.latency[k] = (time.time_ns() - rec.t_measurement_ns) / 1e6
-            if self.dashboard.active:
-                nu = rec.z / self.N - self.C_scaled @ self.contracted[k]
-                sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S \
-                    if self.reference_step == k + 1 else np.full(len(self.S), np.nan)
-                self.dashboard.record_step(k + 1, x * self.S, sigma,
-                                           float(np.abs(x - self.centralized[k + 1]).max()), nu)
+            if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
+                self._record(k, rec, x)
             del self.pending[k]
             self.step += 1
             done.append(k)
         return done
+
+    def _record(self, k: int, rec: StepRecord, x: np.ndarray) -> None:
+        """One point of the dashboard: estimate and 1 sigma (roll, pitch, heading first for an IMU run)."""
+        nu = rec.z / self.N - self.C_scaled @ self.contracted[k]
+        current = self.reference_step == k + 1
+        sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S if current \
+            else np.full(len(self.S), np.nan)
+        values, sigmas = x * self.S, sigma
+        if self.prepared is not None:
+            from ..imu.align import attitude_from_estimate
+
+            P = self.reference.P * np.outer(self.S, self.S) if current else np.zeros((len(self.S),) * 2)
+            attitude = attitude_from_estimate(self.prepared, values, P, k + 1)
+            values = np.concatenate([attitude.euler_deg, values])
+            sigmas = np.concatenate([attitude.sigma_deg if current else np.full(3, np.nan), sigmas])
+        self.dashboard.record_step(k + 1, values, sigmas, float(np.abs(x - self.centralized[k + 1]).max()), nu)
+
+    def alignment_report(self) -> dict:
+        """For an IMU run that completed: the same keys as ``odfdist align``, from the contracted
+        estimate and its actual covariance, with the Kalman filter on the same measurements beside it."""
+        from ..imu.align import context_fields, estimate_fields, kalman_on, truth_error_fields
+
+        prep = self.prepared
+        S2 = np.outer(self.S, self.S)
+        n = self.config.steps
+        fields = {"filter": "odf", "gain": self.config.mode,
+                  **estimate_fields(prep, self.contracted[n] * self.S, self.final_P * S2, n)}
+        x_kf, P_kf = kalman_on(prep, self.measured[:n])
+        kalman = {"filter": "kalman", "gain": "time-varying", **estimate_fields(prep, x_kf, P_kf, n)}
+        for entry in (fields, kalman):
+            error = truth_error_fields(prep, entry)
+            if error is not None:
+                entry["truth_error_deg"] = error
+        return {**fields, **context_fields(prep), "kalman": kalman}
 
     # ---------------------------------------------------------------- own checkpoint
     def _array(self, name: str, shape: tuple) -> np.ndarray:
@@ -421,6 +462,8 @@ class Coordinator:
             "source_pid": self.ready.get("source", {}).get("pid"),
             "coordinator_pid": os.getpid(),
             "wall_s": (self.t_end or self.t_running) - self.t_running,
+            **(self.alignment_report() if self.prepared is not None and steps == self.config.steps
+               and self.final_P is not None else {}),
         }
 
 
@@ -443,15 +486,18 @@ def serve_queries(queryable, reply) -> None:
 
 
 def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event: threading.Event,
-                    dashboard=None) -> int:
+                    dashboard=None, prepared=None) -> int:
     """Run the coordinator until the run completes or fails; writes the report.
 
-    dashboard: a DashboardState to record into (None: none).  Exit status 0 for a completed
-    run, 3 for a run that failed (the report says why).
+    dashboard: a DashboardState to record into (None: none); prepared: an IMU run's log as
+    ``spec.imu.prepare`` gives it (None: made here).  Exit status 0 for a completed run, 3 for a
+    run that failed (the report says why).
     """
-    config = spec.config()
+    if spec.imu is not None and prepared is None:
+        prepared = spec.imu.prepare(spec.rate_hz)
+    config = spec.config(prepared)
     svc = Service("coordinator", options.run_id, session, stop_event)
-    coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None)
+    coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None, prepared)
     resumed = coord.resume()
     config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator")
     config_queries = session.declare_queryable(svc.keys.config)
@@ -511,23 +557,33 @@ def main(options: ServiceOptions, spec: RunSpec) -> int:
     from ..model.scenario import load_scenario
 
     state = server = None
+    prepared = spec.imu.prepare(spec.rate_hz) if spec.imu is not None else None
     with open_service("coordinator", options) as (session, stop):
         if spec.dashboard is not None:
             from .dashboard import Dashboard, DashboardState, find_bench
 
-            config = spec.config()
+            config = spec.config(prepared)
+            names = list(config.system.state_names)
+            limits = None
+            units = {s: label for s, (_, label) in
+                     state_units(names, "si" if spec.imu else load_scenario(spec.scenario).units).items()}
+            if spec.imu is not None:   # the attitude first, in degrees
+                names = ["roll", "pitch", "heading"] + names
+                units = {"roll": "deg", "pitch": "deg", "heading": "deg", **units}
+                from ..imu.align import static_limits_deg
+
+                lim = static_limits_deg(prepared)
+                limits = {"roll": lim["level"], "pitch": lim["level"], "heading": lim["heading"]}
             state = DashboardState(
                 run_id=options.run_id, mode=config.mode, steps=config.steps, rate_hz=config.rate_hz,
-                state_names=config.system.state_names, measurement_names=config.system.measurement_names,
-                state_units={s: label for s, (_, label) in
-                             state_units(config.system.state_names, load_scenario(spec.scenario).units).items()},
+                state_names=names, measurement_names=config.system.measurement_names, state_units=units,
                 subsystems={subsystem_name(i + 1): s for i, s in enumerate(config.subsystems)},
-                bench_path=find_bench(spec.dashboard.bench_json))
+                bench_path=find_bench(spec.dashboard.bench_json), limits=limits)
             server = Dashboard(state, spec.dashboard.host, spec.dashboard.port)
             # launch reads this line from the log to print the address
             print(f"dashboard: http://{spec.dashboard.host}:{server.port}/", flush=True)
         try:
-            return run_coordinator(session, options, spec, stop, state)
+            return run_coordinator(session, options, spec, stop, state, prepared)
         finally:
             if server is not None:
                 server.close()

@@ -33,12 +33,13 @@ class DashboardState:
     active = True   # the coordinator tracks the exact error covariance for the 1-sigma bands
 
     def __init__(self, *, run_id: str, mode: str, steps: int, rate_hz: float, state_names, measurement_names,
-                 state_units, subsystems, bench_path: Path | None) -> None:
+                 state_units, subsystems, bench_path: Path | None, limits: dict | None = None) -> None:
+        """limits : {state: static limit of its 1 sigma} to show beside a plot (an IMU run's attitude, deg)."""
         self.lock = threading.Lock()
         self.every = max(1, steps // MAX_POINTS)
         self.meta = {"run_id": run_id, "mode": mode, "steps": steps, "rate_hz": rate_hz,
                      "states": list(state_names), "measurements": list(measurement_names),
-                     "units": dict(state_units), "every": self.every,
+                     "units": dict(state_units), "every": self.every, "limits": dict(limits or {}),
                      "sigma_source": "exact error covariance of the contracted gain (tends to the Lyapunov "
                                      "steady state in fixed mode)"}
         self.series: dict[str, list] = {"t": [], "x": [], "sigma": [], "diff": [], "innovation": []}

@@ -278,7 +278,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         spec_path.write_text(run.to_json())
         coordinator = cluster.start("coordinator", ["coordinator", *common, "--spec", str(spec_path)])
         progress = Progress(coordinator, on_step, on_notice)
-        cluster.start("source", ["source", *common, "--speed", repr(spec.speed)])
+        cluster.start("source", ["source", *common, "--speed", repr(spec.speed), "--window", str(spec.window)])
         k = len(run.subsystem_states())
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,6 +26,7 @@ class RunConfig:
     steps: int
     seed: int
     scenario: str
+    imu: dict = field(default_factory=dict)   # ImuSpec.to_dict() of an IMU run; empty: simulated
 
     def __post_init__(self) -> None:
         check_mode(self.mode)
@@ -44,7 +45,7 @@ class RunConfig:
 
     def message(self) -> wire.Config:
         return wire.Config(wire.encode_system(self.system), self.P0, [list(s) for s in self.subsystems], self.mode,
-                           float(self.rate_hz), int(self.steps), int(self.seed), self.scenario)
+                           float(self.rate_hz), int(self.steps), int(self.seed), self.scenario, dict(self.imu))
 
     @classmethod
     def from_message(cls, msg: wire.Message) -> "RunConfig":
@@ -58,6 +59,6 @@ class RunConfig:
             raise wire.WireError("field", f"config.subsystems: {subs!r} is not a list of state-name lists")
         try:
             return cls(system, np.array(b.P0), tuple(tuple(s) for s in subs), b.mode, float(b.rate_hz),
-                       b.steps, b.seed, b.scenario)
+                       b.steps, b.seed, b.scenario, b.imu)
         except InputError as exc:
             raise wire.WireError("field", f"config: {exc}") from None

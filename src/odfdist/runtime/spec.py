@@ -72,6 +72,44 @@ class DashboardSpec:
 
 
 @dataclass(frozen=True)
+class ImuSpec:
+    """An IMU log to align over the distributed runtime: the log (path, --format, --sensor-type),
+    the place (deg, m), the grade (preset or TOML path), the coarse window (s) and the
+    zero-velocity measurement's 1 sigma (m/s).  The filter rate is the RunSpec's rate_hz."""
+
+    path: str
+    lat_deg: float
+    lon_deg: float
+    height_m: float
+    format: str = "auto"
+    sensor_type: str | None = None
+    grade: str = "navigation"
+    coarse_s: float = 60.0
+    zupt_sigma_m_s: float = 1e-3
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "imu") -> "ImuSpec":
+        known = {f.name for f in fields(cls)}
+        if not isinstance(data, dict) or set(data) - known or not {"path", "lat_deg", "lon_deg", "height_m"} <= set(data):
+            raise InputError(f"{source}: {data!r} is not an IMU specification (fields {sorted(known)})")
+        return cls(**data)
+
+    def prepare(self, rate_hz: float):
+        """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
+        from ..imu.align import AlignmentOptions, prepare_alignment
+        from ..imu.grade import load_grade
+        from ..imu.log import read_log
+
+        log = read_log(self.path, self.format, self.sensor_type)
+        options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade), rate_hz,
+                                   self.coarse_s, self.zupt_sigma_m_s)
+        return prepare_alignment(log, options)
+
+
+@dataclass(frozen=True)
 class RunSpec:
     """The coordinator's part of a run: what to run, how long to wait, where to report.
 
@@ -79,7 +117,9 @@ class RunSpec:
     measurement rate (a whole number of steps); mode : ``fixed`` (steady-state gains, eq.
     3-15) or ``time-varying`` (Kalman); decomposition : the scenario's decomposition by name;
     seed : the truth simulation's seed; the time-outs in s; report_path : where the JSON report
-    goes (None: stdout); state_dir : keep the coordinator's state here (restartable).
+    goes (None: stdout); state_dir : keep the coordinator's state here (restartable); imu : an IMU
+    log to align instead of the scenario's simulation (its length is the log's: duration_s is
+    not used, rate_hz is the filter's rate).
     """
 
     scenario: str = "paper"
@@ -94,19 +134,19 @@ class RunSpec:
     dashboard: DashboardSpec | None = None
     report_path: str | None = None
     state_dir: str | None = None
+    imu: ImuSpec | None = None
 
     def __post_init__(self) -> None:
-        run_steps(self.duration_s, self.rate_hz, duration_name="--duration-s", rate_name="--rate-hz")
+        if self.imu is None:
+            run_steps(self.duration_s, self.rate_hz, duration_name="--duration-s", rate_name="--rate-hz")
+        else:
+            check_number(self.rate_hz, "--rate-hz", minimum=0, strict=True)
         if self.mode not in MODES:
             raise InputError(f"--mode: {self.mode!r} is not one of {list(MODES)}")
         check_int(self.seed, "--seed", minimum=0, maximum=MAX_SEED)
         check_number(self.ready_timeout_s, "--ready-timeout-s", minimum=0, strict=True)
         check_number(self.step_timeout_s, "--step-timeout-s", minimum=0, strict=True)
         check_number(self.recover_timeout_s, "--recover-timeout-s", minimum=0)
-
-    @property
-    def steps(self) -> int:
-        return run_steps(self.duration_s, self.rate_hz)
 
     # ------------------------------------------------------------ JSON, written once by launch
     def to_json(self) -> str:
@@ -131,6 +171,8 @@ class RunSpec:
                 data["dashboard"] = DashboardSpec(**data["dashboard"])
             except TypeError as exc:
                 raise InputError(f"{source}: dashboard: {exc}") from None
+        if data.get("imu") is not None:
+            data["imu"] = ImuSpec.from_dict(data["imu"], f"{source}: imu")
         return cls(**data)
 
     @classmethod
@@ -142,17 +184,23 @@ class RunSpec:
         return cls.from_json(text, f"--spec {path}")
 
     def subsystem_states(self) -> tuple[tuple[str, ...], ...]:
-        """The state names of each subsystem of the run's decomposition."""
+        """The state names of each subsystem of the run's decomposition (an IMU run: the paper's)."""
         from ..model.scenario import load_scenario
 
-        return load_scenario(self.scenario).decomposition_states(self.decomposition)
+        return load_scenario("paper" if self.imu else self.scenario).decomposition_states(self.decomposition)
 
-    def config(self):
-        """The RunConfig the coordinator serves: the scenario's system, P0 and decomposition."""
+    def config(self, prepared=None):
+        """The RunConfig the coordinator serves: the scenario's system, P0 and decomposition; for an
+        IMU run the alignment model of the log (``prepared``: an imu.align.Prepared already made)."""
         from ..model.scenario import load_scenario
         from ..model.setup import prepare
         from .runconfig import RunConfig
 
+        if self.imu is not None:
+            prep = prepared if prepared is not None else self.imu.prepare(self.rate_hz)
+            setup = prep.setup
+            return RunConfig(setup.system, setup.P0, self.subsystem_states(), self.mode, setup.rate_hz, setup.steps,
+                             self.seed, setup.scenario.name, self.imu.to_dict())
         scenario = load_scenario(self.scenario)
         setup = prepare(scenario, self.duration_s, self.rate_hz)
         subsystems = scenario.decomposition_states(self.decomposition)
@@ -167,7 +215,8 @@ class LaunchSpec:
     run_id : None: a fresh random id; router : use a router already running at this endpoint;
     service_zenoh_config : a Zenoh configuration for every service; log_dir : keep logs and the
     report here (None: a temporary folder, removed at the end); timeout_s : give up after this
-    long; speed : the source's pace in times real time (0: as fast as the filters go);
+    long; speed : the source's pace in times real time (0: as fast as the filters go); window :
+    unpaced, the measurements in flight ahead of the last completed step (1: lock-step);
     restart : restart a service that crashes, up to max_restarts times each.
     """
 
@@ -180,6 +229,7 @@ class LaunchSpec:
     log_level: str = "WARNING"
     timeout_s: float = 900.0
     speed: float = 0.0
+    window: int = 8
     restart: bool = False
     max_restarts: int = 5
 
@@ -194,6 +244,7 @@ class LaunchSpec:
             raise InputError(f"--log-level: {self.log_level!r} is not one of {list(LOG_LEVELS)}")
         check_number(self.timeout_s, "--timeout-s", minimum=0, strict=True)
         check_number(self.speed, "--speed", minimum=0)
+        check_int(self.window, "--window", minimum=1, maximum=1024)
         check_int(self.max_restarts, "--max-restarts", minimum=0)
         if self.service_zenoh_config is not None and not Path(self.service_zenoh_config).is_file():
             raise InputError(f"--service-zenoh-config: {self.service_zenoh_config!r} is not a file")

@@ -18,7 +18,7 @@ Message types (``TYPE`` of each body class)
 ``config``       :class:`Config`       coordinator -> all (reply to a query): system, decomposition, mode, rate, steps, seed
 ``status``       :class:`Status`       any -> coordinator: ready / done, with pid and details (gain time, counters)
 ``control``      :class:`Control`      coordinator -> all: start, stop, ack (step k completed)
-``measurement``  :class:`Measurement`  source -> subsystems, coordinator: z_k in the system's units
+``measurement``  :class:`Measurement`  source -> subsystems, coordinator: z_k in the system's units, its time
 ``exchange``     :class:`Exchange`     subsystem i -> subsystem j: compensation and correction for step k (scaled)
 ``estimate``     :class:`Estimate`     subsystem -> coordinator: x^[S_i] at step k (scaled)
 ``checkpoint``   :class:`Checkpoint`   coordinator -> a (re)starting subsystem (reply to a query): its states
@@ -84,6 +84,7 @@ class Config:
     steps: int
     seed: int
     scenario: str
+    imu: dict             # the IMU log the source replays (ImuSpec.to_dict()); empty: a simulated run
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,7 @@ class Control:
 class Measurement:
     TYPE: ClassVar[str] = "measurement"
     z: np.ndarray         # (m,) in the system's units
+    t_s: float            # the data time of z_k, s (the log's time for a recorded run)
 
 
 @dataclass(frozen=True)
