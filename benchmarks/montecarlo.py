@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 
 from odfdist.model import load_scenario
-from odfdist.simulation.figures import nees_figure, paper_figures, rms_figure
 from odfdist.model.setup import prepare
+from odfdist.simulation.figures import nees_figure, paper_figures, rms_figure
 from odfdist.simulation.montecarlo import build_filters, run_monte_carlo
 
 

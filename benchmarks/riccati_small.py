@@ -19,8 +19,8 @@ import time
 import numpy as np
 from scipy.linalg import lapack
 
-from odfdist.filters import riccati
 from odfdist.bench.synthesis import ins_case
+from odfdist.filters import riccati
 
 
 def times_us(fn, calls: int) -> dict:

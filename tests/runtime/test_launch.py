@@ -9,6 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from odfdist.cli import main
@@ -135,3 +136,51 @@ def test_the_progress_reader_follows_the_coordinator_log(tmp_path):
         f.write("0 running\ndashboard: http://127.0.0.1:5/\nprogress: 9/10 paused\n")
     progress.poll()
     assert seen == [(3, 10), (4, 10), (9, 10)] and notices == ["dashboard: http://127.0.0.1:5/"]
+
+
+def test_launch_imu_equals_the_in_process_alignment_and_shows_the_attitude_live(tmp_path):
+    """The distributed run on an IMU log: the same attitude, 1 sigma and biases as odfdist align's
+    ODF (the contracted estimate equals the centralized one), the Kalman filter beside it, and the
+    dashboard plotting roll, pitch and heading in degrees with the static limits."""
+    import urllib.request
+
+    log = tmp_path / "imu.csv"
+    assert main(["imu-sim", str(log), "--duration-s", "150", "--rate-hz", "20", "--heading-deg", "300",
+                 "--lat-deg", "-20", "--seed", "9"]) == 0
+    proc = subprocess.Popen([sys.executable, "-m", "odfdist", "launch", "--imu", str(log), "--json", "--dashboard",
+                             "0", "--dashboard-hold-s", "8", "--run-id", "imulive"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stderr.readline()
+    while line and not line.startswith("dashboard: "):
+        line = proc.stderr.readline()
+    url = line.split()[1]
+    state = None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        state = json.loads(urllib.request.urlopen(url + "state", timeout=5).read())
+        if state["run"]["phase"] == "completed":
+            break
+        time.sleep(0.3)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    report = json.loads(out)
+    assert report["max_rel_diff"] < 1e-9 and report["steps"] == 900
+    meta = state["meta"]
+    assert meta["states"][:3] == ["roll", "pitch", "heading"] and meta["units"]["heading"] == "deg"
+    assert meta["limits"]["heading"] > 0 and state["series"]["x"][-1][2] == pytest.approx(report["heading_deg"])
+
+    from odfdist.cli import main as cli
+    import contextlib
+    import io
+
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        assert cli(["align", str(log), "--json"]) == 0
+    local = json.loads(buffer.getvalue())
+    for key in ("roll_deg", "pitch_deg", "heading_deg"):
+        assert report[key] == pytest.approx(local[key], abs=1e-9)
+        assert report["kalman"][key] == pytest.approx(local["kalman"][key], abs=1e-9)
+    for angle in ("roll", "pitch", "heading"):
+        assert report["sigma_deg"][angle] == pytest.approx(local["sigma_deg"][angle], rel=1e-6)
+    np.testing.assert_allclose(report["gyro_drift_ned_deg_h"], local["gyro_drift_ned_deg_h"], atol=1e-9)
+    assert set(local) - {"filter_wall_s", "files", "truth_deg"} <= set(report)

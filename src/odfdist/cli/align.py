@@ -54,7 +54,13 @@ FILTER_LABEL = {"odf": "ODF", "kalman": "Kalman filter", "ordinary": "ordinary d
 
 
 def cmd_align(args) -> int:
-    from ..imu.align import AlignmentOptions, context_fields, prepare_alignment, run_filter, summarize
+    from ..imu.align import (
+        AlignmentOptions,
+        context_fields,
+        prepare_alignment,
+        run_filter,
+        summarize,
+    )
     from ..imu.grade import load_grade
     from ..imu.log import read_log
 

@@ -21,8 +21,19 @@ class UsageError(InputError):
     """A command-line argument is invalid."""
 
 
-class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Defaults shown after every option's help; descriptions keep their line breaks."""
+class Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default after its help (where it has one); a text with line breaks (the
+    epilogs: tables of states, formats) kept as written, a one-line description wrapped."""
+
+    def _fill_text(self, text, width, indent):
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or action.default == argparse.SUPPRESS:
+            return action.help
+        return super()._get_help_string(action)
 
 
 STATES_HELP = "states (scaled units: each state divided by its initial 1 sigma, each measurement by its noise " \

@@ -6,7 +6,14 @@ import argparse
 import sys
 
 from ..model.checks import check_int
-from ..runtime.spec import LOG_LEVELS, DashboardSpec, ImuSpec, LaunchSpec, RunSpec, ServiceOptions
+from ..runtime.spec import (
+    LOG_LEVELS,
+    DashboardSpec,
+    ImuSpec,
+    LaunchSpec,
+    RunSpec,
+    ServiceOptions,
+)
 from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
     STATES_HELP,

@@ -35,7 +35,13 @@ from scipy.spatial.transform import Rotation
 
 from ..decomposition.overlapping import decompose
 from ..errors import InputError
-from ..filters.discrete import LinearGainFilter, federated_reset, fixed_gain_filter, kalman_filter, time_varying_odf
+from ..filters.discrete import (
+    LinearGainFilter,
+    federated_reset,
+    fixed_gain_filter,
+    kalman_filter,
+    time_varying_odf,
+)
 from ..filters.gains import design_filters
 from ..model.alignment import SENSOR_STATES, STATE_NAMES
 from ..model.checks import check_number
@@ -47,7 +53,13 @@ from ..model.setup import AlignmentSetup
 from .coarse import CoarseAlignment, coarse_align, euler_deg, euler_jacobian
 from .grade import Grade
 from .log import ImuLog
-from .strapdown import Mechanization, combine, mechanize, sample_increments, samples_per_step
+from .strapdown import (
+    Mechanization,
+    combine,
+    mechanize,
+    sample_increments,
+    samples_per_step,
+)
 
 FILTERS = ("odf", "kalman", "ordinary", "federated")
 GAINS = ("time-varying", "fixed")

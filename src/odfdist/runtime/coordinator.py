@@ -351,7 +351,12 @@ class Coordinator:
     def alignment_report(self) -> dict:
         """For an IMU run that completed: the same keys as ``odfdist align``, from the contracted
         estimate and its actual covariance, with the Kalman filter on the same measurements beside it."""
-        from ..imu.align import context_fields, estimate_fields, kalman_on, truth_error_fields
+        from ..imu.align import (
+            context_fields,
+            estimate_fields,
+            kalman_on,
+            truth_error_fields,
+        )
 
         prep = self.prepared
         S2 = np.outer(self.S, self.S)

@@ -7,7 +7,7 @@ key                                what                                        p
 =================================  ==========================================  ==========
 ``odf/<run>/config``               the run configuration (a queryable)         coordinator
 ``odf/<run>/control``              start, stop, ack of a completed step        coordinator
-``odf/<run>/status/<service>``     ready, done, error                          every service
+``odf/<run>/status/<service>``     ready, done                                 every service
 ``odf/<run>/measurement``          z_k                                         source
 ``odf/<run>/exchange/<to>/<from>`` compensation + correction, step k           subsystem <from>
 ``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
