@@ -151,6 +151,7 @@ def test_a_run_id_the_access_control_list_refuses_is_named_at_once(tmp_path):
 
 def test_a_restart_shows_in_the_text_summary():
     report = {"run_id": "r", "steps": 10, "rate_hz": 10.0, "mode": "fixed", "subsystems": [], "wall_s": 1.0,
+              "window": 8,
               "max_rel_diff": None, "max_abs_diff": None, "latency_ms": {"median": None, "p99": None},
               "messages": 0, "bytes": 0, "messages_per_step": 0, "bytes_per_step": 0, "rejected": {},
               "restarts": {"subsystem-2": 1},
@@ -158,6 +159,7 @@ def test_a_restart_shows_in_the_text_summary():
     text = launch_summary(report)
     assert "restarts: subsystem-2 1x; paused for subsystem-2 0.80 s at step 4" in text
     assert "largest difference undefined" in text and "logs removed" in text
+    assert "8 measurements in flight" in text and "10 steps per second" in text
 
 
 def test_a_subsystem_killed_without_restart_is_named_with_the_signal(tmp_path):

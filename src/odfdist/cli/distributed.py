@@ -149,12 +149,16 @@ def launch_summary(report: dict) -> str:
         f"{fmt(report['max_rel_diff'], '.3g')} of the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in "
         "scaled units, each state divided by its initial 1 sigma)",
         f"per-step latency (measurement published to contracted estimate): median {fmt(lat['median'], '.3f')} ms, "
-        f"p99 {fmt(lat['p99'], '.3f')} ms",
+        f"p99 {fmt(lat['p99'], '.3f')} ms" + (f" ({report['window']} measurements in flight, so the wait in the queue "
+                                              "is included; --window 1 for one step's own)"
+                                              if report.get("window", 1) > 1 else "")
+        + f"; {report['steps'] / max(report['wall_s'], 1e-9):.0f} steps per second",
         f"traffic: {report['messages']} messages, {report['bytes']} bytes "
         f"({report['messages_per_step']:.1f} messages, {report['bytes_per_step']:.0f} bytes per step)",
     ]
     for sub in report["subsystems"]:
-        gain = "" if sub["gain_time_s"] is None else f", gain {sub['gain_time_s'] * 1e3:.2f} ms"
+        what = "gain" if report["mode"] == "fixed" else "set-up"
+        gain = "" if sub["gain_time_s"] is None else f", {what} {sub['gain_time_s'] * 1e3:.2f} ms"
         lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}{gain}, states {', '.join(sub['states'])}")
     if report["restarts"] or report["recoveries"]:
         restarts = ", ".join(f"{name} {count}x" for name, count in report["restarts"].items()) or "none"

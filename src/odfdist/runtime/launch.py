@@ -332,6 +332,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     report["log_dir"] = None if temporary else str(log_dir)
     report["processes"] = {p.name: p.popen.pid for p in cluster.procs}
     report["restarts"] = {p.name: p.restarts for p in cluster.procs if p.restarts}
+    report["window"] = 1 if spec.speed > 0 else spec.window
     return report
 
 
