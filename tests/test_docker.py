@@ -22,7 +22,11 @@ def test_compose_has_router_source_two_subsystems_and_coordinator():
     assert router["image"].startswith("eclipse/zenoh")
     mount = router["volumes"][0].split(":")
     assert (DOCKER / mount[0]).resolve().is_file() and mount[1] == "/etc/zenoh/router.json5"
-    assert "8080:8080" in services["coordinator"]["ports"]
+    # nothing published unauthenticated: the dashboard on this host's loopback only, the router on the
+    # compose network only, every service given the run's key (compose refuses to start without one)
+    assert services["coordinator"]["ports"] == ["127.0.0.1:8080:8080"]
+    assert "ports" not in services["router"]
+    assert all("ODFDIST_RUN_KEY:?" in str(s.get("environment")) for n, s in services.items() if n != "router")
     for name in ("coordinator", "source", "subsystem-1", "subsystem-2"):
         svc = services[name]
         assert svc["environment"]["ODFDIST_ZENOH_CONNECT"].endswith("tcp/router:7447}")

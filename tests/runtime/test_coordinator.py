@@ -28,10 +28,14 @@ class FakeTransport:
         self.keys = Keys(run)
         self.rejected = Counter()
         self.sent: list[tuple[str, wire.Body, int]] = []
+        self.logged = []
 
     def send(self, key, body, step):
         wire.encode(body, run=self.run, step=step, sender="coordinator")  # it must fit the schema
         self.sent.append((key, body, step))
+
+    def log_rejection(self, item):
+        self.logged.append(item)
 
     def controls(self):
         return [(b.command, step) for _, b, step in self.sent if isinstance(b, wire.Control)]
@@ -123,22 +127,24 @@ def test_a_complete_run_acknowledges_every_step_and_matches_the_centralized_filt
 
 
 def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
-    run = Run(steps=5)
+    run = Run(steps=500)
     run.ready_all()
     run.tick()
     z = run.rng.normal(size=2)
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")
-    run.deliver(wire.Measurement(z * run.N + 1.0, 0.0), 0, "source")        # duplicate for step 0
+    run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # duplicate for step 0
     xs = run.estimates(z)
     run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")
-    run.deliver(wire.Estimate(1, xs[0] + 1.0), 1, "subsystem-1")       # duplicate estimate
+    run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")             # duplicate estimate
     run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-1")             # index 2 from subsystem-1
     run.deliver(wire.Estimate(2, xs[1][:-1]), 1, "subsystem-2")        # wrong shape
     run.deliver(wire.Measurement(z * run.N, 0.0), 10**6, "source")           # far beyond the run
+    run.deliver(wire.Measurement(z * run.N, 0.0), 300, "source")             # beyond the step window
     run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-2")
     assert run.tick() == [0]
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # late: step 0 is done
-    assert run.transport.rejected == Counter({"duplicate": 2, "field": 2, "step": 1, "late": 1})
+    assert run.transport.rejected == Counter({"duplicate": 2, "field": 2, "step": 1, "window": 1, "late": 1})
+    assert run.coord.phase is Phase.RUNNING and run.coord.integrity == []
     np.testing.assert_allclose(run.coord.contracted[1], run.coord.centralized[1], rtol=0, atol=1e-14)
 
 
@@ -222,3 +228,70 @@ def test_the_null_dashboard_takes_every_call_the_coordinator_makes():
     for k in range(3):
         run.step(k)
     assert run.coord.phase is Phase.COMPLETED
+
+
+@pytest.mark.parametrize("forge", ["measurement", "estimate", "late measurement"])
+def test_two_different_messages_for_the_same_step_fail_the_run_as_an_integrity_error(forge):
+    """A forgery racing the genuine message: not 'first one wins' but an alarm."""
+    run = Run(steps=5)
+    run.ready_all()
+    run.tick()
+    z = run.rng.normal(size=2)
+    run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")
+    xs = run.estimates(z)
+    run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")
+    if forge == "measurement":
+        run.deliver(wire.Measurement(z * run.N * 2, 0.0), 0, "source")
+    elif forge == "estimate":
+        run.deliver(wire.Estimate(1, xs[0] * 2), 1, "subsystem-1")
+    else:
+        run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-2")
+        run.tick()
+        assert run.coord.step == 1
+        run.deliver(wire.Measurement(z * run.N + 3.0, 0.0), 0, "source")
+    assert run.coord.phase is Phase.FAILED and "integrity error" in run.coord.error
+    report = run.coord.report((0, 0), {})
+    assert report["integrity_errors"] and report["rejected"]["conflict"] == 1
+
+
+def test_the_report_holds_the_final_estimate_by_state_name():
+    run = Run(steps=3)
+    run.ready_all()
+    run.tick()
+    for k in range(3):
+        run.step(k)
+    report = run.coord.report((0, 0), {})
+    names = run.config.system.state_names
+    assert list(report["final_estimate"]) == list(names)
+    np.testing.assert_allclose(list(report["final_estimate"].values()),
+                               run.coord.contracted[3] * run.config.system.state_scale)
+
+
+def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_path):
+    from odfdist.runtime.service import ServiceError
+
+    def fresh():
+        transport = FakeTransport()
+        spec = RunSpec(duration_s=0.6, rate_hz=10.0)
+        return Coordinator(transport, spec.config(), spec, state_dir=tmp_path)
+
+    run = Run(steps=6)
+    run.coord = Coordinator(run.transport, run.config, run.spec, state_dir=tmp_path)
+    run.coord.begin(run.now)
+    run.ready_all()
+    run.tick()
+    for k in range(3):
+        run.step(k)
+    again = fresh()
+    assert again.resume() and again.step == 3
+    np.testing.assert_array_equal(again.reference.x, run.coord.reference.x)
+    assert not list(tmp_path.glob("*.pkl"))                   # no pickle anywhere
+    state = tmp_path / "state.bin"
+    blob = state.read_bytes()
+    state.write_bytes(blob[:-10] + bytes(10))                 # damaged
+    with pytest.raises(ServiceError, match="damaged"):
+        fresh().resume()
+    state.write_bytes(blob)
+    (tmp_path / "contracted.npy").write_bytes(b"\x93NUMPY truncated")
+    with pytest.raises(ServiceError, match="contracted.npy is missing or corrupt"):
+        fresh()

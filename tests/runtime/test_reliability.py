@@ -112,6 +112,8 @@ def test_lost_duplicated_and_reordered_messages_leave_the_estimate_exact(tmp_pat
     assert report["rejected"].get("duplicate", 0) + report["rejected"].get("late", 0) > 0
 
 
+KEY = bytes(range(32))   # the run's secret, handed to the launch below, so that the malformed messages
+#                          get past authentication and each rejection reason is exercised
 VALID = wire.encode(wire.Exchange(1, np.zeros(7), np.zeros(7)), run="bad1", step=3, sender="subsystem-2")
 
 
@@ -154,8 +156,9 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
         for expect, shapes in ((wire.Exchange, {"compensation": (7,), "correction": (7,)}),
                                (wire.Measurement, {"z": (2,)})):
             try:
-                wire.decode(p, run="bad1", expect=expect, shapes=shapes)
-                return True
+                msg = wire.decode(p, run="bad1", expect=expect, shapes=shapes)
+                if msg.sender in ("source", "subsystem-2"):
+                    return True   # would pass the sender check too
             except wire.WireError:
                 pass
         return False
@@ -165,7 +168,8 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
     payloads = [p for p in drawn if not well_formed(p)]
     assert len(payloads) >= 5_000 and len(drawn) >= 10_000
     payloads = (payloads * 2)[:10_000]
-    proc = start_launch("bad1", tmp_path, "--router", endpoint, "--duration-s", "60", "--speed", "4")
+    proc = start_launch("bad1", tmp_path, "--router", endpoint, "--duration-s", "60", "--speed", "4",
+                        env={"ODFDIST_RUN_KEY": KEY.hex()})
     pid_of("bad1", "--index 1")
     keys = Keys("bad1")
     with zenoh.open(session_config("subsystem", connect=[endpoint], mode="client")) as session:
@@ -185,10 +189,11 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
             time.sleep(0.05)
         for payload in mutations().values():
             for p in targets:
-                p.put(payload)
+                p.put(wire.mac(KEY, payload) + payload)   # authenticated, malformed
+                p.put(payload)                             # not authenticated: "mac"
         for target in targets[:2]:  # subsystem 1's exchange key, then everyone's measurement key
             for payload in payloads:
-                target.put(payload)
+                target.put(wire.mac(KEY, payload) + payload)
                 target.sent += 1
         time.sleep(3.0)  # puts are queued: let them leave before the session closes
     report = finish(proc, timeout=180)
@@ -196,7 +201,7 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
     assert report["max_rel_diff"] < 1e-9              # nothing rejected reached the estimate
     assert report.get("restarts", {}) == {}            # and no service died
     rejected = report["rejected"]
-    for reason in ("malformed", "version", "run", "nonfinite", "shape", "type", "field"):
+    for reason in ("mac", "malformed", "version", "run", "nonfinite", "shape", "type", "field"):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     # every malformed message was counted where it arrived: subsystem 1 for its exchange key; both
     # subsystems and the coordinator for the measurement key

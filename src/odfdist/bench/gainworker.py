@@ -37,7 +37,7 @@ class WorkerSpec:
 
 def run_worker(session, options: ServiceOptions, spec: WorkerSpec, stop_event: threading.Event) -> int:
     index = spec.index
-    svc = Service(f"gain-worker-{index}", options.run_id, session, stop_event)
+    svc = Service(f"gain-worker-{index}", options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.gain_request(index), wire.GainRequest)
     svc.subscribe(svc.keys.control, wire.Control)
     token = svc.declare_alive()

@@ -54,6 +54,7 @@ from ..model.scenario import load_scenario
 from ..model.system import LinearStochasticSystem
 from ..runtime import wire
 from ..runtime.service import Received
+from ..runtime.spec import RUN_KEY_ENV
 from .tuning import blas_threads, heap_for_large_arrays
 
 log = logging.getLogger("odfdist")
@@ -183,7 +184,8 @@ class WorkerPool:
         router = self.cluster.start("router", ["router", "--listen", endpoint])
         wait_for_port("127.0.0.1", port, 20.0, router.popen)
         self.session = zenoh.open(session_config("bench", connect=[endpoint], mode=zenoh_mode))
-        self.svc = Service("bench", self.run, self.session)
+        key = secrets.token_bytes(32)   # the workers' messages are authenticated as in a run
+        self.svc = Service("bench", self.run, self.session, key=key)
         self.keys = Keys(self.run)
         self.svc.subscribe(self.keys.gain_reply(), wire.GainReply)
         self.svc.subscribe(self.keys.status(), wire.Status)
@@ -191,7 +193,8 @@ class WorkerPool:
                   "--tuning", "on" if tuned else "off"]
         if zenoh_mode:
             common += ["--zenoh-mode", zenoh_mode]
-        one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                      RUN_KEY_ENV: key.hex()}
         # tuned: worker i on CPU (i - 1) mod cores, the same number of workers on each core
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
         spawned = {}

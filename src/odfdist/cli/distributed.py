@@ -13,6 +13,7 @@ from ..runtime.spec import (
     LaunchSpec,
     RunSpec,
     ServiceOptions,
+    run_key,
 )
 from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
@@ -36,7 +37,8 @@ RUN_OPTIONS = ("scenario", "duration_s", "rate_hz", "mode", "decomposition", "se
 def service_options(args) -> ServiceOptions:
     return ServiceOptions(run_id=getattr(args, "run_id", None), connect=tuple(split_endpoints(getattr(args, "connect", None))),
                           zenoh_config=args.zenoh_config, zenoh_mode=getattr(args, "zenoh_mode", None),
-                          log_level=args.log_level, config_timeout_s=getattr(args, "config_timeout_s", 30.0))
+                          log_level=args.log_level, config_timeout_s=getattr(args, "config_timeout_s", 30.0),
+                          key=run_key(getattr(args, "key_file", None)))
 
 
 def imu_spec(args) -> ImuSpec | None:
@@ -223,6 +225,8 @@ def add_service_options(p: argparse.ArgumentParser, router: bool = False, defaul
     p.add_argument("--log-level", default=default_level, choices=LOG_LEVELS, help="log messages from this level")
     if router:
         p.add_argument("--listen", default=None, help="endpoints to listen on, e.g. tcp/127.0.0.1:7447")
+        p.add_argument("--run-id", default=None,
+                       help="the run this router serves: a label on its command line (launch sets it), nothing more")
         return
     p.add_argument("--connect", default=None, help="router endpoints, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--run-id", required=True, help="the run's id (1 to 64 of A-Z a-z 0-9 _ -)")
@@ -230,6 +234,9 @@ def add_service_options(p: argparse.ArgumentParser, router: bool = False, defaul
                    help="override the configuration's mode (peer: direct links; client: all via the router)")
     p.add_argument("--config-timeout-s", type=float, default=30.0,
                    help="how long to wait for the coordinator's configuration, s")
+    p.add_argument("--key-file", default=None,
+                   help="the run's secret (hex, a file only its owner may read); without it the environment's "
+                        "ODFDIST_RUN_KEY, which launch sets; with a key every message is authenticated")
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:

@@ -32,15 +32,24 @@ from typing import Protocol
 
 import numpy as np
 
+from ..errors import InputError
 from ..filters.distributed import CentralizedReference, plan_parts
 from . import wire
 from .keys import Keys, sender_index, subsystem_name
 from .runconfig import RunConfig
-from .service import LivelinessChange, Received, Service, ServiceError, open_service
+from .service import (
+    LivelinessChange,
+    Received,
+    Rejected,
+    Service,
+    ServiceError,
+    open_service,
+)
 from .spec import RunSpec, ServiceOptions
 
 log = logging.getLogger("odfdist")
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
+STEP_WINDOW = 256  # messages for steps further ahead of the current one are rejected (bounded buffers)
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
 PROGRESS_S = 0.5  # a progress line on stdout this often
 
@@ -61,6 +70,8 @@ class Transport(Protocol):
     rejected: Counter
 
     def send(self, key: str, body: wire.Body, step: int) -> None: ...
+
+    def log_rejection(self, item: Rejected) -> None: ...
 
 
 class NullDashboard:
@@ -96,6 +107,21 @@ class Lost:
     wall: float      # time.time() s
 
 
+def check_record_size(config: RunConfig) -> None:
+    """The coordinator keeps each step's contracted and centralized estimate, measurement and
+    latency (for the report, the dashboard and a restart): refuse a run whose records would not
+    fit in half the machine's memory, naming the figure, rather than fail while allocating."""
+    n, m, steps = config.system.n_states, config.system.n_measurements, config.steps
+    need = 8 * ((steps + 1) * n * 2 + steps * (1 + m))
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError):
+        return
+    if need > have / 2:
+        raise InputError(f"--duration-s: {steps} steps need {need / 2**30:.1f} GiB of the coordinator's step records, "
+                           f"more than half of this machine's {have / 2**30:.1f} GiB; run shorter pieces")
+
+
 class Coordinator:
     """The run's state machine: phase, steps, counters; the centralized reference beside it."""
 
@@ -107,6 +133,7 @@ class Coordinator:
         self.config = config
         self.spec = spec
         self.prepared = prepared
+        check_record_size(config)
         self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
         self.S = config.system.state_scale
@@ -139,6 +166,7 @@ class Coordinator:
         self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
         self.phase = Phase.WAITING
         self.error: str | None = None
+        self.integrity: list[str] = []   # conflicting messages seen: the run cannot be trusted
         self.t_begin = self.t_running = self.t_end = 0.0
         self.last_progress = self.last_nudge = 0.0
 
@@ -189,34 +217,51 @@ class Coordinator:
             (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
         elif isinstance(body, wire.Measurement):
             k = msg.step
-            if k < self.step or (k in self.pending and self.pending[k].z is not None):
-                self.svc.rejected["duplicate" if k >= self.step else "late"] += 1
+            if k >= self.config.steps or k > self.step + STEP_WINDOW:
+                self.svc.rejected["step" if k >= self.config.steps else "window"] += 1
                 return
-            if k >= self.config.steps:
-                self.svc.rejected["step"] += 1
+            rec = self.pending.get(k)
+            known = rec.z if rec is not None and rec.z is not None else (
+                self.measured[k] if k < self.step else None)
+            if known is not None:
+                self._conflict(now, not np.array_equal(known, body.z), f"two different measurements for step {k}")
+                self.svc.rejected["duplicate" if k >= self.step else "late"] += 1
                 return
             rec = self.pending.setdefault(k, StepRecord())
             rec.z, rec.t_measurement_ns = body.z, msg.t_ns
             self.advance_reference()
         elif isinstance(body, wire.Estimate):
-            self._on_estimate(msg, body)
+            self._on_estimate(msg, body, now)
 
-    def _on_estimate(self, msg: wire.Message, body: wire.Estimate) -> None:
+    def _conflict(self, now: float, differs: bool, what: str) -> None:
+        """A repeat that differs from what arrived first: a forgery racing the genuine message, or a
+        service gone wrong.  The run fails at once; the report lists every conflict."""
+        if not differs:
+            return
+        self.svc.rejected["conflict"] += 1
+        self.integrity.append(what)
+        if not self.finished:
+            self._fail(now, f"integrity error: {what}")
+
+    def _on_estimate(self, msg: wire.Message, body: wire.Estimate, now: float) -> None:
         k = msg.step - 1  # an estimate of x^_(k+1) completes step k
         index = body.index
         n_i = len(self.config.subsystems[index - 1]) if 1 <= index <= self.K else -1
         if n_i < 0 or sender_index(msg.sender) != index or body.x.shape != (n_i,):
             self.svc.rejected["field"] += 1
-            log.warning("rejected estimate from %s: index %r / shape %s do not fit", msg.sender, index, body.x.shape)
+            self.svc.log_rejection(Rejected(msg.sender, "field", f"estimate index {index!r} / shape "
+                                                                 f"{body.x.shape} do not fit"))
             return
         if k < self.step:
             self.svc.rejected["late"] += 1
             return
-        if k >= self.config.steps:
-            self.svc.rejected["step"] += 1
+        if k >= self.config.steps or k > self.step + STEP_WINDOW:
+            self.svc.rejected["step" if k >= self.config.steps else "window"] += 1
             return
         rec = self.pending.setdefault(k, StepRecord())
         if index in rec.estimates:
+            self._conflict(now, not np.array_equal(rec.estimates[index], body.x),
+                           f"two different estimates from {msg.sender} for step {k}")
             self.svc.rejected["duplicate"] += 1
             return
         rec.estimates[index] = body.x
@@ -324,7 +369,7 @@ class Coordinator:
             for i in range(1, self.K + 1):
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
             self.contracted[k + 1] = x
-            self.latency[k] = (time.time_ns() - rec.t_measurement_ns) / 1e6
+            self.latency[k] = (time.time_ns() - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else 0.0
             if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
                 self._record(k, rec, x)
             del self.pending[k]
@@ -372,44 +417,113 @@ class Coordinator:
         return {**fields, **context_fields(prep), "kalman": kalman}
 
     # ---------------------------------------------------------------- own checkpoint
+    STATE_FILE = "state.bin"
+    STATE_MAGIC = b"ODFDIST-STATE-1\n"
+
     def _array(self, name: str, shape: tuple) -> np.ndarray:
-        """A plain array, or with --state-dir one on disk (written as the run goes, kept across a restart)."""
+        """A plain array, or with --state-dir one on disk (written as the run goes, kept across a
+        restart).  Beside a saved state the file must be there with this run's shape: a missing,
+        truncated or foreign one is an error naming it, never silently recreated."""
         if self.state_dir is None:
             return np.zeros(shape)
         path = self.state_dir / f"{name}.npy"
-        if path.exists() and (self.state_dir / "state.pkl").exists():
-            arr = np.lib.format.open_memmap(path, mode="r+")
-            if arr.shape == shape:
-                return arr
+        if (self.state_dir / self.STATE_FILE).exists():
+            try:
+                arr = np.lib.format.open_memmap(path, mode="r+")
+            except (OSError, ValueError) as exc:
+                raise ServiceError(f"--state-dir: {path} is missing or corrupt ({exc}); the state cannot be "
+                                   "resumed (remove the folder to start the run afresh)") from None
+            if arr.shape != shape or arr.dtype != np.float64:
+                raise ServiceError(f"--state-dir: {path} has shape {arr.shape}, this run's is {shape}: "
+                                   "another run's state")
+            return arr
         return np.lib.format.open_memmap(path, mode="w+", dtype=float, shape=shape)
 
+    def config_hash(self) -> str:
+        """What makes two runs the same run: the options that decide every number."""
+        import hashlib
+
+        s = self.spec
+        fields = {"scenario": s.scenario, "duration_s": s.duration_s, "rate_hz": s.rate_hz, "mode": s.mode,
+                  "decomposition": s.decomposition, "seed": s.seed, "imu": s.imu.to_dict() if s.imu else None,
+                  "steps": self.config.steps}
+        return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
+
     def persist(self) -> None:
-        """Write this coordinator's state at the completed step (atomically), so that a restarted
-        coordinator resumes the run where this one stopped."""
+        """Write this coordinator's state at the completed step, atomically: an npz of plain arrays
+        (no pickle) with a JSON header, behind a SHA-256 checksum, so that a restarted coordinator
+        resumes the run where this one stopped and a damaged file is found out."""
         if self.state_dir is None:
             return
-        import pickle
+        import hashlib
+        import io
 
-        state = {"run": self.svc.run, "step": self.step, "reference_step": self.reference_step,
-                 "reference": self.reference.state(), "checkpoints": self.checkpoints,
-                 "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready}
-        tmp = self.state_dir / "state.pkl.tmp"
-        tmp.write_bytes(pickle.dumps(state))
-        os.replace(tmp, self.state_dir / "state.pkl")
+        ref = self.reference.state()
+        arrays = {"ref_x": ref["x"]}
+        for name in ("P", "next_K"):
+            if ref[name] is not None:
+                arrays[f"ref_{name}"] = ref[name]
+        for i, P in enumerate(ref["kalman_P"] or []):
+            arrays[f"kalman_P_{i}"] = P
+        for k, Ps in ref["history"].items():
+            for i, P in enumerate(Ps):
+                arrays[f"history_{k}_{i}"] = P
+        for i, (_, x) in self.checkpoints.items():
+            arrays[f"checkpoint_{i}"] = x
+        meta = {"run": self.svc.run, "config_hash": self.config_hash(), "step": self.step,
+                "reference_step": self.reference_step, "reference_k": ref["k"],
+                "kalmans": len(ref["kalman_P"] or []), "history": {str(k): len(v) for k, v in ref["history"].items()},
+                "checkpoint_steps": {str(i): s for i, (s, _) in self.checkpoints.items()},
+                "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready}
+        buffer = io.BytesIO()
+        np.savez(buffer, meta=np.array(json.dumps(meta)), **arrays)
+        data = buffer.getvalue()
+        tmp = self.state_dir / (self.STATE_FILE + ".tmp")
+        tmp.write_bytes(self.STATE_MAGIC + hashlib.sha256(data).hexdigest().encode() + b"\n" + data)
+        os.replace(tmp, self.state_dir / self.STATE_FILE)
 
     def resume(self) -> bool:
-        """Load the state a previous coordinator of this run left; True if there was one."""
-        if self.state_dir is None or not (self.state_dir / "state.pkl").exists():
-            return False
-        import pickle
+        """Load the state a previous coordinator of this run left; True if there was one.
 
-        state = pickle.loads((self.state_dir / "state.pkl").read_bytes())
-        if state["run"] != self.svc.run:
-            raise ServiceError(f"--state-dir holds run {state['run']!r}, not {self.svc.run!r}")
-        self.step = self.reference_step = state["step"]
-        self.reference.restore(state["reference"])
-        self.checkpoints = state["checkpoints"]
-        self.nudges, self.recoveries, self.ready = state["nudges"], state["recoveries"], state["ready"]
+        Refused with a ServiceError naming the file: a damaged file (checksum), another run's or
+        another configuration's state, and a run already finished (nothing to resume)."""
+        if self.state_dir is None:
+            return False
+        path = self.state_dir / self.STATE_FILE
+        if not path.exists():
+            return False
+        import hashlib
+        import io
+
+        blob = path.read_bytes()
+        head, _, rest = blob.partition(b"\n")
+        digest, _, data = rest.partition(b"\n")
+        if head + b"\n" != self.STATE_MAGIC or hashlib.sha256(data).hexdigest().encode() != digest:
+            raise ServiceError(f"--state-dir: {path} is damaged (its checksum does not match); remove the folder "
+                               "to start the run afresh")
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            meta = json.loads(str(arrays.pop("meta")))
+        except (OSError, ValueError, KeyError) as exc:
+            raise ServiceError(f"--state-dir: {path} cannot be read ({exc})") from None
+        if meta.get("run") != self.svc.run or meta.get("config_hash") != self.config_hash():
+            raise ServiceError(f"--state-dir: {path} holds run {meta.get('run')!r} with another configuration, "
+                               f"not this run {self.svc.run!r}")
+        if meta["step"] >= self.config.steps:
+            raise ServiceError(f"--state-dir: {path} holds a finished run ({meta['step']} steps): nothing to "
+                               "resume (use another --log-dir or --run-id for a new run)")
+        self.reference.restore({
+            "x": arrays["ref_x"], "k": meta["reference_k"], "P": arrays.get("ref_P"),
+            "next_K": arrays.get("ref_next_K"),
+            "kalman_P": [arrays[f"kalman_P_{i}"] for i in range(meta["kalmans"])] if meta["kalmans"] else None,
+            "history": {int(k): [arrays[f"history_{k}_{i}"] for i in range(n)] for k, n in meta["history"].items()}})
+        self.step, self.reference_step = meta["step"], meta["reference_step"]
+        self.checkpoints = {int(i): (s, arrays[f"checkpoint_{i}"]) for i, s in meta["checkpoint_steps"].items()}
+        self.nudges, self.recoveries, self.ready = meta["nudges"], meta["recoveries"], meta["ready"]
+        # measurements the reference had used beyond the completed step: the step records need them
+        for k in range(self.step, self.reference_step):
+            self.pending[k] = StepRecord(z=np.array(self.measured[k]))
         log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
         return True
 
@@ -426,7 +540,8 @@ class Coordinator:
             if covs is None:
                 return None
             P = covs[index - 1]
-        return wire.encode(wire.Checkpoint(index, x, P), run=self.svc.run, step=step, sender="coordinator")
+        return wire.encode(wire.Checkpoint(index, x, P), run=self.svc.run, step=step, sender="coordinator",
+                           key=getattr(self.svc, "key", None))
 
     # ---------------------------------------------------------------- report
     def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
@@ -443,6 +558,11 @@ class Coordinator:
             for table, total in ((d.get("rejected"), rejected), (d.get("faults_injected"), faults)):
                 for reason, count in (table.items() if isinstance(table, dict) else ()):
                     total[str(reason)] += _count(count)
+        integrity = list(self.integrity)
+        for name, d in services.items():
+            seen = d.get("rejected", {}).get("conflict", 0) if isinstance(d.get("rejected"), dict) else 0
+            if _count(seen):
+                integrity.append(f"{name} received {_count(seen)} conflicting messages")
         lat = sorted(float(v) for v in self.latency[: self.step] if v > 0)
         subsystems = []
         for i in range(1, self.K + 1):
@@ -453,7 +573,9 @@ class Coordinator:
         return {
             "run_id": self.svc.run, "scenario": self.config.scenario, "mode": self.config.mode,
             "rate_hz": self.config.rate_hz, "steps": steps, "steps_planned": self.config.steps,
-            "phase": self.phase.value, "error": self.error,
+            "phase": self.phase.value, "error": self.error, "integrity_errors": integrity,
+            "final_estimate": dict(zip(self.config.system.state_names,
+                                       map(float, self.contracted[self.step] * self.S))),
             # None where no step was completed: nothing was compared
             "max_abs_diff": float(diff.max()) if steps else None,
             "max_rel_diff": float(rel.max()) if steps else None,
@@ -477,9 +599,13 @@ def _count(value) -> int:
     return value if type(value) is int and value >= 0 else 0
 
 
+QUERIES_PER_LOOP = 16   # a flood of queries cannot starve the run: the rest wait for the next loop
+
+
 def serve_queries(queryable, reply) -> None:
-    """Answer every pending query of a queryable (polled from the main loop, never in a callback)."""
-    while True:
+    """Answer pending queries of a queryable, at most QUERIES_PER_LOOP per call (polled from the
+    main loop, never in a callback)."""
+    for _ in range(QUERIES_PER_LOOP):
         query = queryable.try_recv()
         if query is None:
             return
@@ -501,10 +627,10 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
     if spec.imu is not None and prepared is None:
         prepared = spec.imu.prepare(spec.rate_hz)
     config = spec.config(prepared)
-    svc = Service("coordinator", options.run_id, session, stop_event)
+    svc = Service("coordinator", options.run_id, session, stop_event, options.key)
     coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None, prepared)
     resumed = coord.resume()
-    config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator")
+    config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator", key=options.key)
     config_queries = session.declare_queryable(svc.keys.config)
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
     m = config.system.n_measurements

@@ -50,6 +50,31 @@ def sender_index(sender: str) -> int:
     return int(tail) if head == "subsystem" and tail.isascii() and tail.isdigit() else -1
 
 
+def sender_fits(msg, key: str) -> bool:
+    """Whether ``msg`` (a wire.Message received on ``key``) comes from a service that may send it:
+    measurements from the source; control, configuration and checkpoints from the coordinator;
+    subsystem i's exchanges (on exchange/<to>/<i>) and estimates (on estimate/<i>) from
+    subsystem-<i> only; a status from the service its key names; gain requests from the bench and
+    gain worker i's replies from gain-worker-<i>."""
+    last = key.rsplit("/", 1)[-1]
+    sender, kind = msg.sender, msg.type
+    if kind == "measurement":
+        return sender == "source"
+    if kind in ("control", "config", "checkpoint"):
+        return sender == "coordinator"
+    if kind == "status":
+        return sender == last
+    if kind == "exchange":
+        return sender == subsystem_name(last) and str(msg.body.to) == key.rsplit("/", 2)[-2]
+    if kind == "estimate":
+        return sender == subsystem_name(last) and str(msg.body.index) == last
+    if kind == "gain_request":
+        return sender == "bench"
+    if kind == "gain_reply":
+        return sender == f"gain-worker-{last}"
+    return False
+
+
 class Keys:
     """The key expressions of one run."""
 

@@ -26,7 +26,8 @@ from typing import Callable
 
 from ..errors import OdfdistError
 from ..model.checks import output_folder
-from .spec import LaunchSpec
+from .service import PARENT_ENV
+from .spec import RUN_KEY_ENV, LaunchSpec
 
 
 class LaunchError(OdfdistError):
@@ -97,7 +98,7 @@ class Cluster:
         """Start ``python -m odfdist ARGV`` as service ``name``; ``prefix`` runs it through another
         command (``["ip", "netns", "exec", NS]`` puts it on a test host of its own)."""
         log_path = self.log_dir / f"{name}.log"
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(env or {})}
         prefix = list(prefix or [])
         proc = Proc(name, self._spawn(argv, env, log_path, "wb", prefix), log_path, list(argv), env, prefix=prefix)
         self.procs.append(proc)
@@ -156,6 +157,18 @@ def _signal(popen: subprocess.Popen, sig: int) -> None:
     """Signal a service's process group; one that has already exited has nothing left to signal."""
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(popen.pid, sig)
+
+
+EXACT_TOL = 1e-9  # the contracted estimate must equal the centralized one to this (relative)
+STOPPED_S = 5.0   # with --restart, a service stopped (SIGSTOP: state T) this long is killed and restarted
+
+
+def is_stopped(pid: int) -> bool:
+    """Whether a process is stopped (state T, e.g. by SIGSTOP), from /proc."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "T"
+    except (OSError, IndexError):
+        return False
 
 
 def how_it_ended(returncode: int) -> str:
@@ -225,8 +238,10 @@ def check_run_plan(spec: LaunchSpec) -> None:
     """Build the run here first (scenario, decomposition, every subsystem's gain in fixed mode),
     so that a run that cannot work fails with one line before any process starts."""
     from ..filters.distributed import plan_parts
+    from .coordinator import check_record_size
 
     config = spec.run.config()
+    check_record_size(config)
     plan_parts(config.system.scaled(), config.subsystems, config.mode, config.rate_hz)
 
 
@@ -244,6 +259,9 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         check_router(spec.router)
     log_dir, temporary = prepare_log_dir(spec.log_dir, run_id)
     cluster = Cluster(log_dir)
+    # the run's secret: in the environment of its services only (never on a command line); a
+    # deployment across hosts gives each service the same key (ODFDIST_RUN_KEY or --key-file)
+    key_env = {RUN_KEY_ENV: os.environ.get(RUN_KEY_ENV) or secrets.token_hex(32)}
     report_path = log_dir / "report.json"
     t0 = time.perf_counter()
     signals = []
@@ -262,7 +280,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         else:
             port = free_port()
             endpoint = f"tcp/127.0.0.1:{port}"
-            router = cluster.start("router", ["router", "--listen", endpoint])
+            router = cluster.start("router", ["router", "--listen", endpoint, "--run-id", run_id])
             wait_for_port("127.0.0.1", port, 20.0, router.popen)
         common = ["--run-id", run_id, "--connect", endpoint, "--log-level", spec.log_level]
         if spec.zenoh_mode:
@@ -276,13 +294,15 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                       recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0)
         spec_path = log_dir / "spec.json"
         spec_path.write_text(run.to_json())
-        coordinator = cluster.start("coordinator", ["coordinator", *common, "--spec", str(spec_path)])
+        coordinator = cluster.start("coordinator", ["coordinator", *common, "--spec", str(spec_path)], env=key_env)
         progress = Progress(coordinator, on_step, on_notice)
-        cluster.start("source", ["source", *common, "--speed", repr(spec.speed), "--window", str(spec.window)])
+        cluster.start("source", ["source", *common, "--speed", repr(spec.speed), "--window", str(spec.window)],
+                      env=key_env)
         k = len(run.subsystem_states())
         for i in range(1, k + 1):
-            cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)])
+            cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)], env=key_env)
         deadline = time.monotonic() + spec.timeout_s
+        stopped: dict[str, float] = {}
         while True:
             progress.poll()
             if coordinator.popen.poll() is not None:
@@ -293,6 +313,18 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                     break
                 cluster.restart(coordinator)
             if spec.restart:
+                now = time.monotonic()
+                for p in cluster.procs:
+                    # alive but stopped: as good as crashed, and it holds the run up (the coordinator
+                    # pauses); killed here, it is restarted below like a crashed one
+                    if p.popen.poll() is None and is_stopped(p.popen.pid):
+                        stopped.setdefault(p.name, now)
+                        if now - stopped[p.name] > STOPPED_S:
+                            _signal(p.popen, signal.SIGKILL)
+                            p.popen.wait(timeout=5)
+                            stopped.pop(p.name, None)
+                    else:
+                        stopped.pop(p.name, None)
                 for p in cluster.procs:
                     # a crash (non-zero status); a service told to stop exits with 0.  The router
                     # comes back on the same endpoint, and the sessions reconnect to it.
@@ -316,6 +348,11 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
             raise LaunchError(f"no report from the coordinator in {report_path}")
         if report["steps"] != report["steps_planned"]:
             raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
+        if report.get("integrity_errors"):
+            raise LaunchError(f"integrity errors: {'; '.join(report['integrity_errors'][:3])}")
+        if report["max_rel_diff"] is None or report["max_rel_diff"] > EXACT_TOL:
+            raise LaunchError(f"the contracted estimate differs from the centralized one by {report['max_rel_diff']} "
+                              f"(relative), more than {EXACT_TOL:g}")
         completed = True
     except LaunchError as exc:
         raise LaunchError(f"{exc}\nlogs kept in {log_dir}") from None

@@ -10,6 +10,7 @@ service (logging, stop signals, the router reachable or a one-line error).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
 import signal
@@ -23,7 +24,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 from ..errors import OdfdistError
 from . import wire
-from .keys import Keys
+from .keys import Keys, sender_fits
 from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
@@ -116,8 +117,14 @@ class FaultInjector:
 class Service:
     """Base of the services: session, inbox, publishers, counters, stop signal."""
 
-    def __init__(self, name: str, run: str, session, stop_event: threading.Event | None = None) -> None:
+    INBOX_MAX = 4096      # messages waiting for the main loop; beyond, new ones are dropped and counted
+
+    def __init__(self, name: str, run: str, session, stop_event: threading.Event | None = None,
+                 key: bytes | None = None) -> None:
+        """key : the run's secret; with it every message sent is tagged and every message received
+        must verify (wire's reason "mac"), and its sender must be one that may send it ("sender")."""
         self.name = name
+        self.key = key
         self.keys = Keys(run)
         self.run = run
         self.session = session
@@ -133,14 +140,30 @@ class Service:
         self._log_windows: dict[str, list] = {}
 
     # ------------------------------------------------------------ receiving
-    def subscribe(self, key: str, expect: type | tuple[type, ...], shapes: Callable[[], Mapping] | None = None) -> None:
-        run = self.run
+    def subscribe(self, key: str, expect: type | tuple[type, ...], shapes: Callable[[], Mapping] | None = None,
+                  max_bytes: int | None = None) -> None:
+        """Receive ``expect`` messages on ``key``.  shapes : the expected array shapes (checked);
+        max_bytes : the largest payload taken (default: what the shapes allow, else 64 MiB),
+        checked before anything is unpacked."""
+        run, run_key = self.run, self.key
+
+        def limit() -> int:
+            if max_bytes is not None:
+                return max_bytes
+            if shapes is None:
+                return 64 * 1024 * 1024
+            return 4096 + 8 * sum(math.prod(s) for s in shapes().values())
 
         def on_sample(sample) -> None:
             key_text = str(sample.key_expr)
+            if self.inbox.qsize() > self.INBOX_MAX:
+                self.rejected["overflow"] += 1   # recovered like a lost message (nudges, re-sends)
+                return
             try:
                 msg = wire.decode(sample.payload.to_bytes(), run=run, expect=expect,
-                                  shapes=shapes() if shapes else None)
+                                  shapes=shapes() if shapes else None, max_bytes=limit(), key=run_key)
+                if run_key is not None and not sender_fits(msg, key_text):
+                    raise wire.WireError("sender", f"{msg.sender!r} may not send {msg.type} on {key_text}")
             except wire.WireError as exc:
                 self.rejected[exc.reason] += 1  # counted here, logged by the main loop
                 self.inbox.put(Rejected(key_text, exc.reason, str(exc)))
@@ -216,7 +239,7 @@ class Service:
 
     def send(self, key: str, body: wire.Body, step: int) -> None:
         """Publish one message (body checked against its schema by :func:`wire.encode`)."""
-        payload = wire.encode(body, run=self.run, step=step, sender=self.name)
+        payload = wire.encode(body, run=self.run, step=step, sender=self.name, key=self.key)
         if self.faults.active:
             action = self.faults.plan(body.TYPE)
             if action == "drop":
@@ -265,7 +288,10 @@ class Service:
                     last_error = str(reply.err.payload.to_string()) if reply.err else "error reply"
                     continue
                 try:
-                    return wire.decode(reply.ok.payload.to_bytes(), run=self.run, expect=expect)
+                    msg = wire.decode(reply.ok.payload.to_bytes(), run=self.run, expect=expect, key=self.key)
+                    if self.key is not None and msg.sender != "coordinator":
+                        raise wire.WireError("sender", f"a {msg.type} reply from {msg.sender!r}, not the coordinator")
+                    return msg
                 except wire.WireError as exc:
                     last_error = str(exc)
                     self.rejected[exc.reason] += 1
@@ -286,6 +312,23 @@ def install_stop_signals(stop_event: threading.Event) -> None:
 
 
 ROUTER_WAIT_S = 5.0   # a peer whose router is not connected within this long stops with an error
+PARENT_ENV = "ODFDIST_PARENT_PID"   # launch's pid: a service whose launch is gone stops by itself
+
+
+def watch_parent(stop: threading.Event) -> None:
+    """When launch set PARENT_ENV, stop once this process's parent is no longer launch (launch was
+    killed: SIGKILL, SIGHUP, a second Ctrl-C), so that no service outlives its run."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not parent.isdigit():
+        return
+
+    def watch() -> None:
+        while not stop.wait(0.5):
+            if os.getppid() != int(parent):
+                log.warning("launch (pid %s) is gone; stopping", parent)
+                stop.set()
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 @contextmanager
@@ -304,6 +347,7 @@ def open_service(service: str, options: ServiceOptions, *, log_name: str | None 
     setup_logging(log_name or service, options.log_level)
     stop = threading.Event()
     install_stop_signals(stop)
+    watch_parent(stop)
     connect = list(options.connect) if service != "router" else []
     conf = session_config(service, connect=connect or None, listen=listen, path=options.zenoh_config,
                           mode=options.zenoh_mode)

@@ -148,7 +148,7 @@ def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: t
     ack (the coordinator repeats them when a step makes no progress) re-publishes every
     unacknowledged measurement already sent, so a lost one is sent again.
     """
-    svc = Service("source", options.run_id, session, stop_event)
+    svc = Service("source", options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.control, wire.Control)
     token = svc.declare_alive()
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))

@@ -25,6 +25,36 @@ from .keys import check_run_id
 from .zconfig import ZENOH_MODES, check_endpoints
 
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+RUN_KEY_ENV = "ODFDIST_RUN_KEY"   # the run's secret, hex, handed by launch to its services
+
+
+def run_key(key_file: str | None = None) -> bytes | None:
+    """The run's secret: from ``key_file`` (--key-file; it must not be readable by others), else
+    from the environment (ODFDIST_RUN_KEY), else None (messages are then not authenticated)."""
+    import os
+    import stat
+
+    if key_file is not None:
+        path = Path(key_file)
+        try:
+            mode = path.stat().st_mode
+            text = path.read_text(encoding="ascii").strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"--key-file: cannot read {key_file!r} ({exc})") from None
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise InputError(f"--key-file: {key_file!r} is readable by others (chmod 600 it)")
+    else:
+        text = os.environ.get(RUN_KEY_ENV, "").strip()
+        if not text:
+            return None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise InputError(f"{'--key-file ' + key_file if key_file else RUN_KEY_ENV}: not a hex key") from None
+    if len(key) < 16:
+        raise InputError(f"{'--key-file ' + key_file if key_file else RUN_KEY_ENV}: a key of {len(key)} bytes; "
+                         "at least 16")
+    return key
 MAX_SEED = 2**32 - 1   # numpy's SeedSequence takes any non-negative int; a 32-bit range is plenty
 
 
@@ -35,7 +65,8 @@ class ServiceOptions:
     run_id : the run (None for the router); connect : router endpoints (``tcp/HOST:PORT``);
     zenoh_config : a json5 configuration instead of the shipped one; zenoh_mode : ``peer`` or
     ``client`` (None: the configuration's); config_timeout_s : how long to wait for the
-    coordinator's configuration.
+    coordinator's configuration; key : the run's secret (every message tagged and checked), from
+    the environment (RUN_KEY_ENV, hex) or a 0600 file, never from the command line.
     """
 
     run_id: str | None = None
@@ -44,6 +75,7 @@ class ServiceOptions:
     zenoh_mode: str | None = None
     log_level: str = "INFO"
     config_timeout_s: float = 30.0
+    key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.run_id is not None:

@@ -23,11 +23,13 @@ from ..model.checks import check_int
 from . import wire
 from .keys import sender_index, subsystem_name
 from .runconfig import RunConfig
-from .service import Received, Service, ServiceError, open_service
+from .service import Received, Rejected, Service, ServiceError, open_service
 from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
 HISTORY = 8          # steps of sent messages kept for re-sending
+RESEND_S = 0.1       # a step's messages are re-sent at most this often
+STEP_WINDOW = 256    # messages for steps further ahead are rejected (bounded buffers)
 READY_REPEAT_S = 1.0
 
 
@@ -52,6 +54,8 @@ class SubsystemService:
         self.correction: np.ndarray | None = None
         self.inbound = {j + 1 for j in self.filter.inbound_from}
         self.sent: dict[int, list[tuple[str, wire.Body, int]]] = {}   # step -> (key, body, step) published
+        self.resent: dict[int, float] = {}   # step -> monotonic time of its last re-send
+        self.used: dict[int, np.ndarray] = {}  # the last HISTORY measurements used (scaled), to tell conflicts
 
     @property
     def state_names(self) -> list[str]:
@@ -80,36 +84,55 @@ class SubsystemService:
         Only a repeated measurement triggers re-sending, so re-sent messages never trigger more.
         """
         body = msg.body
+        k = msg.step
+        if k > self.step + STEP_WINDOW:
+            self._reject("window", f"{body.TYPE} for step {k}, {STEP_WINDOW}+ steps ahead of step {self.step}")
+            return
         if isinstance(body, wire.Measurement):
-            k = msg.step
+            z = body.z / self.N
             consumed = k < self.step or (k == self.step and self.correction is not None)
+            known = self.measurements.get(k, self.used.get(k))
+            if known is not None and not np.array_equal(known, z):
+                self._reject("conflict", f"two different measurements for step {k}")
+                return
             if consumed or k in self.measurements:
-                self.svc.rejected["duplicate" if not k < self.step else "late"] += 1
-                log.warning("rejected measurement for step %d: %s (now at step %d)", k,
-                            "already used" if consumed else "duplicate", self.step)
+                self._reject("duplicate" if not k < self.step else "late",
+                             f"measurement for step {k}: {'already used' if consumed else 'duplicate'} "
+                             f"(now at step {self.step})")
                 if consumed:
                     self.resend(k)
                 return
-            self.measurements[k] = body.z / self.N
+            self.measurements[k] = z
             return
         sender = sender_index(msg.sender)
         if sender not in self.inbound or body.to != self.index:
-            self.svc.rejected["sender"] += 1
-            log.warning("rejected exchange from %r to %r: not a peer of %s", msg.sender, body.to, self.svc.name)
+            self._reject("sender", f"exchange from {msg.sender!r} to {body.to!r}: not a peer of {self.svc.name}")
             return
-        if msg.step < self.step:
-            self.svc.rejected["late"] += 1
-            log.warning("rejected exchange for step %d from %s: late (now at step %d)", msg.step, msg.sender, self.step)
+        if k < self.step:
+            self._reject("late", f"exchange for step {k} from {msg.sender}: late (now at step {self.step})")
             return
-        slot = self.exchanges.setdefault(msg.step, {})
+        slot = self.exchanges.setdefault(k, {})
         if sender in slot:
-            self.svc.rejected["duplicate"] += 1
-            log.warning("rejected exchange for step %d from %s: duplicate", msg.step, msg.sender)
+            old_comp, old_corr = slot[sender]
+            differs = not (np.array_equal(old_comp, body.compensation) and np.array_equal(old_corr, body.correction))
+            self._reject("conflict" if differs else "duplicate",
+                         f"exchange for step {k} from {msg.sender}: {'different from the first' if differs else 'duplicate'}")
             return
         slot[sender] = (body.compensation, body.correction)
 
+    def _reject(self, reason: str, text: str) -> None:
+        """Count and log (rate-limited) a message not used; a conflict is reported to the coordinator
+        in this service's counters and fails the run there."""
+        self.svc.rejected[reason] += 1
+        self.svc.log_rejection(Rejected(self.svc.name, reason, text))
+
     def resend(self, k: int) -> None:
-        """Publish again what this filter sent for step k (kept for the last HISTORY steps)."""
+        """Publish again what this filter sent for step k (kept for the last HISTORY steps), at most
+        once per RESEND_S for a step, so that repeats cannot make this service amplify a flood."""
+        now = time.monotonic()
+        if now - self.resent.get(k, -1e9) < RESEND_S:
+            return
+        self.resent[k] = now
         for key, body, step in self.sent.get(k, []):
             self.svc.send(key, body, step)
 
@@ -117,6 +140,8 @@ class SubsystemService:
         """Send, and keep what was sent for step k for re-sending."""
         self.svc.send(key, body, step)
         self.sent.setdefault(k, []).append((key, body, step))
+        for old in [s for s in self.resent if s < k - HISTORY]:
+            del self.resent[old]
         for old in [s for s in self.sent if s < k - HISTORY]:
             del self.sent[old]
 
@@ -125,6 +150,8 @@ class SubsystemService:
         f = self.filter
         if self.correction is None and self.step in self.measurements:
             z = self.measurements.pop(self.step)
+            self.used[self.step] = z
+            self.used.pop(self.step - HISTORY, None)
             self.correction = f.correction(f.innovation(z))
             for j, (comp, corr) in f.messages(self.correction).items():
                 self.publish(self.step, self.svc.keys.exchange(j + 1, self.index), wire.Exchange(j + 1, comp, corr),
@@ -156,7 +183,7 @@ class SubsystemSpec:
 
 def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_event: threading.Event) -> int:
     index = spec.index
-    svc = Service(subsystem_name(index), options.run_id, session, stop_event)
+    svc = Service(subsystem_name(index), options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.control, wire.Control)
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     sub = SubsystemService(svc, config, index)

@@ -13,6 +13,11 @@ endian float64) and must be finite; enums travel as their string values.
 (counted by the services) and a message naming the field and the value.  Shapes are
 checked against what the receiver expects.
 
+Authentication: with the run's secret key (``key``), a message is ``tag + envelope``, the tag
+the first MAC_BYTES of HMAC-SHA256(key, envelope); :func:`decode` with the key rejects a
+message whose tag does not verify (reason "mac") before it unpacks anything.  ``launch``
+hands its services the key in the environment (ODFDIST_RUN_KEY, never on a command line).
+
 Message types (``TYPE`` of each body class)
 -------------------------------------------
 ``config``       :class:`Config`       coordinator -> all (reply to a query): system, decomposition, mode, rate, steps, seed
@@ -33,6 +38,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import hashlib
+import hmac
 import math
 import time
 import typing
@@ -49,6 +56,12 @@ ENVELOPE_KEYS = ("v", "type", "run", "step", "sender", "t_ns", "body")
 ENVELOPE_SET = frozenset(ENVELOPE_KEYS)
 ARRAY_KEYS = frozenset(("shape", "dtype", "data"))
 MAX_STEP = 2**53   # steps beyond this are absurd (and lose precision in JSON reports)
+MAC_BYTES = 16     # HMAC-SHA256 truncated to 128 bits
+
+
+def mac(key: bytes, data: bytes) -> bytes:
+    """The tag of ``data`` under ``key``."""
+    return hmac.new(key, data, hashlib.sha256).digest()[:MAC_BYTES]
 
 
 class WireError(InputError):
@@ -217,8 +230,9 @@ def _check_step(step: Any) -> int:
 
 
 # ------------------------------------------------------------------ encoding
-def encode(body: Body, *, run: str, step: int, sender: str) -> bytes:
-    """Pack one message; every field of ``body`` is checked against its type first.
+def encode(body: Body, *, run: str, step: int, sender: str, key: bytes | None = None) -> bytes:
+    """Pack one message (tagged with ``key`` when given); every field of ``body`` is checked
+    against its type first.
 
     Raises WireError naming the field when a body does not fit its schema, so a bug shows
     at the sender rather than as a receiver's timeout.
@@ -246,8 +260,9 @@ def encode(body: Body, *, run: str, step: int, sender: str) -> bytes:
             if not _KIND_CHECK[kind](value):
                 raise WireError("field", f"{body.TYPE}.{name}: {_short(value)} is not of kind {kind}")
             packed[name] = value
-    return msgpack.packb({"v": SCHEMA_VERSION, "type": body.TYPE, "run": run, "step": _check_step(int(step)),
+    data = msgpack.packb({"v": SCHEMA_VERSION, "type": body.TYPE, "run": run, "step": _check_step(int(step)),
                           "sender": sender, "t_ns": time.time_ns(), "body": packed}, use_bin_type=True)
+    return data if key is None else mac(key, data) + data
 
 
 @dataclass(frozen=True)
@@ -268,9 +283,11 @@ class Message:
 
 # ------------------------------------------------------------------ decoding
 def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type, ...] | None = None,
-           shapes: Mapping[str, tuple] | None = None, max_bytes: int = 64 * 1024 * 1024) -> Message:
+           shapes: Mapping[str, tuple] | None = None, max_bytes: int = 64 * 1024 * 1024,
+           key: bytes | None = None) -> Message:
     """Unpack and validate one message.
 
+    key : the run's secret: the message's tag must verify (reason "mac"), checked first.
     run : reject a message of another run (reason "run").
     expect : the body class(es) this receiver accepts (reason "type").
     shapes : expected shapes of array fields, by field name (reason "shape").
@@ -278,7 +295,13 @@ def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type,
     if not isinstance(payload, (bytes, bytearray)):
         raise WireError("malformed", f"payload: {type(payload).__name__}, expected bytes")
     if len(payload) > max_bytes:
-        raise WireError("malformed", f"payload: {len(payload)} bytes exceeds {max_bytes}")
+        raise WireError("size", f"payload: {len(payload)} bytes exceeds {max_bytes}")
+    size = len(payload)
+    if key is not None:
+        data = bytes(payload[MAC_BYTES:])
+        if len(payload) <= MAC_BYTES or not hmac.compare_digest(bytes(payload[:MAC_BYTES]), mac(key, data)):
+            raise WireError("mac", "payload: its tag does not verify under the run's key (forged, or another run's)")
+        payload = data
     try:
         raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_bin_len=max_bytes)
     except Exception as exc:  # msgpack raises several unrelated types for bad input
@@ -331,7 +354,7 @@ def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type,
             raise WireError("field", f"{msg_type}.{name}: {_short(value)} is not of kind {kind}")
         else:
             out[name] = value
-    return Message(raw["run"], step, raw["sender"], raw["t_ns"], cls(**out), len(payload))
+    return Message(raw["run"], step, raw["sender"], raw["t_ns"], cls(**out), size)
 
 
 # ------------------------------------------------------------------ system transport
