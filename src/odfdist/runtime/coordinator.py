@@ -51,6 +51,7 @@ log = logging.getLogger("odfdist")
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
 STEP_WINDOW = 256  # messages for steps further ahead of the current one are rejected (bounded buffers)
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
+STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
 PROGRESS_S = 0.5  # a progress line on stdout this often
 
 
@@ -634,9 +635,12 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
     config_queries = session.declare_queryable(svc.keys.config)
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
     m = config.system.n_measurements
-    svc.subscribe(svc.keys.status(), wire.Status)
+    # size limits from the schema's shapes: an estimate holds at most the largest subsystem's states,
+    # a status a few counters; anything larger is rejected before it is unpacked
+    svc.subscribe(svc.keys.status(), wire.Status, max_bytes=STATUS_MAX_BYTES)
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
-    svc.subscribe(svc.keys.estimate(), wire.Estimate)
+    svc.subscribe(svc.keys.estimate(), wire.Estimate,
+                  max_bytes=4096 + 8 * max(len(s) for s in config.subsystems))
     svc.watch_liveliness()
     token = svc.declare_alive()
     coord.begin(time.monotonic(), resumed)

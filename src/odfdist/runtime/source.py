@@ -149,7 +149,7 @@ def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: t
     unacknowledged measurement already sent, so a lost one is sent again.
     """
     svc = Service("source", options.run_id, session, stop_event, options.key)
-    svc.subscribe(svc.keys.control, wire.Control)
+    svc.subscribe(svc.keys.control, wire.Control, max_bytes=1024)
     token = svc.declare_alive()
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     store = measurement_source(config, spec.recorded)

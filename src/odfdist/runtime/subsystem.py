@@ -184,7 +184,7 @@ class SubsystemSpec:
 def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_event: threading.Event) -> int:
     index = spec.index
     svc = Service(subsystem_name(index), options.run_id, session, stop_event, options.key)
-    svc.subscribe(svc.keys.control, wire.Control)
+    svc.subscribe(svc.keys.control, wire.Control, max_bytes=1024)
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     sub = SubsystemService(svc, config, index)
     m = config.system.n_measurements
