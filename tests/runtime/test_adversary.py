@@ -4,7 +4,6 @@ arrays, and floods.  The run must end exact, every forgery counted and none used
 coordinator's memory and every service's log bounded while it lasts."""
 
 import json
-import os
 import subprocess
 import sys
 import threading

@@ -74,9 +74,9 @@ def processes_with(text):
     return out
 
 
-@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGHUP])
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGHUP, "twice SIGINT"])
 def test_when_launch_dies_every_service_it_started_ends_within_seconds(tmp_path, how):
-    run_id = f"orphan{int(how)}"
+    run_id = f"orphan{int(how) if how != 'twice SIGINT' else 0}"
     proc = subprocess.Popen([sys.executable, "-m", "odfdist", "launch", "--duration-s", "600", "--speed", "1",
                              "--run-id", run_id, "--log-dir", str(tmp_path)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -86,7 +86,12 @@ def test_when_launch_dies_every_service_it_started_ends_within_seconds(tmp_path,
     children = child_processes(proc.pid)
     assert len(children) == 5 and any("router --listen" in c and run_id in c for c in children.values())
     time.sleep(2.0)
-    os.kill(proc.pid, how)
+    if how == "twice SIGINT":   # a second Ctrl-C: no more waiting for the services to end by themselves
+        os.kill(proc.pid, signal.SIGINT)
+        time.sleep(0.3)
+        os.kill(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, how)
     proc.wait(timeout=30)
     deadline = time.monotonic() + 15
     while processes_with(run_id) and time.monotonic() < deadline:

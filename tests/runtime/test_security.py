@@ -54,38 +54,48 @@ def test_unauthenticated_or_wrong_password_or_untrusted_clients_cannot_connect(s
                     {"transport/auth/usrpwd/password": "guess"},           # wrong password
                     {"transport/link": None}):                             # does not trust the CA
         with pytest.raises(zenoh.ZError):
-            with zenoh.open(config(pki, "service.json5", **changes)):
+            with zenoh.open(config(pki, "service-source.json5", **changes)):
                 pass
-    with zenoh.open(config(pki, "service.json5")) as session:  # the real credentials do connect
+    with zenoh.open(config(pki, "service-source.json5")) as session:  # the real credentials do connect
         assert session.info.routers_zid()
 
 
-def test_a_client_without_the_right_cannot_inject_a_measurement(secured):
+def test_each_service_may_publish_only_on_its_own_keys(secured):
+    """Least privilege: an observer publishes nothing; subsystem 1 cannot publish a measurement;
+    the source cannot publish an estimate or a stop; the genuine publishers get through."""
     import zenoh
 
     endpoint, pki, _ = secured
     got = queue.Queue()
-    with zenoh.open(config(pki, "service.json5")) as service, zenoh.open(config(pki, "service.json5")) as sender, \
-            zenoh.open(config(pki, "observer.json5")) as observer, \
-            zenoh.open(config(pki, "observer.json5")) as intruder:
-        service.declare_subscriber("odf/sec/measurement", lambda s: got.put(("service", s.payload.to_bytes())))
-        observer.declare_subscriber("odf/sec/measurement", lambda s: got.put(("observer", s.payload.to_bytes())))
+    opened = {name: zenoh.open(config(pki, f"{name}.json5")) for name in
+              ("service-coordinator", "service-source", "service-subsystem-1", "observer")}
+    try:
+        listener = opened["service-coordinator"]
+        for key in ("odf/sec/measurement", "odf/sec/estimate/1", "odf/sec/control"):
+            listener.declare_subscriber(key, lambda s: got.put((str(s.key_expr), s.payload.to_bytes())))
         time.sleep(1.0)
-        # authenticated, but its user may not publish: the router drops the put on ingress
-        intruder.put("odf/sec/measurement", b"forged by a client without the right")
-        sender.put("odf/other-run/measurement", b"outside the run's keys")
-        sender.put("odf/sec/measurement", b"genuine")
+        opened["observer"].put("odf/sec/measurement", b"observer")                 # may only read
+        opened["service-subsystem-1"].put("odf/sec/measurement", b"subsystem-1")   # not its key
+        opened["service-source"].put("odf/sec/estimate/1", b"source")              # not its key
+        opened["service-source"].put("odf/sec/control", b"source stop")            # not its key
+        opened["service-source"].put("odf/other-run/measurement", b"another run")  # outside the run
+        opened["service-source"].put("odf/sec/measurement", b"genuine measurement")
+        opened["service-subsystem-1"].put("odf/sec/estimate/1", b"genuine estimate")
         time.sleep(1.0)
+    finally:
+        for session in opened.values():
+            session.close()
     received = []
     while not got.empty():
         received.append(got.get())
-    assert sorted(received) == [("observer", b"genuine"), ("service", b"genuine")]
+    assert sorted(received) == [("odf/sec/estimate/1", b"genuine estimate"),
+                                ("odf/sec/measurement", b"genuine measurement")]
 
 
 def test_a_distributed_run_over_tls_with_authentication_and_access_control(secured, capsys, tmp_path):
     endpoint, pki, _ = secured
     code = main(["launch", "--router", endpoint, "--run-id", "sec", "--service-zenoh-config",
-                 str(pki / "service.json5"), "--zenoh-mode", "client", "--duration-s", "10", "--json",
+                 str(pki / "service-{service}.json5"), "--zenoh-mode", "client", "--duration-s", "10", "--json",
                  "--log-dir", str(tmp_path / "logs")])
     out = capsys.readouterr()
     assert code == 0, out.err

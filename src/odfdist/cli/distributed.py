@@ -209,12 +209,16 @@ def cmd_make_certs(args) -> int:
     if out.is_dir() and any(out.iterdir()) and not args.force:
         raise UsageError(f"out: {args.out!r} is not empty (it may hold another run's keys); --force overwrites")
     out = output_dir(args.out, "out")
+    check_int(args.subsystems, "--subsystems", minimum=1, maximum=64)
     make_test_pki(out, args.host or ["localhost", "127.0.0.1"])
-    secure_configs(out, args.run_id, args.listen, args.connect)
+    secure_configs(out, args.run_id, args.listen, args.connect, args.subsystems)
     payload = {"dir": str(out), "files": sorted(p.name for p in out.iterdir())}
     emit(args, payload, f"wrote {', '.join(payload['files'])} to {out}\n"
          f"router:   odfdist router --zenoh-config {out / 'router.json5'}\n"
-         f"services: --zenoh-config {out / 'service.json5'} --zenoh-mode client --run-id {args.run_id}")
+         f"services: odfdist SERVICE --zenoh-config {out / 'service-SERVICE.json5'} --zenoh-mode client "
+         f"--run-id {args.run_id}\n"
+         f"launch:   odfdist launch --router {args.connect} --run-id {args.run_id} --zenoh-mode client "
+         f"--service-zenoh-config '{out / 'service-{service}.json5'}'")
     return 0
 
 
@@ -286,7 +290,8 @@ def add_commands(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--router", default=None, help="use a router already running at this endpoint")
     p.add_argument("--service-zenoh-config", default=None,
-                   help="Zenoh configuration file for every service (e.g. make-certs' service.json5)")
+                   help="Zenoh configuration file for every service; {service} in the path picks each one's "
+                        "own (make-certs writes DIR/service-{service}.json5)")
     p.add_argument("--run-id", default=None, help="the run's id (default: a random one)")
     p.add_argument("--zenoh-mode", choices=ZENOH_MODES, default=None,
                    help="services as Zenoh peers (direct links) or clients of the router (default: peers)")
@@ -352,5 +357,6 @@ def add_commands(sub) -> None:
     p.add_argument("--listen", default="tls/localhost:7447", help="the router's TLS endpoint")
     p.add_argument("--connect", default="tls/localhost:7447", help="the endpoint the services connect to")
     p.add_argument("--force", action="store_true", help="write into a folder that is not empty")
+    p.add_argument("--subsystems", type=int, default=2, help="K: credentials for subsystem-1 .. subsystem-K")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_make_certs)

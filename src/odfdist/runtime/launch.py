@@ -285,8 +285,11 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         common = ["--run-id", run_id, "--connect", endpoint, "--log-level", spec.log_level]
         if spec.zenoh_mode:
             common += ["--zenoh-mode", spec.zenoh_mode]
-        if spec.service_zenoh_config:
-            common += ["--zenoh-config", spec.service_zenoh_config]
+        def zenoh_config(service: str) -> list[str]:
+            """--zenoh-config for a service: the one file, or its own where the path names {service}."""
+            if not spec.service_zenoh_config:
+                return []
+            return ["--zenoh-config", spec.service_zenoh_config.replace("{service}", service)]
         state_dir = log_dir / "coordinator-state"
         if spec.restart:
             state_dir.mkdir(exist_ok=True)
@@ -294,13 +297,15 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                       recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0)
         spec_path = log_dir / "spec.json"
         spec_path.write_text(run.to_json())
-        coordinator = cluster.start("coordinator", ["coordinator", *common, "--spec", str(spec_path)], env=key_env)
+        coordinator = cluster.start("coordinator", ["coordinator", *common, *zenoh_config("coordinator"), "--spec",
+                                                    str(spec_path)], env=key_env)
         progress = Progress(coordinator, on_step, on_notice)
-        cluster.start("source", ["source", *common, "--speed", repr(spec.speed), "--window", str(spec.window)],
-                      env=key_env)
+        cluster.start("source", ["source", *common, *zenoh_config("source"), "--speed", repr(spec.speed), "--window",
+                                 str(spec.window)], env=key_env)
         k = len(run.subsystem_states())
         for i in range(1, k + 1):
-            cluster.start(f"subsystem-{i}", ["subsystem", *common, "--index", str(i)], env=key_env)
+            cluster.start(f"subsystem-{i}", ["subsystem", *common, *zenoh_config(f"subsystem-{i}"), "--index", str(i)],
+                          env=key_env)
         deadline = time.monotonic() + spec.timeout_s
         stopped: dict[str, float] = {}
         while True:

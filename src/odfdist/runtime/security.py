@@ -5,14 +5,17 @@
 * ``ca.pem`` / ``ca.key``: a private certificate authority (openssl);
 * ``router.pem`` / ``router.key``: the router's certificate for the given host names and
   addresses, signed by that CA;
-* ``credentials.txt``: user:password lines (random passwords) for the run's services
-  (``odfdist``) and for a read-only observer (``observer``);
+* ``credentials.txt``: user:password lines (random passwords), one user per service
+  (``coordinator``, ``source``, ``subsystem-1`` .. ``subsystem-K``) and a read-only observer;
 * ``router.json5``: a router listening on a TLS endpoint, requiring a user and password from
-  ``credentials.txt``, with an access-control list that denies everything by default and lets
-  only the services' user publish, subscribe, query and declare liveliness under ``odf/<run>/``;
-  the observer may only subscribe;
-* ``service.json5``: the services' configuration: Zenoh clients of that router over TLS with
-  the CA and the services' credentials (use it with ``--zenoh-config``).
+  ``credentials.txt``, with an access-control list that denies everything by default and gives
+  each service least privilege under ``odf/<run>/``: every service may subscribe and query,
+  and may publish only on its own keys (:func:`publishes`); the observer may only subscribe;
+* ``service-<name>.json5``: each service's configuration: a Zenoh client of that router over
+  TLS with the CA and that service's own credentials (``launch --service-zenoh-config
+  DIR/service-{service}.json5`` picks each service's).
+
+Every file holding a secret is written 0600.
 
 All traffic passes the router (clients, not peers), so its checks apply to every message.
 """
@@ -29,10 +32,9 @@ from ..errors import OdfdistError
 from .keys import check_run_id
 from .zconfig import ACL_RUN_MARK
 
-SERVICE_USER = "odfdist"
 OBSERVER_USER = "observer"
-SERVICE_MESSAGES = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
-                    "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+#: a per-service configuration: launch --service-zenoh-config PKI/service-{service}.json5
+SERVICE_CONFIG_PATTERN = "service-{service}.json5"
 
 
 class SecurityError(OdfdistError):
@@ -74,15 +76,60 @@ def make_test_pki(out: Path, hosts: list[str], days: int = 365) -> None:
     (out / "router.key").chmod(0o600)
 
 
-def secure_configs(out: Path, run_id: str, listen: str, connect: str) -> dict[str, str]:
-    """Write credentials.txt, router.json5 and service.json5 (and observer.json5); returns the passwords."""
+def service_users(subsystems: int) -> list[str]:
+    """One user, and one credential, per service of a run with K subsystems."""
+    return ["coordinator", "source", *(f"subsystem-{i}" for i in range(1, subsystems + 1))]
+
+
+def publishes(run_id: str, service: str) -> list[str]:
+    """The keys a service may publish on (put, reply, liveliness): its own, and no other's."""
+    root = f"odf/{run_id}"
+    own = [f"{root}/status/{service}", f"{root}/alive/{service}"]
+    if service == "coordinator":
+        return own + [f"{root}/control", f"{root}/config", f"{root}/checkpoint/*"]
+    if service == "source":
+        return own + [f"{root}/measurement"]
+    index = service.rsplit("-", 1)[1]
+    return own + [f"{root}/exchange/*/{index}", f"{root}/estimate/{index}"]
+
+
+def secure_configs(out: Path, run_id: str, listen: str, connect: str, subsystems: int = 2) -> dict[str, str]:
+    """Write credentials.txt, router.json5, service-<name>.json5 for every service (coordinator,
+    source, subsystem-1 .. K) and observer.json5; returns the passwords.
+
+    The router's access-control list is least privilege: every service may subscribe and query
+    under ``odf/<run>/`` and be sent what is published there, but may publish only on its own
+    keys (the source only measurements; subsystem i only its exchanges, its estimate and its
+    status; only the coordinator control, configuration and checkpoints); the observer may only
+    subscribe.
+    """
     check_run_id(run_id)
     out = out.resolve()
-    passwords = {SERVICE_USER: secrets.token_urlsafe(18), OBSERVER_USER: secrets.token_urlsafe(18)}
+    users = service_users(subsystems)
+    passwords = {u: secrets.token_urlsafe(18) for u in users + [OBSERVER_USER]}
     creds = out / "credentials.txt"
     creds.write_text("".join(f"{u}:{p}\n" for u, p in passwords.items()))
     creds.chmod(0o600)
     keys = [f"odf/{run_id}/**"]
+    rules = [
+        # reading the run: subscriptions, queries, liveliness watching (ingress), and being sent
+        # what the others publish (egress)
+        {"id": "read run", "permission": "allow", "flows": ["ingress"],
+         "messages": ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"],
+         "key_exprs": keys},
+        {"id": "deliver", "permission": "allow", "flows": ["egress"],
+         "messages": ["put", "delete", "reply", "liveliness_token", "query", "declare_subscriber",
+                      "declare_queryable", "declare_liveliness_subscriber", "liveliness_query"],
+         "key_exprs": keys},
+    ]
+    subjects = [{"id": "observers", "usernames": [OBSERVER_USER]}]
+    policies = [{"rules": ["read run", "deliver"], "subjects": ["observers"]}]
+    for user in users:
+        rules.append({"id": f"publish as {user}", "permission": "allow", "flows": ["ingress"],
+                      "messages": ["put", "delete", "liveliness_token", "declare_queryable", "reply"],
+                      "key_exprs": publishes(run_id, user)})
+        subjects.append({"id": user, "usernames": [user]})
+        policies.append({"rules": ["read run", "deliver", f"publish as {user}"], "subjects": [user]})
     router = {
         "mode": "router",
         "listen": {"endpoints": [listen]},
@@ -93,24 +140,8 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str) -> dict[st
             "auth": {"usrpwd": {"user": "router", "password": secrets.token_urlsafe(18),
                                 "dictionary_file": str(creds)}},
         },
-        "access_control": {
-            "enabled": True,
-            "default_permission": "deny",
-            "rules": [
-                {"id": "run services", "permission": "allow", "flows": ["ingress", "egress"],
-                 "messages": SERVICE_MESSAGES, "key_exprs": keys},
-                # observers may subscribe (ingress) and be sent the data (egress), nothing else
-                {"id": "observe", "permission": "allow", "flows": ["ingress"],
-                 "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
-                 "key_exprs": keys},
-                {"id": "deliver to observers", "permission": "allow", "flows": ["egress"],
-                 "messages": ["put", "delete", "liveliness_token"], "key_exprs": keys},
-            ],
-            "subjects": [{"id": "services", "usernames": [SERVICE_USER]},
-                         {"id": "observers", "usernames": [OBSERVER_USER]}],
-            "policies": [{"rules": ["run services"], "subjects": ["services"]},
-                         {"rules": ["observe", "deliver to observers"], "subjects": ["observers"]}],
-        },
+        "access_control": {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+                           "policies": policies},
     }
 
     def client(user: str) -> dict:
@@ -123,8 +154,8 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str) -> dict[st
     router_path = out / "router.json5"
     router_path.write_text(json.dumps(router, indent=2))
     router_path.chmod(0o600)
-    for name, user in (("service.json5", SERVICE_USER), ("observer.json5", OBSERVER_USER)):
-        path = out / name
+    for user in users + [OBSERVER_USER]:
+        path = out / (f"service-{user}.json5" if user != OBSERVER_USER else "observer.json5")
         path.write_text(f"{ACL_RUN_MARK}{run_id}\n" + json.dumps(client(user), indent=2))
         path.chmod(0o600)
     return passwords

@@ -278,8 +278,11 @@ class LaunchSpec:
         check_number(self.speed, "--speed", minimum=0)
         check_int(self.window, "--window", minimum=1, maximum=1024)
         check_int(self.max_restarts, "--max-restarts", minimum=0)
-        if self.service_zenoh_config is not None and not Path(self.service_zenoh_config).is_file():
-            raise InputError(f"--service-zenoh-config: {self.service_zenoh_config!r} is not a file")
+        if self.service_zenoh_config is not None:
+            for service in ("coordinator", "source", "subsystem-1"):
+                path = self.service_zenoh_config.replace("{service}", service)
+                if not Path(path).is_file():
+                    raise InputError(f"--service-zenoh-config: {path!r} is not a file")
 
     def with_run(self, **changes: Any) -> "LaunchSpec":
         return replace(self, run=replace(self.run, **changes))
