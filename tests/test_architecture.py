@@ -1,9 +1,8 @@
 """The numerics never import the runtime; every package is installed."""
 
 import ast
-from pathlib import Path
-
 import tomllib
+from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "odfdist"
 NUMERICS = ("model", "analysis", "decomposition", "filters", "simulation", "imu")

@@ -60,7 +60,6 @@ def test_analyze_reports_each_subsystem_are(capsys):
     (["simulate", "--duration-s", "0.15", "--rate-hz", "10"], "--duration-s * --rate-hz"),
     (["simulate", "--runs", "0"], "--runs: 0"),
     (["launch", "--seed", "-1"], "--seed: -1"),
-    (["launch", "--duration-s", "1e9"], "--duration-s: 10000000000 steps need"),
     (["launch", "--run-id", "a/b"], "--run-id: 'a/b'"),
     (["launch", "--run-id", "x" * 65], "--run-id"),
     (["launch", "--dashboard", "70000"], "--dashboard: 70000"),

@@ -3,7 +3,8 @@
 from fractions import Fraction
 
 import sympy
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from odfdist.analysis.exact import EchelonBasis, integer_row, krylov_rank, rank_exact
 

@@ -5,7 +5,13 @@ from fractions import Fraction
 
 import pytest
 
-from odfdist.analysis import paper_full_observable, paper_gamma, paper_pi, parse_values, sweep
+from odfdist.analysis import (
+    paper_full_observable,
+    paper_gamma,
+    paper_pi,
+    parse_values,
+    sweep,
+)
 from odfdist.analysis.sweep import COMPARISONS
 
 

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from odfdist.filters.distributed import CentralizedReference, build_plan, plan_parts, run_in_process
+from odfdist.filters.distributed import (
+    CentralizedReference,
+    build_plan,
+    plan_parts,
+    run_in_process,
+)
 from odfdist.model import LinearStochasticSystem
 from odfdist.model.setup import prepare
 from odfdist.simulation.truth import TruthSimulator

@@ -2,10 +2,17 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from odfdist.decomposition import decompose
-from odfdist.filters import decomposed_filter, design_filters, fixed_gain_error_covariance, full_filter, rms_ratios
+from odfdist.filters import (
+    decomposed_filter,
+    design_filters,
+    fixed_gain_error_covariance,
+    full_filter,
+    rms_ratios,
+)
 from odfdist.filters.lyapunov import UnstableFilterError
 
 DECOMPOSITIONS = ["ordinary", "odf"]

@@ -10,7 +10,12 @@ import pytest
 
 from odfdist.cli import main
 from odfdist.imu.align import (
-    AlignmentOptions, angle_error_deg, prepare_alignment, run_filter, static_limits_deg, summarize,
+    AlignmentOptions,
+    angle_error_deg,
+    prepare_alignment,
+    run_filter,
+    static_limits_deg,
+    summarize,
 )
 from odfdist.imu.coarse import attitude_from_vectors, euler_deg
 from odfdist.imu.grade import PRESETS, Grade

@@ -145,7 +145,7 @@ def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # late: step 0 is done
     assert run.transport.rejected == Counter({"duplicate": 2, "field": 2, "step": 1, "window": 1, "late": 1})
     assert run.coord.phase is Phase.RUNNING and run.coord.integrity == []
-    np.testing.assert_allclose(run.coord.contracted[1], run.coord.centralized[1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(run.coord.contracted_at(1), run.coord.centralized_at(1), rtol=0, atol=1e-14)
 
 
 def test_a_step_without_progress_is_nudged_then_fails_after_the_step_timeout():
@@ -264,7 +264,7 @@ def test_the_report_holds_the_final_estimate_by_state_name():
     names = run.config.system.state_names
     assert list(report["final_estimate"]) == list(names)
     np.testing.assert_allclose(list(report["final_estimate"].values()),
-                               run.coord.contracted[3] * run.config.system.state_scale)
+                               run.coord.contracted_at(3) * run.config.system.state_scale)
 
 
 def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_path):
@@ -291,7 +291,23 @@ def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_p
     state.write_bytes(blob[:-10] + bytes(10))                 # damaged
     with pytest.raises(ServiceError, match="damaged"):
         fresh().resume()
+    state.write_bytes(blob[: len(blob) // 2])                 # truncated
+    with pytest.raises(ServiceError, match="damaged"):
+        fresh().resume()
     state.write_bytes(blob)
-    (tmp_path / "contracted.npy").write_bytes(b"\x93NUMPY truncated")
-    with pytest.raises(ServiceError, match="contracted.npy is missing or corrupt"):
-        fresh()
+    other = Coordinator(FakeTransport(), RunSpec(duration_s=0.6, rate_hz=10.0, seed=2).config(),
+                        RunSpec(duration_s=0.6, rate_hz=10.0, seed=2), state_dir=tmp_path)
+    with pytest.raises(ServiceError, match="another configuration"):   # another run's state
+        other.resume()
+    for k in range(3, 6):
+        run.step(k)
+    assert run.coord.phase is Phase.COMPLETED
+    with pytest.raises(ServiceError, match="finished run"):
+        fresh().resume()
+
+
+def test_the_records_stay_bounded_however_long_the_run():
+    """A run of 10^9 steps builds a coordinator whose records are a few hundred rows."""
+    spec = RunSpec(duration_s=1e8, rate_hz=10.0)
+    coord = Coordinator(FakeTransport(), spec.config(), spec)
+    assert coord.records.contracted.shape[0] < 1000 and coord.config.steps == 10**9

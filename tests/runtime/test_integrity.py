@@ -118,3 +118,23 @@ def test_a_stopped_subsystem_is_killed_and_restarted_under_restart(tmp_path):
     report = json.loads(out)
     assert report["restarts"] == {"subsystem-1": 1} and report["max_rel_diff"] < 1e-9
     assert report["steps"] == 600 and report["integrity_errors"] == []
+
+
+def test_a_subsystem_alive_but_making_no_progress_is_restarted_under_restart(tmp_path):
+    """Hung, not crashed and not stopped: it keeps its Zenoh session and liveliness but sends nothing;
+    launch sees the step stuck for half the step time-out and restarts what it waits on."""
+    marker = tmp_path / "hung-once"
+    proc = subprocess.Popen([sys.executable, "-m", "odfdist", "launch", "--duration-s", "40", "--speed", "4",
+                             "--run-id", "hung", "--log-dir", str(tmp_path / "logs"), "--restart", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "ODFDIST_FAULT_HANG": f"60:{marker}"})
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    import json
+
+    report = json.loads(out)
+    assert marker.exists()                       # one subsystem did hang
+    # the step waits on both subsystems (the healthy one waits for the hung one's exchange): they
+    # are restarted one at a time, the hung one first or second
+    assert 1 <= sum(report["restarts"].values()) <= 2
+    assert report["max_rel_diff"] < 1e-9 and report["steps"] == 400

@@ -169,9 +169,10 @@ def test_launch_imu_equals_the_in_process_alignment_and_shows_the_attitude_live(
     assert meta["states"][:3] == ["roll", "pitch", "heading"] and meta["units"]["heading"] == "deg"
     assert meta["limits"]["heading"] > 0 and state["series"]["x"][-1][2] == pytest.approx(report["heading_deg"])
 
-    from odfdist.cli import main as cli
     import contextlib
     import io
+
+    from odfdist.cli import main as cli
 
     buffer = io.StringIO()
     with contextlib.redirect_stdout(buffer):

@@ -11,14 +11,14 @@ import time
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from odfdist.runtime import wire
 from odfdist.runtime.keys import Keys
 from odfdist.runtime.zconfig import session_config
 
 from .test_launch import processes_with
-
 
 LAUNCHED: list[subprocess.Popen] = []
 

@@ -8,7 +8,12 @@ import threading
 import pytest
 from threadpoolctl import threadpool_info
 
-from odfdist.bench.tuning import batch_scheduling, blas_threads, heap_for_large_arrays, pin_to_cpu
+from odfdist.bench.tuning import (
+    batch_scheduling,
+    blas_threads,
+    heap_for_large_arrays,
+    pin_to_cpu,
+)
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduling and glibc")
 

@@ -8,11 +8,10 @@ import scipy.linalg
 from scipy.stats import chi2
 
 from odfdist.cli import main
-from odfdist.model.discretize import van_loan
+from odfdist.model.discretize import DiscreteModel, van_loan
 from odfdist.model.setup import prepare
 from odfdist.simulation.montecarlo import FILTER_NAMES, run_monte_carlo, summarize
 from odfdist.simulation.truth import TruthSimulator
-from odfdist.model.discretize import DiscreteModel
 
 
 @pytest.fixture(scope="module")

@@ -207,8 +207,8 @@ def cmd_make_certs(args) -> int:
                              "passwords); the endpoint must be tls/HOST:PORT")
     out = Path(args.out)
     if out.is_dir() and any(out.iterdir()) and not args.force:
-        raise UsageError(f"out: {args.out!r} is not empty (it may hold another run's keys); --force overwrites")
-    out = output_dir(args.out, "out")
+        raise UsageError(f"DIR: {args.out!r} is not empty (it may hold another run's keys); --force overwrites")
+    out = output_dir(args.out, "DIR")
     check_int(args.subsystems, "--subsystems", minimum=1, maximum=64)
     make_test_pki(out, args.host or ["localhost", "127.0.0.1"])
     secure_configs(out, args.run_id, args.listen, args.connect, args.subsystems)

@@ -109,18 +109,73 @@ class Lost:
 
 
 def check_record_size(config: RunConfig) -> None:
-    """The coordinator keeps each step's contracted and centralized estimate, measurement and
-    latency (for the report, the dashboard and a restart): refuse a run whose records would not
-    fit in half the machine's memory, naming the figure, rather than fail while allocating."""
-    n, m, steps = config.system.n_states, config.system.n_measurements, config.steps
-    need = 8 * ((steps + 1) * n * 2 + steps * (1 + m))
+    """An IMU run keeps every received measurement (for the Kalman filter beside the ODF at the
+    end; the log itself is in memory anyway): refuse one whose measurements would not fit in half
+    the machine's memory.  Other runs keep bounded records (:class:`StepRecords`), whatever their
+    length."""
+    if not config.imu:
+        return
+    need = 8 * config.steps * config.system.n_measurements
     try:
         have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError):
         return
     if need > have / 2:
-        raise InputError(f"--duration-s: {steps} steps need {need / 2**30:.1f} GiB of the coordinator's step records, "
-                           f"more than half of this machine's {have / 2**30:.1f} GiB; run shorter pieces")
+        raise InputError(f"--imu: {config.steps} steps need {need / 2**30:.1f} GiB of measurements, more than half "
+                         f"of this machine's {have / 2**30:.1f} GiB")
+
+
+class StepRecords:
+    """The coordinator's records of the steps, bounded whatever the run's length.
+
+    The last ``capacity`` steps of the contracted and the centralized estimate (scaled) and of
+    the measurements (what the dashboard, conflict checks and a restart need), indexed by step
+    in a ring; running maxima of the contracted-minus-centralized difference; and the per-step
+    latencies in a reservoir of at most LATENCY_KEEP (every one while the run is shorter).
+    """
+
+    LATENCY_KEEP = 200_000
+
+    def __init__(self, n: int, m: int, capacity: int) -> None:
+        self.capacity = capacity
+        self.contracted = np.zeros((capacity, n))
+        self.centralized = np.zeros((capacity, n))
+        self.measured = np.zeros((capacity, m))
+        self.max_abs_diff = 0.0
+        self.max_rel_diff = 0.0
+        self.latencies: list[float] = []
+        self.latency_seen = 0
+        self._rng = np.random.default_rng(0)
+
+    def row(self, k: int) -> int:
+        return k % self.capacity
+
+    def compare(self, k: int) -> None:
+        """Fold step k's contracted-minus-centralized difference into the running maxima."""
+        c, x = self.centralized[self.row(k)], self.contracted[self.row(k)]
+        diff = float(np.abs(x - c).max())
+        self.max_abs_diff = max(self.max_abs_diff, diff)
+        self.max_rel_diff = max(self.max_rel_diff, diff / max(float(np.abs(c).max()), 1e-300))
+
+    def latency(self, ms: float) -> None:
+        """Reservoir sampling (Vitter's algorithm R): a uniform sample of every latency seen."""
+        self.latency_seen += 1
+        if len(self.latencies) < self.LATENCY_KEEP:
+            self.latencies.append(ms)
+        else:
+            j = int(self._rng.integers(self.latency_seen))
+            if j < self.LATENCY_KEEP:
+                self.latencies[j] = ms
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"rec_contracted": self.contracted, "rec_centralized": self.centralized,
+                "rec_measured": self.measured, "rec_latencies": np.array(self.latencies, dtype=float)}
+
+    def restore(self, arrays: dict, meta: dict) -> None:
+        self.contracted, self.centralized = arrays["rec_contracted"].copy(), arrays["rec_centralized"].copy()
+        self.measured, self.latencies = arrays["rec_measured"].copy(), list(arrays["rec_latencies"])
+        self.max_abs_diff, self.max_rel_diff = meta["max_abs_diff"], meta["max_rel_diff"]
+        self.latency_seen = meta["latency_seen"]
 
 
 class Coordinator:
@@ -152,10 +207,9 @@ class Coordinator:
         self.reference_step = 0  # the centralized estimator has produced x^_reference_step
         self.pending: dict[int, StepRecord] = {}
         self.state_dir = state_dir
-        self.contracted = self._array("contracted", (config.steps + 1, config.system.n_states))
-        self.centralized = self._array("centralized", (config.steps + 1, config.system.n_states))
-        self.latency = self._array("latency_ms", (config.steps,))
-        self.measured = self._array("measured", (config.steps, config.system.n_measurements))
+        self.records = StepRecords(config.system.n_states, config.system.n_measurements, STEP_WINDOW + 16)
+        # an IMU run's measurements as received, for the Kalman filter beside it at the end
+        self.received_z = [] if prepared is not None else None
         self.ready: dict[str, dict] = {}
         self.done: dict[str, dict] = {}
         self.alive: set[str] = set()
@@ -222,8 +276,9 @@ class Coordinator:
                 self.svc.rejected["step" if k >= self.config.steps else "window"] += 1
                 return
             rec = self.pending.get(k)
+            recent = self.step - self.records.capacity < k < self.step
             known = rec.z if rec is not None and rec.z is not None else (
-                self.measured[k] if k < self.step else None)
+                self.records.measured[self.records.row(k)] if recent else None)
             if known is not None:
                 self._conflict(now, not np.array_equal(known, body.z), f"two different measurements for step {k}")
                 self.svc.rejected["duplicate" if k >= self.step else "late"] += 1
@@ -352,8 +407,11 @@ class Coordinator:
             rec = self.pending.get(self.reference_step)
             if rec is None or rec.z is None:
                 return
-            self.centralized[self.reference_step + 1] = self.reference.step(rec.z / self.N)
-            self.measured[self.reference_step] = rec.z
+            records = self.records
+            records.centralized[records.row(self.reference_step + 1)] = self.reference.step(rec.z / self.N)
+            records.measured[records.row(self.reference_step)] = rec.z
+            if self.received_z is not None:
+                self.received_z.append(np.array(rec.z))
             self.reference_step += 1
             if self.reference_step == self.config.steps and self.reference.P is not None:
                 self.final_P = self.reference.P.copy()
@@ -369,8 +427,11 @@ class Coordinator:
             x = self.dec.V @ np.concatenate([rec.estimates[i] for i in range(1, self.K + 1)])
             for i in range(1, self.K + 1):
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
-            self.contracted[k + 1] = x
-            self.latency[k] = (time.time_ns() - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else 0.0
+            records = self.records
+            records.contracted[records.row(k + 1)] = x
+            records.compare(k + 1)
+            if rec.t_measurement_ns:
+                records.latency((time.time_ns() - rec.t_measurement_ns) / 1e6)
             if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
                 self._record(k, rec, x)
             del self.pending[k]
@@ -380,7 +441,7 @@ class Coordinator:
 
     def _record(self, k: int, rec: StepRecord, x: np.ndarray) -> None:
         """One point of the dashboard: estimate and 1 sigma (roll, pitch, heading first for an IMU run)."""
-        nu = rec.z / self.N - self.C_scaled @ self.contracted[k]
+        nu = rec.z / self.N - self.C_scaled @ self.contracted_at(k)
         current = self.reference_step == k + 1
         sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S if current \
             else np.full(len(self.S), np.nan)
@@ -392,7 +453,23 @@ class Coordinator:
             attitude = attitude_from_estimate(self.prepared, values, P, k + 1)
             values = np.concatenate([attitude.euler_deg, values])
             sigmas = np.concatenate([attitude.sigma_deg if current else np.full(3, np.nan), sigmas])
-        self.dashboard.record_step(k + 1, values, sigmas, float(np.abs(x - self.centralized[k + 1]).max()), nu)
+        self.dashboard.record_step(k + 1, values, sigmas, float(np.abs(x - self.centralized_at(k + 1)).max()), nu)
+
+    def waiting_for(self) -> list[str]:
+        """The services whose message the current step still lacks (launch restarts one that stalls)."""
+        if self.phase is not Phase.RUNNING:
+            return []
+        rec = self.pending.get(self.step)
+        if rec is None or rec.z is None:
+            return ["source"]
+        return [subsystem_name(i) for i in range(1, self.K + 1) if i not in rec.estimates]
+
+    def contracted_at(self, k: int) -> np.ndarray:
+        """The contracted estimate x^_k (scaled), for one of the last ``records.capacity`` steps."""
+        return self.records.contracted[self.records.row(k)]
+
+    def centralized_at(self, k: int) -> np.ndarray:
+        return self.records.centralized[self.records.row(k)]
 
     def alignment_report(self) -> dict:
         """For an IMU run that completed: the same keys as ``odfdist align``, from the contracted
@@ -408,8 +485,8 @@ class Coordinator:
         S2 = np.outer(self.S, self.S)
         n = self.config.steps
         fields = {"filter": "odf", "gain": self.config.mode,
-                  **estimate_fields(prep, self.contracted[n] * self.S, self.final_P * S2, n)}
-        x_kf, P_kf = kalman_on(prep, self.measured[:n])
+                  **estimate_fields(prep, self.contracted_at(n) * self.S, self.final_P * S2, n)}
+        x_kf, P_kf = kalman_on(prep, np.array(self.received_z[:n]))
         kalman = {"filter": "kalman", "gain": "time-varying", **estimate_fields(prep, x_kf, P_kf, n)}
         for entry in (fields, kalman):
             error = truth_error_fields(prep, entry)
@@ -420,25 +497,6 @@ class Coordinator:
     # ---------------------------------------------------------------- own checkpoint
     STATE_FILE = "state.bin"
     STATE_MAGIC = b"ODFDIST-STATE-1\n"
-
-    def _array(self, name: str, shape: tuple) -> np.ndarray:
-        """A plain array, or with --state-dir one on disk (written as the run goes, kept across a
-        restart).  Beside a saved state the file must be there with this run's shape: a missing,
-        truncated or foreign one is an error naming it, never silently recreated."""
-        if self.state_dir is None:
-            return np.zeros(shape)
-        path = self.state_dir / f"{name}.npy"
-        if (self.state_dir / self.STATE_FILE).exists():
-            try:
-                arr = np.lib.format.open_memmap(path, mode="r+")
-            except (OSError, ValueError) as exc:
-                raise ServiceError(f"--state-dir: {path} is missing or corrupt ({exc}); the state cannot be "
-                                   "resumed (remove the folder to start the run afresh)") from None
-            if arr.shape != shape or arr.dtype != np.float64:
-                raise ServiceError(f"--state-dir: {path} has shape {arr.shape}, this run's is {shape}: "
-                                   "another run's state")
-            return arr
-        return np.lib.format.open_memmap(path, mode="w+", dtype=float, shape=shape)
 
     def config_hash(self) -> str:
         """What makes two runs the same run: the options that decide every number."""
@@ -471,11 +529,16 @@ class Coordinator:
                 arrays[f"history_{k}_{i}"] = P
         for i, (_, x) in self.checkpoints.items():
             arrays[f"checkpoint_{i}"] = x
+        arrays.update(self.records.arrays())
+        if self.received_z is not None:
+            arrays["received_z"] = np.array(self.received_z).reshape(-1, self.config.system.n_measurements)
         meta = {"run": self.svc.run, "config_hash": self.config_hash(), "step": self.step,
                 "reference_step": self.reference_step, "reference_k": ref["k"],
                 "kalmans": len(ref["kalman_P"] or []), "history": {str(k): len(v) for k, v in ref["history"].items()},
                 "checkpoint_steps": {str(i): s for i, (s, _) in self.checkpoints.items()},
-                "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready}
+                "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready,
+                "max_abs_diff": self.records.max_abs_diff, "max_rel_diff": self.records.max_rel_diff,
+                "latency_seen": self.records.latency_seen}
         buffer = io.BytesIO()
         np.savez(buffer, meta=np.array(json.dumps(meta)), **arrays)
         data = buffer.getvalue()
@@ -522,9 +585,12 @@ class Coordinator:
         self.step, self.reference_step = meta["step"], meta["reference_step"]
         self.checkpoints = {int(i): (s, arrays[f"checkpoint_{i}"]) for i, s in meta["checkpoint_steps"].items()}
         self.nudges, self.recoveries, self.ready = meta["nudges"], meta["recoveries"], meta["ready"]
+        self.records.restore(arrays, meta)
+        if self.received_z is not None:
+            self.received_z = list(arrays.get("received_z", np.zeros((0, self.config.system.n_measurements))))
         # measurements the reference had used beyond the completed step: the step records need them
         for k in range(self.step, self.reference_step):
-            self.pending[k] = StepRecord(z=np.array(self.measured[k]))
+            self.pending[k] = StepRecord(z=np.array(self.records.measured[self.records.row(k)]))
         log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
         return True
 
@@ -547,9 +613,6 @@ class Coordinator:
     # ---------------------------------------------------------------- report
     def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
         """The run's JSON report; ``sent``: this coordinator's (messages, bytes)."""
-        diff = np.abs(self.contracted[: self.step + 1] - self.centralized[: self.step + 1])
-        scale = np.maximum(np.abs(self.centralized[: self.step + 1]).max(axis=1), 1e-300)
-        rel = diff.max(axis=1)[1:] / scale[1:] if self.step else np.zeros(0)
         services = {**self.done}
         messages = sent[0] + sum(_count(d.get("sent_messages")) for d in services.values())
         nbytes = sent[1] + sum(_count(d.get("sent_bytes")) for d in services.values())
@@ -564,7 +627,7 @@ class Coordinator:
             seen = d.get("rejected", {}).get("conflict", 0) if isinstance(d.get("rejected"), dict) else 0
             if _count(seen):
                 integrity.append(f"{name} received {_count(seen)} conflicting messages")
-        lat = sorted(float(v) for v in self.latency[: self.step] if v > 0)
+        lat = sorted(float(v) for v in self.records.latencies if v > 0)
         subsystems = []
         for i in range(1, self.K + 1):
             r = self.ready.get(subsystem_name(i), {})
@@ -576,10 +639,10 @@ class Coordinator:
             "rate_hz": self.config.rate_hz, "steps": steps, "steps_planned": self.config.steps,
             "phase": self.phase.value, "error": self.error, "integrity_errors": integrity,
             "final_estimate": dict(zip(self.config.system.state_names,
-                                       map(float, self.contracted[self.step] * self.S))),
+                                       map(float, self.contracted_at(self.step) * self.S))),
             # None where no step was completed: nothing was compared
-            "max_abs_diff": float(diff.max()) if steps else None,
-            "max_rel_diff": float(rel.max()) if steps else None,
+            "max_abs_diff": self.records.max_abs_diff if steps else None,
+            "max_rel_diff": self.records.max_rel_diff if steps else None,
             "latency_ms": {"median": statistics.median(lat) if lat else None,
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "messages": messages, "bytes": nbytes,
@@ -657,7 +720,8 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
         coord.tick(now)
         if now > next_progress and coord.phase is not Phase.WAITING:
             # launch reads these lines from the log for its progress bar
-            print(f"progress: {coord.step}/{config.steps} {coord.phase.value}", flush=True)
+            waiting = ",".join(coord.waiting_for()) or "-"
+            print(f"progress: {coord.step}/{config.steps} {coord.phase.value} waiting={waiting}", flush=True)
             next_progress = now + PROGRESS_S
     if not coord.finished:
         coord._fail(time.monotonic(), f"stopped by a signal at step {coord.step}")

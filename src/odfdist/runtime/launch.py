@@ -213,6 +213,9 @@ class Progress:
         self.offset = 0
         self.step = 0
         self.steps = 0
+        self.waiting: list[str] = []
+        self.changed = time.monotonic()   # when the step last advanced
+        self.seen = 0.0                   # when the last progress line was read
 
     def poll(self) -> None:
         try:
@@ -225,8 +228,14 @@ class Progress:
         self.offset += end
         for line in chunk[:end].decode(errors="replace").splitlines():
             if line.startswith("progress: "):
-                done, _, total = line.split()[1].partition("/")
+                fields = line.split()
+                done, _, total = fields[1].partition("/")
+                waiting = next((f[len("waiting="):] for f in fields if f.startswith("waiting=")), "-")
+                self.waiting = [] if waiting == "-" else waiting.split(",")
+                self.seen = time.monotonic()
                 if done.isdigit() and total.isdigit():
+                    if int(done) != self.step:
+                        self.changed = time.monotonic()
                     self.step, self.steps = int(done), int(total)
                     if self.on_step is not None:
                         self.on_step(self.step, self.steps)
@@ -308,6 +317,8 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                           env=key_env)
         deadline = time.monotonic() + spec.timeout_s
         stopped: dict[str, float] = {}
+        stall_s = spec.run.step_timeout_s / 2
+        stalled_step, stall_killed = -1, set()   # the step stuck, and whom its stall has restarted
         while True:
             progress.poll()
             if coordinator.popen.poll() is not None:
@@ -330,6 +341,22 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                             stopped.pop(p.name, None)
                     else:
                         stopped.pop(p.name, None)
+                # alive but making no progress: the step the coordinator (itself still reporting) waits
+                # on has not moved for half the step time-out; the services it waits for are killed
+                # and restarted like crashed ones, before the time-out would end the run
+                # (one at a time: a subsystem waiting for a hung peer's exchange looks the same from the
+                # coordinator, so the first of them goes, then the next if the step still stalls)
+                if progress.step != stalled_step:
+                    stalled_step, stall_killed = progress.step, set()
+                if progress.waiting and now - progress.seen < 2.0 and now - progress.changed > stall_s:
+                    candidates = [n for n in progress.waiting if n not in stall_killed] or progress.waiting
+                    stall_killed = set() if len(candidates) == len(progress.waiting) and stall_killed else stall_killed
+                    victim = next((p for p in cluster.procs if p.name == candidates[0] and p.popen.poll() is None), None)
+                    if victim is not None:
+                        stall_killed.add(victim.name)
+                        _signal(victim.popen, signal.SIGKILL)
+                        victim.popen.wait(timeout=5)
+                    progress.changed = now
                 for p in cluster.procs:
                     # a crash (non-zero status); a service told to stop exits with 0.  The router
                     # comes back on the same endpoint, and the sessions reconnect to it.

@@ -12,6 +12,7 @@ message is rejected and counted.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -199,6 +200,7 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     last_ready = time.monotonic()
     log.info("ready: %d states %s, gain in %.3g s", len(sub.state_names), sub.state_names, sub.gain_time_s)
     started = False
+    hang = hang_step()
     while not stop_event.is_set():
         item = svc.next_message(0.5)
         if not started and time.monotonic() - last_ready > READY_REPEAT_S:
@@ -215,10 +217,37 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
             sub.accept(msg)
         if started:
             while sub.progress():
-                pass
+                if hang is not None and sub.step >= hang:
+                    hang_here(stop_event)
     svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step})
     token.undeclare()
     return 0
+
+
+HANG_ENV = "ODFDIST_FAULT_HANG"   # test only: "STEP:FILE": the first process to reach STEP hangs there
+
+
+def hang_step() -> int | None:
+    """The step to hang at (the liveness test's fault: alive, connected, making no progress), once:
+    the process that hangs creates FILE, so its restarted successor does not hang again."""
+    text = os.environ.get(HANG_ENV)
+    if not text:
+        return None
+    step, _, marker = text.partition(":")
+    if not step.isdigit() or not marker or os.path.exists(marker):
+        return None
+    return int(step)
+
+
+def hang_here(stop_event: threading.Event) -> None:
+    marker = os.environ[HANG_ENV].partition(":")[2]
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))   # the first to get here hangs
+    except FileExistsError:
+        return
+    log.warning("fault injection: hanging (alive, no progress) until stopped")
+    while not stop_event.wait(0.5):
+        pass
 
 
 def main(options: ServiceOptions, spec: SubsystemSpec) -> int:
