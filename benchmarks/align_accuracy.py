@@ -27,7 +27,7 @@ from odfdist.imu.align import (
 )
 from odfdist.imu.grade import load_grade
 from odfdist.imu.log import ImuLog, Truth
-from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary
+from odfdist.imu.simulate import simulate_stationary, stationary_draws
 
 FILTERS = ("kalman", "odf", "ordinary", "federated")
 
@@ -40,15 +40,11 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     grade = load_grade(args.grade)
-    rng = np.random.default_rng(7)
     ratios = {f: [] for f in FILTERS}
     over_limit = {f: [] for f in FILTERS}
     t0 = time.perf_counter()
-    for seed in range(args.logs):
-        lat = float(rng.choice([-1, 1]) * rng.uniform(10, 65))
-        traj = StationaryTrajectory(lat, float(rng.uniform(-180, 180)), float(rng.uniform(0, 2000)),
-                                    float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)),
-                                    float(90 * (seed % 4) + rng.uniform(0, 90)))
+    for seed, traj in stationary_draws(args.logs, 7):
+        lat = traj.lat_deg
         sim = simulate_stationary(traj, grade, args.duration_s, 20.0, seed)
         log = ImuLog(sim.time_s, sim.gyro, sim.accel, "rate", f"seed {seed}", "sim",
                      Truth(traj.roll_deg, traj.pitch_deg, traj.heading_deg % 360))

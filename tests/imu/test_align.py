@@ -20,7 +20,12 @@ from odfdist.imu.align import (
 from odfdist.imu.coarse import attitude_from_vectors, euler_deg
 from odfdist.imu.grade import PRESETS, Grade
 from odfdist.imu.log import ImuLog, read_log
-from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary, write_log
+from odfdist.imu.simulate import (
+    StationaryTrajectory,
+    simulate_stationary,
+    stationary_draws,
+    write_log,
+)
 from odfdist.model.earth import EARTH_RATE_RAD_S, normal_gravity
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "gnss-ins-sim-static-48N"
@@ -162,12 +167,7 @@ def test_coarse_alignment_recovers_any_heading_and_tilt_from_perfect_sensors(lat
 # ---------------------------------------------------------------- fine alignment
 def draws(count):
     """Seeded places and attitudes: both hemispheres, headings in all four quadrants, tilts of a few deg."""
-    rng = np.random.default_rng(2026)
-    for seed in range(count):
-        lat = rng.choice([-1, 1]) * rng.uniform(10, 65)
-        yield seed, StationaryTrajectory(float(lat), float(rng.uniform(-180, 180)), float(rng.uniform(0, 2000)),
-                                         float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)),
-                                         float(90 * (seed % 4) + rng.uniform(0, 90)))
+    return stationary_draws(count, 2026)
 
 
 def test_fifty_navigation_grade_logs_errors_within_3_sigma_in_95_percent():

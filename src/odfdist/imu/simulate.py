@@ -62,6 +62,17 @@ class StationaryTrajectory:
         return w_b, f_b
 
 
+def stationary_draws(count: int, seed: int):
+    """(index, StationaryTrajectory) for ``count`` seeded places and attitudes: both hemispheres
+    (|lat| 10 to 65 deg), headings in all four quadrants in turn, roll and pitch within 5 deg."""
+    rng = np.random.default_rng(seed)
+    for i in range(count):
+        lat = rng.choice([-1, 1]) * rng.uniform(10, 65)
+        yield i, StationaryTrajectory(float(lat), float(rng.uniform(-180, 180)), float(rng.uniform(0, 2000)),
+                                      float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)),
+                                      float(90 * (i % 4) + rng.uniform(0, 90)))
+
+
 @dataclass(frozen=True)
 class SimulatedLog:
     """time_s (N,), gyro and accel (N, 3) body FRD, rates or increments; the biases drawn (SI)."""
