@@ -265,3 +265,17 @@ def test_a_tactical_grade_says_it_cannot_gyrocompass(capsys, tmp_path):
     capsys.readouterr()
     assert main(["align", str(tmp_path / "t.csv"), "--grade", "tactical", "--coarse-s", "30"]) == 0
     assert "cannot gyrocompass" in capsys.readouterr().out
+
+
+def test_the_gyro_drift_estimates_are_honest_for_a_gyrocompassing_grade():
+    """North and down gyro drift (NED) against the drawn biases, over 15 half-hour navigation-grade
+    logs: the mean of (error / sigma)^2 is about 1 (the east drift is not observable at rest)."""
+    z = []
+    for seed, traj in stationary_draws(15, 3):
+        sim = simulate_stationary(traj, NAV, 1800.0, 10.0, seed)
+        prep, results = align(sim, names=("kalman",), every=10**9)
+        r = results["kalman"]
+        truth = traj.attitude.apply(sim.gyro_bias_rad_s) * 180 / math.pi * 3600
+        z.append((r.gyro_drift_ned_deg_h - truth) / r.gyro_drift_sigma_deg_h)
+    nees = (np.array(z) ** 2).mean(axis=0)
+    assert 0.3 < nees[0] < 2.5 and 0.3 < nees[2] < 2.5, nees

@@ -307,6 +307,29 @@ def attitude_from_estimate(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: 
     return Attitude(euler_deg(rotation), sigma)
 
 
+def biases(x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(gyro drift NED (3,) deg/h, its 1 sigma, accel bias NE (2,) ug, its 1 sigma) from an estimate
+    x (10,) and covariance P (10, 10), natural units.
+
+    The bias states are constant in the mechanized navigation frame (they are C_mechanized times the
+    body biases, and the mechanized frame stays put against the true one but for the attitude
+    error), so they are turned into NED by the estimated attitude error: b_NED = exp([phi x]) b_mech
+    (first order in the error of phi, which is a second-order term here).  The vertical accelerometer
+    bias is no state (taken as 0 in the turn).
+    """
+    phi = x[[STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]]
+    R = Rotation.from_rotvec(phi).as_matrix()
+    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
+    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
+    gyro = R @ -x[eps]
+    gyro_cov = R @ P[np.ix_(eps, eps)] @ R.T
+    A = R[:2, :2]
+    accel = A @ x[nab]
+    accel_cov = A @ P[np.ix_(nab, nab)] @ A.T
+    return (gyro / DEG_H, np.sqrt(np.clip(np.diag(gyro_cov), 0, None)) / DEG_H,
+            accel / UG, np.sqrt(np.clip(np.diag(accel_cov), 0, None)) / UG)
+
+
 def summarize(prepared: Prepared, run: FilterRun, history_every: int = 1) -> AlignmentResult:
     """The final attitude and biases of a filter run, and their history every ``history_every`` steps."""
     n = prepared.steps
@@ -315,17 +338,16 @@ def summarize(prepared: Prepared, run: FilterRun, history_every: int = 1) -> Ali
     for i, k in enumerate(keep):
         a = attitude_from_estimate(prepared, run.x[k], run.P[k], k)
         eulers[i], sigmas[i] = a.euler_deg, a.sigma_deg
-    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
-    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
-    sd = np.sqrt(np.clip(np.einsum("kii->ki", run.P), 0, None))
     final = attitude_from_estimate(prepared, run.x[n], run.P[n], n)
+    gyro, gyro_sd, accel, accel_sd = biases(run.x[n], run.P[n])
+    history = [biases(run.x[k], run.P[k]) for k in keep]
     period = prepared.mechanization.period_s
     return AlignmentResult(
         filter=run.name, gain=run.gain, attitude=final,
-        gyro_drift_ned_deg_h=-run.x[n, eps] / DEG_H, gyro_drift_sigma_deg_h=sd[n, eps] / DEG_H,
-        accel_bias_ne_ug=run.x[n, nab] / UG, accel_bias_sigma_ug=sd[n, nab] / UG,
+        gyro_drift_ned_deg_h=gyro, gyro_drift_sigma_deg_h=gyro_sd,
+        accel_bias_ne_ug=accel, accel_bias_sigma_ug=accel_sd,
         time_s=prepared.start_s + keep * period, history_euler_deg=eulers, history_sigma_deg=sigmas,
-        history_gyro_deg_h=-run.x[keep][:, eps] / DEG_H, history_accel_ug=run.x[keep][:, nab] / UG,
+        history_gyro_deg_h=np.array([h[0] for h in history]), history_accel_ug=np.array([h[2] for h in history]),
         wall_s=run.wall_s)
 
 
@@ -348,14 +370,12 @@ def estimate_fields(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int) ->
     """The answer at step k from an estimate x (10,) and its actual covariance P (10, 10), natural
     units: roll/pitch/heading (deg) with 1 sigma, gyro drift NED (deg/h) and accel bias NE (ug)."""
     a = attitude_from_estimate(prepared, x, P, k)
-    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
-    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
-    sd = np.sqrt(np.clip(np.diag(P), 0, None))
+    gyro, gyro_sd, accel, accel_sd = biases(x, P)
     return {"roll_deg": float(a.euler_deg[0]), "pitch_deg": float(a.euler_deg[1]),
             "heading_deg": float(a.euler_deg[2]),
             "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, a.sigma_deg))),
-            "gyro_drift_ned_deg_h": (-x[eps] / DEG_H).tolist(), "gyro_drift_sigma_deg_h": (sd[eps] / DEG_H).tolist(),
-            "accel_bias_ne_ug": (x[nab] / UG).tolist(), "accel_bias_sigma_ug": (sd[nab] / UG).tolist()}
+            "gyro_drift_ned_deg_h": gyro.tolist(), "gyro_drift_sigma_deg_h": gyro_sd.tolist(),
+            "accel_bias_ne_ug": accel.tolist(), "accel_bias_sigma_ug": accel_sd.tolist()}
 
 
 def context_fields(prepared: Prepared) -> dict:
