@@ -73,12 +73,13 @@ def cmd_align(args) -> int:
     every = max(1, prep.steps // 2000)
     names = [args.filter] + (["kalman"] if args.filter != "kalman" else [])
     gains = {args.filter: args.gain, "kalman": args.gain if args.filter == "kalman" else "time-varying"}
-    results, fields = {}, {}
+    histories, fields = {}, {}
     for name in names:
         bar = progress_bar(f"{name} filter") if prep.steps >= 5000 else None
         run = run_filter(prep, name, gains[name], progress=bar)
-        results[name] = summarize(prep, run, every)
         fields[name] = result_json(prep, run, name, gains[name])
+        if args.out:   # the history is for --out only
+            histories[name] = summarize(prep, run, every)
     context = context_fields(prep)
     context["place"]["source"] = place_note
     payload = {**fields[args.filter], **context}
@@ -89,13 +90,14 @@ def cmd_align(args) -> int:
         payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
     if args.out:
         out = output_dir(args.out)
-        payload["files"] = [str(p) for p in write_outputs(out, prep, results, context["limits_deg"], truth)]
+        payload["files"] = [str(p) for p in write_outputs(out, prep, histories, context["limits_deg"], truth)]
     payload["wall_s"] = time.perf_counter() - t0
-    emit(args, payload, align_text(args, log, prep, results, payload))
+    emit(args, payload, align_text(log, prep, fields, payload))
     return 0
 
 
-def align_text(args, log, prep, results, payload) -> str:
+def align_text(log, prep, fields: dict, payload) -> str:
+    """The table: ``fields`` is {filter: its JSON fields}, the chosen filter first."""
     lat, lon, h = payload["place"]["lat_deg"], payload["place"]["lon_deg"], payload["place"]["height_m"]
     c, cs = payload["coarse"], payload["coarse"]["sigma_deg"]
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
@@ -107,20 +109,18 @@ def align_text(args, log, prep, results, payload) -> str:
              f"{cs['heading']:.3f} deg)",
              f"fine alignment: {prep.steps} steps at {payload['filter_rate_hz']:g} Hz, feed-forward; "
              "1 sigma = the actual error covariance of each filter", ""]
-    cols = list(results)
-    head = "".join(f"{FILTER_LABEL[n] + ' (' + results[n].gain + ')':>34}" for n in cols)
+    cols = list(fields.values())
+    head = "".join(f"{FILTER_LABEL[f['filter']] + ' (' + f['gain'] + ')':>34}" for f in cols)
     lines.append(f"{'':<22}{head}")
-    for i, angle in enumerate(("roll", "pitch", "heading")):
-        cells = "".join(f"{results[n].attitude.euler_deg[i]:>13.4f} +- {results[n].attitude.sigma_deg[i]:.4f}"
-                        f" ({arcmin(results[n].attitude.sigma_deg[i]):>7})" for n in cols)
+    for angle in ("roll", "pitch", "heading"):
+        cells = "".join(f"{f[angle + '_deg']:>13.4f} +- {f['sigma_deg'][angle]:.4f}"
+                        f" ({arcmin(f['sigma_deg'][angle]):>7})" for f in cols)
         lines.append(f"{angle + ' (deg)':<22}{cells}")
     for i, axis in enumerate("NED"):
-        cells = "".join(f"{results[n].gyro_drift_ned_deg_h[i]:>19.5f} +- {results[n].gyro_drift_sigma_deg_h[i]:<10.5f}"
-                        for n in cols)
+        cells = "".join(f"{f['gyro_drift_ned_deg_h'][i]:>19.5f} +- {f['gyro_drift_sigma_deg_h'][i]:<10.5f}" for f in cols)
         lines.append(f"{'gyro drift ' + axis + ' (deg/h)':<22}{cells}")
     for i, axis in enumerate("NE"):
-        cells = "".join(f"{results[n].accel_bias_ne_ug[i]:>19.1f} +- {results[n].accel_bias_sigma_ug[i]:<10.1f}"
-                        for n in cols)
+        cells = "".join(f"{f['accel_bias_ne_ug'][i]:>19.1f} +- {f['accel_bias_sigma_ug'][i]:<10.1f}" for f in cols)
         lines.append(f"{'accel bias ' + axis + ' (ug)':<22}{cells}")
     lim = payload["limits_deg"]
     lines += ["", f"static limits: level {lim['level']:.4f} deg (accel bias / g), heading {lim['heading']:.4f} deg "
@@ -131,19 +131,18 @@ def align_text(args, log, prep, results, payload) -> str:
     if "truth_deg" in payload:
         t = payload["truth_deg"]
         lines.append(f"truth: roll {t['roll']:.4f}, pitch {t['pitch']:.4f}, heading {t['heading']:.4f} deg; error "
-                     + "; ".join(f"{FILTER_LABEL[n]} " + ", ".join(
-                         f"{v:+.4f}" for v in (payload if n == args.filter else payload["kalman"])
-                         ["truth_error_deg"].values()) for n in cols) + " deg")
+                     + "; ".join(f"{FILTER_LABEL[f['filter']]} " + ", ".join(
+                         f"{v:+.4f}" for v in f["truth_error_deg"].values()) for f in cols) + " deg")
     if payload.get("files"):
         lines.append(f"wrote {', '.join(payload['files'])}")
     lines.append(f"({payload['wall_s']:.2f} s)")
     return "\n".join(lines)
 
 
-def write_outputs(out, prep, results, limits, truth) -> list:
+def write_outputs(out, prep, histories, limits, truth) -> list:
     """history.csv (per filter: attitude, 1 sigma, biases at each kept step) and the error plot."""
     paths = []
-    for name, r in results.items():
+    for name, r in histories.items():
         path = out / f"history-{name}.csv"
         header = ("time_s,roll_deg,pitch_deg,heading_deg,sigma_roll_deg,sigma_pitch_deg,sigma_heading_deg,"
                   "gyro_drift_n_deg_h,gyro_drift_e_deg_h,gyro_drift_d_deg_h,accel_bias_n_ug,accel_bias_e_ug")
@@ -158,7 +157,7 @@ def write_outputs(out, prep, results, limits, truth) -> list:
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for i, (ax, angle) in enumerate(zip(axes, ("roll", "pitch", "heading"))):
         limit = limits["level" if angle != "heading" else "heading"] * 60
-        for name, r in results.items():
+        for name, r in histories.items():
             label = f"{FILTER_LABEL[name]} ({r.gain})"
             if truth.has_attitude:
                 err = (r.history_euler_deg[:, i] - [truth.roll_deg, truth.pitch_deg, truth.heading_deg][i] + 180) % 360 - 180

@@ -48,7 +48,9 @@ def imu_spec(args) -> ImuSpec | None:
     from ..imu.log import read_log
     from .align import place_from
 
-    lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type))
+    lat, lon, height = args.lat_deg, args.lon_deg, args.height_m
+    if None in (lat, lon, height):   # the place from the log's own truth (it is read again to align)
+        lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type))
     return ImuSpec(args.imu, lat, lon, height, args.format, args.sensor_type, args.grade, args.coarse_s,
                    args.zupt_sigma_m_s)
 

@@ -49,7 +49,6 @@ from .spec import RunSpec, ServiceOptions
 
 log = logging.getLogger("odfdist")
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
-STEP_WINDOW = 256  # messages for steps further ahead of the current one are rejected (bounded buffers)
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
 STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
 PROGRESS_S = 0.5  # a progress line on stdout this often
@@ -207,7 +206,7 @@ class Coordinator:
         self.reference_step = 0  # the centralized estimator has produced x^_reference_step
         self.pending: dict[int, StepRecord] = {}
         self.state_dir = state_dir
-        self.records = StepRecords(config.system.n_states, config.system.n_measurements, STEP_WINDOW + 16)
+        self.records = StepRecords(config.system.n_states, config.system.n_measurements, wire.STEP_WINDOW + 16)
         # an IMU run's measurements as received, for the Kalman filter beside it at the end
         self.received_z = [] if prepared is not None else None
         self.ready: dict[str, dict] = {}
@@ -272,7 +271,7 @@ class Coordinator:
             (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
         elif isinstance(body, wire.Measurement):
             k = msg.step
-            if k >= self.config.steps or k > self.step + STEP_WINDOW:
+            if k >= self.config.steps or k > self.step + wire.STEP_WINDOW:
                 self.svc.rejected["step" if k >= self.config.steps else "window"] += 1
                 return
             rec = self.pending.get(k)
@@ -311,7 +310,7 @@ class Coordinator:
         if k < self.step:
             self.svc.rejected["late"] += 1
             return
-        if k >= self.config.steps or k > self.step + STEP_WINDOW:
+        if k >= self.config.steps or k > self.step + wire.STEP_WINDOW:
             self.svc.rejected["step" if k >= self.config.steps else "window"] += 1
             return
         rec = self.pending.setdefault(k, StepRecord())

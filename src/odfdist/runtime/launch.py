@@ -243,6 +243,50 @@ class Progress:
                 self.on_notice(line)
 
 
+class Watchdog:
+    """With --restart: services alive but holding the run up are killed, so that the restart of
+    crashed services brings them back.
+
+    * stopped (SIGSTOP: state T) for STOPPED_S;
+    * making no progress: the step the coordinator (itself still reporting) waits on has not
+      moved for ``stall_s``; the services it waits for go one at a time (a subsystem waiting for a
+      hung peer's exchange looks the same from the coordinator), the next if the step still
+      stalls, and round again once each has gone.
+    """
+
+    def __init__(self, cluster: Cluster, progress: "Progress", stall_s: float) -> None:
+        self.cluster, self.progress, self.stall_s = cluster, progress, stall_s
+        self.stopped: dict[str, float] = {}   # service -> when it was first seen stopped
+        self.stalled_step = -1                # the step stuck, and whom its stall has killed
+        self.stall_killed: set[str] = set()
+
+    def _kill(self, proc: Proc) -> None:
+        _signal(proc.popen, signal.SIGKILL)
+        proc.popen.wait(timeout=5)
+
+    def check(self, now: float) -> None:
+        for p in self.cluster.procs:
+            if p.popen.poll() is None and is_stopped(p.popen.pid):
+                self.stopped.setdefault(p.name, now)
+                if now - self.stopped[p.name] > STOPPED_S:
+                    self._kill(p)
+                    self.stopped.pop(p.name, None)
+            else:
+                self.stopped.pop(p.name, None)
+        progress = self.progress
+        if progress.step != self.stalled_step:
+            self.stalled_step, self.stall_killed = progress.step, set()
+        if progress.waiting and now - progress.seen < 2.0 and now - progress.changed > self.stall_s:
+            candidates = [n for n in progress.waiting if n not in self.stall_killed]
+            if not candidates:   # each has gone once: round again
+                self.stall_killed, candidates = set(), list(progress.waiting)
+            victim = next((p for p in self.cluster.procs if p.name == candidates[0] and p.popen.poll() is None), None)
+            if victim is not None:
+                self.stall_killed.add(victim.name)
+                self._kill(victim)
+            progress.changed = now
+
+
 def check_run_plan(spec: LaunchSpec) -> None:
     """Build the run here first (scenario, decomposition, every subsystem's gain in fixed mode),
     so that a run that cannot work fails with one line before any process starts."""
@@ -282,7 +326,6 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         raise LaunchError(f"interrupted by {signal.Signals(signum).name}")
 
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGTERM, signal.SIGINT)}
-    completed = False
     try:
         if spec.router:
             endpoint = spec.router
@@ -294,6 +337,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         common = ["--run-id", run_id, "--connect", endpoint, "--log-level", spec.log_level]
         if spec.zenoh_mode:
             common += ["--zenoh-mode", spec.zenoh_mode]
+
         def zenoh_config(service: str) -> list[str]:
             """--zenoh-config for a service: the one file, or its own where the path names {service}."""
             if not spec.service_zenoh_config:
@@ -316,9 +360,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
             cluster.start(f"subsystem-{i}", ["subsystem", *common, *zenoh_config(f"subsystem-{i}"), "--index", str(i)],
                           env=key_env)
         deadline = time.monotonic() + spec.timeout_s
-        stopped: dict[str, float] = {}
-        stall_s = spec.run.step_timeout_s / 2
-        stalled_step, stall_killed = -1, set()   # the step stuck, and whom its stall has restarted
+        watchdog = Watchdog(cluster, progress, stall_s=spec.run.step_timeout_s / 2)
         while True:
             progress.poll()
             if coordinator.popen.poll() is not None:
@@ -329,34 +371,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                     break
                 cluster.restart(coordinator)
             if spec.restart:
-                now = time.monotonic()
-                for p in cluster.procs:
-                    # alive but stopped: as good as crashed, and it holds the run up (the coordinator
-                    # pauses); killed here, it is restarted below like a crashed one
-                    if p.popen.poll() is None and is_stopped(p.popen.pid):
-                        stopped.setdefault(p.name, now)
-                        if now - stopped[p.name] > STOPPED_S:
-                            _signal(p.popen, signal.SIGKILL)
-                            p.popen.wait(timeout=5)
-                            stopped.pop(p.name, None)
-                    else:
-                        stopped.pop(p.name, None)
-                # alive but making no progress: the step the coordinator (itself still reporting) waits
-                # on has not moved for half the step time-out; the services it waits for are killed
-                # and restarted like crashed ones, before the time-out would end the run
-                # (one at a time: a subsystem waiting for a hung peer's exchange looks the same from the
-                # coordinator, so the first of them goes, then the next if the step still stalls)
-                if progress.step != stalled_step:
-                    stalled_step, stall_killed = progress.step, set()
-                if progress.waiting and now - progress.seen < 2.0 and now - progress.changed > stall_s:
-                    candidates = [n for n in progress.waiting if n not in stall_killed] or progress.waiting
-                    stall_killed = set() if len(candidates) == len(progress.waiting) and stall_killed else stall_killed
-                    victim = next((p for p in cluster.procs if p.name == candidates[0] and p.popen.poll() is None), None)
-                    if victim is not None:
-                        stall_killed.add(victim.name)
-                        _signal(victim.popen, signal.SIGKILL)
-                        victim.popen.wait(timeout=5)
-                    progress.changed = now
+                watchdog.check(time.monotonic())
                 for p in cluster.procs:
                     # a crash (non-zero status); a service told to stop exits with 0.  The router
                     # comes back on the same endpoint, and the sessions reconnect to it.
@@ -385,18 +400,17 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         if report["max_rel_diff"] is None or report["max_rel_diff"] > EXACT_TOL:
             raise LaunchError(f"the contracted estimate differs from the centralized one by {report['max_rel_diff']} "
                               f"(relative), more than {EXACT_TOL:g}")
-        completed = True
     except LaunchError as exc:
         raise LaunchError(f"{exc}\nlogs kept in {log_dir}") from None
     finally:
         cluster.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        if completed and temporary:
-            shutil.rmtree(log_dir, ignore_errors=True)
     bad = cluster.failed()
     if bad is not None and not (spec.restart and bad.name != "coordinator"):
         raise LaunchError(_service_failed(bad, progress, spec) + f"\nlogs kept in {log_dir}")
+    if temporary:   # a completed run: its logs go (a failed one's are kept, above)
+        shutil.rmtree(log_dir, ignore_errors=True)
     report["launch_wall_s"] = time.perf_counter() - t0
     report["log_dir"] = None if temporary else str(log_dir)
     report["processes"] = {p.name: p.popen.pid for p in cluster.procs}

@@ -147,21 +147,17 @@ class Service:
         checked before anything is unpacked."""
         run, run_key = self.run, self.key
 
-        def limit() -> int:
-            if max_bytes is not None:
-                return max_bytes
-            if shapes is None:
-                return 64 * 1024 * 1024
-            return 4096 + 8 * sum(math.prod(s) for s in shapes().values())
-
         def on_sample(sample) -> None:
             key_text = str(sample.key_expr)
             if self.inbox.qsize() > self.INBOX_MAX:
                 self.rejected["overflow"] += 1   # recovered like a lost message (nudges, re-sends)
                 return
+            expected = shapes() if shapes else None
+            limit = max_bytes if max_bytes is not None else (
+                64 * 1024 * 1024 if expected is None else 4096 + 8 * sum(math.prod(s) for s in expected.values()))
             try:
-                msg = wire.decode(sample.payload.to_bytes(), run=run, expect=expect,
-                                  shapes=shapes() if shapes else None, max_bytes=limit(), key=run_key)
+                msg = wire.decode(sample.payload.to_bytes(), run=run, expect=expect, shapes=expected,
+                                  max_bytes=limit, key=run_key)
                 if run_key is not None and not sender_fits(msg, key_text):
                     raise wire.WireError("sender", f"{msg.sender!r} may not send {msg.type} on {key_text}")
             except wire.WireError as exc:

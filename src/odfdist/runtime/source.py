@@ -50,7 +50,7 @@ class SourceSpec:
 
     def __post_init__(self) -> None:
         check_number(self.speed, "--speed", minimum=0)
-        check_int(self.window, "--window", minimum=1, maximum=1024)
+        check_int(self.window, "--window", minimum=1, maximum=wire.STEP_WINDOW)  # receivers take no more
 
 
 def read_recorded(path: str) -> np.ndarray:

@@ -21,6 +21,7 @@ from typing import Any
 from ..errors import InputError
 from ..filters.distributed import MODES
 from ..model.checks import check_int, check_number, run_steps
+from . import wire
 from .keys import check_run_id
 from .zconfig import ZENOH_MODES, check_endpoints
 
@@ -276,7 +277,7 @@ class LaunchSpec:
             raise InputError(f"--log-level: {self.log_level!r} is not one of {list(LOG_LEVELS)}")
         check_number(self.timeout_s, "--timeout-s", minimum=0, strict=True)
         check_number(self.speed, "--speed", minimum=0)
-        check_int(self.window, "--window", minimum=1, maximum=1024)
+        check_int(self.window, "--window", minimum=1, maximum=wire.STEP_WINDOW)  # receivers take no more
         check_int(self.max_restarts, "--max-restarts", minimum=0)
         if self.service_zenoh_config is not None:
             for service in ("coordinator", "source", "subsystem-1"):

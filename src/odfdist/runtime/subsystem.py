@@ -30,7 +30,6 @@ from .spec import ServiceOptions
 log = logging.getLogger("odfdist")
 HISTORY = 8          # steps of sent messages kept for re-sending
 RESEND_S = 0.1       # a step's messages are re-sent at most this often
-STEP_WINDOW = 256    # messages for steps further ahead are rejected (bounded buffers)
 READY_REPEAT_S = 1.0
 
 
@@ -80,14 +79,14 @@ class SubsystemService:
 
         A repeated measurement for a step this filter has already used means some peer or the
         coordinator missed something (the coordinator repeats its last control message when a step
-        makes no progress, and the source then repeats the first unacknowledged measurement): the
+        makes no progress, and the source then repeats every unacknowledged measurement): the
         filter re-sends what it sent for that step, and the receivers drop what they already have.
         Only a repeated measurement triggers re-sending, so re-sent messages never trigger more.
         """
         body = msg.body
         k = msg.step
-        if k > self.step + STEP_WINDOW:
-            self._reject("window", f"{body.TYPE} for step {k}, {STEP_WINDOW}+ steps ahead of step {self.step}")
+        if k > self.step + wire.STEP_WINDOW:
+            self._reject("window", f"{body.TYPE} for step {k}, {wire.STEP_WINDOW}+ steps ahead of step {self.step}")
             return
         if isinstance(body, wire.Measurement):
             z = body.z / self.N

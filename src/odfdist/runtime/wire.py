@@ -57,6 +57,7 @@ ENVELOPE_SET = frozenset(ENVELOPE_KEYS)
 ARRAY_KEYS = frozenset(("shape", "dtype", "data"))
 MAX_STEP = 2**53   # steps beyond this are absurd (and lose precision in JSON reports)
 MAC_BYTES = 16     # HMAC-SHA256 truncated to 128 bits
+STEP_WINDOW = 256  # receivers reject messages for steps further ahead of their own (bounded buffers)
 
 
 def mac(key: bytes, data: bytes) -> bytes:
