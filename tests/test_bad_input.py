@@ -155,7 +155,14 @@ def test_a_restart_shows_in_the_text_summary():
               "max_rel_diff": None, "max_abs_diff": None, "latency_ms": {"median": None, "p99": None},
               "messages": 0, "bytes": 0, "messages_per_step": 0, "bytes_per_step": 0, "rejected": {},
               "restarts": {"subsystem-2": 1},
-              "recoveries": [{"service": "subsystem-2", "paused_s": 0.8, "step": 4}], "log_dir": None}
+              "recoveries": [{"service": "subsystem-2", "paused_s": 0.8, "step": 4}], "log_dir": None,
+              "check": {"every": "every", "steps_checked": 10, "kind": "the centralized filter's whole trajectory"},
+              "memory_mb": {"coordinator": 100.0},
+              "speedup": {"gain_synthesis": None, "gain_synthesis_note": None,
+                          "cores": {"machine": 2, "centralized": None, "distributed": {"subsystems": 2}},
+                          "step": {k: None for k in ("full_ms", "distributed_ms", "critical_ms", "wall_per_step_ms",
+                                                     "speedup_end_to_end", "speedup_critical", "speedup_throughput",
+                                                     "full_what")} | {"full_steps_timed": 0}}}
     text = launch_summary(report)
     assert "restarts: subsystem-2 1x; paused for subsystem-2 0.80 s at step 4" in text
     assert "largest difference undefined" in text and "logs removed" in text

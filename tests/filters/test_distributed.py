@@ -85,3 +85,29 @@ def test_random_systems_and_overlaps_distributed_equals_centralized(seed):
     X = run_in_process(build_plan(system, cover, "time-varying", 5.0, P0), Z)
     Xc = centralized(system, cover, "time-varying", 5.0, P0, Z)
     assert relative_difference(X, Xc) < 1e-11
+
+
+def test_negligible_blocks_are_not_sent_and_the_estimate_stays_the_centralized_one():
+    """A long chain's Phi falls off by orders of magnitude per subsystem: subsystems talk to their
+    neighbours only, and the contracted estimate still equals eq. (3-15) on the full Phi."""
+    from odfdist.filters.distributed import (
+        CentralizedReference,
+        build_plan,
+        plan_parts,
+        run_in_process,
+    )
+    from odfdist.model.general import load_system
+
+    g = load_system("chain:n=200,k=8")
+    scaled = g.linear.scaled()
+    states = g.decomposition_states("odf")
+    P0 = np.eye(200)
+    for mode in ("fixed", "time-varying"):
+        plan = build_plan(scaled, states, mode, 10.0, P0)
+        assert [sorted(s.inbound_from) for s in plan.subsystems] == \
+            [[j for j in (i - 1, i + 1) if 0 <= j < 8] for i in range(8)]
+        z = np.random.default_rng(1).normal(size=(40, scaled.n_measurements))
+        distributed = run_in_process(plan, z)
+        reference = CentralizedReference(plan_parts(scaled, states, mode, 10.0), P0)
+        central = np.array([np.zeros(200)] + [reference.step(zk).copy() for zk in z])
+        assert np.abs(distributed - central).max() <= 1e-12 * np.abs(central).max()

@@ -79,6 +79,36 @@ def analyze_scenario(scenario: Scenario) -> dict:
     }
 
 
+PBH_MAX_STATES = 200   # the numeric PBH test takes one SVD per eigenvalue: O(n^4)
+
+
+def analyze_general(problem) -> dict:
+    """A general system (``--system``): the numeric PBH test (up to PBH_MAX_STATES states) and
+    the stabilizing ARE of the full system and of every subsystem of every decomposition."""
+    system = problem.system()
+
+    def pbh(s):
+        if s.n_states > PBH_MAX_STATES:
+            return None
+        r = pbh_observability(s.scaled())
+        return {"observable": r.observable, "min_relative_singular_value": r.min_relative_singular_value}
+
+    decompositions = {}
+    for name, states in problem.decompositions.items():
+        dec = decompose(system, states)
+        subs = []
+        for i, sub in enumerate(dec.subsystems):
+            model = dec.subsystem_model(i)
+            subs.append({"states": list(sub.state_names), "measurements": list(sub.measurement_names),
+                         "n": sub.n_states, "pbh": pbh(model),
+                         "stabilizing_are": stabilizing_are(model, f"{name} subsystem {i + 1}")})
+        decompositions[name] = {"stabilizing_are": all(s["stabilizing_are"]["exists"] for s in subs),
+                                "subsystems": subs}
+    return {"system": problem.name, "n": system.n_states, "m": system.n_measurements, "p": system.n_noises,
+            "full": {"pbh": pbh(system), "stabilizing_are": stabilizing_are(system)},
+            "decompositions": decompositions}
+
+
 def noise_rank_study(scenario: Scenario) -> list[dict]:
     """Claim 3: for every subset of sensor states with q set to 0, is (A, G Q^1/2)
     controllable, and does a stabilizing (positive definite) ARE solution exist?"""

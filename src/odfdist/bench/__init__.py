@@ -1,2 +1,2 @@
-"""Gain-synthesis benchmarks: the bench (``synthesis``), its gain-worker service and the process
-settings for timed work (``tuning``).  Built on the runtime; nothing below imports it."""
+"""Gain-synthesis benchmarks: the bench (``synthesis``), which drives the subsystem services
+(``odfdist subsystem --gains-only``) as its workers.  Built on the runtime; nothing below imports it."""

@@ -9,7 +9,8 @@ at each size n, in one run:
 * ``odf_sequential``: every subsystem ARE of the overlapping decomposition solved one after the
   other, plus the contraction: the faster of in one worker process and in this process (one
   BLAS thread each);
-* ``odf_parallel``: one gain-worker process per subsystem, already running (interpreter
+* ``odf_parallel``: one subsystem service per subsystem (``odfdist subsystem --gains-only``: the
+  process and the solve a run's gain phase uses), already running (interpreter
   start-up is measured once and reported on its own), each with one BLAS thread.  *Critical
   path* = the slowest subsystem's solve, in CPU time (with more workers than cores the wall
   time of a solve includes waiting for a core); *end to end* = from publishing the subsystem
@@ -24,7 +25,7 @@ Each timing is the minimum, median and maximum over ``repeats``, every timed run
 ``WARMUPS`` untimed ones of the same path, the sequential and parallel ODF in alternating
 rounds; ratios use medians and sit beside the cubic-cost model (n^3 against max n_i^3 for
 the critical path, against sum n_i^3 for the sequential ODF).  The process settings of
-:mod:`odfdist.bench.tuning` apply unless ``tuned=False`` (``--untuned``).
+:mod:`odfdist.runtime.tuning` apply unless ``tuned=False`` (``--untuned``).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ from ..model.system import LinearStochasticSystem
 from ..runtime import wire
 from ..runtime.service import Received
 from ..runtime.spec import RUN_KEY_ENV
-from .tuning import blas_threads, heap_for_large_arrays
+from ..runtime.tuning import blas_threads, heap_for_large_arrays
 
 log = logging.getLogger("odfdist")
 
@@ -171,8 +172,8 @@ class WorkerPool:
     def __init__(self, k: int, log_dir: Path, zenoh_mode: str | None = None, tuned: bool = True) -> None:
         import zenoh
 
-        from ..runtime.keys import Keys
-        from ..runtime.launch import Cluster, free_port, wait_for_port
+        from ..runtime.keys import Keys, subsystem_name
+        from ..runtime.launch import ONE_BLAS_THREAD, Cluster, free_port, wait_for_port
         from ..runtime.service import Service
         from ..runtime.zconfig import session_config
 
@@ -193,15 +194,16 @@ class WorkerPool:
                   "--tuning", "on" if tuned else "off"]
         if zenoh_mode:
             common += ["--zenoh-mode", zenoh_mode]
-        one_thread = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+        one_thread = {**ONE_BLAS_THREAD,
                       RUN_KEY_ENV: key.hex()}
         # tuned: worker i on CPU (i - 1) mod cores, the same number of workers on each core
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
         spawned = {}
         for i in range(1, k + 1):
-            spawned[f"gain-worker-{i}"] = time.perf_counter()
+            spawned[subsystem_name(i)] = time.perf_counter()
             pin = ["--cpu", str(cpus[(i - 1) % len(cpus)])] if tuned and cpus else []
-            self.cluster.start(f"gain-worker-{i}", ["gain-worker", *common, "--index", str(i), *pin], env=one_thread)
+            self.cluster.start(subsystem_name(i), ["subsystem", "--gains-only", *common, "--index", str(i), *pin],
+                               env=one_thread)
         ready: dict[str, float] = {}
         deadline = time.monotonic() + 120
         while len(ready) < k:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from ..model.alignment import PARAMETER_NAMES, STATE_DESCRIPTION, state_units
+from ..model.general import GeneralSystem
 from ..model.scenario import Scenario
 from .common import (
     STATES_HELP,
@@ -24,6 +25,8 @@ def cmd_analyze(args) -> int:
     from ..analysis.report import analyze_scenario
 
     scenario = scenario_from_args(args)
+    if isinstance(scenario, GeneralSystem):
+        return analyze_general_system(args, scenario)
     report = analyze_scenario(scenario)
     are = report["stabilizing_are"]
     lines = [
@@ -54,6 +57,34 @@ def cmd_analyze(args) -> int:
         f"paper says: full {yes_no(report['paper']['full'])}, Gamma (ordinary) {yes_no(report['paper']['gamma'])}, "
         f"Pi (overlapping) {yes_no(report['paper']['pi'])}",
     ]
+    if reasons:
+        lines += ["", "no stabilizing ARE solution (ARE column NO):"] + [f"  {r}" for r in reasons]
+    emit(args, report, "\n".join(lines))
+    return 0
+
+
+def analyze_general_system(args, problem: GeneralSystem) -> int:
+    from ..analysis.report import PBH_MAX_STATES, analyze_general
+
+    report = analyze_general(problem)
+
+    def pbh(r):
+        return "-" if r is None else yes_no(r["observable"])
+
+    full = report["full"]
+    lines = [f"system {problem.name}: n = {report['n']} states, m = {report['m']} measurements, "
+             f"p = {report['p']} noises", "",
+             f"{'system':<44}{'states':>7}{'PBH':>6}{'ARE':>6}",
+             f"{'full':<44}{report['n']:>7}{pbh(full['pbh']):>6}{yes_no(full['stabilizing_are']['exists']):>6}"]
+    reasons = [] if full["stabilizing_are"]["exists"] else [full["stabilizing_are"]["reason"]]
+    for name, dec in report["decompositions"].items():
+        for i, sub in enumerate(dec["subsystems"]):
+            label = f"{name} {i + 1}: {len(sub['measurements'])} measurements"
+            lines.append(f"{label:<44}{sub['n']:>7}{pbh(sub['pbh']):>6}{yes_no(sub['stabilizing_are']['exists']):>6}")
+            if not sub["stabilizing_are"]["exists"]:
+                reasons.append(sub["stabilizing_are"]["reason"])
+    lines += ["", f"PBH: numeric observability test of the scaled pair (A, C) ('-': not run above "
+                  f"{PBH_MAX_STATES} states); ARE: the filter ARE (eq. 3-12) has a stabilizing solution"]
     if reasons:
         lines += ["", "no stabilizing ARE solution (ARE column NO):"] + [f"  {r}" for r in reasons]
     emit(args, report, "\n".join(lines))
@@ -104,7 +135,10 @@ def ratio(a: float, b: float) -> float | None:
     return float(a / b)
 
 
-def gains_report(scenario: Scenario) -> dict:
+GAINS_TABLE_ROWS = 40   # larger systems list the worst states only
+
+
+def gains_report(scenario: Scenario | GeneralSystem) -> dict:
     """The optimal filter and one decomposed filter per named decomposition of the scenario."""
     from ..filters.gains import design_filters
 
@@ -135,22 +169,31 @@ def gains_report(scenario: Scenario) -> dict:
 def cmd_gains(args) -> int:
     scenario = scenario_from_args(args)
     report = gains_report(scenario)
-    units = state_units(report["states"], scenario.units)
+    general = isinstance(scenario, GeneralSystem)
+    units = {} if general else state_units(report["states"], scenario.units)
     f = report["filters"]
     names = list(f)
     header = f"{'state':<8}{'unit':<9}{'optimal':>11}" + "".join(f"{n:>11}{'ratio':>8}" for n in names[1:])
-    lines = [f"steady-state 1-sigma error (actual, Lyapunov), scenario {scenario.name} ({scenario.units}); "
-             "ratio = 1 sigma / the optimal filter's", "", header]
-    for s in report["states"]:
-        lines.append(f"{s:<8}{units[s][1]:<9}{f['full']['rms'][s]:>11.4g}" + "".join(
+    what = f"system {scenario.name}" if general else f"scenario {scenario.name} ({scenario.units})"
+    lines = [f"steady-state 1-sigma error (actual, Lyapunov), {what}; ratio = 1 sigma / the optimal filter's", "",
+             header]
+    shown = report["states"]
+    if len(shown) > GAINS_TABLE_ROWS:   # a large system: the states where each design is worst
+        worst = {s for n in names[1:] for s in sorted(shown, key=lambda s: -(f[n]["rms_ratio"][s] or 0))[:4]}
+        shown = [s for s in shown if s in worst]
+    for s in shown:
+        lines.append(f"{s:<8}{units.get(s, (1, ''))[1]:<9}{f['full']['rms'][s]:>11.4g}" + "".join(
             f"{f[n]['rms'][s]:>11.4g}{fmt(f[n]['rms_ratio'][s], '.4f'):>8}" for n in names[1:]))
+    if len(shown) < len(report["states"]):
+        lines.append(f"({len(shown)} of {len(report['states'])} states shown: each design's worst; --json for all)")
     lines.append("")
     for name in names:
         lines.append(f"{name:<9} max Re eig(A - K C) = {f[name]['closed_loop_max_real']:.4g} 1/s"
                      f"  ({'stable' if f[name]['stable'] else 'UNSTABLE'})")
     if report["undefined"]["rms_ratio"]:
         lines += ["", f"ratio undefined for {', '.join(report['undefined']['rms_ratio'])}: {report['undefined']['why']}"]
-    lines += ["", "states: " + "; ".join(f"{s} {STATE_DESCRIPTION[s]}" for s in report["states"])]
+    if not general:
+        lines += ["", "states: " + "; ".join(f"{s} {STATE_DESCRIPTION[s]}" for s in report["states"])]
     emit(args, report, "\n".join(lines))
     return 0
 
@@ -201,7 +244,7 @@ def add_commands(sub) -> None:
                        description="Every 5-tuple (aN, aE, bN, bE, bD) of the given poles, observability computed "
                                    "exactly for the full system and both decompositions, beside the paper's "
                                    "conditions (4-4)..(4-8), with every disagreement.")
-    add_scenario_options(p, sensors=False)
+    add_scenario_options(p, sensors=False, general=False)
     p.add_argument("--values", default="0,-1/2,-1/3", help="comma-separated poles, 1/s, exact (e.g. -1/20)")
     p.add_argument("--limit", type=int, default=40, help="disagreements listed in the table")
     p.set_defaults(func=cmd_sweep)
@@ -223,7 +266,7 @@ def add_commands(sub) -> None:
                        description="The paper's claims 1-3 recomputed: the observability sweep against conditions "
                                    "(4-4)..(4-8), and which sensors may be noiseless with a stabilizing ARE "
                                    "solution still existing.")
-    add_scenario_options(p)
+    add_scenario_options(p, general=False)
     p.add_argument("--values", default="0,-1/20,-1/30,-1/2", help="poles for the sweep, 1/s, exact")
     p.set_defaults(func=cmd_claims)
 

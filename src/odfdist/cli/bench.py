@@ -1,9 +1,8 @@
-"""``bench`` (gain-synthesis speed) and its ``gain-worker`` service."""
+"""``bench``: gain-synthesis speed, with the subsystem services as the workers."""
 
 from __future__ import annotations
 
 from .common import Formatter, UsageError, dumps, emit, output_dir, progress_bar
-from .distributed import add_service_options, service_options
 
 
 def parse_sizes(text: str) -> list[int]:
@@ -61,18 +60,12 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def cmd_gain_worker(args) -> int:
-    from ..bench import gainworker
-
-    return gainworker.main(service_options(args), gainworker.WorkerSpec(args.index, args.tuning == "on", args.cpu))
-
-
 def add_commands(sub) -> None:
     p = sub.add_parser("bench", formatter_class=Formatter,
                        help="gain-synthesis speed: non-decomposed against sequential and parallel ODF",
                        description="Times the steady-state gain synthesis of the non-decomposed filter against the "
-                                   "sequential and the parallel ODF (one gain-worker process per subsystem over "
-                                   "Zenoh), on the INS model and an oscillator-chain family; with the cubic-cost "
+                                   "sequential and the parallel ODF (one subsystem service per subsystem over "
+                                   "Zenoh, as in a run's gain phase), on the INS model and an oscillator-chain family; with the cubic-cost "
                                    "model, the suboptimality of each decomposed gain and the time-varying step "
                                    "cost.  See docs/benchmarks.md.")
     p.add_argument("--sizes", default="50,100,200,400,800", help="chain sizes n (even), comma-separated")
@@ -81,16 +74,6 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default="out/bench", help="where bench.json and speedup.png go")
     p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None, help="the workers' Zenoh mode")
     p.add_argument("--untuned", action="store_true",
-                   help="leave out the process settings of bench/tuning.py (for comparison)")
+                   help="leave out the process settings of runtime/tuning.py (for comparison)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)
-
-    p = sub.add_parser("gain-worker", formatter_class=Formatter, help="solves subsystem gains on request (for bench)",
-                       description="Waits for subsystem models from bench and replies with each one's gain and "
-                                   "solve time.")
-    add_service_options(p)
-    p.add_argument("--index", type=int, required=True, help="the subsystem index this worker serves")
-    p.add_argument("--tuning", choices=["on", "off"], default="on",
-                   help="large temporaries on the C heap, SCHED_BATCH for the solving thread (bench/tuning.py)")
-    p.add_argument("--cpu", type=int, default=None, help="run on this CPU only (Linux affinity)")
-    p.set_defaults(func=cmd_gain_worker)

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 from ..errors import InputError
 from ..model.alignment import PARAMETER_NAMES, SENSOR_STATES, STATE_DESCRIPTION
 from ..model.checks import output_folder
-from ..model.scenario import Scenario, load_scenario
+from ..model.scenario import load_scenario
 from ..model.sensors import to_fraction
 
 
@@ -57,8 +57,11 @@ def parse_assignments(text: str, allowed: Sequence[str], option: str) -> dict[st
     return out
 
 
-def add_scenario_options(p: argparse.ArgumentParser, sensors: bool = True) -> None:
+def add_scenario_options(p: argparse.ArgumentParser, sensors: bool = True, general: bool = True) -> None:
+    """general: the command also takes --system (any linear system)."""
     p.add_argument("--scenario", default="paper", help="built-in scenario name or a TOML file (README: schema)")
+    if general:
+        add_system_option(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--lat-deg", type=float, default=None,
                    help="override the scenario's latitude, deg (the model needs |lat| < 90)")
@@ -71,7 +74,27 @@ def add_scenario_options(p: argparse.ArgumentParser, sensors: bool = True) -> No
                             "epsD: (rad/s)^2/s), e.g. epsN=0,epsD=1e-16")
 
 
-def scenario_from_args(args) -> Scenario:
+def add_system_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--system", default=None,
+                   help="any linear system instead of an alignment scenario: chain:n=400,k=8 (the oscillator "
+                        "chain; more options in README) or a .toml / .npz system file (README: general systems)")
+
+
+ALIGNMENT_ONLY = ("lat_deg", "sensors", "q", "units")
+
+
+def scenario_from_args(args):
+    """The problem the options name: a GeneralSystem for --system, else the alignment Scenario."""
+    if getattr(args, "system", None):
+        from ..model.general import load_system
+
+        for name in ALIGNMENT_ONLY:
+            if getattr(args, name, None) not in (None, False):
+                raise UsageError(f"--{name.replace('_', '-')}: applies to the alignment scenarios, not to "
+                                 f"--system {args.system}")
+        if getattr(args, "scenario", "paper") != "paper":
+            raise UsageError(f"--scenario {args.scenario} and --system {args.system}: give one of them")
+        return load_system(args.system)
     scenario = load_scenario(args.scenario)
     if getattr(args, "units", None):
         scenario = scenario.converted(args.units)

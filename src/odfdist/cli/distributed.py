@@ -13,6 +13,7 @@ from ..runtime.spec import (
     LaunchSpec,
     RunSpec,
     ServiceOptions,
+    parse_check,
     run_key,
 )
 from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
@@ -20,6 +21,7 @@ from .common import (
     STATES_HELP,
     Formatter,
     UsageError,
+    add_system_option,
     emit,
     fmt,
     output_dir,
@@ -27,7 +29,7 @@ from .common import (
 )
 
 #: the run options of add_run_options, by argparse dest
-RUN_OPTIONS = ("scenario", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
+RUN_OPTIONS = ("scenario", "system", "check", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
                "zupt_sigma_m_s")
@@ -61,7 +63,10 @@ def run_spec(args, decomposition: str | None = None) -> RunSpec:
         dashboard = DashboardSpec(args.dashboard, args.dashboard_host, args.dashboard_hold_s, args.bench_json)
     imu = imu_spec(args)
     mode = args.mode or ("time-varying" if imu is not None else "fixed")
-    return RunSpec(scenario=args.scenario, duration_s=args.duration_s, rate_hz=args.rate_hz, mode=mode, imu=imu,
+    if args.system and args.scenario != "paper":
+        raise UsageError(f"--scenario {args.scenario} and --system {args.system}: give one of them")
+    return RunSpec(scenario=args.scenario, system=args.system, check_every=parse_check(args.check),
+                   duration_s=args.duration_s, rate_hz=args.rate_hz, mode=mode, imu=imu,
                    decomposition=decomposition or args.decomposition, seed=args.seed,
                    ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
                    recover_timeout_s=args.recover_timeout_s, dashboard=dashboard,
@@ -70,9 +75,9 @@ def run_spec(args, decomposition: str | None = None) -> RunSpec:
 
 def decomposition_for(args) -> str:
     """--subsystems K picks the scenario's decomposition with K subsystems (--decomposition first)."""
-    from ..model.scenario import load_scenario
+    from ..model.general import load_problem
 
-    scenario = load_scenario("paper" if getattr(args, "imu", None) else args.scenario)
+    scenario = load_problem("paper" if getattr(args, "imu", None) else args.scenario, getattr(args, "system", None))
     if args.subsystems is None:
         scenario.decomposition_states(args.decomposition)  # names the decompositions there are
         return args.decomposition
@@ -104,7 +109,8 @@ def cmd_source(args) -> int:
 def cmd_subsystem(args) -> int:
     from ..runtime import subsystem
 
-    return subsystem.main(service_options(args), subsystem.SubsystemSpec(args.index))
+    return subsystem.main(service_options(args), subsystem.SubsystemSpec(args.index, args.gains_only,
+                                                                          args.tuning == "on", args.cpu))
 
 
 def cmd_coordinator(args, parser: argparse.ArgumentParser) -> int:
@@ -160,10 +166,26 @@ def launch_summary(report: dict) -> str:
         f"traffic: {report['messages']} messages, {report['bytes']} bytes "
         f"({report['messages_per_step']:.1f} messages, {report['bytes_per_step']:.0f} bytes per step)",
     ]
-    for sub in report["subsystems"]:
+    check = report["check"]
+    lines[1] = (f"contracted distributed estimate vs the centralized filter on the same measurements ({check['kind']}, "
+                f"{check['steps_checked']} steps checked): largest difference {fmt(report['max_rel_diff'], '.3g')} of "
+                f"the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in scaled units, each state divided by its "
+                "initial 1 sigma)") if check["steps_checked"] else \
+        "contracted distributed estimate not compared with the centralized filter (--check off)"
+    lines += speedup_lines(report["speedup"])
+    memory = [v for k, v in report["memory_mb"].items() if isinstance(k, int) or str(k).isdigit()]
+    if memory:
+        lines.append(f"memory (peak resident): subsystems {min(memory):.0f} to {max(memory):.0f} MB each, coordinator "
+                     f"{report['memory_mb']['coordinator']:.0f} MB")
+    subs = report["subsystems"]
+    for sub in subs if len(subs) <= 4 else subs[:2]:
         what = "gain" if report["mode"] == "fixed" else "set-up"
         gain = "" if sub["gain_time_s"] is None else f", {what} {sub['gain_time_s'] * 1e3:.2f} ms"
-        lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}{gain}, states {', '.join(sub['states'])}")
+        states = sub["states"] if len(sub["states"]) <= 12 else sub["states"][:3] + ["...", sub["states"][-1]]
+        lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}{gain}, {len(sub['states'])} states "
+                     f"{', '.join(states)}")
+    if len(subs) > 4:
+        lines.append(f"  ... and {len(subs) - 2} more subsystems (--json for each)")
     if report["restarts"] or report["recoveries"]:
         restarts = ", ".join(f"{name} {count}x" for name, count in report["restarts"].items()) or "none"
         lines.append(f"restarts: {restarts}; paused for " + (", ".join(
@@ -174,6 +196,28 @@ def launch_summary(report: dict) -> str:
         lines[1:1] = alignment_lines(report)
     lines.append(where)
     return "\n".join(lines)
+
+
+def speedup_lines(sp: dict) -> list[str]:
+    """The coordinator's speedup report as text: gain synthesis and step, side by side."""
+    lines = []
+    g, st, cores = sp["gain_synthesis"], sp["step"], sp["cores"]
+    if g is not None:
+        lines.append(f"gain synthesis: centralized ARE {fmt(g['full_s'], '.4g')} s (its own process, "
+                     f"{cores['centralized']} BLAS threads) against the {cores['distributed']['subsystems']} subsystems' "
+                     f"own solves: {fmt(g['end_to_end_s'], '.4g')} s end to end (request out to every gain back and "
+                     f"contracted), slowest solve {fmt(g['critical_s'], '.4g')} s CPU: speedup "
+                     f"{fmt(g['speedup_end_to_end'], '.1f')} end to end, {fmt(g['speedup_critical'], '.1f')} critical path")
+    elif sp.get("gain_synthesis_note"):
+        lines.append(f"gain synthesis: none ({sp['gain_synthesis_note']})")
+    lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}; "
+                 f"{st['full_steps_timed']} steps timed after the run) against the distributed "
+                 f"{fmt(st['distributed_ms'], '.4g')} ms end to end (median latency), slowest subsystem's own compute "
+                 f"{fmt(st['critical_ms'], '.4g')} ms: speedup {fmt(st['speedup_end_to_end'], '.2f')} end to end, "
+                 f"{fmt(st['speedup_critical'], '.2f')} critical path; {fmt(st['wall_per_step_ms'], '.4g')} ms of "
+                 f"wall time per step: {fmt(st['speedup_throughput'], '.2f')} in throughput ({cores['machine']} cores "
+                 "here)")
+    return lines
 
 
 def alignment_lines(report: dict) -> list[str]:
@@ -247,6 +291,11 @@ def add_service_options(p: argparse.ArgumentParser, router: bool = False, defaul
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="built-in scenario name or a TOML file")
+    add_system_option(p)
+    p.add_argument("--check", default="every", metavar="every|N|off",
+                   help="compare the contracted estimate with the centralized filter at every step (its whole "
+                        "trajectory beside the run), at every N-th step (the centralized update from the "
+                        "contracted prior: a large run's check costs nothing between), or never")
     p.add_argument("--duration-s", type=float, default=600.0, help="length of the run in data time, s")
     p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
     p.add_argument("--mode", choices=["fixed", "time-varying"], default=None,
@@ -333,6 +382,11 @@ def add_commands(sub) -> None:
                                    "correction terms with the other subsystems every step.")
     add_service_options(p)
     p.add_argument("--index", type=int, required=True, help="the subsystem, 1 .. K")
+    p.add_argument("--gains-only", action="store_true",
+                   help="join no run: solve the gain requests of odfdist bench (the same solve as a run's gain phase)")
+    p.add_argument("--tuning", choices=["on", "off"], default="off",
+                   help="large temporaries on the C heap, SCHED_BATCH for the solving thread (runtime/tuning.py)")
+    p.add_argument("--cpu", type=int, default=None, help="run on this CPU only (Linux affinity)")
     p.set_defaults(func=cmd_subsystem)
 
     p = sub.add_parser("coordinator", formatter_class=Formatter,

@@ -38,15 +38,21 @@ def cmd_simulate(args) -> int:
     elapsed = time.perf_counter() - t0
     summary = summarize(result)
     summary["elapsed_s"] = elapsed
-    files = [*paper_figures(result, out), rms_figure(result, out), nees_figure(result, out), save_histories(result, out)]
+    from ..model.scenario import Scenario
+
+    paper = paper_figures(result, out) if isinstance(scenario, Scenario) else []
+    files = [*paper, rms_figure(result, out), nees_figure(result, out), save_histories(result, out)]
     (out / "summary.json").write_text(dumps(summary))
     summary["files"] = [str(p) for p in files] + [str(out / "summary.json")]
     states = summary["states"]
     lines = [f"{args.runs} runs, {args.duration_s:g} s at {args.rate_hz:g} Hz, seed {args.seed} ({elapsed:.1f} s)", "",
              "final RMS / optimal (time-varying Kalman filter) RMS:",
-             f"{'filter':<16}" + "".join(f"{s:>8}" for s in states)]
+             f"{'filter':<16}" + ("".join(f"{s:>8}" for s in states) if len(states) <= 10 else
+                                  f"{'mean':>8}{'max':>8}  (over the {len(states)} states)")]
     for name, entry in summary["filters"].items():
-        lines.append(f"{name:<16}" + "".join(f"{entry['mc_ratio_to_optimal'][s]:>8.3f}" for s in states))
+        ratios = [entry["mc_ratio_to_optimal"][s] for s in states]
+        lines.append(f"{name:<16}" + ("".join(f"{r:>8.3f}" for r in ratios) if len(states) <= 10 else
+                                      f"{sum(ratios) / len(ratios):>8.3f}{max(ratios):>8.3f}"))
     nees = summary["nees"]
     lines += ["", f"NEES of the Kalman filter inside its 95% bounds at {100 * nees['fraction_inside']:.1f}% of steps",
               f"wrote {len(summary['files'])} files to {out}"]

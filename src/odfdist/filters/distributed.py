@@ -99,6 +99,12 @@ class SubsystemFilter:
         """c_i = V_i K~_i nu~_i, (n_i,)."""
         return (self.current_gain() @ nu) * self.inv_multiplicity
 
+    def set_gain(self, K: np.ndarray) -> None:
+        """Fixed mode: the subsystem's steady-state gain K~_i, (n_i, m_i) scaled."""
+        if K.shape != (self.n_states, len(self.meas_idx)):
+            raise InputError(f"gain: shape {K.shape}, expected ({self.n_states}, {len(self.meas_idx)})")
+        self.K_fixed = K
+
     def restore(self, x: np.ndarray, P: np.ndarray | None) -> None:
         """Resume from a checkpoint: x^[S_i] and, in time-varying mode, the prior covariance."""
         if x.shape != (self.n_states,):
@@ -157,8 +163,35 @@ def canonical_holders(dec: OverlappingDecomposition) -> np.ndarray:
     return holder
 
 
+#: a message block whose every entry is below this fraction of its matrix's largest entry adds
+#: less than rounding to what it is summed into (the states are O(1) in scaled coordinates), so
+#: it is not sent: a chain's subsystems then talk to their neighbours only (its Phi falls off
+#: as 1e-91 two subsystems away); the coordinator's check compares with the full Phi
+NEGLIGIBLE = 1e-18
+
+
+def _outbound(dec: OverlappingDecomposition, holder: np.ndarray, model: DiscreteModel, B: np.ndarray,
+              i: int, j: int) -> Outbound | None:
+    """What subsystem i sends subsystem j every step, or None when both blocks are negligible."""
+    sub, other = dec.subsystems[i], dec.subsystems[j]
+    S_i, S_j = np.array(sub.state_idx), np.array(other.state_idx)
+    in_j = set(other.state_idx)
+    src = np.array([a for a, t in enumerate(sub.state_idx) if holder[t] == i and t not in in_j], dtype=int)
+    Phi_comp = model.Phi[np.ix_(S_j, S_i[src])] if src.size else np.zeros((len(S_j), 0))
+    B_corr = B[np.ix_(S_j, S_i)]
+    phi_floor = NEGLIGIBLE * np.abs(model.Phi).max()
+    b_floor = NEGLIGIBLE * np.abs(B).max()
+    if (Phi_comp.size == 0 or np.abs(Phi_comp).max() <= phi_floor) and np.abs(B_corr).max() <= b_floor:
+        return None
+    return Outbound(to=j, comp_src=src, Phi_comp=Phi_comp, B_corr=B_corr)
+
+
 def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> SubsystemFilter:
-    """Subsystem i's filter from the shared parts (decomposition, model, B, mode)."""
+    """Subsystem i's filter from the shared parts (decomposition, model, B, mode).
+
+    In fixed mode without a solved gain in ``plan_parts`` (a subsystem service solves its own
+    when the coordinator asks) ``K_fixed`` stays None until :meth:`SubsystemFilter.set_gain`.
+    """
     dec: OverlappingDecomposition = plan_parts["decomposition"]
     model: DiscreteModel = plan_parts["model"]
     B: np.ndarray = plan_parts["B"]
@@ -171,19 +204,14 @@ def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> Subsyste
     for other in dec.subsystems:
         if other.index == i:
             continue
-        S_j = np.array(other.state_idx)
-        in_j = set(other.state_idx)
-        src = np.array([a for a, t in enumerate(sub.state_idx) if holder[t] == i and t not in in_j], dtype=int)
-        outbound.append(Outbound(
-            to=other.index,
-            comp_src=src,
-            Phi_comp=model.Phi[np.ix_(S_j, S_i[src])] if src.size else np.zeros((len(S_j), 0)),
-            B_corr=B[np.ix_(S_j, S_i)],
-        ))
-        inbound.append(other.index)
+        out = _outbound(dec, holder, model, B, i, other.index)
+        if out is not None:
+            outbound.append(out)
+        if _outbound(dec, holder, model, B, other.index, i) is not None:
+            inbound.append(other.index)
     K_fixed = kalman = None
     if mode == "fixed":
-        K_fixed = plan_parts["gains"][i]
+        K_fixed = plan_parts["gains"].get(i)
     else:
         model_i = dec.subsystem_model(i)
         dm = discretize(model_i.A, model_i.W, model_i.C, model_i.R, model.dt_s)
@@ -199,11 +227,12 @@ def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> Subsyste
 
 
 def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequence[str]], mode: str,
-               rate_hz: float, only: int | None = None) -> dict:
+               rate_hz: float, only: int | None = None, solve: bool = True) -> dict:
     """Everything a subsystem (or the coordinator) derives from the run configuration.
 
     In fixed mode each subsystem's gain K~_i is solved here (eq. 3-12 on its own model);
-    with ``only`` = i just subsystem i's, as a subsystem service does at start-up.
+    with ``only`` = i just subsystem i's; with ``solve=False`` none (a subsystem service solves
+    its own when the coordinator asks, so that all solve at once and are timed as one phase).
     """
     check_mode(mode)
     dec = decompose(scaled, subsystem_states)
@@ -211,14 +240,14 @@ def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequen
     B = model.M if mode == "fixed" else model.Phi
     gains: dict[int, np.ndarray] = {}
     times: dict[int, float] = {}
-    if mode == "fixed":
+    if mode == "fixed" and solve:
         for i, sub in enumerate(dec.subsystems):
             if only is not None and i != only:
                 continue
             m_i = dec.subsystem_model(i)
             t0 = time.perf_counter()
             what = f"subsystem {i + 1} of {len(dec.subsystems)} (states {', '.join(sub.state_names)})"
-            gains[i] = solve_or_explain(m_i, what).K
+            gains[i] = solve_or_explain(m_i, what, method="auto").K   # as a subsystem service solves it
             times[i] = time.perf_counter() - t0
     return {"decomposition": dec, "model": model, "B": B, "mode": mode, "gains": gains, "gain_time_s": times}
 

@@ -65,6 +65,8 @@ def state_units(names, units: str, *, display: bool = False) -> dict[str, tuple[
     (factor 1: length/s, rad, length/s^2, rad/s); display=True: units for plots and tables
     (mrad, 1e-3 length/s^2, deg/h), a value in model units times ``factor`` is in ``label``.
     """
+    if units not in LENGTH_UNIT_LABEL:   # a general system (--system): its states carry no alignment units
+        return {}
     L = LENGTH_UNIT_LABEL[units]
     kinds = ({"velocity": (1.0, f"{L}/s"), "angle": (1e3, "mrad"), "accel": (1e3, f"1e-3 {L}/s^2"),
               "rate": (180 / np.pi * 3600, "deg/h")} if display else

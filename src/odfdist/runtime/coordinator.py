@@ -43,11 +43,14 @@ from .service import (
     Rejected,
     Service,
     ServiceError,
+    max_rss_mb,
     open_service,
 )
-from .spec import RunSpec, ServiceOptions
+from .spec import RunSpec, ServiceOptions, check_label
 
 log = logging.getLogger("odfdist")
+TIMED_STEPS = 200   # measurements kept for timing the centralized filter's step after the run
+EXACT_GAIN_TOL = 1e-9   # the subsystems' gains solve the same AREs as the coordinator's: equal to rounding
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
 STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
@@ -56,6 +59,7 @@ PROGRESS_S = 0.5  # a progress line on stdout this often
 
 class Phase(enum.Enum):
     WAITING = "waiting"       # for every service's ready
+    GAINS = "gains"           # fixed mode: every subsystem solving its own gain, all at once
     RUNNING = "running"
     PAUSED = "paused"         # a service is gone; waiting for it to come back
     COMPLETED = "completed"
@@ -79,6 +83,9 @@ class NullDashboard:
 
     active = False
 
+    def speedup(self, report: dict) -> None:
+        pass
+
     def set_phase(self, phase: str, error: str | None = None) -> None:
         pass
 
@@ -93,6 +100,7 @@ class NullDashboard:
 @dataclass
 class StepRecord:
     estimates: dict = field(default_factory=dict)   # index -> x^[S_i]
+    gains: dict = field(default_factory=dict)       # index -> K~_i,k at a checked time-varying step
     z: np.ndarray | None = None
     t_measurement_ns: int | None = None
 
@@ -181,9 +189,11 @@ class Coordinator:
     """The run's state machine: phase, steps, counters; the centralized reference beside it."""
 
     def __init__(self, svc: Transport, config: RunConfig, spec: RunSpec, dashboard=None,
-                 state_dir: Path | None = None, prepared=None) -> None:
+                 state_dir: Path | None = None, prepared=None, centralized=None) -> None:
         """prepared : for an IMU run, the log prepared as the source prepares it (imu.align.Prepared):
-        the attitude is reported from it and the contracted estimate."""
+        the attitude is reported from it and the contracted estimate; centralized : the
+        centralized filter's own process (runtime.reference.CentralizedProcess) the speedup is
+        measured against, or None (no speedup figures)."""
         self.svc = svc
         self.config = config
         self.spec = spec
@@ -194,11 +204,23 @@ class Coordinator:
         self.S = config.system.state_scale
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
         self.dec = parts["decomposition"]
+        self.model, self.B = parts["model"], parts["B"]
+        self.K_fixed = self.dec.contract_gain([parts["gains"][i] for i in range(config.n_subsystems)]) \
+            if config.mode == "fixed" else None
         self.C_scaled = scaled.C
-        # the actual error covariance of the contracted estimate: for the 1-sigma bands and the
-        # attitude's 1 sigma of an IMU run
-        self.reference = CentralizedReference(parts, config.P0,
-                                              track_covariance=self.dashboard.active or prepared is not None)
+        self.check_every = config.check_every
+        self.checked = 0
+        # the centralized eq. (3-15) estimator's whole trajectory beside the run (--check every),
+        # and the actual error covariance of the contracted estimate: for the 1-sigma bands and
+        # the attitude's 1 sigma of an IMU run
+        track = (self.dashboard.active and self.check_every == 1) or prepared is not None
+        self.reference = CentralizedReference(parts, config.P0, track_covariance=track) \
+            if self.check_every == 1 else None
+        self.centralized = centralized
+        self.gain_phase: dict = {}      # job, t0, replies, the figures once complete
+        self.full_are = None            # reference.AreTiming
+        self.full_step = None           # reference.StepTiming
+        self.timed_z: list[np.ndarray] = []   # the first measurements, for the centralized step timing
         self.final_P: np.ndarray | None = None
         self.N = config.system.measurement_scale
         self.K = config.n_subsystems
@@ -232,7 +254,7 @@ class Coordinator:
     @property
     def wait_s(self) -> float:
         """How long the main loop may wait for the next message before calling tick again."""
-        return 0.02 if self.phase is Phase.WAITING else 0.1
+        return 0.02 if self.phase in (Phase.WAITING, Phase.GAINS) else 0.1
 
     def _set_phase(self, phase: Phase, now: float, notice: str | None = None) -> None:
         self.phase = phase
@@ -287,6 +309,8 @@ class Coordinator:
             self.advance_reference()
         elif isinstance(body, wire.Estimate):
             self._on_estimate(msg, body, now)
+        elif isinstance(body, wire.GainReply):
+            self._on_gain_reply(msg, body, now)
 
     def _conflict(self, now: float, differs: bool, what: str) -> None:
         """A repeat that differs from what arrived first: a forgery racing the genuine message, or a
@@ -320,8 +344,57 @@ class Coordinator:
             self.svc.rejected["duplicate"] += 1
             return
         rec.estimates[index] = body.x
+        if body.gain.size:
+            rec.gains[index] = body.gain
         latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else None
         self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
+
+    # ---------------------------------------------------------------- gain phase
+    def _begin_gains(self, now: float) -> None:
+        """Every service is ready: time the centralized ARE in its own process (the services idle),
+        then ask every subsystem for its own gain at once (eq. 3-12 on its subsystem model)."""
+        if self.centralized is not None and self.full_are is None:
+            self.full_are = self.centralized.are()
+            self.dashboard.speedup(self.speedup())
+        self.gain_phase = {"job": 1, "t0": time.perf_counter(), "replies": {}}
+        self._set_phase(Phase.GAINS, now)
+        self.last_progress = now
+        for i in range(1, self.K + 1):
+            self.svc.send(self.svc.keys.gain_request(i), wire.GainRequest(1, *(np.zeros((0, 0)),) * 4), 0)
+
+    def _on_gain_reply(self, msg: wire.Message, body: wire.GainReply, now: float) -> None:
+        index = sender_index(msg.sender)
+        g = self.gain_phase
+        if self.phase is not Phase.GAINS or body.job != g.get("job") or not 1 <= index <= self.K \
+                or index in g["replies"]:
+            self.svc.rejected["late" if self.phase is not Phase.GAINS else "duplicate"] += 1
+            return
+        if body.error:
+            self._fail(now, f"{msg.sender}: {body.error}")
+            return
+        sub = self.dec.subsystems[index - 1]
+        if body.K.shape != (sub.n_states, len(sub.measurement_idx)):
+            self._fail(now, f"{msg.sender}: gain of shape {body.K.shape}, expected "
+                            f"({sub.n_states}, {len(sub.measurement_idx)})")
+            return
+        g["replies"][index] = body
+        if len(g["replies"]) < self.K:
+            return
+        K_E = self.dec.contract_gain([g["replies"][i].K for i in range(1, self.K + 1)])
+        g["end_to_end_s"] = time.perf_counter() - g["t0"]   # contraction included
+        g["critical_s"] = max(r.solve_cpu_s for r in g["replies"].values())
+        g["solve_wall_s"] = max(r.solve_time_s for r in g["replies"].values())
+        # the subsystems' gains against this coordinator's own solve of the same subsystem AREs
+        g["gain_rel_diff"] = float(np.abs(K_E - self.K_fixed).max() / max(np.abs(self.K_fixed).max(), 1e-300))
+        if g["gain_rel_diff"] > EXACT_GAIN_TOL:
+            self._fail(now, f"the subsystems' contracted gain differs from the coordinator's by "
+                            f"{g['gain_rel_diff']:.3g} (relative)")
+            return
+        log.info("gain phase: %d subsystem gains in %.4g s end to end (slowest solve %.4g s CPU)",
+                 self.K, g["end_to_end_s"], g["critical_s"])
+        self.dashboard.speedup(self.speedup())
+        self.t_running = now   # the run's wall time starts with its first step, after the gain phase
+        self._start_running(now)
 
     def on_liveliness(self, change: LivelinessChange, now: float) -> None:
         service = change.service
@@ -347,10 +420,20 @@ class Coordinator:
             if all(s in self.ready for s in self.expected):
                 log.info("all %d services ready; starting %d steps", len(self.expected), self.config.steps)
                 self.t_running = now
-                self._start_running(now)
+                if self.config.mode == "fixed" and any(self.ready[subsystem_name(i)].get("gain_pending")
+                                                       for i in range(1, self.K + 1)):
+                    self._begin_gains(now)
+                else:
+                    self._start_running(now)
             elif now - self.t_begin > self.spec.ready_timeout_s:
                 missing = [s for s in self.expected if s not in self.ready]
                 self._fail(now, f"not ready within --ready-timeout-s {self.spec.ready_timeout_s:g}: {missing}")
+            return []
+        if self.phase is Phase.GAINS:
+            if now - self.last_progress > self.spec.step_timeout_s:
+                missing = sorted(set(range(1, self.K + 1)) - set(self.gain_phase["replies"]))
+                self._fail(now, f"gain phase: no gain from subsystem(s) {missing} within --step-timeout-s "
+                                f"{self.spec.step_timeout_s:g}")
             return []
         if self.phase is Phase.PAUSED:
             self._recover(now)
@@ -364,7 +447,8 @@ class Coordinator:
             self.last_progress = now
         for k in completed:
             self._send_control(wire.Command.ACK, k)
-        self.reference.prepare()  # while the source sends the next measurement
+        if self.reference is not None:
+            self.reference.prepare()  # while the source sends the next measurement
         if self.step >= self.config.steps:
             self._set_phase(Phase.COMPLETED, now)
             return completed
@@ -407,12 +491,15 @@ class Coordinator:
             if rec is None or rec.z is None:
                 return
             records = self.records
-            records.centralized[records.row(self.reference_step + 1)] = self.reference.step(rec.z / self.N)
+            if self.reference is not None:
+                records.centralized[records.row(self.reference_step + 1)] = self.reference.step(rec.z / self.N)
             records.measured[records.row(self.reference_step)] = rec.z
             if self.received_z is not None:
                 self.received_z.append(np.array(rec.z))
+            if self.centralized is not None and len(self.timed_z) < TIMED_STEPS:
+                self.timed_z.append(rec.z / self.N)
             self.reference_step += 1
-            if self.reference_step == self.config.steps and self.reference.P is not None:
+            if self.reference_step == self.config.steps and self.reference is not None and self.reference.P is not None:
                 self.final_P = self.reference.P.copy()
 
     def complete_steps(self) -> list[int]:
@@ -427,8 +514,12 @@ class Coordinator:
             for i in range(1, self.K + 1):
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
             records = self.records
+            if self.check_every > 1 and k % self.check_every == 0:
+                self._check_one_step(k, rec)   # before x^_(k+1) takes a ring row
             records.contracted[records.row(k + 1)] = x
-            records.compare(k + 1)
+            if self.check_every == 1 or (self.check_every > 1 and k % self.check_every == 0):
+                records.compare(k + 1)
+                self.checked += 1
             if rec.t_measurement_ns:
                 records.latency((time.time_ns() - rec.t_measurement_ns) / 1e6)
             if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
@@ -438,10 +529,27 @@ class Coordinator:
             done.append(k)
         return done
 
+    def _check_one_step(self, k: int, rec: StepRecord) -> None:
+        """--check N: the centralized eq. (3-15) update from the contracted prior x^_k,
+        x^_(k+1) = Phi x^_k + B K_E,k (z_k - C x^_k), K_E,k = V blockdiag(K~_i,k) U (the subsystems'
+        time-varying gains of step k, attached to their estimates; the fixed gain this coordinator
+        solved itself), stored as the centralized estimate of step k + 1."""
+        prior = self.contracted_at(k) if k else np.zeros(self.config.system.n_states)
+        if self.config.mode == "fixed":
+            K = self.K_fixed
+        else:
+            if len(rec.gains) < self.K:
+                self._fail(self.last_progress, f"step {k}: a checked step without every subsystem's gain "
+                                               f"(from {sorted(rec.gains)})")
+                return
+            K = self.dec.contract_gain([rec.gains[i] for i in range(1, self.K + 1)])
+        nu = rec.z / self.N - self.model.C @ prior
+        self.records.centralized[self.records.row(k + 1)] = self.model.Phi @ prior + self.B @ (K @ nu)
+
     def _record(self, k: int, rec: StepRecord, x: np.ndarray) -> None:
         """One point of the dashboard: estimate and 1 sigma (roll, pitch, heading first for an IMU run)."""
         nu = rec.z / self.N - self.C_scaled @ self.contracted_at(k)
-        current = self.reference_step == k + 1
+        current = self.reference_step == k + 1 and self.reference is not None and self.reference.P is not None
         sigma = np.sqrt(np.clip(np.diag(self.reference.P), 0, None)) * self.S if current \
             else np.full(len(self.S), np.nan)
         values, sigmas = x * self.S, sigma
@@ -504,7 +612,7 @@ class Coordinator:
         s = self.spec
         fields = {"scenario": s.scenario, "duration_s": s.duration_s, "rate_hz": s.rate_hz, "mode": s.mode,
                   "decomposition": s.decomposition, "seed": s.seed, "imu": s.imu.to_dict() if s.imu else None,
-                  "steps": self.config.steps}
+                  "steps": self.config.steps, "system": s.system, "check_every": s.check_every}
         return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
 
     def persist(self) -> None:
@@ -516,7 +624,8 @@ class Coordinator:
         import hashlib
         import io
 
-        ref = self.reference.state()
+        ref = self.reference.state() if self.reference is not None else \
+            {"x": np.zeros(0), "k": 0, "P": None, "next_K": None, "kalman_P": None, "history": {}}
         arrays = {"ref_x": ref["x"]}
         for name in ("P", "next_K"):
             if ref[name] is not None:
@@ -576,11 +685,13 @@ class Coordinator:
         if meta["step"] >= self.config.steps:
             raise ServiceError(f"--state-dir: {path} holds a finished run ({meta['step']} steps): nothing to "
                                "resume (use another --log-dir or --run-id for a new run)")
-        self.reference.restore({
-            "x": arrays["ref_x"], "k": meta["reference_k"], "P": arrays.get("ref_P"),
-            "next_K": arrays.get("ref_next_K"),
-            "kalman_P": [arrays[f"kalman_P_{i}"] for i in range(meta["kalmans"])] if meta["kalmans"] else None,
-            "history": {int(k): [arrays[f"history_{k}_{i}"] for i in range(n)] for k, n in meta["history"].items()}})
+        if self.reference is not None:
+            self.reference.restore({
+                "x": arrays["ref_x"], "k": meta["reference_k"], "P": arrays.get("ref_P"),
+                "next_K": arrays.get("ref_next_K"),
+                "kalman_P": [arrays[f"kalman_P_{i}"] for i in range(meta["kalmans"])] if meta["kalmans"] else None,
+                "history": {int(k): [arrays[f"history_{k}_{i}"] for i in range(n)]
+                            for k, n in meta["history"].items()}})
         self.step, self.reference_step = meta["step"], meta["reference_step"]
         self.checkpoints = {int(i): (s, arrays[f"checkpoint_{i}"]) for i, s in meta["checkpoint_steps"].items()}
         self.nudges, self.recoveries, self.ready = meta["nudges"], meta["recoveries"], meta["ready"]
@@ -601,13 +712,61 @@ class Coordinator:
             return None
         step, x = self.checkpoints[index]
         P = np.zeros((0, 0))
-        if self.config.mode == "time-varying":
+        if self.config.mode == "time-varying" and self.reference is not None:
             covs = self.reference.subsystem_covariances(step)
             if covs is None:
                 return None
             P = covs[index - 1]
+        # without the centralized trajectory (--check N or off) a time-varying subsystem replays its
+        # own covariance recursion to the step (it does not depend on the measurements)
         return wire.encode(wire.Checkpoint(index, x, P), run=self.svc.run, step=step, sender="coordinator",
                            key=getattr(self.svc, "key", None))
+
+    # ---------------------------------------------------------------- speedup
+    def time_centralized_steps(self) -> None:
+        """After the run (the services idle): the centralized filter's step timed in its own process
+        on this run's first measurements."""
+        if self.centralized is not None and self.timed_z and self.full_step is None:
+            self.full_step = self.centralized.steps(np.array(self.timed_z))
+
+    def speedup(self) -> dict:
+        """The speedup report, side by side in this run (None where not measured)."""
+        from .keys import subsystem_name as name
+
+        g = self.gain_phase
+        are = self.full_are
+        gain = None
+        if self.config.mode == "fixed" and "end_to_end_s" in g:
+            full_s = are.wall_s if are is not None and not are.error else None
+            gain = {"full_s": full_s, "full_cpu_s": are.cpu_s if are is not None else None,
+                    "critical_s": g["critical_s"], "end_to_end_s": g["end_to_end_s"],
+                    "slowest_solve_wall_s": g["solve_wall_s"],
+                    "speedup_critical": _ratio(full_s, g["critical_s"]),
+                    "speedup_end_to_end": _ratio(full_s, g["end_to_end_s"]),
+                    "gain_rel_diff": g["gain_rel_diff"],
+                    "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, self.K + 1)],
+                    "full_error": are.error if are is not None and are.error else None}
+        lat = sorted(float(v) for v in self.records.latencies if v > 0)
+        distributed_ms = statistics.median(lat) if lat else None
+        computes = [self.done.get(name(i), {}).get("step_compute_ms") for i in range(1, self.K + 1)]
+        critical_ms = max(c for c in computes if isinstance(c, (int, float))) \
+            if any(isinstance(c, (int, float)) for c in computes) else None
+        wall = (self.t_end or self.t_running) - self.t_running
+        full_ms = self.full_step.median_ms if self.full_step is not None else None
+        step = {"full_ms": full_ms, "distributed_ms": distributed_ms, "critical_ms": critical_ms,
+                "wall_per_step_ms": 1e3 * wall / self.step if self.step and self.t_end else None,
+                "speedup_end_to_end": _ratio(full_ms, distributed_ms), "speedup_critical": _ratio(full_ms, critical_ms),
+                "speedup_throughput": _ratio(full_ms, 1e3 * wall / self.step if self.step and self.t_end else None),
+                "subsystem_compute_ms": computes,
+                "full_what": self.full_step.what if self.full_step is not None else None,
+                "full_steps_timed": self.full_step.steps if self.full_step is not None else 0}
+        cores = {"machine": os.cpu_count(),
+                 "centralized": self.centralized.cores if self.centralized is not None else None,
+                 "distributed": {"processes": self.K + 2, "subsystems": self.K, "blas_threads_each": 1}}
+        return {"gain_synthesis": gain, "step": step, "cores": cores,
+                "gain_synthesis_note": None if self.config.mode == "fixed" else
+                "time-varying mode: no steady-state gain is synthesized (each subsystem runs its own Riccati "
+                "recursion every step; the step figures compare them)"}
 
     # ---------------------------------------------------------------- report
     def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
@@ -630,8 +789,11 @@ class Coordinator:
         subsystems = []
         for i in range(1, self.K + 1):
             r = self.ready.get(subsystem_name(i), {})
+            d = self.done.get(subsystem_name(i), {})
             subsystems.append({"index": i, "states": list(self.config.subsystems[i - 1]), "pid": r.get("pid"),
-                               "gain_time_s": r.get("gain_time_s")})
+                               "gain_time_s": d.get("gain_time_s", r.get("gain_time_s")),
+                               "peers": r.get("peers"), "step_compute_ms": d.get("step_compute_ms"),
+                               "max_rss_mb": d.get("max_rss_mb", r.get("max_rss_mb"))})
         steps = self.step
         return {
             "run_id": self.svc.run, "scenario": self.config.scenario, "mode": self.config.mode,
@@ -640,8 +802,8 @@ class Coordinator:
             "final_estimate": dict(zip(self.config.system.state_names,
                                        map(float, self.contracted_at(self.step) * self.S))),
             # None where no step was completed: nothing was compared
-            "max_abs_diff": self.records.max_abs_diff if steps else None,
-            "max_rel_diff": self.records.max_rel_diff if steps else None,
+            "max_abs_diff": self.records.max_abs_diff if steps and self.checked else None,
+            "max_rel_diff": self.records.max_rel_diff if steps and self.checked else None,
             "latency_ms": {"median": statistics.median(lat) if lat else None,
                            "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
             "messages": messages, "bytes": nbytes,
@@ -652,9 +814,20 @@ class Coordinator:
             "source_pid": self.ready.get("source", {}).get("pid"),
             "coordinator_pid": os.getpid(),
             "wall_s": (self.t_end or self.t_running) - self.t_running,
+            "check": {"every": check_label(self.check_every), "steps_checked": self.checked,
+                      "kind": {1: "the centralized filter's whole trajectory", 0: "none"}.get(
+                          self.check_every, "the centralized update from the contracted prior, every "
+                                            f"{self.check_every}th step")},
+            "speedup": self.speedup(),
+            "memory_mb": {"coordinator": max_rss_mb(), "source": self.done.get("source", {}).get("max_rss_mb"),
+                          **{s["index"]: s["max_rss_mb"] for s in subsystems}},
             **(self.alignment_report() if self.prepared is not None and steps == self.config.steps
                and self.final_P is not None else {}),
         }
+
+
+def _ratio(a, b) -> float | None:
+    return float(a / b) if isinstance(a, (int, float)) and isinstance(b, (int, float)) and b > 0 else None
 
 
 def _count(value) -> int:
@@ -689,9 +862,22 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
     """
     if spec.imu is not None and prepared is None:
         prepared = spec.imu.prepare(spec.rate_hz)
+    from .reference import CentralizedError, CentralizedProcess
+
     config = spec.config(prepared)
     svc = Service("coordinator", options.run_id, session, stop_event, options.key)
-    coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None, prepared)
+    centralized = CentralizedProcess(config)
+    try:
+        return _coordinate(session, svc, options, spec, stop_event, config, dashboard, prepared, centralized)
+    except CentralizedError as exc:
+        raise ServiceError(str(exc)) from None
+    finally:
+        centralized.close()
+
+
+def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prepared, centralized) -> int:
+    coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None, prepared,
+                        centralized)
     resumed = coord.resume()
     config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator", key=options.key)
     config_queries = session.declare_queryable(svc.keys.config)
@@ -701,8 +887,9 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
     # a status a few counters; anything larger is rejected before it is unpacked
     svc.subscribe(svc.keys.status(), wire.Status, max_bytes=STATUS_MAX_BYTES)
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
-    svc.subscribe(svc.keys.estimate(), wire.Estimate,
-                  max_bytes=4096 + 8 * max(len(s) for s in config.subsystems))
+    largest = max(sub.n_states * (1 + len(sub.measurement_idx)) for sub in coord.dec.subsystems)
+    svc.subscribe(svc.keys.estimate(), wire.Estimate, max_bytes=4096 + 8 * largest)
+    svc.subscribe(svc.keys.gain_reply(), wire.GainReply, max_bytes=4096 + 8 * largest)
     svc.watch_liveliness()
     token = svc.declare_alive()
     coord.begin(time.monotonic(), resumed)
@@ -722,6 +909,8 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
             waiting = ",".join(coord.waiting_for()) or "-"
             print(f"progress: {coord.step}/{config.steps} {coord.phase.value} waiting={waiting}", flush=True)
             next_progress = now + PROGRESS_S
+            if coord.dashboard.active:
+                coord.dashboard.speedup(coord.speedup())
     if not coord.finished:
         coord._fail(time.monotonic(), f"stopped by a signal at step {coord.step}")
     hold_until = time.monotonic() + (spec.dashboard.hold_s if spec.dashboard and dashboard is not None else 0.0)
@@ -736,7 +925,11 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
         item = svc.next_message(0.2)
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
             coord.on_message(item, time.monotonic())
+    if coord.phase is Phase.COMPLETED:
+        log.info("timing the centralized filter's step on the run's first %d measurements", len(coord.timed_z))
+        coord.time_centralized_steps()   # the services have stopped: the machine is the reference's
     report = coord.report((svc.sent_messages, svc.sent_bytes), dict(svc.faults.counts))
+    coord.dashboard.speedup(report["speedup"])
     text = json.dumps(report, indent=2)
     if spec.report_path:
         Path(spec.report_path).write_text(text)

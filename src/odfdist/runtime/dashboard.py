@@ -47,6 +47,12 @@ class DashboardState:
                            for name, states in subsystems.items()}
         self.run = {"phase": "waiting", "step": 0, "error": None, "updated": time.time()}
         self.bench_path = bench_path
+        self.speedup_report: dict | None = None
+
+    def speedup(self, report: dict) -> None:
+        """The coordinator's speedup report (Coordinator.speedup), as far as measured."""
+        with self.lock:
+            self.speedup_report = json.loads(json.dumps(report, default=float))
 
     def record_step(self, k: int, x, sigma, diff: float, innovation) -> None:
         with self.lock:
@@ -80,7 +86,7 @@ class DashboardState:
     def snapshot(self, since: int = 0) -> dict:
         with self.lock:
             return {"meta": self.meta, "run": dict(self.run, updated=time.time()),
-                    "subsystems": json.loads(json.dumps(self.subsystems)),
+                    "subsystems": json.loads(json.dumps(self.subsystems)), "speedup": self.speedup_report,
                     "since": since, "count": len(self.series["t"]),
                     "series": {k: v[since:] for k, v in self.series.items()}}
 

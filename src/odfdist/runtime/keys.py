@@ -13,8 +13,9 @@ key                                what                                        p
 ``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
 ``odf/<run>/alive/<service>``      liveliness token                            every service
 ``odf/<run>/checkpoint/<index>``   a subsystem's states at the last step (queryable) coordinator
-``odf/<run>/gain/request/<index>`` a subsystem model to solve (bench)          bench
-``odf/<run>/gain/reply/<index>``   the subsystem's gain and solve time         gain worker <index>
+``odf/<run>/gain/request/<index>`` solve your gain (a run's gain phase), or     coordinator,
+                                   a model to solve (the bench)                bench
+``odf/<run>/gain/reply/<index>``   the subsystem's gain and solve time         subsystem <index>
 =================================  ==========================================  ==========
 
 Service names: ``coordinator``, ``source``, ``subsystem-<i>`` (i = 1 .. K).  Putting the
@@ -54,8 +55,8 @@ def sender_fits(msg, key: str) -> bool:
     """Whether ``msg`` (a wire.Message received on ``key``) comes from a service that may send it:
     measurements from the source; control, configuration and checkpoints from the coordinator;
     subsystem i's exchanges (on exchange/<to>/<i>) and estimates (on estimate/<i>) from
-    subsystem-<i> only; a status from the service its key names; gain requests from the bench and
-    gain worker i's replies from gain-worker-<i>."""
+    subsystem-<i> only; a status from the service its key names; gain requests from the
+    coordinator (or the bench) and the replies on gain/reply/<i> from subsystem-<i>."""
     last = key.rsplit("/", 1)[-1]
     sender, kind = msg.sender, msg.type
     if kind == "measurement":
@@ -69,9 +70,9 @@ def sender_fits(msg, key: str) -> bool:
     if kind == "estimate":
         return sender == subsystem_name(last) and str(msg.body.index) == last
     if kind == "gain_request":
-        return sender == "bench"
+        return sender in ("coordinator", "bench")
     if kind == "gain_reply":
-        return sender == f"gain-worker-{last}"
+        return sender == subsystem_name(last)
     return False
 
 

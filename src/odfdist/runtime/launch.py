@@ -287,6 +287,11 @@ class Watchdog:
             progress.changed = now
 
 
+#: every service's environment: K + 2 processes share the cores, and an idle multithreaded BLAS
+#: spins and takes them (the coordinator's centralized reference process sets its own threads)
+ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def check_run_plan(spec: LaunchSpec) -> None:
     """Build the run here first (scenario, decomposition, every subsystem's gain in fixed mode),
     so that a run that cannot work fails with one line before any process starts."""
@@ -351,14 +356,14 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         spec_path = log_dir / "spec.json"
         spec_path.write_text(run.to_json())
         coordinator = cluster.start("coordinator", ["coordinator", *common, *zenoh_config("coordinator"), "--spec",
-                                                    str(spec_path)], env=key_env)
+                                                    str(spec_path)], env={**key_env, **ONE_BLAS_THREAD})
         progress = Progress(coordinator, on_step, on_notice)
         cluster.start("source", ["source", *common, *zenoh_config("source"), "--speed", repr(spec.speed), "--window",
-                                 str(spec.window)], env=key_env)
+                                 str(spec.window)], env={**key_env, **ONE_BLAS_THREAD})
         k = len(run.subsystem_states())
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, *zenoh_config(f"subsystem-{i}"), "--index", str(i)],
-                          env=key_env)
+                          env={**key_env, **ONE_BLAS_THREAD})
         deadline = time.monotonic() + spec.timeout_s
         watchdog = Watchdog(cluster, progress, stall_s=spec.run.step_timeout_s / 2)
         while True:
@@ -397,7 +402,8 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
             raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
         if report.get("integrity_errors"):
             raise LaunchError(f"integrity errors: {'; '.join(report['integrity_errors'][:3])}")
-        if report["max_rel_diff"] is None or report["max_rel_diff"] > EXACT_TOL:
+        checked = report["check"]["steps_checked"]
+        if checked and (report["max_rel_diff"] is None or report["max_rel_diff"] > EXACT_TOL):
             raise LaunchError(f"the contracted estimate differs from the centralized one by {report['max_rel_diff']} "
                               f"(relative), more than {EXACT_TOL:g}")
     except LaunchError as exc:

@@ -27,6 +27,7 @@ class RunConfig:
     seed: int
     scenario: str
     imu: dict = field(default_factory=dict)   # ImuSpec.to_dict() of an IMU run; empty: simulated
+    check_every: int = 1   # the coordinator checks every N-th step against the centralized update; 0: none
 
     def __post_init__(self) -> None:
         check_mode(self.mode)
@@ -37,6 +38,8 @@ class RunConfig:
             raise InputError(f"rate_hz: {self.rate_hz!r} must be > 0")
         if self.steps < 1:
             raise InputError(f"steps: {self.steps!r} must be >= 1")
+        if not isinstance(self.check_every, int) or self.check_every < 0:
+            raise InputError(f"check_every: {self.check_every!r} must be an integer >= 0")
         decompose(self.system, self.subsystems)  # raises DecompositionError naming the problem
 
     @property
@@ -45,7 +48,8 @@ class RunConfig:
 
     def message(self) -> wire.Config:
         return wire.Config(wire.encode_system(self.system), self.P0, [list(s) for s in self.subsystems], self.mode,
-                           float(self.rate_hz), int(self.steps), int(self.seed), self.scenario, dict(self.imu))
+                           float(self.rate_hz), int(self.steps), int(self.seed), self.scenario, dict(self.imu),
+                           int(self.check_every))
 
     @classmethod
     def from_message(cls, msg: wire.Message) -> "RunConfig":
@@ -59,6 +63,6 @@ class RunConfig:
             raise wire.WireError("field", f"config.subsystems: {subs!r} is not a list of state-name lists")
         try:
             return cls(system, np.array(b.P0), tuple(tuple(s) for s in subs), b.mode, float(b.rate_hz),
-                       b.steps, b.seed, b.scenario, b.imu)
+                       b.steps, b.seed, b.scenario, b.imu, b.check_every)
         except InputError as exc:
             raise wire.WireError("field", f"config: {exc}") from None

@@ -86,11 +86,11 @@ def publishes(run_id: str, service: str) -> list[str]:
     root = f"odf/{run_id}"
     own = [f"{root}/status/{service}", f"{root}/alive/{service}"]
     if service == "coordinator":
-        return own + [f"{root}/control", f"{root}/config", f"{root}/checkpoint/*"]
+        return own + [f"{root}/control", f"{root}/config", f"{root}/checkpoint/*", f"{root}/gain/request/*"]
     if service == "source":
         return own + [f"{root}/measurement"]
     index = service.rsplit("-", 1)[1]
-    return own + [f"{root}/exchange/*/{index}", f"{root}/estimate/{index}"]
+    return own + [f"{root}/exchange/*/{index}", f"{root}/estimate/{index}", f"{root}/gain/reply/{index}"]
 
 
 def secure_configs(out: Path, run_id: str, listen: str, connect: str, subsystems: int = 2) -> dict[str, str]:

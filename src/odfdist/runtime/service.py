@@ -363,3 +363,10 @@ def open_service(service: str, options: ServiceOptions, *, log_name: str | None 
                                        f"within {ROUTER_WAIT_S:g} s: is the router running there?")
                 time.sleep(0.05)
         yield session, stop
+
+
+def max_rss_mb() -> float:
+    """This process's peak resident memory, MB (Linux reports kB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

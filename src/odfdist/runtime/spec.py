@@ -56,6 +56,22 @@ def run_key(key_file: str | None = None) -> bytes | None:
         raise InputError(f"{'--key-file ' + key_file if key_file else RUN_KEY_ENV}: a key of {len(key)} bytes; "
                          "at least 16")
     return key
+def check_label(every: int) -> str:
+    """--check's value as the user writes it: every, off, or N."""
+    return {1: "every", 0: "off"}.get(every, str(every))
+
+
+def parse_check(text: str) -> int:
+    """--check every|N|off -> 1, N, 0."""
+    if text == "every":
+        return 1
+    if text == "off":
+        return 0
+    if text.isascii() and text.isdigit() and int(text) >= 1:
+        return int(text)
+    raise InputError(f"--check: {text!r} must be every, off or a step interval N >= 1")
+
+
 MAX_SEED = 2**32 - 1   # numpy's SeedSequence takes any non-negative int; a 32-bit range is plenty
 
 
@@ -152,7 +168,11 @@ class RunSpec:
     seed : the truth simulation's seed; the time-outs in s; report_path : where the JSON report
     goes (None: stdout); state_dir : keep the coordinator's state here (restartable); imu : an IMU
     log to align instead of the scenario's simulation (its length is the log's: duration_s is
-    not used, rate_hz is the filter's rate).
+    not used, rate_hz is the filter's rate); system : any linear system instead of the scenario
+    (``chain:n=400,k=8`` or a .toml / .npz file, :mod:`odfdist.model.general`); check_every : compare
+    the contracted estimate with the centralized one at every step (1: the centralized filter's
+    whole trajectory beside the run), at every N-th step (N > 1: the centralized update from
+    the contracted prior, so that the check costs nothing between), or never (0).
     """
 
     scenario: str = "paper"
@@ -168,8 +188,16 @@ class RunSpec:
     report_path: str | None = None
     state_dir: str | None = None
     imu: ImuSpec | None = None
+    system: str | None = None
+    check_every: int = 1
 
     def __post_init__(self) -> None:
+        check_int(self.check_every, "--check", minimum=0)
+        if self.imu is not None and self.system is not None:
+            raise InputError(f"--system {self.system} and --imu: an IMU run aligns with the paper's model")
+        if self.imu is not None and self.check_every != 1:
+            raise InputError(f"--check: an IMU run checks every step (its attitude's 1 sigma is the centralized "
+                             f"filter's covariance), not {check_label(self.check_every)}")
         if self.imu is None:
             run_steps(self.duration_s, self.rate_hz, duration_name="--duration-s", rate_name="--rate-hz")
         else:
@@ -216,16 +244,19 @@ class RunSpec:
             raise InputError(f"--spec: cannot read {str(path)!r}: {exc.strerror}") from None
         return cls.from_json(text, f"--spec {path}")
 
-    def subsystem_states(self) -> tuple[tuple[str, ...], ...]:
-        """The state names of each subsystem of the run's decomposition (an IMU run: the paper's)."""
-        from ..model.scenario import load_scenario
+    def problem(self):
+        """The run's Scenario (an IMU run: the paper's) or GeneralSystem (--system)."""
+        from ..model.general import load_problem
 
-        return load_scenario("paper" if self.imu else self.scenario).decomposition_states(self.decomposition)
+        return load_problem("paper" if self.imu else self.scenario, self.system)
+
+    def subsystem_states(self) -> tuple[tuple[str, ...], ...]:
+        """The state names of each subsystem of the run's decomposition."""
+        return self.problem().decomposition_states(self.decomposition)
 
     def config(self, prepared=None):
         """The RunConfig the coordinator serves: the scenario's system, P0 and decomposition; for an
         IMU run the alignment model of the log (``prepared``: an imu.align.Prepared already made)."""
-        from ..model.scenario import load_scenario
         from ..model.setup import prepare
         from .runconfig import RunConfig
 
@@ -234,11 +265,11 @@ class RunSpec:
             setup = prep.setup
             return RunConfig(setup.system, setup.P0, self.subsystem_states(), self.mode, setup.rate_hz, setup.steps,
                              self.seed, setup.scenario.name, self.imu.to_dict())
-        scenario = load_scenario(self.scenario)
-        setup = prepare(scenario, self.duration_s, self.rate_hz)
-        subsystems = scenario.decomposition_states(self.decomposition)
+        problem = self.problem()
+        setup = prepare(problem, self.duration_s, self.rate_hz)
+        subsystems = problem.decomposition_states(self.decomposition)
         return RunConfig(setup.system, setup.P0, subsystems, self.mode, self.rate_hz, setup.steps, self.seed,
-                         scenario.name)
+                         problem.name, check_every=self.check_every)
 
 
 @dataclass(frozen=True)

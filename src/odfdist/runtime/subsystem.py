@@ -19,12 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError, OdfdistError
 from ..filters.distributed import build_subsystem, plan_parts
+from ..filters.gains import solve_or_explain
 from ..model.checks import check_int
+from ..model.system import LinearStochasticSystem
 from . import wire
 from .keys import sender_index, subsystem_name
 from .runconfig import RunConfig
-from .service import Received, Rejected, Service, ServiceError, open_service
+from .service import Received, Rejected, Service, ServiceError, max_rss_mb, open_service
 from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
@@ -44,10 +47,12 @@ class SubsystemService:
         scaled = config.system.scaled()
         self.N = config.system.measurement_scale
         t0 = time.perf_counter()
-        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, only=index - 1)
+        # the gain (fixed mode) is solved when the coordinator asks, all subsystems at once
+        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, only=index - 1, solve=False)
+        self.own_model = parts["decomposition"].subsystem_model(index - 1)
         self.filter = build_subsystem(parts, index - 1, config.P0)
-        self.gain_time_s = time.perf_counter() - t0 if config.mode == "time-varying" \
-            else parts["gain_time_s"][index - 1]
+        self.setup_time_s = time.perf_counter() - t0
+        self.gain_time_s: float | None = None
         self.step = 0
         self.measurements: dict[int, np.ndarray] = {}
         self.exchanges: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
@@ -56,6 +61,20 @@ class SubsystemService:
         self.sent: dict[int, list[tuple[str, wire.Body, int]]] = {}   # step -> (key, body, step) published
         self.resent: dict[int, float] = {}   # step -> monotonic time of its last re-send
         self.used: dict[int, np.ndarray] = {}  # the last HISTORY measurements used (scaled), to tell conflicts
+        self.compute = ComputeTimes()
+        self.checked_gain: np.ndarray | None = None
+
+    @property
+    def gain_pending(self) -> bool:
+        return self.config.mode == "fixed" and self.filter.K_fixed is None
+
+    def solve_own_gain(self) -> wire.GainReply:
+        """Solve this subsystem's ARE (eq. 3-12 on A~_ii, G~_i, C~_i, R~_i) and keep the gain."""
+        reply = solve_gain(self.own_model, f"subsystem {self.index} of {self.config.n_subsystems}")
+        if not reply.error:
+            self.filter.set_gain(reply.K)
+            self.gain_time_s = reply.solve_time_s
+        return reply
 
     @property
     def state_names(self) -> list[str]:
@@ -65,6 +84,8 @@ class SubsystemService:
     def restore(self, msg: wire.Message) -> None:
         """Start (or restart) from the coordinator's checkpoint: the states at its last completed step."""
         P = msg.body.P if self.config.mode == "time-varying" else None
+        if P is not None and P.size == 0:
+            P = self.replay_covariance(msg.step)
         try:
             self.filter.restore(msg.body.x, P)
         except ValueError as exc:
@@ -73,6 +94,18 @@ class SubsystemService:
         self.measurements = {k: v for k, v in self.measurements.items() if k >= self.step}
         if self.step:
             log.info("resuming from the coordinator's checkpoint at step %d", self.step)
+
+    def replay_covariance(self, step: int) -> np.ndarray:
+        """Time-varying mode: this subsystem's prior covariance at ``step``, by its own recursion from
+        P0 (it does not depend on the measurements), for a checkpoint that carries none (a run
+        without the coordinator's centralized trajectory, --check N or off)."""
+        from ..filters.discrete import SubsystemKalman
+
+        idx = list(self.filter.state_idx)
+        kalman = SubsystemKalman(self.filter.kalman.model, self.config.P0[np.ix_(idx, idx)].copy())
+        for _ in range(step):
+            kalman.advance(kalman.gain())
+        return kalman.P
 
     def accept(self, msg: wire.Message) -> None:
         """Buffer a measurement or exchange by step; reject (and count) duplicates and late ones.
@@ -149,42 +182,163 @@ class SubsystemService:
         """Do whatever the buffered messages allow; True if a step was completed."""
         f = self.filter
         if self.correction is None and self.step in self.measurements:
+            t0 = time.thread_time()
             z = self.measurements.pop(self.step)
             self.used[self.step] = z
             self.used.pop(self.step - HISTORY, None)
             self.correction = f.correction(f.innovation(z))
+            every = self.config.check_every
+            self.checked_gain = f.current_gain() if f.mode == "time-varying" and every > 1 and self.step % every == 0 \
+                else None
             for j, (comp, corr) in f.messages(self.correction).items():
                 self.publish(self.step, self.svc.keys.exchange(j + 1, self.index), wire.Exchange(j + 1, comp, corr),
                              self.step)
-            f.after_send()
+            self.compute.add_first(time.thread_time() - t0)
         if self.correction is None:
             return False
         slot = self.exchanges.get(self.step, {})
         if set(slot) != self.inbound:
             return False
+        t0 = time.thread_time()
         received = [slot[j] for j in sorted(self.inbound)]
         x = f.advance(self.correction, received)
         self.exchanges.pop(self.step, None)
         self.correction = None
-        self.publish(self.step, self.svc.keys.estimate(self.index), wire.Estimate(self.index, x), self.step + 1)
+        estimate = wire.Estimate(self.index, x) if self.checked_gain is None else \
+            wire.Estimate(self.index, x, self.checked_gain)   # the coordinator checks this step's update
+        self.publish(self.step, self.svc.keys.estimate(self.index), estimate, self.step + 1)
+        # time-varying mode: the covariance step and the next gain once the estimate is out, off the
+        # step's critical path (it does not depend on the messages)
+        f.after_send()
+        self.compute.add_second(time.thread_time() - t0)
         self.step += 1
         return True
 
 
+class ComputeTimes:
+    """This service's own compute time per step, s of this thread's CPU time (what a core of its
+    own would take): from taking z_k to the exchanges sent (correction, messages), plus from the
+    last inbound exchange to the estimate sent and, in time-varying mode, the covariance step
+    after it; waiting for messages excluded.  A bounded reservoir."""
+
+    CAPACITY = 4096
+
+    def __init__(self) -> None:
+        self.first = 0.0
+        self.samples: list[float] = []
+        self.count = 0
+        self.rng = np.random.default_rng(0)
+
+    def add_first(self, seconds: float) -> None:
+        self.first = seconds
+
+    def add_second(self, seconds: float) -> None:
+        total = self.first + seconds
+        self.count += 1
+        if len(self.samples) < self.CAPACITY:
+            self.samples.append(total)
+        else:   # reservoir sampling: every step equally likely to be kept
+            j = int(self.rng.integers(self.count))
+            if j < self.CAPACITY:
+                self.samples[j] = total
+
+    def median_ms(self) -> float | None:
+        return 1e3 * float(np.median(self.samples)) if self.samples else None
+
+
+def solve_gain(model, what: str, job: int = 0) -> wire.GainReply:
+    """Solve one filter ARE (eq. 3-12) of a scaled model: K with the wall and this thread's CPU time
+    (with more processes than cores the wall time includes waiting for a core, the CPU time is what
+    a core of its own would take); an error reply, never an exception, when it has no solution."""
+    t0, c0 = time.perf_counter(), time.thread_time()
+    K, residual, error = np.zeros((0, 0)), 0.0, ""
+    try:
+        sol = solve_or_explain(model, what, method="auto")   # the sign function for large subsystems
+        K, residual = sol.K, sol.residual
+    except (OdfdistError, np.linalg.LinAlgError) as exc:
+        error = str(exc)
+    return wire.GainReply(job, K, time.perf_counter() - t0, time.thread_time() - c0, residual, error)
+
+
+def answer_gain_request(svc: Service, index: int, msg: wire.Message, sub: "SubsystemService | None") -> None:
+    """Reply to a gain request: with empty arrays, solve this subsystem's own model (a run's gain
+    phase, asked by the coordinator); with a model (the bench), solve that one."""
+    b = msg.body
+    n = b.A.shape[0] if b.A.ndim == 2 else -1
+    m = b.C.shape[0] if b.C.ndim == 2 else -1
+    if b.A.size == 0:
+        if sub is None:
+            reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, "gain_request: no model, and this "
+                                   "service serves the bench (it has no subsystem of its own)")
+        else:
+            reply = sub.solve_own_gain()
+            reply = wire.GainReply(b.job, reply.K, reply.solve_time_s, reply.solve_cpu_s, reply.residual, reply.error)
+    elif n < 1 or b.A.shape != (n, n) or b.W.shape != (n, n) or b.C.shape != (m, n) or b.R.shape != (m, m):
+        svc.rejected["shape"] += 1
+        reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, f"gain_request: inconsistent shapes A "
+                               f"{b.A.shape}, W {b.W.shape}, C {b.C.shape}, R {b.R.shape}")
+    else:
+        try:
+            model = LinearStochasticSystem(A=b.A, G=np.eye(n), Q=0.5 * (b.W + b.W.T), C=b.C, R=b.R,
+                                           state_names=[f"x{i}" for i in range(n)],
+                                           measurement_names=[f"z{i}" for i in range(m)],
+                                           noise_names=[f"w{i}" for i in range(n)])
+            reply = solve_gain(model, f"requested model (job {b.job})", b.job)
+        except InputError as exc:
+            reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, f"gain_request: {exc}")
+    svc.send(svc.keys.gain_reply(index), reply, msg.step)
+
+
 @dataclass(frozen=True)
 class SubsystemSpec:
-    """index : the subsystem this service filters, 1 .. K of the run's decomposition."""
+    """index : the subsystem this service filters, 1 .. K of the run's decomposition;
+    gains_only : serve the bench's gain requests instead of joining a run (no configuration);
+    tuned : large temporaries on the C heap and SCHED_BATCH for the solving thread (runtime/tuning.py);
+    cpu : run on this CPU only."""
 
     index: int
+    gains_only: bool = False
+    tuned: bool = False
+    cpu: int | None = None
 
     def __post_init__(self) -> None:
         check_int(self.index, "--index", minimum=1)
+        if self.cpu is not None:
+            check_int(self.cpu, "--cpu", minimum=0)
+
+
+def serve_gains(svc: Service, index: int, stop_event: threading.Event) -> int:
+    """The bench's side of this service: solve every requested model until stopped."""
+    token = svc.declare_alive()
+    last_ready, started = 0.0, False
+    while not stop_event.is_set():
+        if not started and time.monotonic() - last_ready > 0.5:
+            svc.send_status(wire.ServiceState.READY, {"index": index})  # until the first request or start
+            last_ready = time.monotonic()
+        item = svc.next_message(0.2)
+        if not isinstance(item, Received):
+            continue
+        msg = item.message
+        if isinstance(msg.body, wire.Control):
+            if msg.body.command is wire.Command.STOP:
+                break
+            started = started or msg.body.command is wire.Command.START
+            continue
+        started = True
+        answer_gain_request(svc, index, msg, None)
+    svc.send_status(wire.ServiceState.DONE, svc.counters())
+    token.undeclare()
+    return 0
 
 
 def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_event: threading.Event) -> int:
     index = spec.index
     svc = Service(subsystem_name(index), options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.control, wire.Control, max_bytes=1024)
+    if spec.gains_only:
+        svc.subscribe(svc.keys.gain_request(index), wire.GainRequest)
+        return serve_gains(svc, index, stop_event)
+    svc.subscribe(svc.keys.gain_request(index), wire.GainRequest, max_bytes=4096)   # the run's: no model
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     sub = SubsystemService(svc, config, index)
     m = config.system.n_measurements
@@ -194,16 +348,21 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     svc.subscribe(svc.keys.exchange(index), wire.Exchange,
                   shapes=lambda: {"compensation": (n_of[index],), "correction": (n_of[index],)})
     token = svc.declare_alive()
-    ready = {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "index": index, "step": sub.step}
-    svc.send_status(wire.ServiceState.READY, ready)
+
+    def ready() -> dict:
+        return {"states": sub.state_names, "gain_time_s": sub.gain_time_s, "gain_pending": sub.gain_pending,
+                "setup_time_s": sub.setup_time_s, "index": index, "step": sub.step,
+                "peers": sorted(sub.inbound), "max_rss_mb": max_rss_mb()}
+
+    svc.send_status(wire.ServiceState.READY, ready())
     last_ready = time.monotonic()
-    log.info("ready: %d states %s, gain in %.3g s", len(sub.state_names), sub.state_names, sub.gain_time_s)
+    log.info("ready: %d states %s, set up in %.3g s", len(sub.state_names), sub.state_names, sub.setup_time_s)
     started = False
     hang = hang_step()
     while not stop_event.is_set():
         item = svc.next_message(0.5)
         if not started and time.monotonic() - last_ready > READY_REPEAT_S:
-            svc.send_status(wire.ServiceState.READY, ready)  # until the coordinator starts the run
+            svc.send_status(wire.ServiceState.READY, ready())  # until the coordinator starts the run
             last_ready = time.monotonic()
         if not isinstance(item, Received):
             continue
@@ -211,14 +370,23 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
         if isinstance(msg.body, wire.Control):
             if msg.body.command is wire.Command.STOP:
                 break
+            if sub.gain_pending:   # restarted, or a resumed coordinator: no gain phase for this one
+                reply = sub.solve_own_gain()
+                if reply.error:
+                    raise ServiceError(reply.error)
             started = True   # start, or an ack: the run is under way (a restarted subsystem joined it)
+        elif isinstance(msg.body, wire.GainRequest):
+            answer_gain_request(svc, index, msg, sub)
+            continue
         else:
             sub.accept(msg)
         if started:
             while sub.progress():
                 if hang is not None and sub.step >= hang:
                     hang_here(stop_event)
-    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step})
+    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step, "gain_time_s": sub.gain_time_s,
+                                             "step_compute_ms": sub.compute.median_ms(),
+                                             "max_rss_mb": max_rss_mb()})
     token.undeclare()
     return 0
 
@@ -250,5 +418,13 @@ def hang_here(stop_event: threading.Event) -> None:
 
 
 def main(options: ServiceOptions, spec: SubsystemSpec) -> int:
+    from .tuning import batch_scheduling, heap_for_large_arrays, pin_to_cpu
+
+    if spec.tuned:
+        heap_for_large_arrays()
+    if spec.cpu is not None:
+        pin_to_cpu(spec.cpu)  # before the session, so that its threads stay on this CPU too
     with open_service("subsystem", options, log_name=subsystem_name(spec.index)) as (session, stop):
+        if spec.tuned:
+            batch_scheduling()  # this (solving) thread only; the session's threads exist already
         return run_subsystem(session, options, spec, stop)

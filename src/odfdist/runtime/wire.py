@@ -99,6 +99,7 @@ class Config:
     seed: int
     scenario: str
     imu: dict             # the IMU log the source replays (ImuSpec.to_dict()); empty: a simulated run
+    check_every: int = 1  # the coordinator checks every N-th step (0: none); subsystems attach their gain there
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,8 @@ class Estimate:
     TYPE: ClassVar[str] = "estimate"
     index: int            # the sending subsystem, 1-based
     x: np.ndarray         # (n_i,) x^[S_i], scaled
+    # (n_i, m_i) the gain K~_i,k used at a checked step of a time-varying run, else (0, 0)
+    gain: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from ..errors import InputError
 ENDPOINT_PATTERN = re.compile(r"^(tcp|tls|udp|quic)/[^\s/]+:\d{1,5}$")
 #: the shipped configuration file of each service
 SERVICE_CONFIGS = {"router": "router.json5", "coordinator": "peer.json5", "source": "peer.json5",
-                   "subsystem": "peer.json5", "gain-worker": "peer.json5", "bench": "peer.json5"}
+                   "subsystem": "peer.json5", "bench": "peer.json5"}
 ZENOH_MODES = ("peer", "client")
 #: make-certs writes this line into a service configuration: the run its access-control list allows
 ACL_RUN_MARK = "// odfdist access control for run: "

@@ -72,14 +72,14 @@ def rms_figure(result: MonteCarloResult, out_dir: Path) -> Path:
     units = state_units(names, result.setup.scenario.units, display=True)
     t = result.time_s
     fig, axes = plt.subplots(5, 2, figsize=(11, 13), sharex=True)
-    for ax, s in zip(axes.T.ravel(), names):
+    for ax, s in zip(axes.T.ravel(), names):   # a larger system: its first ten states
         i = names.index(s)
-        f, label = units[s]
+        f, label = units.get(s, (1.0, "state units"))
         for name, r in result.rms.items():
             style = FILTER_STYLE.get(name, {})
             ax.semilogy(t[1:], r[1:, i] * f, **style)
             ax.semilogy(t[1:], result.predicted_rms[name][1:, i] * f, color=style.get("color"), lw=0.5, alpha=0.6)
-        ax.set_title(STATE_DESCRIPTION[s], fontsize=9)
+        ax.set_title(STATE_DESCRIPTION.get(s, s), fontsize=9)
         ax.set_ylabel(f"RMS ({label})")
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].legend(fontsize=7, loc="upper right")

@@ -46,10 +46,37 @@ STEADY_STATE_DESIGN = {"full_fixed": "full", "ordinary_fixed": "ordinary", "odf_
 OPTIMAL = "full_kf"
 
 
+#: the filters of a general system (--system): the federated filters run one full-size local
+#: filter per measurement, which is no comparison at a large m
+GENERAL_FILTER_NAMES = ("full_fixed", "ordinary_fixed", "odf_fixed", "full_kf", "odf_tv")
+HISTORY_BUDGET_BYTES = 2 * 1024**3   # the exact covariance and gain histories of every filter
+
+
+def filter_names(problem) -> tuple[str, ...]:
+    """The filters a problem can run: the federated ones only for an alignment scenario, the
+    decomposed ones where the problem names their decomposition."""
+    if isinstance(problem, Scenario):
+        return FILTER_NAMES
+    have = set(problem.decompositions)
+    need = {"ordinary_fixed": "ordinary", "odf_fixed": "odf", "odf_tv": "odf"}
+    return tuple(n for n in GENERAL_FILTER_NAMES if need.get(n, "odf") in have or n in ("full_fixed", "full_kf"))
+
+
+def check_history_size(setup: AlignmentSetup, names) -> None:
+    """Refuse a run whose exact covariance histories ((steps + 1, n, n) and the gains (steps, n, m) of
+    every filter) would not fit HISTORY_BUDGET_BYTES, naming the options that set it."""
+    n, m = setup.system.n_states, setup.system.n_measurements
+    need = len(names) * (setup.steps + 1) * n * (2 * n + m) * 8
+    if need > HISTORY_BUDGET_BYTES:
+        raise InputError(f"--duration-s: {setup.steps} steps of a {n}-state system need {need / 1024**3:.1f} GiB for "
+                         f"the exact covariance histories of {len(names)} filters (at most "
+                         f"{HISTORY_BUDGET_BYTES / 1024**3:.0f} GiB): shorten --duration-s or lower --rate-hz")
+
+
 def build_filters(setup: AlignmentSetup, names=FILTER_NAMES) -> dict:
     sc = setup.scenario
-    designs = design_filters(setup.system, {"ordinary": sc.decomposition_states("ordinary"),
-                                            "odf": sc.decomposition_states("odf")})
+    designs = design_filters(setup.system, {d: sc.decomposition_states(d) for d in ("ordinary", "odf")
+                                            if d in sc.decompositions})
     filters = {}
     for name in names:
         if name in ("full_fixed", "ordinary_fixed", "odf_fixed"):
@@ -90,9 +117,12 @@ class MonteCarloResult:
         return chi2.ppf(a, dof) / self.runs, chi2.ppf(1 - a, dof) / self.runs
 
 
-def run_monte_carlo(scenario: Scenario, duration_s: float, rate_hz: float, runs: int, seed: int,
-                    names=FILTER_NAMES, progress: Callable[[int, int], None] | None = None) -> MonteCarloResult:
+def run_monte_carlo(scenario, duration_s: float, rate_hz: float, runs: int, seed: int,
+                    names=None, progress: Callable[[int, int], None] | None = None) -> MonteCarloResult:
+    """scenario : an alignment Scenario or a GeneralSystem; names : the filters (None: all it can run)."""
+    names = filter_names(scenario) if names is None else names
     setup = prepare(scenario, duration_s, rate_hz, runs)
+    check_history_size(setup, names)
     filters, designs = build_filters(setup, names)
     steps, n = setup.steps, setup.system.n_states
     S = setup.S
@@ -170,10 +200,10 @@ def summarize(result: MonteCarloResult) -> dict:
         filters[name] = entry
     lo, hi = result.nees_bounds(0.95)
     inside = float(np.mean((result.nees >= lo) & (result.nees <= hi))) if OPTIMAL in result.rms else None
-    limits = static_limits(result.setup.scenario)
+    sc = result.setup.scenario
+    limits = static_limits(sc) if isinstance(sc, Scenario) else {}
     accuracy = {name: {s: {"final_rms_rad": final[name][s], "static_limit_rad": limits[s],
                            "ratio": final[name][s] / limits[s]} for s in limits} for name in final}
-    sc = result.setup.scenario
     return {
         "scenario": sc.name, "units": sc.units, "duration_s": float(result.time_s[-1]),
         "rate_hz": result.setup.rate_hz, "runs": result.runs, "seed": result.seed,
