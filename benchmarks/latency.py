@@ -11,6 +11,14 @@ and bytes per step and the steps per second.  ``--window 1`` (the default here) 
 (the source sends z_(k+1) when step k is acknowledged), so the latency is one step's own;
 ``--window 8`` (launch's default) lets measurements run ahead, for throughput, and the
 latency then includes the wait in the queue.
+
+In the same run it measures the floor: the Zenoh round trip between two Python processes
+with the services' configuration (peers through a router on loopback), two ways: *raw*,
+each side blocking on the subscriber's own channel and answering at once; and *service*,
+through :class:`odfdist.runtime.service.Service` as every service receives (callback thread,
+message decoded and its tag checked, handed to the main loop) and sends (encoded, tagged).
+A lock-step INS step is three such hops in a row (measurement, exchange, estimate), so its
+latency is reported as a multiple of the round trip.
 """
 
 from __future__ import annotations
@@ -32,7 +40,100 @@ def run_once(duration_s: float, mode: str, zenoh_mode: str, subsystems: int, win
     return json.loads(proc.stdout)
 
 
+PING, PONG = "odf/floor/ping", "odf/floor/pong"
+STOP_STEP = 10**9
+
+
+def echo(endpoint: str, how: str) -> None:
+    """The far end: answer every ping with a pong (run as a child process)."""
+    import zenoh
+
+    from odfdist.runtime import wire
+    from odfdist.runtime.service import Received, Service
+    from odfdist.runtime.zconfig import session_config
+
+    with zenoh.open(session_config("subsystem", connect=[endpoint])) as session:
+        pub = session.declare_publisher(PONG)
+        if how == "raw":
+            sub = session.declare_subscriber(PING)
+            while True:
+                sample = sub.recv()
+                if sample.payload.to_bytes() == b"stop":
+                    return
+                pub.put(sample.payload.to_bytes())
+        svc = Service("subsystem-2", "floor", session, key=b"f" * 32)
+        svc.subscribe("odf/floor/exchange/2/1", wire.Exchange)
+        while True:
+            item = svc.next_message(30.0)
+            if not isinstance(item, Received):
+                return
+            body = item.message.body
+            if item.message.step == STOP_STEP:
+                return
+            svc.send("odf/floor/exchange/1/2", wire.Exchange(1, body.compensation, body.correction), item.message.step)
+
+
+def round_trip_ms(samples: int = 2000) -> dict:
+    """Median and p99 round trip (ms) between two Python processes: raw Zenoh and our Service path."""
+    import time
+
+    import numpy as np
+    import zenoh
+
+    from odfdist.runtime import wire
+    from odfdist.runtime.launch import free_port, wait_for_port
+    from odfdist.runtime.service import Received, Service
+    from odfdist.runtime.zconfig import session_config
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, "-m", "odfdist", "router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out = {}
+    try:
+        wait_for_port("127.0.0.1", port, 20.0, router)
+        for how in ("raw", "service"):
+            far = subprocess.Popen([sys.executable, __file__, "--echo", endpoint, how])
+            with zenoh.open(session_config("subsystem", connect=[endpoint])) as session:
+                times = []
+                if how == "raw":
+                    pub, sub = session.declare_publisher(PING), session.declare_subscriber(PONG)
+                    payload = bytes(200)
+                    for i in range(samples + 200):
+                        t0 = time.perf_counter()
+                        pub.put(payload)
+                        while sub.try_recv() is None:
+                            if time.perf_counter() - t0 > 2.0:   # the far end not yet subscribed
+                                pub.put(payload)
+                                t0 = time.perf_counter()
+                        times.append(time.perf_counter() - t0)
+                    pub.put(b"stop")
+                else:
+                    svc = Service("subsystem-1", "floor", session, key=b"f" * 32)
+                    svc.subscribe("odf/floor/exchange/1/2", wire.Exchange)
+                    x = np.zeros(7)
+                    for i in range(samples + 200):
+                        t0 = time.perf_counter()
+                        svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x, x), i)
+                        while not isinstance(item := svc.next_message(2.0), Received) or item.message.step != i:
+                            if item is None:
+                                svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x, x), i)
+                                t0 = time.perf_counter()
+                        times.append(time.perf_counter() - t0)
+                    svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x, x), STOP_STEP)
+                far.wait(10)
+            kept = sorted(times[200:])   # after the connection has settled
+            out[how] = {"median": 1e3 * statistics.median(kept), "p99": 1e3 * kept[int(0.99 * len(kept))]}
+    finally:
+        router.terminate()
+        router.wait(10)
+    return out
+
+
 def main() -> None:
+    if len(sys.argv) == 4 and sys.argv[1] == "--echo":
+        echo(sys.argv[2], sys.argv[3])
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration-s", type=float, default=600)
     ap.add_argument("--repeats", type=int, default=3)
@@ -40,7 +141,12 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=1,
                     help="measurements in flight (1: lock-step, the per-step latency; 8: launch's default, throughput)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--floor-only", action="store_true", help="measure the Zenoh round trip only")
     args = ap.parse_args()
+    floors = [round_trip_ms()]
+    if args.floor_only:
+        print(json.dumps(floors[0], indent=2))
+        return
     rows = []
     for mode in ("fixed", "time-varying"):
         for zenoh_mode in ("peer", "client"):
@@ -55,19 +161,29 @@ def main() -> None:
                 "messages_per_step": reports[0]["messages_per_step"], "bytes_per_step": reports[0]["bytes_per_step"],
                 "max_rel_diff": max(r["max_rel_diff"] for r in reports),
                 "steps_per_s": statistics.median(r["steps"] / r["wall_s"] for r in reports),
+                "subsystem_compute_ms": max(r["speedup"]["step"]["critical_ms"] for r in reports),
             })
+            floors.append(round_trip_ms())   # the floor again between the rows: the machine drifts
+    floor = statistics.median(f["service"]["median"] for f in floors)
+    raw = statistics.median(f["raw"]["median"] for f in floors)
+    for r in rows:
+        r["median_over_round_trip"] = r["median_ms"]["median"] / floor
     if args.json:
-        print(json.dumps({"subsystems": args.subsystems, "repeats": args.repeats, "rows": rows}, indent=2))
+        print(json.dumps({"subsystems": args.subsystems, "repeats": args.repeats, "rows": rows,
+                          "round_trip_ms": floors}, indent=2))
         return
+    print(f"Zenoh round trip between two Python processes (median of {len(floors)} measurements, each the median "
+          f"of 2,000): raw {raw:.3f} ms, through the services' receive and send path {floor:.3f} ms")
     print(f"{args.subsystems} subsystems, {rows[0]['steps']} steps, {args.repeats} runs each "
           "(latency: min / median / max over runs of each run's median)")
-    print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'p99 ms (median)':>17}{'msg/step':>10}{'B/step':>9}"
-          f"{'steps/s':>9}{'max rel diff':>14}")
+    print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x trip':>8}{'p99 ms (median)':>17}{'msg/step':>10}"
+          f"{'B/step':>9}{'steps/s':>9}{'compute ms':>11}{'max rel diff':>14}")
     for r in rows:
         m = r["median_ms"]
         print(f"{r['mode']:<14}{r['zenoh_mode']:<8}{m['min']:>8.3f}{m['median']:>8.3f}{m['max']:>8.3f}"
-              f"{r['p99_ms']['median']:>17.3f}{r['messages_per_step']:>10.1f}{r['bytes_per_step']:>9.0f}"
-              f"{r['steps_per_s']:>9.0f}{r['max_rel_diff']:>14.2e}")
+              f"{r['median_over_round_trip']:>8.1f}{r['p99_ms']['median']:>17.3f}{r['messages_per_step']:>10.1f}"
+              f"{r['bytes_per_step']:>9.0f}{r['steps_per_s']:>9.0f}{r['subsystem_compute_ms']:>11.3f}"
+              f"{r['max_rel_diff']:>14.2e}")
 
 
 if __name__ == "__main__":

@@ -40,3 +40,13 @@ def test_bench_rejects_bad_sizes(capsys):
     assert main(["bench", "--sizes", "7"]) == 2
     assert "--sizes: 7" in capsys.readouterr().err
     assert main(["bench", "--sizes", "a,b"]) == 2
+
+
+def test_bench_takes_any_system_and_its_workers_are_the_subsystem_services(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["bench", "--system", "chain:n=16,k=3", "--repeats", "1", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    [row] = summary["scaling"]
+    assert row["n"] == 16 and row["k"] == 3 and row["odf_parallel_s"] > 0
+    # the subsystem services' gains are the ones solved in this process
+    assert summary["details"]["chain"][0]["odf"]["gain_parallel_equals_sequential"] < 1e-9

@@ -311,3 +311,19 @@ def test_the_records_stay_bounded_however_long_the_run():
     spec = RunSpec(duration_s=1e8, rate_hz=10.0)
     coord = Coordinator(FakeTransport(), spec.config(), spec)
     assert coord.records.contracted.shape[0] < 1000 and coord.config.steps == 10**9
+
+
+@pytest.mark.parametrize("design", ["paper", "structured", "weighted"])
+def test_the_coordinator_checks_against_the_designs_own_gain(design):
+    """The gain the coordinator holds the run to is the design's (filters.structured.odf_designs,
+    computed independently on the natural system), in scaled coordinates."""
+    from odfdist.filters.structured import odf_designs
+    from odfdist.model.scenario import load_scenario
+
+    run = Run(design=design)
+    sc = load_scenario("paper")
+    system = sc.system()
+    K = odf_designs(system, sc.decomposition_states("odf"), (design,))[design].filter.K
+    S, N = system.state_scale, system.measurement_scale
+    assert np.allclose(run.coord.K_fixed, K * N[None, :] / S[:, None], rtol=1e-6, atol=1e-12)
+    assert run.coord.reference.K is run.coord.K_fixed

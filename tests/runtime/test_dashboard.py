@@ -76,6 +76,12 @@ def test_dashboard_streams_estimates_and_marks_a_stopped_subsystem_down(router, 
     for name in ("diff", "innov"):
         assert int(attr(name, "data-points")) > 20
     assert attr("status-subsystem-2", "data-state") == "up"
+    # the speedup measured in this run, live: the gain phase is over, the step row waits for the end
+    wait.until(lambda d: "gain synthesis (s)" in text("speedup"))
+    cells = browser.execute_script(
+        "return [...document.querySelectorAll('#speeduptable tbody tr:first-child td')].map(t => t.textContent)")
+    assert cells[0] == "gain synthesis (s)" and all(float(c) > 0 for c in cells[1:6])
+    assert "timed when the run ends" in text("speedup")
 
     os.kill(subs[2].popen.pid, signal.SIGKILL)
     wait.until(lambda d: attr("status-subsystem-2", "data-state") == "down")

@@ -72,3 +72,15 @@ def test_a_bad_check_value_is_one_line():
     out = subprocess.run([sys.executable, "-m", "odfdist", "launch", "--check", "sometimes"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 2 and "--check: 'sometimes' must be every, off or a step interval N >= 1" in out.stderr
+
+
+@pytest.mark.parametrize("design", ["structured", "weighted"])
+def test_the_gain_designs_run_distributed_exactly(design):
+    """Each subsystem service applies its rows of the design's gain (structured: the coordinator's
+    central solve; weighted: its own weights from the complete holders' information), and the
+    contracted estimate equals the centralized filter with that design's gain."""
+    report = json.loads(launch("--duration-s", "20", "--design", design, "--json"))
+    assert report["design"] == design and report["max_rel_diff"] <= 1e-9
+    assert report["speedup"]["gain_synthesis"]["gain_rel_diff"] <= 1e-9
+    paper = json.loads(launch("--duration-s", "20", "--json"))   # the same measurements, the paper's gain
+    assert report["final_estimate"] != paper["final_estimate"]

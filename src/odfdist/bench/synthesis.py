@@ -131,6 +131,16 @@ def chain_case(n: int, k: int) -> Case:
     return Case(f"chain-{n}", system, {name: decompose(system, states) for name, states in decs.items()})
 
 
+def problem_case(problem) -> Case:
+    """A --system problem (model.general): its odf decomposition (and ordinary, if it names one)."""
+    system = problem.system().scaled()
+    names = [d for d in ("odf", "ordinary") if d in problem.decompositions]
+    if "odf" not in names:
+        raise InputError(f"--system: {problem.name!r} names no 'odf' decomposition; decompositions: "
+                         f"{sorted(problem.decompositions)}")
+    return Case(problem.name, system, {d: decompose(system, problem.decomposition_states(d)) for d in names})
+
+
 def suboptimality(system: LinearStochasticSystem, K: np.ndarray, P_opt: np.ndarray) -> float:
     try:
         err = fixed_gain_error_covariance(system.A, K, system.C, system.W, system.R)
@@ -382,8 +392,8 @@ def summarize(results: dict, cores: int) -> dict:
             "cubic_model_critical": odf["cubic_model_critical"], "cubic_model_sequential": odf["cubic_model_sequential"],
             "parallel_efficiency": seq / par / used, "cores_used": used,
             "suboptimality": odf["suboptimality"],
-            "ordinary_speedup": full / med(row["ordinary"]["parallel_end_to_end"]),
-            "ordinary_suboptimality": row["ordinary"]["suboptimality"],
+            "ordinary_speedup": full / med(row["ordinary"]["parallel_end_to_end"]) if "ordinary" in row else None,
+            "ordinary_suboptimality": row["ordinary"]["suboptimality"] if "ordinary" in row else None,
             "time_varying_step_speedup_critical": row["time_varying"]["speedup_critical"],
             "time_varying_step_speedup_sequential": row["time_varying"]["speedup_sequential"],
         })
@@ -391,10 +401,18 @@ def summarize(results: dict, cores: int) -> dict:
 
 
 def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Path | None = None,
-              zenoh_mode: str | None = None, tuned: bool = True) -> dict:
-    """Run every case; ``tuned=False`` leaves out the process settings of tuning.py (for comparison)."""
+              zenoh_mode: str | None = None, tuned: bool = True, system: str | None = None) -> dict:
+    """Run every case; ``tuned=False`` leaves out the process settings of tuning.py (for comparison);
+    ``system`` (--system: chain:... or a file) replaces the chain sizes by that one system."""
     import scipy.linalg
 
+    extra = None
+    if system is not None:
+        from ..model.general import load_system
+
+        extra = problem_case(load_system(system))
+        sizes = []
+        k = len(extra.decompositions["odf"].subsystems)
     for n in sizes:
         if n < 4 or n % 2:
             raise InputError(f"--sizes: {n} must be an even number >= 4 (the chain has 2 states per block)")
@@ -402,7 +420,7 @@ def run_bench(sizes: list[int], k: int, repeats: int, progress=None, log_dir: Pa
             raise InputError(f"--subsystems: {k} subsystems need at least {k} blocks, n = {n} has {n // 2}")
     temporary = log_dir is None   # the workers' logs: removed after a completed bench
     log_dir = log_dir or Path(tempfile.mkdtemp(prefix="odfdist-bench-"))
-    cases = [ins_case()] + [chain_case(n, k) for n in sizes]
+    cases = [ins_case()] + ([extra] if extra is not None else [chain_case(n, k) for n in sizes])
     # the INS model solves in well under a millisecond: many more repeats for stable medians
     repeats_for = lambda case: max(repeats, 500) if case.label == "ins" else repeats
     cores = os.cpu_count() or 1

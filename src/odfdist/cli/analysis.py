@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 from ..model.alignment import PARAMETER_NAMES, STATE_DESCRIPTION, state_units
@@ -11,6 +12,7 @@ from .common import (
     STATES_HELP,
     Formatter,
     UsageError,
+    add_design_option,
     add_scenario_options,
     emit,
     fmt,
@@ -138,13 +140,41 @@ def ratio(a: float, b: float) -> float | None:
 GAINS_TABLE_ROWS = 40   # larger systems list the worst states only
 
 
-def gains_report(scenario: Scenario | GeneralSystem) -> dict:
-    """The optimal filter and one decomposed filter per named decomposition of the scenario."""
+def gains_report(scenario: Scenario | GeneralSystem, design: str = "paper") -> dict:
+    """The optimal filter and one decomposed filter per named decomposition of the scenario; the
+    ``odf`` decomposition's filter has the chosen gain ``design`` (paper, structured, weighted),
+    and every design of it is judged side by side under ``designs``."""
     from ..filters.gains import design_filters
+    from ..filters.structured import DESIGNS, odf_designs
 
+    if design not in DESIGNS:
+        raise UsageError(f"--design: {design!r} is not one of {list(DESIGNS)}")
     system = scenario.system()
     designs = design_filters(system, dict(scenario.decompositions))
     optimal = designs["full"]
+    odf = odf_designs(system, scenario.decomposition_states("odf"), paper=designs["odf"]) \
+        if "odf" in scenario.decompositions else {}
+    if odf:
+        designs["odf"] = odf[design].filter
+
+    def judged(d) -> dict:
+        return {"rms": dict(zip(system.state_names, map(float, d.rms))),
+                "rms_ratio": {s: ratio(a, b) for s, a, b in zip(system.state_names, d.rms, optimal.rms)},
+                "closed_loop_max_real": d.closed_loop_max_real, "stable": d.stable}
+
+    comparison = {}
+    for name, d in odf.items():
+        entry = {**judged(d.filter), "synthesis": d.synthesis,
+                 "slowest_mode_over_optimal": ratio(d.filter.closed_loop_max_real, optimal.closed_loop_max_real)}
+        if d.structured is not None:
+            r = d.structured
+            entry["convergence"] = {"iterations": r.iterations, "evaluations": r.evaluations,
+                                    "converged": r.converged, "message": r.message,
+                                    "trace_P_start": r.start_cost, "trace_P": r.cost,
+                                    "relative_gradient": r.gradient_norm, "history": r.history}
+        if d.row_weights is not None:
+            entry["overlap_weights"] = [w.tolist() for w in d.row_weights]
+        comparison[name] = entry
     filters = {}
     for name, d in designs.items():
         filters[name] = {
@@ -159,7 +189,8 @@ def gains_report(scenario: Scenario | GeneralSystem) -> dict:
         }
     undefined = [s for s in system.state_names if optimal.rms[system.state_names.index(s)] == 0]
     return {"scenario": scenario.name, "units": scenario.units, "states": list(system.state_names),
-            "measurements": list(system.measurement_names), "filters": filters,
+            "measurements": list(system.measurement_names), "filters": filters, "design": design,
+            "designs": comparison,
             "undefined": {"rms_ratio": undefined,
                           "why": "the optimal steady-state 1 sigma of these states is 0 (a noiseless random "
                                  "constant is estimated exactly in the limit), so the ratio is 0/0"
@@ -168,7 +199,7 @@ def gains_report(scenario: Scenario | GeneralSystem) -> dict:
 
 def cmd_gains(args) -> int:
     scenario = scenario_from_args(args)
-    report = gains_report(scenario)
+    report = gains_report(scenario, args.design)
     general = isinstance(scenario, GeneralSystem)
     units = {} if general else state_units(report["states"], scenario.units)
     f = report["filters"]
@@ -192,10 +223,38 @@ def cmd_gains(args) -> int:
                      f"  ({'stable' if f[name]['stable'] else 'UNSTABLE'})")
     if report["undefined"]["rms_ratio"]:
         lines += ["", f"ratio undefined for {', '.join(report['undefined']['rms_ratio'])}: {report['undefined']['why']}"]
+    lines += design_lines(report, shown)
     if not general:
         lines += ["", "states: " + "; ".join(f"{s} {STATE_DESCRIPTION[s]}" for s in report["states"])]
     emit(args, report, "\n".join(lines))
     return 0
+
+
+def design_lines(report: dict, shown: list[str]) -> list[str]:
+    """The ODF's gain designs side by side: ratios to optimal, slowest mode, synthesis cost."""
+    d = report["designs"]
+    if not d:
+        return []
+    names = list(d)
+    lines = ["", f"ODF gain designs (--design; 'odf' above is {report['design']}), 1 sigma / the optimal filter's:",
+             f"{'state':<8}" + "".join(f"{n:>12}" for n in names)]
+    for s in shown:
+        lines.append(f"{s:<8}" + "".join(f"{fmt(d[n]['rms_ratio'][s], '.4f'):>12}" for n in names))
+    def worst(ratios: dict) -> float:   # over the states where the ratio is defined
+        return max((v for v in ratios.values() if v is not None and math.isfinite(v)), default=float("nan"))
+
+    lines.append(f"{'worst':<8}" + "".join(f"{fmt(worst(d[n]['rms_ratio']), '.4f'):>12}" for n in names))
+    lines.append(f"{'slowest':<8}" + "".join(f"{d[n]['closed_loop_max_real']:>12.3g}" for n in names)
+                 + "   max Re eig(A - K C), 1/s (optimal: "
+                 + f"{report['filters']['full']['closed_loop_max_real']:.3g})")
+    for n in names:
+        syn = d[n]["synthesis"]
+        lines.append(f"  {n}: {syn['solved']}; {syn['where']}; {syn['time_s'] * 1e3:.2f} ms")
+        if "convergence" in d[n]:
+            c = d[n]["convergence"]
+            lines.append(f"    tr P {c['trace_P_start']:.6g} -> {c['trace_P']:.6g} in {c['iterations']} iterations "
+                         f"({c['message']}; gradient {c['relative_gradient']:.2g} of the start's)")
+    return lines
 
 
 # ---------------------------------------------------------------- claims
@@ -259,6 +318,7 @@ def add_commands(sub) -> None:
     add_scenario_options(p)
     p.add_argument("--units", choices=["ft", "si"], default=None,
                    help="convert the scenario's length unit (default: the scenario's own)")
+    add_design_option(p)
     p.set_defaults(func=cmd_gains)
 
     p = sub.add_parser("claims", formatter_class=Formatter,

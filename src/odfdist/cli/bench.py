@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from .common import Formatter, UsageError, dumps, emit, output_dir, progress_bar
+from .common import (
+    Formatter,
+    UsageError,
+    add_system_option,
+    dumps,
+    emit,
+    fmt,
+    output_dir,
+    progress_bar,
+)
 
 
 def parse_sizes(text: str) -> list[int]:
@@ -25,7 +34,7 @@ def cmd_bench(args) -> int:
         raise UsageError(f"--repeats: {args.repeats} must be >= 1")
     out = output_dir(args.out)
     summary = run_bench(sizes, args.subsystems, args.repeats, progress=progress_bar("bench"),
-                        zenoh_mode=args.zenoh_mode, tuned=not args.untuned)
+                        zenoh_mode=args.zenoh_mode, tuned=not args.untuned, system=args.system)
     figure = speedup_figure(summary, out / "speedup.png")
     summary["figure"] = str(figure)
     (out / "bench.json").write_text(dumps(summary))
@@ -53,7 +62,8 @@ def cmd_bench(args) -> int:
     for r in summary["scaling"]:
         lines.append(f"{r['n']:>5}{r['k']:>3}{r['full_s']:>10.4f}{r['odf_sequential_s']:>11.4f}{r['odf_parallel_s']:>11.4f}"
                      f"{r['speedup']:>9.1f}{r['speedup_critical']:>10.1f}{r['cubic_model_critical']:>8.0f}"
-                     f"{r['parallel_efficiency']:>8.2f}{r['suboptimality']:>9.4f}{r['ordinary_suboptimality']:>10.4f}"
+                     f"{r['parallel_efficiency']:>8.2f}{r['suboptimality']:>9.4f}"
+                     f"{fmt(r['ordinary_suboptimality'], '>10.4f', '         -')}"
                      f"{r['time_varying_step_speedup_critical']:>9.1f}")
     lines += ["", f"wrote {out / 'bench.json'} and {figure}"]
     emit(args, summary, "\n".join(lines))
@@ -70,6 +80,7 @@ def add_commands(sub) -> None:
                                    "cost.  See docs/benchmarks.md.")
     p.add_argument("--sizes", default="50,100,200,400,800", help="chain sizes n (even), comma-separated")
     p.add_argument("--subsystems", type=int, default=8, help="K subsystems for the chain")
+    add_system_option(p)
     p.add_argument("--repeats", type=int, default=5, help="timed runs of each path (after 2 untimed ones)")
     p.add_argument("--out", default="out/bench", help="where bench.json and speedup.png go")
     p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None, help="the workers' Zenoh mode")

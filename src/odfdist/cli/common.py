@@ -74,6 +74,14 @@ def add_scenario_options(p: argparse.ArgumentParser, sensors: bool = True, gener
                             "epsD: (rad/s)^2/s), e.g. epsN=0,epsD=1e-16")
 
 
+def add_design_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--design", choices=["paper", "structured", "weighted"], default="paper",
+                   help="the ODF's steady-state gain: paper (each subsystem's own ARE, overlap averaged, eq. "
+                        "3-13), structured (the gain of the same information pattern minimizing the actual error "
+                        "covariance), weighted (the paper's gains, overlap weighted by each subsystem's own "
+                        "information)")
+
+
 def add_system_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--system", default=None,
                    help="any linear system instead of an alignment scenario: chain:n=400,k=8 (the oscillator "

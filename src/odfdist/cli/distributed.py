@@ -21,6 +21,7 @@ from .common import (
     STATES_HELP,
     Formatter,
     UsageError,
+    add_design_option,
     add_system_option,
     emit,
     fmt,
@@ -29,7 +30,7 @@ from .common import (
 )
 
 #: the run options of add_run_options, by argparse dest
-RUN_OPTIONS = ("scenario", "system", "check", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
+RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
                "zupt_sigma_m_s")
@@ -65,7 +66,7 @@ def run_spec(args, decomposition: str | None = None) -> RunSpec:
     mode = args.mode or ("time-varying" if imu is not None else "fixed")
     if args.system and args.scenario != "paper":
         raise UsageError(f"--scenario {args.scenario} and --system {args.system}: give one of them")
-    return RunSpec(scenario=args.scenario, system=args.system, check_every=parse_check(args.check),
+    return RunSpec(scenario=args.scenario, system=args.system, check_every=parse_check(args.check), design=args.design,
                    duration_s=args.duration_s, rate_hz=args.rate_hz, mode=mode, imu=imu,
                    decomposition=decomposition or args.decomposition, seed=args.seed,
                    ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
@@ -153,7 +154,8 @@ def launch_summary(report: dict) -> str:
         "logs removed (a temporary folder; --log-dir DIR keeps them)"
     lines = [
         f"distributed ODF run {report['run_id']}: {report['steps']} steps at {report['rate_hz']:g} Hz "
-        f"({report['steps'] / report['rate_hz']:g} s of data), {report['mode']} gains, "
+        f"({report['steps'] / report['rate_hz']:g} s of data), {report['mode']} gains"
+        + (f" ({report.get('design', 'paper')} design)" if report["mode"] == "fixed" else "") + ", "
         f"{len(report['subsystems'])} subsystem processes ({report['wall_s']:.1f} s)",
         f"contracted distributed estimate vs the centralized filter on the same measurements: largest difference "
         f"{fmt(report['max_rel_diff'], '.3g')} of the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in "
@@ -296,6 +298,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="compare the contracted estimate with the centralized filter at every step (its whole "
                         "trajectory beside the run), at every N-th step (the centralized update from the "
                         "contracted prior: a large run's check costs nothing between), or never")
+    add_design_option(p)
     p.add_argument("--duration-s", type=float, default=600.0, help="length of the run in data time, s")
     p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
     p.add_argument("--mode", choices=["fixed", "time-varying"], default=None,

@@ -7,6 +7,7 @@ import time
 from .common import (
     STATES_HELP,
     Formatter,
+    add_design_option,
     add_scenario_options,
     dumps,
     emit,
@@ -34,10 +35,11 @@ def cmd_simulate(args) -> int:
     out = output_dir(args.out)
     t0 = time.perf_counter()
     result = run_monte_carlo(scenario, args.duration_s, args.rate_hz, args.runs, args.seed,
-                             progress=progress_bar("monte carlo"))
+                             progress=progress_bar("monte carlo"), design=args.design)
     elapsed = time.perf_counter() - t0
     summary = summarize(result)
     summary["elapsed_s"] = elapsed
+    summary["design"] = args.design
     from ..model.scenario import Scenario
 
     paper = paper_figures(result, out) if isinstance(scenario, Scenario) else []
@@ -69,6 +71,7 @@ def add_commands(sub) -> None:
                                    "the paper's Figs. 5.1 to 5.3, RMS against time beside the exact predicted RMS, "
                                    "NEES, histories.npz and summary.json.")
     add_scenario_options(p)
+    add_design_option(p)
     p.add_argument("--duration-s", type=float, default=900.0, help="simulated time, s")
     p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
     p.add_argument("--runs", type=int, default=200, help="Monte Carlo runs")

@@ -122,8 +122,12 @@ class OverlappingDecomposition:
             "CtT_minus_UC": float(np.max(np.abs(self.C_tilde @ self.T - self.U @ sys.C), initial=0.0)) / scale(sys.C),
         }
 
-    def contract_gain(self, subsystem_gains: Sequence[np.ndarray]) -> np.ndarray:
-        """K_E = V blockdiag(K~_1, ..., K~_K) U, (n, m) (eq. 3-13)."""
+    def contract_gain(self, subsystem_gains: Sequence[np.ndarray],
+                      row_weights: Sequence[np.ndarray] | None = None) -> np.ndarray:
+        """K_E = V blockdiag(K~_1, ..., K~_K) U, (n, m) (eq. 3-13).
+
+        row_weights : (n_i,) per subsystem, the share of each of its rows in the contraction
+        (None: 1 / multiplicity, the mean of eq. 3-14); a state's weights over its holders sum to 1."""
         if len(subsystem_gains) != len(self.subsystems):
             raise DecompositionError(
                 f"subsystem_gains: {len(subsystem_gains)} gains for {len(self.subsystems)} subsystems"
@@ -137,7 +141,8 @@ class OverlappingDecomposition:
             if K.shape != expected:
                 raise DecompositionError(f"subsystem_gains[{sub.index}]: shape {K.shape}, expected {expected}")
             rows = np.asarray(sub.state_idx)
-            K_E[np.ix_(rows, np.asarray(sub.measurement_idx))] += K / self.multiplicity[rows][:, None]
+            share = 1.0 / self.multiplicity[rows] if row_weights is None else np.asarray(row_weights[sub.index])
+            K_E[np.ix_(rows, np.asarray(sub.measurement_idx))] += K * share[:, None]
         return K_E
 
     def expand(self, x: np.ndarray) -> np.ndarray:

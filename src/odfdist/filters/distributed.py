@@ -239,6 +239,7 @@ def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequen
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / rate_hz)
     B = model.M if mode == "fixed" else model.Phi
     gains: dict[int, np.ndarray] = {}
+    variances: dict[int, np.ndarray] = {}   # each subsystem's own steady-state variances (scaled)
     times: dict[int, float] = {}
     if mode == "fixed" and solve:
         for i, sub in enumerate(dec.subsystems):
@@ -247,9 +248,11 @@ def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequen
             m_i = dec.subsystem_model(i)
             t0 = time.perf_counter()
             what = f"subsystem {i + 1} of {len(dec.subsystems)} (states {', '.join(sub.state_names)})"
-            gains[i] = solve_or_explain(m_i, what, method="auto").K   # as a subsystem service solves it
+            sol = solve_or_explain(m_i, what, method="auto")   # as a subsystem service solves it
+            gains[i], variances[i] = sol.K, np.diag(sol.P).copy()
             times[i] = time.perf_counter() - t0
-    return {"decomposition": dec, "model": model, "B": B, "mode": mode, "gains": gains, "gain_time_s": times}
+    return {"decomposition": dec, "model": model, "B": B, "mode": mode, "gains": gains, "gain_time_s": times,
+            "variances": variances}
 
 
 def build_plan(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequence[str]], mode: str,

@@ -205,8 +205,10 @@ class Coordinator:
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
         self.dec = parts["decomposition"]
         self.model, self.B = parts["model"], parts["B"]
-        self.K_fixed = self.dec.contract_gain([parts["gains"][i] for i in range(config.n_subsystems)]) \
-            if config.mode == "fixed" else None
+        self.design_rows: list[np.ndarray] | None = None    # the structured design's K~_i
+        self.information: np.ndarray | None = None          # the weighted design's totals
+        self.design_s = 0.0                                  # the central synthesis of the structured design
+        self.K_fixed = self._design_gain(parts) if config.mode == "fixed" else None
         self.C_scaled = scaled.C
         self.check_every = config.check_every
         self.checked = 0
@@ -216,6 +218,8 @@ class Coordinator:
         track = (self.dashboard.active and self.check_every == 1) or prepared is not None
         self.reference = CentralizedReference(parts, config.P0, track_covariance=track) \
             if self.check_every == 1 else None
+        if self.reference is not None and self.K_fixed is not None:
+            self.reference.K = self.K_fixed   # the run's design
         self.centralized = centralized
         self.gain_phase: dict = {}      # job, t0, replies, the figures once complete
         self.full_are = None            # reference.AreTiming
@@ -291,6 +295,12 @@ class Coordinator:
         if isinstance(body, wire.Status):
             entry = {"pid": body.pid, **body.detail}
             (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
+            index = sender_index(msg.sender)
+            if body.state is wire.ServiceState.READY and entry.get("gain_pending") and 1 <= index <= self.K \
+                    and self.config.design != "paper" and self.phase in (Phase.RUNNING, Phase.PAUSED):
+                # a restarted subsystem: its design's gain again (it waits for it before joining)
+                self.svc.send(self.svc.keys.gain_request(index),
+                              self._design_request(index, 2 if self.config.design == "weighted" else 1), 0)
         elif isinstance(body, wire.Measurement):
             k = msg.step
             if k >= self.config.steps or k > self.step + wire.STEP_WINDOW:
@@ -350,6 +360,44 @@ class Coordinator:
         self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
 
     # ---------------------------------------------------------------- gain phase
+    def _design_gain(self, parts: dict) -> np.ndarray:
+        """The run's contracted steady-state gain (scaled), by its design, from this coordinator's
+        own solves of the subsystem AREs: what the subsystems' gains must equal."""
+        from ..filters.structured import (
+            information_totals,
+            structured_optimal_gain,
+            subsystem_rows,
+        )
+
+        gains = [parts["gains"][i] for i in range(self.config.n_subsystems)]
+        paper = self.dec.contract_gain(gains)
+        if self.config.design == "weighted":
+            variances = [parts["variances"][i] for i in range(self.config.n_subsystems)]
+            self.information = information_totals(self.dec, variances)
+            from ..filters.structured import subsystem_weights
+
+            weights = [subsystem_weights(self.dec, i, v, self.information) for i, v in enumerate(variances)]
+            return self.dec.contract_gain(gains, weights)
+        if self.config.design == "structured":
+            t0 = time.perf_counter()
+            result = structured_optimal_gain(self.dec.system, self.dec, paper)
+            self.design_rows = subsystem_rows(self.dec, result.K)
+            self.design_s = time.perf_counter() - t0
+            log.info("structured gain: tr P %.6g -> %.6g in %d iterations (%.3g s)", result.start_cost, result.cost,
+                     result.iterations, self.design_s)
+            return result.K
+        return paper
+
+    def _design_request(self, index: int, job: int) -> wire.GainRequest:
+        """What subsystem ``index`` is asked: solve its own gain (job 1), apply its structured rows,
+        or (weighted, job 2) compute its overlap weights from the complete holders' information."""
+        empty = (np.zeros((0, 0)),) * 4
+        if self.config.design == "structured":
+            return wire.GainRequest(job, *empty, K=self.design_rows[index - 1])
+        if self.config.design == "weighted" and job == 2:
+            return wire.GainRequest(job, *empty, information=self.information)
+        return wire.GainRequest(job, *empty)
+
     def _begin_gains(self, now: float) -> None:
         """Every service is ready: time the centralized ARE in its own process (the services idle),
         then ask every subsystem for its own gain at once (eq. 3-12 on its subsystem model)."""
@@ -360,7 +408,7 @@ class Coordinator:
         self._set_phase(Phase.GAINS, now)
         self.last_progress = now
         for i in range(1, self.K + 1):
-            self.svc.send(self.svc.keys.gain_request(i), wire.GainRequest(1, *(np.zeros((0, 0)),) * 4), 0)
+            self.svc.send(self.svc.keys.gain_request(i), self._design_request(i, 1), 0)
 
     def _on_gain_reply(self, msg: wire.Message, body: wire.GainReply, now: float) -> None:
         index = sender_index(msg.sender)
@@ -373,6 +421,9 @@ class Coordinator:
             self._fail(now, f"{msg.sender}: {body.error}")
             return
         sub = self.dec.subsystems[index - 1]
+        if self.config.design == "weighted" and g["job"] == 2 and body.variances.shape != (sub.n_states,):
+            self._fail(now, f"{msg.sender}: overlap weights of shape {body.variances.shape}, expected ({sub.n_states},)")
+            return
         if body.K.shape != (sub.n_states, len(sub.measurement_idx)):
             self._fail(now, f"{msg.sender}: gain of shape {body.K.shape}, expected "
                             f"({sub.n_states}, {len(sub.measurement_idx)})")
@@ -380,10 +431,19 @@ class Coordinator:
         g["replies"][index] = body
         if len(g["replies"]) < self.K:
             return
-        K_E = self.dec.contract_gain([g["replies"][i].K for i in range(1, self.K + 1)])
+        if self.config.design == "weighted" and g["job"] == 1:   # now the overlap weights, in the subsystems
+            g.update(solves=g["replies"], job=2, replies={})
+            for i in range(1, self.K + 1):
+                self.svc.send(self.svc.keys.gain_request(i), self._design_request(i, 2), 0)
+            return
+        solves = g.get("solves", g["replies"])
+        weights = [g["replies"][i].variances for i in range(1, self.K + 1)] \
+            if self.config.design == "weighted" else None
+        K_E = self.dec.contract_gain([g["replies"][i].K for i in range(1, self.K + 1)], weights)
         g["end_to_end_s"] = time.perf_counter() - g["t0"]   # contraction included
-        g["critical_s"] = max(r.solve_cpu_s for r in g["replies"].values())
-        g["solve_wall_s"] = max(r.solve_time_s for r in g["replies"].values())
+        g["critical_s"] = max(r.solve_cpu_s for r in solves.values()) + self.design_s
+        g["solve_wall_s"] = max(r.solve_time_s for r in solves.values())
+        g["central_design_s"] = self.design_s
         # the subsystems' gains against this coordinator's own solve of the same subsystem AREs
         g["gain_rel_diff"] = float(np.abs(K_E - self.K_fixed).max() / max(np.abs(self.K_fixed).max(), 1e-300))
         if g["gain_rel_diff"] > EXACT_GAIN_TOL:
@@ -612,7 +672,7 @@ class Coordinator:
         s = self.spec
         fields = {"scenario": s.scenario, "duration_s": s.duration_s, "rate_hz": s.rate_hz, "mode": s.mode,
                   "decomposition": s.decomposition, "seed": s.seed, "imu": s.imu.to_dict() if s.imu else None,
-                  "steps": self.config.steps, "system": s.system, "check_every": s.check_every}
+                  "steps": self.config.steps, "system": s.system, "check_every": s.check_every, "design": s.design}
         return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
 
     def persist(self) -> None:
@@ -743,7 +803,8 @@ class Coordinator:
                     "slowest_solve_wall_s": g["solve_wall_s"],
                     "speedup_critical": _ratio(full_s, g["critical_s"]),
                     "speedup_end_to_end": _ratio(full_s, g["end_to_end_s"]),
-                    "gain_rel_diff": g["gain_rel_diff"],
+                    "gain_rel_diff": g["gain_rel_diff"], "design": self.config.design,
+                    "central_design_s": g.get("central_design_s", 0.0),
                     "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, self.K + 1)],
                     "full_error": are.error if are is not None and are.error else None}
         lat = sorted(float(v) for v in self.records.latencies if v > 0)
@@ -797,6 +858,7 @@ class Coordinator:
         steps = self.step
         return {
             "run_id": self.svc.run, "scenario": self.config.scenario, "mode": self.config.mode,
+            "design": self.config.design,
             "rate_hz": self.config.rate_hz, "steps": steps, "steps_planned": self.config.steps,
             "phase": self.phase.value, "error": self.error, "integrity_errors": integrity,
             "final_estimate": dict(zip(self.config.system.state_names,

@@ -28,6 +28,7 @@ class RunConfig:
     scenario: str
     imu: dict = field(default_factory=dict)   # ImuSpec.to_dict() of an IMU run; empty: simulated
     check_every: int = 1   # the coordinator checks every N-th step against the centralized update; 0: none
+    design: str = "paper"  # the ODF gain design in fixed mode (filters.structured.DESIGNS)
 
     def __post_init__(self) -> None:
         check_mode(self.mode)
@@ -38,6 +39,10 @@ class RunConfig:
             raise InputError(f"rate_hz: {self.rate_hz!r} must be > 0")
         if self.steps < 1:
             raise InputError(f"steps: {self.steps!r} must be >= 1")
+        from ..filters.structured import DESIGNS
+
+        if self.design not in DESIGNS:
+            raise InputError(f"design: {self.design!r} is not one of {list(DESIGNS)}")
         if not isinstance(self.check_every, int) or self.check_every < 0:
             raise InputError(f"check_every: {self.check_every!r} must be an integer >= 0")
         decompose(self.system, self.subsystems)  # raises DecompositionError naming the problem
@@ -49,7 +54,7 @@ class RunConfig:
     def message(self) -> wire.Config:
         return wire.Config(wire.encode_system(self.system), self.P0, [list(s) for s in self.subsystems], self.mode,
                            float(self.rate_hz), int(self.steps), int(self.seed), self.scenario, dict(self.imu),
-                           int(self.check_every))
+                           int(self.check_every), self.design)
 
     @classmethod
     def from_message(cls, msg: wire.Message) -> "RunConfig":
@@ -63,6 +68,6 @@ class RunConfig:
             raise wire.WireError("field", f"config.subsystems: {subs!r} is not a list of state-name lists")
         try:
             return cls(system, np.array(b.P0), tuple(tuple(s) for s in subs), b.mode, float(b.rate_hz),
-                       b.steps, b.seed, b.scenario, b.imu, b.check_every)
+                       b.steps, b.seed, b.scenario, b.imu, b.check_every, b.design)
         except InputError as exc:
             raise wire.WireError("field", f"config: {exc}") from None

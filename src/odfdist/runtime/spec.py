@@ -172,7 +172,10 @@ class RunSpec:
     (``chain:n=400,k=8`` or a .toml / .npz file, :mod:`odfdist.model.general`); check_every : compare
     the contracted estimate with the centralized one at every step (1: the centralized filter's
     whole trajectory beside the run), at every N-th step (N > 1: the centralized update from
-    the contracted prior, so that the check costs nothing between), or never (0).
+    the contracted prior, so that the check costs nothing between), or never (0); design : the
+    ODF's steady-state gain (fixed mode): ``paper`` (each subsystem's own ARE), ``structured``
+    (computed by the coordinator, each subsystem applies its rows), ``weighted`` (the paper's
+    gains, overlap weights computed by each subsystem from its peers' variances).
     """
 
     scenario: str = "paper"
@@ -190,8 +193,15 @@ class RunSpec:
     imu: ImuSpec | None = None
     system: str | None = None
     check_every: int = 1
+    design: str = "paper"
 
     def __post_init__(self) -> None:
+        from ..filters.structured import DESIGNS
+
+        if self.design not in DESIGNS:
+            raise InputError(f"--design: {self.design!r} is not one of {list(DESIGNS)}")
+        if self.design != "paper" and self.mode != "fixed":
+            raise InputError(f"--design {self.design}: a steady-state gain design, for --mode fixed only")
         check_int(self.check_every, "--check", minimum=0)
         if self.imu is not None and self.system is not None:
             raise InputError(f"--system {self.system} and --imu: an IMU run aligns with the paper's model")
@@ -269,7 +279,7 @@ class RunSpec:
         setup = prepare(problem, self.duration_s, self.rate_hz)
         subsystems = problem.decomposition_states(self.decomposition)
         return RunConfig(setup.system, setup.P0, subsystems, self.mode, self.rate_hz, setup.steps, self.seed,
-                         problem.name, check_every=self.check_every)
+                         problem.name, check_every=self.check_every, design=self.design)
 
 
 @dataclass(frozen=True)

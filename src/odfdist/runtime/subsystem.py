@@ -49,7 +49,8 @@ class SubsystemService:
         t0 = time.perf_counter()
         # the gain (fixed mode) is solved when the coordinator asks, all subsystems at once
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, only=index - 1, solve=False)
-        self.own_model = parts["decomposition"].subsystem_model(index - 1)
+        self.dec = parts["decomposition"]
+        self.own_model = self.dec.subsystem_model(index - 1)
         self.filter = build_subsystem(parts, index - 1, config.P0)
         self.setup_time_s = time.perf_counter() - t0
         self.gain_time_s: float | None = None
@@ -63,18 +64,46 @@ class SubsystemService:
         self.used: dict[int, np.ndarray] = {}  # the last HISTORY measurements used (scaled), to tell conflicts
         self.compute = ComputeTimes()
         self.checked_gain: np.ndarray | None = None
+        self.own_variances = np.zeros(0)
 
     @property
     def gain_pending(self) -> bool:
         return self.config.mode == "fixed" and self.filter.K_fixed is None
 
     def solve_own_gain(self) -> wire.GainReply:
-        """Solve this subsystem's ARE (eq. 3-12 on A~_ii, G~_i, C~_i, R~_i) and keep the gain."""
+        """Solve this subsystem's ARE (eq. 3-12 on A~_ii, G~_i, C~_i, R~_i) and keep the gain; the
+        reply carries its own steady-state variances (for the weighted design's overlap weights)."""
         reply = solve_gain(self.own_model, f"subsystem {self.index} of {self.config.n_subsystems}")
         if not reply.error:
             self.filter.set_gain(reply.K)
             self.gain_time_s = reply.solve_time_s
         return reply
+
+    def apply_gain(self, body: wire.GainRequest) -> wire.GainReply:
+        """The structured design: apply the rows the coordinator computed (K~_i, scaled)."""
+        try:
+            self.filter.set_gain(np.array(body.K))
+        except InputError as exc:
+            return wire.GainReply(body.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, str(exc))
+        self.gain_time_s = 0.0
+        return wire.GainReply(body.job, body.K, 0.0, 0.0, 0.0, "")
+
+    def apply_weights(self, body: wire.GainRequest, own_variances: np.ndarray) -> wire.GainReply:
+        """The weighted design: this subsystem's overlap weights from its own variances and the
+        complete holders' summed information of its states (filters.structured.subsystem_weights)."""
+        from ..filters.structured import subsystem_weights
+
+        if own_variances.size == 0:   # restarted: its own gain first
+            reply = self.solve_own_gain()
+            if reply.error:
+                return wire.GainReply(body.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, reply.error)
+            own_variances = self.own_variances = reply.variances
+        if body.information.shape != (self.config.system.n_states,):
+            return wire.GainReply(body.job, np.zeros((0, 0)), 0.0, 0.0, 0.0,
+                                  f"weights: information of shape {body.information.shape} (or no own gain yet)")
+        weights = subsystem_weights(self.dec, self.index - 1, own_variances, body.information)
+        self.filter.inv_multiplicity = weights
+        return wire.GainReply(body.job, self.filter.K_fixed, 0.0, 0.0, 0.0, "", weights)
 
     @property
     def state_names(self) -> list[str]:
@@ -251,13 +280,13 @@ def solve_gain(model, what: str, job: int = 0) -> wire.GainReply:
     (with more processes than cores the wall time includes waiting for a core, the CPU time is what
     a core of its own would take); an error reply, never an exception, when it has no solution."""
     t0, c0 = time.perf_counter(), time.thread_time()
-    K, residual, error = np.zeros((0, 0)), 0.0, ""
+    K, residual, error, variances = np.zeros((0, 0)), 0.0, "", np.zeros(0)
     try:
         sol = solve_or_explain(model, what, method="auto")   # the sign function for large subsystems
-        K, residual = sol.K, sol.residual
+        K, residual, variances = sol.K, sol.residual, np.diag(sol.P).copy()
     except (OdfdistError, np.linalg.LinAlgError) as exc:
         error = str(exc)
-    return wire.GainReply(job, K, time.perf_counter() - t0, time.thread_time() - c0, residual, error)
+    return wire.GainReply(job, K, time.perf_counter() - t0, time.thread_time() - c0, residual, error, variances)
 
 
 def answer_gain_request(svc: Service, index: int, msg: wire.Message, sub: "SubsystemService | None") -> None:
@@ -266,13 +295,19 @@ def answer_gain_request(svc: Service, index: int, msg: wire.Message, sub: "Subsy
     b = msg.body
     n = b.A.shape[0] if b.A.ndim == 2 else -1
     m = b.C.shape[0] if b.C.ndim == 2 else -1
-    if b.A.size == 0:
+    if b.A.size == 0 and sub is not None and b.K.size:
+        reply = sub.apply_gain(b)
+    elif b.A.size == 0 and sub is not None and b.information.size:
+        reply = sub.apply_weights(b, sub.own_variances)
+    elif b.A.size == 0:
         if sub is None:
             reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, "gain_request: no model, and this "
                                    "service serves the bench (it has no subsystem of its own)")
         else:
             reply = sub.solve_own_gain()
-            reply = wire.GainReply(b.job, reply.K, reply.solve_time_s, reply.solve_cpu_s, reply.residual, reply.error)
+            sub.own_variances = reply.variances
+            reply = wire.GainReply(b.job, reply.K, reply.solve_time_s, reply.solve_cpu_s, reply.residual, reply.error,
+                                   reply.variances)
     elif n < 1 or b.A.shape != (n, n) or b.W.shape != (n, n) or b.C.shape != (m, n) or b.R.shape != (m, m):
         svc.rejected["shape"] += 1
         reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, f"gain_request: inconsistent shapes A "
@@ -371,6 +406,8 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
             if msg.body.command is wire.Command.STOP:
                 break
             if sub.gain_pending:   # restarted, or a resumed coordinator: no gain phase for this one
+                if config.design != "paper":
+                    continue           # the coordinator sends this design's gain request; until then wait
                 reply = sub.solve_own_gain()
                 if reply.error:
                     raise ServiceError(reply.error)

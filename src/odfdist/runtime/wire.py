@@ -100,6 +100,7 @@ class Config:
     scenario: str
     imu: dict             # the IMU log the source replays (ImuSpec.to_dict()); empty: a simulated run
     check_every: int = 1  # the coordinator checks every N-th step (0: none); subsystems attach their gain there
+    design: str = "paper"  # the ODF gain design (fixed mode): paper, structured, weighted
 
 
 @dataclass(frozen=True)
@@ -148,14 +149,20 @@ class Checkpoint:
     P: np.ndarray         # (n_i, n_i) prior covariance in time-varying mode, else (0, 0)
 
 
+def _empty(*shape: int):
+    return dataclasses.field(default_factory=lambda: np.zeros(shape))
+
+
 @dataclass(frozen=True)
 class GainRequest:
     TYPE: ClassVar[str] = "gain_request"
     job: int
-    A: np.ndarray
+    A: np.ndarray         # a model to solve (the bench), or (0, 0): solve your own subsystem
     W: np.ndarray
     C: np.ndarray
     R: np.ndarray
+    K: np.ndarray = _empty(0, 0)          # the structured design: apply these rows (n_i, m_i)
+    information: np.ndarray = _empty(0)   # the weighted design: (n,) the complete holders' summed information
 
 
 @dataclass(frozen=True)
@@ -167,6 +174,7 @@ class GainReply:
     solve_cpu_s: float
     residual: float
     error: str            # empty when the solve succeeded
+    variances: np.ndarray = _empty(0)   # (n_i,) own steady-state variances, or the overlap weights applied
 
 
 Body = typing.Union[Config, Status, Control, Measurement, Exchange, Estimate, Checkpoint, GainRequest, GainReply]

@@ -73,10 +73,16 @@ def check_history_size(setup: AlignmentSetup, names) -> None:
                          f"{HISTORY_BUDGET_BYTES / 1024**3:.0f} GiB): shorten --duration-s or lower --rate-hz")
 
 
-def build_filters(setup: AlignmentSetup, names=FILTER_NAMES) -> dict:
+def build_filters(setup: AlignmentSetup, names=FILTER_NAMES, design: str = "paper") -> dict:
+    """The filters by name; ``odf_fixed`` has the ODF gain of ``design`` (filters.structured)."""
+    from ..filters.structured import odf_designs
+
     sc = setup.scenario
     designs = design_filters(setup.system, {d: sc.decomposition_states(d) for d in ("ordinary", "odf")
                                             if d in sc.decompositions})
+    if design != "paper" and "odf" in designs:
+        designs["odf"] = odf_designs(setup.system, sc.decomposition_states("odf"), (design,),
+                                     paper=designs["odf"])[design].filter
     filters = {}
     for name in names:
         if name in ("full_fixed", "ordinary_fixed", "odf_fixed"):
@@ -118,12 +124,14 @@ class MonteCarloResult:
 
 
 def run_monte_carlo(scenario, duration_s: float, rate_hz: float, runs: int, seed: int,
-                    names=None, progress: Callable[[int, int], None] | None = None) -> MonteCarloResult:
-    """scenario : an alignment Scenario or a GeneralSystem; names : the filters (None: all it can run)."""
+                    names=None, progress: Callable[[int, int], None] | None = None,
+                    design: str = "paper") -> MonteCarloResult:
+    """scenario : an alignment Scenario or a GeneralSystem; names : the filters (None: all it can run);
+    design : the ODF gain design of ``odf_fixed`` (paper, structured, weighted)."""
     names = filter_names(scenario) if names is None else names
     setup = prepare(scenario, duration_s, rate_hz, runs)
     check_history_size(setup, names)
-    filters, designs = build_filters(setup, names)
+    filters, designs = build_filters(setup, names, design)
     steps, n = setup.steps, setup.system.n_states
     S = setup.S
     truth = TruthSimulator(setup.model, setup.P0, runs, seed)
