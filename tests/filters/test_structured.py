@@ -116,3 +116,21 @@ def test_gains_design_puts_the_chosen_gain_under_filters_odf_and_lists_every_des
     assert c["converged"] and c["trace_P"] < c["trace_P_start"] and c["history"] == sorted(c["history"], reverse=True)
     text = subprocess.run([sys.executable, "-m", "odfdist", "gains"], capture_output=True, text=True, timeout=120).stdout
     assert "ODF gain designs" in text and "structured:" in text and "centrally, once" in text
+
+
+def test_weighting_changes_nothing_where_no_state_is_shared():
+    """On a disjoint (ordinary) decomposition every weight is 1: the weighted time-varying ODF is the
+    paper's, step for step."""
+    from odfdist.filters.discrete import time_varying_odf
+    from odfdist.filters.structured import time_varying_weighted_odf
+    from odfdist.model.setup import prepare
+
+    sc = load_scenario("paper")
+    setup = prepare(sc, 20.0, 10.0)
+    dec = decompose(setup.scaled, sc.decomposition_states("ordinary"))
+    a = time_varying_odf(dec, setup.model, setup.P0, setup.steps)
+    b = time_varying_weighted_odf(dec, setup.model, setup.P0, setup.steps)
+    assert np.array_equal(a.gains, b.gains)
+    dec = decompose(setup.scaled, sc.decomposition_states("odf"))
+    assert not np.allclose(time_varying_odf(dec, setup.model, setup.P0, setup.steps).gains,
+                           time_varying_weighted_odf(dec, setup.model, setup.P0, setup.steps).gains)

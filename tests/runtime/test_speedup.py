@@ -29,6 +29,8 @@ def test_a_fixed_chain_run_times_gain_synthesis_and_steps_side_by_side():
     assert g["end_to_end_s"] >= g["critical_s"] * 0.999 and len(g["subsystem_solve_cpu_s"]) == 4
     assert g["speedup_end_to_end"] == pytest.approx(g["full_s"] / g["end_to_end_s"])
     assert g["gain_rel_diff"] <= 1e-9   # the services' gains are the coordinator's own solve
+    # the run's gain judged on the full system: never better than the optimal filter, close on a chain
+    assert 1 - 1e-9 <= g["suboptimality"]["trace_ratio"] < 1.05
     assert positive(st["full_ms"], st["distributed_ms"], st["critical_ms"], st["speedup_critical"])
     assert st["speedup_end_to_end"] == pytest.approx(st["full_ms"] / st["distributed_ms"])
     assert "steady-state estimator" in st["full_what"] and st["full_steps_timed"] == 50

@@ -209,7 +209,11 @@ def speedup_lines(sp: dict) -> list[str]:
                      f"{cores['centralized']} BLAS threads) against the {cores['distributed']['subsystems']} subsystems' "
                      f"own solves: {fmt(g['end_to_end_s'], '.4g')} s end to end (request out to every gain back and "
                      f"contracted), slowest solve {fmt(g['critical_s'], '.4g')} s CPU: speedup "
-                     f"{fmt(g['speedup_end_to_end'], '.1f')} end to end, {fmt(g['speedup_critical'], '.1f')} critical path")
+                     f"{fmt(g['speedup_end_to_end'], '.1f')} end to end, {fmt(g['speedup_critical'], '.1f')} critical path"
+                     + ("" if not g.get("suboptimality") or "trace_ratio" not in g["suboptimality"] else
+                        f"; the run's {g['design']} gain against the optimal filter: trace ratio "
+                        f"{g['suboptimality']['trace_ratio']:.5f}, worst state {g['suboptimality']['worst_state']} "
+                        f"{g['suboptimality']['worst_state_ratio']:.4f} (1 sigma, actual)"))
     elif sp.get("gain_synthesis_note"):
         lines.append(f"gain synthesis: none ({sp['gain_synthesis_note']})")
     lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}; "

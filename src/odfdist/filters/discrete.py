@@ -158,10 +158,12 @@ def kalman_filter(model: DiscreteModel, P0: np.ndarray, steps: int, name: str = 
 
 
 def time_varying_odf(dec: OverlappingDecomposition, model: DiscreteModel, P0: np.ndarray, steps: int,
-                     name: str = "odf_tv") -> LinearGainFilter:
+                     name: str = "odf_tv", row_weights=None) -> LinearGainFilter:
     """Time-varying ODF: subsystem covariance recursions, gains contracted every step.
 
-    ``dec`` must decompose the same (scaled) system that ``model`` discretizes.
+    ``dec`` must decompose the same (scaled) system that ``model`` discretizes.  row_weights :
+    None (the mean of eq. 3-14), or a function of the subsystems' SubsystemKalman recursions
+    giving each one's (n_i,) shares of its rows at the current step.
     """
     subs = subsystem_kalmans(dec, model.dt_s, P0)
     n, m = model.Phi.shape[0], model.C.shape[0]
@@ -169,7 +171,7 @@ def time_varying_odf(dec: OverlappingDecomposition, model: DiscreteModel, P0: np
     gains = np.empty((steps, n, m))
     for k in range(steps):
         sub_gains = [s.gain() for s in subs]
-        K = dec.contract_gain(sub_gains)
+        K = dec.contract_gain(sub_gains, None if row_weights is None else row_weights(subs))
         gains[k] = K
         B[k] = model.Phi @ K
         for s, Ki in zip(subs, sub_gains):

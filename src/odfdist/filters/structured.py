@@ -306,17 +306,7 @@ def time_varying_weighted_odf(dec: OverlappingDecomposition, model, P0: np.ndarr
     """The time-varying ODF with information-weighted overlap: at every step each subsystem's
     shared rows are weighted by the inverse of its own current prior variance (its peers' sent
     to it once a step, n_i numbers), instead of the mean."""
-    from .discrete import LinearGainFilter, actual_covariance, subsystem_kalmans
+    from .discrete import time_varying_odf
 
-    subs = subsystem_kalmans(dec, model.dt_s, P0)
-    n, m = model.Phi.shape[0], model.C.shape[0]
-    B = np.empty((steps, n, m))
-    gains = np.empty((steps, n, m))
-    for k in range(steps):
-        sub_gains = [s.gain() for s in subs]
-        K = dec.contract_gain(sub_gains, information_weights(dec, [s.P for s in subs]))
-        gains[k] = K
-        B[k] = model.Phi @ K
-        for s, Ki in zip(subs, sub_gains):
-            s.advance(Ki)
-    return LinearGainFilter(name, model, B, actual_covariance(model, B, P0), gains=gains)
+    return time_varying_odf(dec, model, P0, steps, name,
+                            row_weights=lambda subs: information_weights(dec, [s.P for s in subs]))

@@ -224,6 +224,7 @@ class Coordinator:
         self.gain_phase: dict = {}      # job, t0, replies, the figures once complete
         self.full_are = None            # reference.AreTiming
         self.full_step = None           # reference.StepTiming
+        self.suboptimality: dict | None = None   # the run's gain against the optimal filter (fixed mode)
         self.timed_z: list[np.ndarray] = []   # the first measurements, for the centralized step timing
         self.final_P: np.ndarray | None = None
         self.N = config.system.measurement_scale
@@ -440,7 +441,8 @@ class Coordinator:
         weights = [g["replies"][i].variances for i in range(1, self.K + 1)] \
             if self.config.design == "weighted" else None
         K_E = self.dec.contract_gain([g["replies"][i].K for i in range(1, self.K + 1)], weights)
-        g["end_to_end_s"] = time.perf_counter() - g["t0"]   # contraction included
+        # contraction included, and a structured design's central synthesis before the requests went out
+        g["end_to_end_s"] = time.perf_counter() - g["t0"] + self.design_s
         g["critical_s"] = max(r.solve_cpu_s for r in solves.values()) + self.design_s
         g["solve_wall_s"] = max(r.solve_time_s for r in solves.values())
         g["central_design_s"] = self.design_s
@@ -788,6 +790,8 @@ class Coordinator:
         on this run's first measurements."""
         if self.centralized is not None and self.timed_z and self.full_step is None:
             self.full_step = self.centralized.steps(np.array(self.timed_z))
+        if self.centralized is not None and self.K_fixed is not None and self.suboptimality is None:
+            self.suboptimality = self.centralized.suboptimality(self.K_fixed)
 
     def speedup(self) -> dict:
         """The speedup report, side by side in this run (None where not measured)."""
@@ -806,7 +810,8 @@ class Coordinator:
                     "gain_rel_diff": g["gain_rel_diff"], "design": self.config.design,
                     "central_design_s": g.get("central_design_s", 0.0),
                     "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, self.K + 1)],
-                    "full_error": are.error if are is not None and are.error else None}
+                    "full_error": are.error if are is not None and are.error else None,
+                    "suboptimality": self.suboptimality}
         lat = sorted(float(v) for v in self.records.latencies if v > 0)
         distributed_ms = statistics.median(lat) if lat else None
         computes = [self.done.get(name(i), {}).get("step_compute_ms") for i in range(1, self.K + 1)]

@@ -6,6 +6,9 @@ the other's load and nothing of it sits on the run's critical path:
 
 * before the gain phase (fixed mode), ``are``: the non-decomposed filter ARE (eq. 3-12 on
   the full scaled system) solved and timed: wall and CPU seconds;
+* after the run (fixed mode), ``suboptimality``: the run's contracted gain judged on the full
+  system, trace of its actual steady-state error covariance (a Lyapunov equation) over the
+  optimal filter's (the ARE solution), scaled coordinates;
 * after the run, ``steps``: the centralized filter's step on the run's own measurements
   (the first :data:`TIMED_STEPS`), timed step by step: in time-varying mode the full Kalman
   filter (gain, Joseph update, prediction of the n x n covariance, and the state), in fixed
@@ -56,7 +59,7 @@ def _serve(conn, system, P0, mode: str, rate_hz: float) -> None:
 
     scaled = system.scaled()
     model = None
-    K = None
+    K = P_opt = None
     while True:
         request = conn.recv()
         if request[0] == "stop":
@@ -64,11 +67,26 @@ def _serve(conn, system, P0, mode: str, rate_hz: float) -> None:
         if request[0] == "are":
             t0, c0 = time.perf_counter(), time.process_time()
             try:
-                K = solve_filter_are(scaled.A, scaled.W, scaled.C, scaled.R).K
-                error = ""
+                solution = solve_filter_are(scaled.A, scaled.W, scaled.C, scaled.R)
+                K, P_opt, error = solution.K, solution.P, ""
             except Exception as exc:   # reported, never fatal: the distributed run goes on
                 K, error = None, f"{type(exc).__name__}: {exc}"
             conn.send(AreTiming(time.perf_counter() - t0, time.process_time() - c0, K, error))
+        elif request[0] == "suboptimality":
+            from ..filters.lyapunov import (
+                UnstableFilterError,
+                fixed_gain_error_covariance,
+            )
+
+            try:
+                if P_opt is None:
+                    P_opt = solve_filter_are(scaled.A, scaled.W, scaled.C, scaled.R).P
+                P = fixed_gain_error_covariance(scaled.A, request[1], scaled.C, scaled.W, scaled.R).P
+                ratio = np.sqrt(np.clip(np.diag(P), 0, None) / np.clip(np.diag(P_opt), 1e-300, None))
+                conn.send({"trace_ratio": float(np.trace(P) / np.trace(P_opt)), "worst_state_ratio": float(ratio.max()),
+                           "worst_state": system.state_names[int(np.argmax(ratio))]})
+            except (UnstableFilterError, Exception) as exc:   # reported, never fatal
+                conn.send({"error": f"{type(exc).__name__}: {exc}"})
         elif request[0] == "steps":
             z = request[1]   # (steps, m) scaled measurements
             if model is None:
@@ -130,6 +148,9 @@ class CentralizedProcess:
 
     def are(self) -> AreTiming:
         return self._ask(("are",))
+
+    def suboptimality(self, K_scaled: np.ndarray) -> dict:
+        return self._ask(("suboptimality", np.asarray(K_scaled, dtype=float)))
 
     def steps(self, z_scaled: np.ndarray) -> StepTiming:
         return self._ask(("steps", np.asarray(z_scaled, dtype=float)))
