@@ -111,3 +111,24 @@ def test_negligible_blocks_are_not_sent_and_the_estimate_stays_the_centralized_o
         reference = CentralizedReference(plan_parts(scaled, states, mode, 10.0), P0)
         central = np.array([np.zeros(200)] + [reference.step(zk).copy() for zk in z])
         assert np.abs(distributed - central).max() <= 1e-12 * np.abs(central).max()
+
+
+def test_a_subsystem_built_without_the_noise_discretization_is_the_same_filter():
+    """What a subsystem service builds (plan_parts with noise=False: Phi and M only) is the filter
+    built from the full discretization."""
+    from odfdist.filters.distributed import build_subsystem, plan_parts
+    from odfdist.model.general import load_system
+
+    g = load_system("chain:n=40,k=4")
+    scaled = g.linear.scaled()
+    states = g.decomposition_states("odf")
+    for mode in ("fixed", "time-varying"):
+        full = plan_parts(scaled, states, mode, 10.0)
+        lean = plan_parts(scaled, states, mode, 10.0, only=1, noise=False)
+        lean["gains"] = full["gains"]
+        a, b = build_subsystem(full, 1, np.eye(40)), build_subsystem(lean, 1, np.eye(40))
+        assert np.allclose(a.Phi_local, b.Phi_local, rtol=1e-13, atol=1e-15)
+        assert np.allclose(a.B_local, b.B_local, rtol=1e-13, atol=1e-15)
+        assert [o.to for o in a.outbound] == [o.to for o in b.outbound]
+        for oa, ob in zip(a.outbound, b.outbound):
+            assert np.allclose(oa.B_corr, ob.B_corr, rtol=1e-13, atol=1e-15)

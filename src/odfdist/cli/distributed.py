@@ -87,7 +87,7 @@ def decomposition_for(args) -> str:
     for name in (args.decomposition, f"odf{k}", *sizes):
         if sizes.get(name) == k:
             return name
-    raise UsageError(f"--subsystems: scenario {scenario.name!r} has no decomposition with {k} subsystems; "
+    raise UsageError(f"--subsystems: {scenario.name!r} has no decomposition with {k} subsystems; "
                      f"decompositions and their sizes: {sizes}")
 
 

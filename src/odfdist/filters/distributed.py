@@ -34,7 +34,7 @@ import numpy as np
 
 from ..decomposition.overlapping import OverlappingDecomposition, decompose
 from ..errors import InputError
-from ..model.discretize import DiscreteModel, discretize
+from ..model.discretize import DiscreteModel, discretize, discretize_transition
 from ..model.system import LinearStochasticSystem
 from .discrete import SubsystemKalman
 from .gains import solve_or_explain
@@ -227,16 +227,19 @@ def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> Subsyste
 
 
 def plan_parts(scaled: LinearStochasticSystem, subsystem_states: Sequence[Sequence[str]], mode: str,
-               rate_hz: float, only: int | None = None, solve: bool = True) -> dict:
+               rate_hz: float, only: int | None = None, solve: bool = True, noise: bool = True) -> dict:
     """Everything a subsystem (or the coordinator) derives from the run configuration.
 
     In fixed mode each subsystem's gain K~_i is solved here (eq. 3-12 on its own model);
     with ``only`` = i just subsystem i's; with ``solve=False`` none (a subsystem service solves
-    its own when the coordinator asks, so that all solve at once and are timed as one phase).
+    its own when the coordinator asks, so that all solve at once and are timed as one phase);
+    with ``noise=False`` the full model holds Phi (and M in fixed mode) only, no Qd: all a
+    subsystem filter needs of it.
     """
     check_mode(mode)
     dec = decompose(scaled, subsystem_states)
-    model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / rate_hz)
+    model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / rate_hz) if noise else \
+        discretize_transition(scaled.A, scaled.C, scaled.R, 1.0 / rate_hz, integral=mode == "fixed")
     B = model.M if mode == "fixed" else model.Phi
     gains: dict[int, np.ndarray] = {}
     variances: dict[int, np.ndarray] = {}   # each subsystem's own steady-state variances (scaled)

@@ -67,3 +67,13 @@ def discretize(A, W, C, R, dt_s: float) -> DiscreteModel:
     Phi, Qd = van_loan(A, W, dt_s)
     return DiscreteModel(Phi=Phi, Qd=Qd, M=zoh_integral(A, dt_s), C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
+
+
+def discretize_transition(A, C, R, dt_s: float, integral: bool) -> DiscreteModel:
+    """Phi (and, with ``integral``, M) alone: what a subsystem filter needs of the full system.
+    Qd is left empty (0, 0) and so is M without ``integral``: the noise discretization (a
+    2n x 2n exponential) is the dear part of :func:`discretize` at large n."""
+    A = np.asarray(A, dtype=float)
+    M = zoh_integral(A, dt_s) if integral else np.zeros((0, 0))
+    return DiscreteModel(Phi=scipy.linalg.expm(A * dt_s), Qd=np.zeros((0, 0)), M=M, C=np.asarray(C, dtype=float),
+                         Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))

@@ -27,13 +27,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import OdfdistError
+
 TIMED_STEPS = 200        # centralized steps timed after the run (fewer if the run was shorter)
 TIMED_BUDGET_S = 20.0    # ... and no longer than this
 ANSWER_TIMEOUT_S = 600.0
 
 
-class CentralizedError(RuntimeError):
-    pass
+class CentralizedError(OdfdistError):
+    """The centralized reference process did not answer."""
 
 
 @dataclass(frozen=True)

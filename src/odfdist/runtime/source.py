@@ -30,7 +30,7 @@ from ..model.discretize import discretize
 from ..simulation.truth import TruthSimulator
 from . import wire
 from .runconfig import RunConfig
-from .service import Received, Service, ServiceError, open_service
+from .service import Received, Service, ServiceError, max_rss_mb, open_service
 from .spec import ImuSpec, ServiceOptions
 
 log = logging.getLogger("odfdist")
@@ -189,7 +189,7 @@ def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: t
             t_s, z = store.get(k)
             svc.send(svc.keys.measurement, wire.Measurement(z, t_s), k)
             sent_upto = max(sent_upto, k)
-    svc.send_status(wire.ServiceState.DONE, svc.counters())
+    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "max_rss_mb": max_rss_mb()})
     token.undeclare()
     return 0
 

@@ -48,7 +48,8 @@ class SubsystemService:
         self.N = config.system.measurement_scale
         t0 = time.perf_counter()
         # the gain (fixed mode) is solved when the coordinator asks, all subsystems at once
-        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, only=index - 1, solve=False)
+        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, only=index - 1, solve=False,
+                           noise=False)
         self.dec = parts["decomposition"]
         self.own_model = self.dec.subsystem_model(index - 1)
         self.filter = build_subsystem(parts, index - 1, config.P0)
