@@ -215,13 +215,13 @@ def speedup_lines(sp: dict) -> list[str]:
                         f"{g['suboptimality']['trace_ratio']:.5f}, worst state {g['suboptimality']['worst_state']} "
                         f"{g['suboptimality']['worst_state_ratio']:.4f} (1 sigma, actual)"))
     elif sp.get("gain_synthesis_note"):
-        lines.append(f"gain synthesis: none ({sp['gain_synthesis_note']})")
+        lines.append(f"gain synthesis: {sp['gain_synthesis_note']}")
     lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}; "
                  f"{st['full_steps_timed']} steps timed after the run) against the distributed "
                  f"{fmt(st['distributed_ms'], '.4g')} ms end to end (median latency), slowest subsystem's own compute "
-                 f"{fmt(st['critical_ms'], '.4g')} ms: speedup {fmt(st['speedup_end_to_end'], '.2f')} end to end, "
-                 f"{fmt(st['speedup_critical'], '.2f')} critical path; {fmt(st['wall_per_step_ms'], '.4g')} ms of "
-                 f"wall time per step: {fmt(st['speedup_throughput'], '.2f')} in throughput ({cores['machine']} cores "
+                 f"{fmt(st['critical_ms'], '.4g')} ms: speedup {fmt(st['speedup_end_to_end'], '.3g')} end to end, "
+                 f"{fmt(st['speedup_critical'], '.3g')} critical path; {fmt(st['wall_per_step_ms'], '.4g')} ms of "
+                 f"wall time per step: {fmt(st['speedup_throughput'], '.3g')} in throughput ({cores['machine']} cores "
                  "here)")
     return lines
 

@@ -831,8 +831,8 @@ class Coordinator:
                  "distributed": {"processes": self.K + 2, "subsystems": self.K, "blas_threads_each": 1}}
         return {"gain_synthesis": gain, "step": step, "cores": cores,
                 "gain_synthesis_note": None if self.config.mode == "fixed" else
-                "time-varying mode: no steady-state gain is synthesized (each subsystem runs its own Riccati "
-                "recursion every step; the step figures compare them)"}
+                "no steady-state gain in time-varying mode: each subsystem runs its own Riccati recursion every "
+                "step, and the step figures compare them"}
 
     # ---------------------------------------------------------------- report
     def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
