@@ -100,6 +100,23 @@ def test_kill_9_at_a_random_step_resumes_from_the_checkpoint(tmp_path, service, 
     assert processes_with(run_id) == []
 
 
+@pytest.mark.parametrize("options", [("--design", "structured"), ("--design", "weighted"),
+                                     ("--mode", "time-varying", "--check", "5")])
+def test_a_restarted_subsystem_rejoins_with_its_designs_gain_or_its_replayed_covariance(tmp_path, options):
+    """A subsystem killed mid-run under a gain design gets that design's gain again from the
+    coordinator before it rejoins; under --check N (no centralized trajectory in the coordinator) a
+    time-varying one replays its own covariance recursion.  Either way the run stays exact."""
+    run_id = "re" + "".join(o[2:5] for o in options if o.startswith("--")) + options[1][:3]
+    proc = start_launch(run_id, tmp_path, "--duration-s", "40", "--speed", "5", "--restart", *options)
+    pid = pid_of(run_id, "--index 2")
+    time.sleep(2.0)
+    os.kill(pid, signal.SIGKILL)
+    report = finish(proc)
+    assert report["steps"] == 400 and report["error"] is None and report["restarts"] == {"subsystem-2": 1}
+    assert report["max_rel_diff"] < 1e-9 and report["check"]["steps_checked"] > 0
+    assert processes_with(run_id) == []
+
+
 def test_lost_duplicated_and_reordered_messages_leave_the_estimate_exact(tmp_path):
     faults = {"ODFDIST_FAULT_DROP": "exchange=0.02,estimate=0.02,measurement=0.02,control=0.02",
               "ODFDIST_FAULT_DUPLICATE": "exchange=0.03,measurement=0.03,estimate=0.03",

@@ -25,13 +25,18 @@ Message types (``TYPE`` of each body class)
 ``control``      :class:`Control`      coordinator -> all: start, stop, ack (step k completed)
 ``measurement``  :class:`Measurement`  source -> subsystems, coordinator: z_k in the system's units, its time
 ``exchange``     :class:`Exchange`     subsystem i -> subsystem j: compensation and correction for step k (scaled)
-``estimate``     :class:`Estimate`     subsystem -> coordinator: x^[S_i] at step k (scaled)
+``estimate``     :class:`Estimate`     subsystem -> coordinator: x^[S_i] at step k (scaled), and the gain of
+                                       step k at a step the coordinator checks (--check N, time-varying)
 ``checkpoint``   :class:`Checkpoint`   coordinator -> a (re)starting subsystem (reply to a query): its states
                                        x^[S_i] at the last completed step, and its prior covariance in
                                        time-varying mode (else an empty array)
-``gain_request`` :class:`GainRequest`  bench -> gain worker: one subsystem model (scaled A, W = G Q G^T, C, R)
-``gain_reply``   :class:`GainReply`    gain worker -> bench: its gain K~_i, the solve time and the ARE
-                                       residual (or an error)
+``gain_request`` :class:`GainRequest`  coordinator -> subsystem i in a run's gain phase: solve your own
+                                       gain (empty arrays), apply these rows (``K``, the structured design)
+                                       or weigh your overlap (``information``, the weighted design);
+                                       bench -> subsystem i (--gains-only): a model to solve (scaled A,
+                                       W = G Q G^T, C, R)
+``gain_reply``   :class:`GainReply`    subsystem i -> coordinator or bench: its gain K~_i, the solve time,
+                                       the ARE residual (or an error), its own variances or weights
 """
 
 from __future__ import annotations
