@@ -94,3 +94,19 @@ def test_dashboard_streams_estimates_and_marks_a_stopped_subsystem_down(router, 
     artifacts = os.environ.get("ODFDIST_ARTIFACTS")
     if artifacts:
         shutil.copy(shot, os.path.join(artifacts, "dashboard.png"))
+
+
+def test_the_state_is_strict_json_where_a_value_is_unknown():
+    """A 1 sigma the coordinator no longer holds, or a step not checked, is null: the browser's
+    JSON.parse takes no NaN."""
+    import json as json_module
+
+    from odfdist.runtime.dashboard import DashboardState
+
+    state = DashboardState(run_id="r", mode="fixed", steps=10, rate_hz=10.0, state_names=["a", "b"],
+                           measurement_names=["z"], state_units={}, subsystems={}, bench_path=None)
+    state.record_step(1, [1.0, 2.0], [float("nan"), 0.5], float("nan"), [0.1])
+    text = json_module.dumps(state.snapshot())
+    json_module.loads(text, parse_constant=lambda name: (_ for _ in ()).throw(AssertionError(name)))
+    series = state.snapshot()["series"]
+    assert series["sigma"] == [[None, 0.5]] and series["diff"] == [None]

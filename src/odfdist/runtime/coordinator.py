@@ -622,7 +622,9 @@ class Coordinator:
             attitude = attitude_from_estimate(self.prepared, values, P, k + 1)
             values = np.concatenate([attitude.euler_deg, values])
             sigmas = np.concatenate([attitude.sigma_deg if current else np.full(3, np.nan), sigmas])
-        self.dashboard.record_step(k + 1, values, sigmas, float(np.abs(x - self.centralized_at(k + 1)).max()), nu)
+        checked = self.check_every == 1 or (self.check_every > 1 and k % self.check_every == 0)
+        diff = float(np.abs(x - self.centralized_at(k + 1)).max()) if checked else float("nan")
+        self.dashboard.record_step(k + 1, values, sigmas, diff, nu)
 
     def waiting_for(self) -> list[str]:
         """The services whose message the current step still lacks (launch restarts one that stalls)."""
@@ -980,6 +982,10 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
                 coord.dashboard.speedup(coord.speedup())
     if not coord.finished:
         coord._fail(time.monotonic(), f"stopped by a signal at step {coord.step}")
+    if coord.phase is Phase.COMPLETED:
+        log.info("timing the centralized filter's step on the run's first %d measurements", len(coord.timed_z))
+        coord.time_centralized_steps()   # the run is over and the services idle: the machine is the reference's
+        coord.dashboard.speedup(coord.speedup())
     hold_until = time.monotonic() + (spec.dashboard.hold_s if spec.dashboard and dashboard is not None else 0.0)
     while time.monotonic() < hold_until and not stop_event.is_set():
         item = svc.next_message(0.2)
@@ -992,9 +998,6 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
         item = svc.next_message(0.2)
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
             coord.on_message(item, time.monotonic())
-    if coord.phase is Phase.COMPLETED:
-        log.info("timing the centralized filter's step on the run's first %d measurements", len(coord.timed_z))
-        coord.time_centralized_steps()   # the services have stopped: the machine is the reference's
     report = coord.report((svc.sent_messages, svc.sent_bytes), dict(svc.faults.counts))
     coord.dashboard.speedup(report["speedup"])
     text = json.dumps(report, indent=2)

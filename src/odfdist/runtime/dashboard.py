@@ -15,6 +15,7 @@ step); the HTTP server runs in its own threads and only reads.  No Zenoh call is
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -25,6 +26,11 @@ from ..errors import InputError
 
 EVENT_PERIOD_S = 0.2
 MAX_POINTS = 1500
+
+
+def finite(values) -> list:
+    """Floats for JSON, a NaN or infinite value as None (a browser's JSON.parse takes no NaN)."""
+    return [float(v) if math.isfinite(float(v)) else None for v in values]
 
 
 class DashboardState:
@@ -61,10 +67,10 @@ class DashboardState:
                 return
             s = self.series
             s["t"].append(k / self.meta["rate_hz"])
-            s["x"].append([float(v) for v in x])
-            s["sigma"].append([float(v) for v in sigma])
-            s["diff"].append(float(diff))
-            s["innovation"].append([float(v) for v in innovation])
+            s["x"].append(finite(x))
+            s["sigma"].append(finite(sigma))   # NaN where the 1 sigma is not known: null, never NaN in JSON
+            s["diff"].append(finite([diff])[0])
+            s["innovation"].append(finite(innovation))
 
     def subsystem(self, name: str, *, alive: bool | None = None, step: int | None = None,
                   latency_ms: float | None = None) -> None:
