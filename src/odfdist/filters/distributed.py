@@ -273,16 +273,19 @@ class CentralizedReference:
     x^_(k+1) = Phi x^_k + B K_E,k nu_k with K_E,k = V blockdiag(K~_i,k) U.
     """
 
-    def __init__(self, parts: dict, P0: np.ndarray, track_covariance: bool = False) -> None:
+    def __init__(self, parts: dict, P0: np.ndarray, track_covariance: bool = False,
+                 K: np.ndarray | None = None) -> None:
         """track_covariance: also propagate the exact error covariance of x^ (``self.P``, scaled),
-        P <- (Phi - B K C) P (Phi - B K C)^T + Qd + B K Rd K^T B^T."""
+        P <- (Phi - B K C) P (Phi - B K C)^T + Qd + B K Rd K^T B^T.  K : fixed mode, the contracted
+        gain of the run's design (None: the paper's, contracted from the subsystems' gains)."""
         self.P = P0.copy() if track_covariance else None
         self.dec: OverlappingDecomposition = parts["decomposition"]
         self.model: DiscreteModel = parts["model"]
         self.B = parts["B"]
         self.mode = parts["mode"]
         if self.mode == "fixed":
-            self.K = self.dec.contract_gain([parts["gains"][i] for i in range(len(self.dec.subsystems))])
+            self.K = K if K is not None else \
+                self.dec.contract_gain([parts["gains"][i] for i in range(len(self.dec.subsystems))])
             self.kalmans = None
         else:
             from .discrete import subsystem_kalmans

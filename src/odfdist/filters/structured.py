@@ -33,7 +33,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from ..decomposition.overlapping import OverlappingDecomposition
+from ..decomposition.overlapping import OverlappingDecomposition, decompose
 from ..errors import NumericalError
 from ..model.system import LinearStochasticSystem
 from .gains import FilterDesign
@@ -85,12 +85,14 @@ def complete_holders(dec: OverlappingDecomposition) -> list[np.ndarray]:
     return out
 
 
-def information_totals(dec: OverlappingDecomposition, variances: Sequence[np.ndarray]) -> np.ndarray:
+def information_totals(dec: OverlappingDecomposition, variances: Sequence[np.ndarray],
+                       complete: Sequence[np.ndarray] | None = None) -> np.ndarray:
     """(n,) for each state the summed information sum_h P_h(s, s)^-1 over its complete holders h
     (0 where it has none).  variances : each subsystem's own (n_i,) variances (the diagonal of its
-    ARE solution, or of its current prior in time-varying mode)."""
+    ARE solution, or of its current prior in time-varying mode); complete : complete_holders(dec),
+    if already at hand."""
     total = np.zeros(dec.system.n_states)
-    for sub, d, full in zip(dec.subsystems, variances, complete_holders(dec)):
+    for sub, d, full in zip(dec.subsystems, variances, complete if complete is not None else complete_holders(dec)):
         total[np.asarray(sub.state_idx)] += np.where(full, information(d), 0.0)
     return total
 
@@ -103,13 +105,14 @@ def information(variances) -> np.ndarray:
     return 1.0 / np.maximum(np.asarray(variances, dtype=float), VARIANCE_FLOOR)
 
 
-def subsystem_weights(dec: OverlappingDecomposition, i: int, variances: np.ndarray, totals: np.ndarray) -> np.ndarray:
+def subsystem_weights(dec: OverlappingDecomposition, i: int, variances: np.ndarray, totals: np.ndarray,
+                      complete: Sequence[np.ndarray] | None = None) -> np.ndarray:
     """(n_i,) subsystem i's rows' shares: its information over the state's total where it is a
     complete holder, 0 where another is, the mean 1 / multiplicity where the state has none.
     What a subsystem computes itself from its own variances and the totals."""
     sub = dec.subsystems[i]
     rows = np.asarray(sub.state_idx)
-    full = complete_holders(dec)[i]
+    full = (complete if complete is not None else complete_holders(dec))[i]
     own = np.where(full, information(variances), 0.0)
     has = totals[rows] > 0
     return np.where(has, own / np.where(has, totals[rows], 1.0), 1.0 / dec.multiplicity[rows])
@@ -125,8 +128,9 @@ def information_weights(dec: OverlappingDecomposition, covariances: Sequence[np.
     prior in time-varying mode).  Each subsystem computes its own share
     (:func:`subsystem_weights`) from its variances and the totals (:func:`information_totals`)."""
     variances = [np.diag(P) for P in covariances]
-    totals = information_totals(dec, variances)
-    return [subsystem_weights(dec, i, v, totals) for i, v in enumerate(variances)]
+    complete = complete_holders(dec)   # the structure, once
+    totals = information_totals(dec, variances, complete)
+    return [subsystem_weights(dec, i, v, totals, complete) for i, v in enumerate(variances)]
 
 
 def lyapunov_cost(system: LinearStochasticSystem, K: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -286,8 +290,6 @@ def odf_designs(system: LinearStochasticSystem, subsystem_states: Sequence[Seque
             "sequential_s": sum(solve_s) + extra})
     if "structured" in names:
         scaled = system.scaled()
-        from ..decomposition.overlapping import decompose
-
         dec_s = decompose(scaled, subsystem_states)
         t0 = time.perf_counter()
         result = structured_optimal_gain(scaled, dec_s, paper.K * N[None, :] / S[:, None])

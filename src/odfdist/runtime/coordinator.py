@@ -22,7 +22,6 @@ import enum
 import json
 import logging
 import os
-import statistics
 import threading
 import time
 from collections import Counter
@@ -41,6 +40,7 @@ from .service import (
     LivelinessChange,
     Received,
     Rejected,
+    Reservoir,
     Service,
     ServiceError,
     max_rss_mb,
@@ -150,9 +150,7 @@ class StepRecords:
         self.measured = np.zeros((capacity, m))
         self.max_abs_diff = 0.0
         self.max_rel_diff = 0.0
-        self.latencies: list[float] = []
-        self.latency_seen = 0
-        self._rng = np.random.default_rng(0)
+        self.latencies = Reservoir(self.LATENCY_KEEP)
 
     def row(self, k: int) -> int:
         return k % self.capacity
@@ -165,24 +163,26 @@ class StepRecords:
         self.max_rel_diff = max(self.max_rel_diff, diff / max(float(np.abs(c).max()), 1e-300))
 
     def latency(self, ms: float) -> None:
-        """Reservoir sampling (Vitter's algorithm R): a uniform sample of every latency seen."""
-        self.latency_seen += 1
-        if len(self.latencies) < self.LATENCY_KEEP:
-            self.latencies.append(ms)
-        else:
-            j = int(self._rng.integers(self.latency_seen))
-            if j < self.LATENCY_KEEP:
-                self.latencies[j] = ms
+        self.latencies.add(ms)
+
+    def latency_summary(self) -> dict:
+        """{median, p99} of the sampled latencies, ms (None before any)."""
+        lat = np.asarray(self.latencies.samples, dtype=float)
+        lat = lat[lat > 0]
+        if not lat.size:
+            return {"median": None, "p99": None}
+        i = min(lat.size - 1, int(0.99 * lat.size))
+        return {"median": float(np.median(lat)), "p99": float(np.partition(lat, i)[i])}
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {"rec_contracted": self.contracted, "rec_centralized": self.centralized,
-                "rec_measured": self.measured, "rec_latencies": np.array(self.latencies, dtype=float)}
+                "rec_measured": self.measured, "rec_latencies": np.array(self.latencies.samples, dtype=float)}
 
     def restore(self, arrays: dict, meta: dict) -> None:
         self.contracted, self.centralized = arrays["rec_contracted"].copy(), arrays["rec_centralized"].copy()
-        self.measured, self.latencies = arrays["rec_measured"].copy(), list(arrays["rec_latencies"])
+        self.measured = arrays["rec_measured"].copy()
+        self.latencies = Reservoir(self.LATENCY_KEEP, arrays["rec_latencies"], meta["latency_seen"])
         self.max_abs_diff, self.max_rel_diff = meta["max_abs_diff"], meta["max_rel_diff"]
-        self.latency_seen = meta["latency_seen"]
 
 
 class Coordinator:
@@ -216,10 +216,8 @@ class Coordinator:
         # and the actual error covariance of the contracted estimate: for the 1-sigma bands and
         # the attitude's 1 sigma of an IMU run
         track = (self.dashboard.active and self.check_every == 1) or prepared is not None
-        self.reference = CentralizedReference(parts, config.P0, track_covariance=track) \
+        self.reference = CentralizedReference(parts, config.P0, track_covariance=track, K=self.K_fixed) \
             if self.check_every == 1 else None
-        if self.reference is not None and self.K_fixed is not None:
-            self.reference.K = self.K_fixed   # the run's design
         self.centralized = centralized
         self.gain_phase: dict = {}      # job, t0, replies, the figures once complete
         self.full_are = None            # reference.AreTiming
@@ -368,6 +366,7 @@ class Coordinator:
             information_totals,
             structured_optimal_gain,
             subsystem_rows,
+            subsystem_weights,
         )
 
         gains = [parts["gains"][i] for i in range(self.config.n_subsystems)]
@@ -375,8 +374,6 @@ class Coordinator:
         if self.config.design == "weighted":
             variances = [parts["variances"][i] for i in range(self.config.n_subsystems)]
             self.information = information_totals(self.dec, variances)
-            from ..filters.structured import subsystem_weights
-
             weights = [subsystem_weights(self.dec, i, v, self.information) for i, v in enumerate(variances)]
             return self.dec.contract_gain(gains, weights)
         if self.config.design == "structured":
@@ -576,10 +573,10 @@ class Coordinator:
             for i in range(1, self.K + 1):
                 self.checkpoints[i] = (k + 1, rec.estimates[i])
             records = self.records
-            if self.check_every > 1 and k % self.check_every == 0:
+            if self.check_every > 1 and self.checks(k):
                 self._check_one_step(k, rec)   # before x^_(k+1) takes a ring row
             records.contracted[records.row(k + 1)] = x
-            if self.check_every == 1 or (self.check_every > 1 and k % self.check_every == 0):
+            if self.checks(k):
                 records.compare(k + 1)
                 self.checked += 1
             if rec.t_measurement_ns:
@@ -590,6 +587,10 @@ class Coordinator:
             self.step += 1
             done.append(k)
         return done
+
+    def checks(self, k: int) -> bool:
+        """Whether step k is compared with the centralized filter (--check every, N, off)."""
+        return self.check_every == 1 or (self.check_every > 1 and k % self.check_every == 0)
 
     def _check_one_step(self, k: int, rec: StepRecord) -> None:
         """--check N: the centralized eq. (3-15) update from the contracted prior x^_k,
@@ -622,8 +623,7 @@ class Coordinator:
             attitude = attitude_from_estimate(self.prepared, values, P, k + 1)
             values = np.concatenate([attitude.euler_deg, values])
             sigmas = np.concatenate([attitude.sigma_deg if current else np.full(3, np.nan), sigmas])
-        checked = self.check_every == 1 or (self.check_every > 1 and k % self.check_every == 0)
-        diff = float(np.abs(x - self.centralized_at(k + 1)).max()) if checked else float("nan")
+        diff = float(np.abs(x - self.centralized_at(k + 1)).max()) if self.checks(k) else float("nan")
         self.dashboard.record_step(k + 1, values, sigmas, diff, nu)
 
     def waiting_for(self) -> list[str]:
@@ -710,7 +710,7 @@ class Coordinator:
                 "checkpoint_steps": {str(i): s for i, (s, _) in self.checkpoints.items()},
                 "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready,
                 "max_abs_diff": self.records.max_abs_diff, "max_rel_diff": self.records.max_rel_diff,
-                "latency_seen": self.records.latency_seen}
+                "latency_seen": self.records.latencies.seen}
         buffer = io.BytesIO()
         np.savez(buffer, meta=np.array(json.dumps(meta)), **arrays)
         data = buffer.getvalue()
@@ -814,17 +814,17 @@ class Coordinator:
                     "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, self.K + 1)],
                     "full_error": are.error if are is not None and are.error else None,
                     "suboptimality": self.suboptimality}
-        lat = sorted(float(v) for v in self.records.latencies if v > 0)
-        distributed_ms = statistics.median(lat) if lat else None
+        distributed_ms = self.records.latency_summary()["median"]
         computes = [self.done.get(name(i), {}).get("step_compute_ms") for i in range(1, self.K + 1)]
         critical_ms = max(c for c in computes if isinstance(c, (int, float))) \
             if any(isinstance(c, (int, float)) for c in computes) else None
         wall = (self.t_end or self.t_running) - self.t_running
+        per_step_ms = 1e3 * wall / self.step if self.step and self.t_end else None
         full_ms = self.full_step.median_ms if self.full_step is not None else None
         step = {"full_ms": full_ms, "distributed_ms": distributed_ms, "critical_ms": critical_ms,
-                "wall_per_step_ms": 1e3 * wall / self.step if self.step and self.t_end else None,
+                "wall_per_step_ms": per_step_ms,
                 "speedup_end_to_end": _ratio(full_ms, distributed_ms), "speedup_critical": _ratio(full_ms, critical_ms),
-                "speedup_throughput": _ratio(full_ms, 1e3 * wall / self.step if self.step and self.t_end else None),
+                "speedup_throughput": _ratio(full_ms, per_step_ms),
                 "subsystem_compute_ms": computes,
                 "full_what": self.full_step.what if self.full_step is not None else None,
                 "full_steps_timed": self.full_step.steps if self.full_step is not None else 0}
@@ -853,7 +853,6 @@ class Coordinator:
             seen = d.get("rejected", {}).get("conflict", 0) if isinstance(d.get("rejected"), dict) else 0
             if _count(seen):
                 integrity.append(f"{name} received {_count(seen)} conflicting messages")
-        lat = sorted(float(v) for v in self.records.latencies if v > 0)
         subsystems = []
         for i in range(1, self.K + 1):
             r = self.ready.get(subsystem_name(i), {})
@@ -873,8 +872,7 @@ class Coordinator:
             # None where no step was completed: nothing was compared
             "max_abs_diff": self.records.max_abs_diff if steps and self.checked else None,
             "max_rel_diff": self.records.max_rel_diff if steps and self.checked else None,
-            "latency_ms": {"median": statistics.median(lat) if lat else None,
-                           "p99": lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else None},
+            "latency_ms": self.records.latency_summary(),
             "messages": messages, "bytes": nbytes,
             "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
             "rejected": dict(rejected), "nudges": self.nudges, "recoveries": self.recoveries,

@@ -76,7 +76,6 @@ def _serve(conn, system, P0, mode: str, rate_hz: float) -> None:
             conn.send(AreTiming(time.perf_counter() - t0, time.process_time() - c0, K, error))
         elif request[0] == "suboptimality":
             from ..filters.lyapunov import (
-                UnstableFilterError,
                 fixed_gain_error_covariance,
             )
 
@@ -87,7 +86,7 @@ def _serve(conn, system, P0, mode: str, rate_hz: float) -> None:
                 ratio = np.sqrt(np.clip(np.diag(P), 0, None) / np.clip(np.diag(P_opt), 1e-300, None))
                 conn.send({"trace_ratio": float(np.trace(P) / np.trace(P_opt)), "worst_state_ratio": float(ratio.max()),
                            "worst_state": system.state_names[int(np.argmax(ratio))]})
-            except (UnstableFilterError, Exception) as exc:   # reported, never fatal
+            except Exception as exc:   # an unstable gain or a failed solve: reported, never fatal
                 conn.send({"error": f"{type(exc).__name__}: {exc}"})
         elif request[0] == "steps":
             z = request[1]   # (steps, m) scaled measurements

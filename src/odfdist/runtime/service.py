@@ -22,6 +22,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Mapping
 
+import numpy as np
+
 from ..errors import OdfdistError
 from . import wire
 from .keys import Keys, sender_fits
@@ -370,3 +372,24 @@ def max_rss_mb() -> float:
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+class Reservoir:
+    """A uniform sample of at most ``capacity`` of every value added (reservoir sampling, Vitter's
+    algorithm R; every value while fewer have come): bounded memory for per-step figures however
+    long the run.  ``samples`` is the sample, ``seen`` how many values were added."""
+
+    def __init__(self, capacity: int, samples=(), seen: int = 0) -> None:
+        self.capacity = capacity
+        self.samples: list[float] = list(samples)
+        self.seen = seen
+        self._rng = np.random.default_rng(0)
+
+    def add(self, value: float) -> None:
+        self.seen += 1
+        if len(self.samples) < self.capacity:
+            self.samples.append(value)
+        else:
+            j = int(self._rng.integers(self.seen))
+            if j < self.capacity:
+                self.samples[j] = value

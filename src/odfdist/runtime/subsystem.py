@@ -15,7 +15,7 @@ import logging
 import os
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,7 +27,15 @@ from ..model.system import LinearStochasticSystem
 from . import wire
 from .keys import sender_index, subsystem_name
 from .runconfig import RunConfig
-from .service import Received, Rejected, Service, ServiceError, max_rss_mb, open_service
+from .service import (
+    Received,
+    Rejected,
+    Reservoir,
+    Service,
+    ServiceError,
+    max_rss_mb,
+    open_service,
+)
 from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
@@ -78,6 +86,7 @@ class SubsystemService:
         if not reply.error:
             self.filter.set_gain(reply.K)
             self.gain_time_s = reply.solve_time_s
+            self.own_variances = reply.variances
         return reply
 
     def apply_gain(self, body: wire.GainRequest) -> wire.GainReply:
@@ -89,20 +98,19 @@ class SubsystemService:
         self.gain_time_s = 0.0
         return wire.GainReply(body.job, body.K, 0.0, 0.0, 0.0, "")
 
-    def apply_weights(self, body: wire.GainRequest, own_variances: np.ndarray) -> wire.GainReply:
+    def apply_weights(self, body: wire.GainRequest) -> wire.GainReply:
         """The weighted design: this subsystem's overlap weights from its own variances and the
         complete holders' summed information of its states (filters.structured.subsystem_weights)."""
         from ..filters.structured import subsystem_weights
 
-        if own_variances.size == 0:   # restarted: its own gain first
+        if self.own_variances.size == 0:   # restarted: its own gain first
             reply = self.solve_own_gain()
             if reply.error:
-                return wire.GainReply(body.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, reply.error)
-            own_variances = self.own_variances = reply.variances
+                return replace(reply, job=body.job)
         if body.information.shape != (self.config.system.n_states,):
             return wire.GainReply(body.job, np.zeros((0, 0)), 0.0, 0.0, 0.0,
                                   f"weights: information of shape {body.information.shape} (or no own gain yet)")
-        weights = subsystem_weights(self.dec, self.index - 1, own_variances, body.information)
+        weights = subsystem_weights(self.dec, self.index - 1, self.own_variances, body.information)
         self.filter.inv_multiplicity = weights
         return wire.GainReply(body.job, self.filter.K_fixed, 0.0, 0.0, 0.0, "", weights)
 
@@ -255,25 +263,16 @@ class ComputeTimes:
 
     def __init__(self) -> None:
         self.first = 0.0
-        self.samples: list[float] = []
-        self.count = 0
-        self.rng = np.random.default_rng(0)
+        self.steps = Reservoir(self.CAPACITY)
 
     def add_first(self, seconds: float) -> None:
         self.first = seconds
 
     def add_second(self, seconds: float) -> None:
-        total = self.first + seconds
-        self.count += 1
-        if len(self.samples) < self.CAPACITY:
-            self.samples.append(total)
-        else:   # reservoir sampling: every step equally likely to be kept
-            j = int(self.rng.integers(self.count))
-            if j < self.CAPACITY:
-                self.samples[j] = total
+        self.steps.add(self.first + seconds)
 
     def median_ms(self) -> float | None:
-        return 1e3 * float(np.median(self.samples)) if self.samples else None
+        return 1e3 * float(np.median(self.steps.samples)) if self.steps.samples else None
 
 
 def solve_gain(model, what: str, job: int = 0) -> wire.GainReply:
@@ -299,16 +298,13 @@ def answer_gain_request(svc: Service, index: int, msg: wire.Message, sub: "Subsy
     if b.A.size == 0 and sub is not None and b.K.size:
         reply = sub.apply_gain(b)
     elif b.A.size == 0 and sub is not None and b.information.size:
-        reply = sub.apply_weights(b, sub.own_variances)
+        reply = sub.apply_weights(b)
     elif b.A.size == 0:
         if sub is None:
             reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, "gain_request: no model, and this "
                                    "service serves the bench (it has no subsystem of its own)")
         else:
-            reply = sub.solve_own_gain()
-            sub.own_variances = reply.variances
-            reply = wire.GainReply(b.job, reply.K, reply.solve_time_s, reply.solve_cpu_s, reply.residual, reply.error,
-                                   reply.variances)
+            reply = replace(sub.solve_own_gain(), job=b.job)
     elif n < 1 or b.A.shape != (n, n) or b.W.shape != (n, n) or b.C.shape != (m, n) or b.R.shape != (m, m):
         svc.rejected["shape"] += 1
         reply = wire.GainReply(b.job, np.zeros((0, 0)), 0.0, 0.0, 0.0, f"gain_request: inconsistent shapes A "
