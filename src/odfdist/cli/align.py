@@ -1,13 +1,15 @@
-"""``align`` (a real IMU log in, attitude and biases out) and ``imu-sim`` (stationary logs with truth)."""
+"""``align`` (a real IMU log in, attitude and biases out), ``noise`` (the log's noise by the Allan
+deviation) and ``imu-sim`` (stationary logs with truth, quiet, disturbed or MEMS)."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
 
-from ..imu.log import FORMATS, SENSOR_TYPES
+from ..imu.log import AXES, FORMATS, SENSOR_TYPES
 from .common import Formatter, UsageError, emit, output_dir, progress_bar
 
 CONVENTIONS = """conventions: body axes forward-right-down, navigation frame north-east-down; roll, pitch,
@@ -21,15 +23,29 @@ Formats (--format auto tells them apart):
                 with ref_att_euler.csv and ref_pos.csv read as truth
   psins         the PSINS array [wm_x wm_y wm_z vm_x vm_y vm_z t]: increments (rad, m/s), body
                 right-front-up, navigation frame east-north-up; whitespace text, .npy or .mat
-A file FILE.truth.json beside a csv or PSINS log (odfdist imu-sim writes one) is read as truth."""
+A csv log in other body axes says so with --axes (flu: forward-left-up, ROS REP-103; rfu:
+right-front-up). A file FILE.truth.json beside a csv or PSINS log (odfdist imu-sim writes one)
+is read as truth. Warnings (the log's physics against what was given) go to stderr and to the
+JSON's "warnings"."""
 
 
 def arcmin(deg: float) -> str:
     return f"{deg * 60:.2f}'"
 
 
-def place_from(args, log) -> tuple[float, float, float, str]:
-    """The place: the options, else the log's own truth (gnss-ins-sim's ref_pos, a truth file)."""
+def latitude_arg(text: str) -> float | str:
+    """--lat-deg: degrees, or ``auto`` (from the gyros)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither a number of degrees nor auto") from None
+
+
+def place_from(args, log) -> tuple[float | str, float, float, str]:
+    """The place: the options, else the log's own truth (gnss-ins-sim's ref_pos, a truth file);
+    the latitude may be ``auto``."""
     given = [args.lat_deg, args.lon_deg, args.height_m]
     known = [log.truth.lat_deg, log.truth.lon_deg, log.truth.height_m]
     if all(v is not None for v in given):
@@ -53,35 +69,66 @@ def result_json(prep, run, name: str, gain: str) -> dict:
 FILTER_LABEL = {"odf": "ODF", "kalman": "Kalman filter", "ordinary": "ordinary decomposed", "federated": "federated"}
 
 
+def read_args_log(args):
+    """The log the options name, read, its axes turned to FRD, cropped to --start-s .. --end-s."""
+    from ..imu.log import crop_log, read_log
+
+    log = read_log(args.imu_path, args.format, args.sensor_type, args.axes)
+    return crop_log(log, getattr(args, "start_s", None), getattr(args, "end_s", None))
+
+
+def warn(warnings) -> None:
+    for w in warnings:
+        sys.stderr.write(f"warning: {w['quantity']}: {w['message']}\n")
+
+
 def cmd_align(args) -> int:
     from ..imu.align import (
         AlignmentOptions,
         context_fields,
+        inspect_log,
+        nis_summary,
         prepare_alignment,
         run_filter,
         summarize,
     )
     from ..imu.grade import load_grade
-    from ..imu.log import read_log
+    from ..imu.physics import LogWarning
 
     t0 = time.perf_counter()
-    log = read_log(args.imu_path, args.format, args.sensor_type)
+    log = read_args_log(args)
     lat, lon, height, place_note = place_from(args, log)
     grade = load_grade(args.grade)
-    options = AlignmentOptions(lat, lon, height, grade, args.rate_hz, args.coarse_s, args.zupt_sigma_m_s)
-    prep = prepare_alignment(log, options)
+    options = AlignmentOptions(None if lat == "auto" else lat, lon, height, grade, args.rate_hz, args.coarse_s,
+                               args.zupt_sigma_m_s, args.noise, args.coarse, args.loop, args.heading_deg,
+                               args.heading_sigma_deg)
+    inspection = inspect_log(log, options)
+    if inspection.level_only:
+        return level_only(args, log, options, inspection, place_note, t0)
+    if args.heading_deg is not None:
+        raise UsageError(f"--heading-deg {args.heading_deg:g}: this sensor gyrocompasses; the heading is measured, "
+                         "not given (--heading-deg is for a sensor that can only level)")
+    prep = prepare_alignment(log, options, inspection)
     every = max(1, prep.steps // 2000)
     names = [args.filter] + (["kalman"] if args.filter != "kalman" else [])
     gains = {args.filter: args.gain, "kalman": args.gain if args.filter == "kalman" else "time-varying"}
-    histories, fields = {}, {}
+    histories, fields, runs = {}, {}, {}
     for name in names:
         bar = progress_bar(f"{name} filter") if prep.steps >= 5000 else None
         run = run_filter(prep, name, gains[name], progress=bar)
+        runs[name] = run
         fields[name] = result_json(prep, run, name, gains[name])
         if args.out:   # the history is for --out only
             histories[name] = summarize(prep, run, every)
     context = context_fields(prep)
-    context["place"]["source"] = place_note
+    context["place"]["source"] = place_note if lat != "auto" else "latitude from the gyros"
+    innovations = nis_summary(runs[args.filter], prep.mechanization.period_s)
+    context["innovations"] = {k: v for k, v in innovations.items() if k != "windows"}
+    if innovations["mean_over_expected"] > 2.0:
+        context["warnings"].append(LogWarning(
+            "innovations", f"the measurements scatter {innovations['mean_over_expected']:.3g}x (in variance) what the "
+                           f"{args.filter} filter expects: its 1 sigma is optimistic; a disturbed base? give a larger "
+                           "--zupt-sigma-m-s").to_dict())
     payload = {**fields[args.filter], **context}
     if args.filter != "kalman":
         payload["kalman"] = fields["kalman"]
@@ -90,10 +137,80 @@ def cmd_align(args) -> int:
         payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
     if args.out:
         out = output_dir(args.out)
-        payload["files"] = [str(p) for p in write_outputs(out, prep, histories, context["limits_deg"], truth)]
+        payload["files"] = [str(p) for p in write_outputs(out, prep, histories, context["limits_deg"], truth, runs)]
     payload["wall_s"] = time.perf_counter() - t0
+    warn(payload["warnings"])
     emit(args, payload, align_text(log, prep, fields, payload))
     return 0
+
+
+def level_only(args, log, options, inspection, place_note: str, t0: float) -> int:
+    """A sensor that cannot find north: levelled, the heading given or not answered."""
+    from ..imu.align import angle_error_deg, inspection_fields, level_alignment
+
+    result = level_alignment(log, options, inspection)
+    roll, pitch, heading = (float(v) for v in result.euler_deg)
+    payload = {"mode": "level", "roll_deg": roll, "pitch_deg": pitch,
+               "heading_deg": None if result.heading_source is None else heading,
+               "heading_source": result.heading_source, "heading_reason": result.heading_reason,
+               "sigma_deg": {"roll": float(result.sigma_deg[0]), "pitch": float(result.sigma_deg[1]),
+                             "heading": None if result.heading_source is None else float(result.sigma_deg[2])},
+               "gyro_bias_body_deg_h": result.gyro_bias_body_deg_h.tolist(),
+               "gyro_bias_sigma_deg_h": result.gyro_bias_sigma_deg_h.tolist(), "window_s": result.window_s,
+               "samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
+               "sensor_type": log.sensor_type, "source": log.source, "grade": options.grade.name,
+               "place": {"lat_deg": inspection.lat_deg, "lon_deg": options.lon_deg, "height_m": options.height_m,
+                         "source": place_note},
+               **inspection_fields(inspection), "warnings": [w.to_dict() for w in inspection.warnings]}
+    truth = log.truth
+    if truth.has_attitude:
+        payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
+        err = angle_error_deg([roll, pitch], [truth.roll_deg, truth.pitch_deg])
+        payload["truth_error_deg"] = {"roll": float(err[0]), "pitch": float(err[1]),
+                                      "heading": None if result.heading_source is None else
+                                      float(angle_error_deg(heading, truth.heading_deg))}
+    if args.out:
+        out = output_dir(args.out)
+        payload["files"] = [str(write_allan_png(out / "allan.png", inspection.noise))]
+    payload["wall_s"] = time.perf_counter() - t0
+    warn(payload["warnings"])
+    bias, bias_sd = result.gyro_bias_body_deg_h, result.gyro_bias_sigma_deg_h
+    lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
+             f"({log.duration_s:g} s), {log.sensor_type}s",
+             f"place lat {inspection.lat_deg:g} deg, height {options.height_m:g} m; grade {options.grade.name}",
+             f"levelled only: {result.heading_reason or 'the heading is given'}", "",
+             f"roll (deg)     {roll:12.4f} +- {result.sigma_deg[0]:.4f} ({arcmin(result.sigma_deg[0])})",
+             f"pitch (deg)    {pitch:12.4f} +- {result.sigma_deg[1]:.4f} ({arcmin(result.sigma_deg[1])})",
+             (f"heading (deg)  {heading:12.4f} +- {result.sigma_deg[2]:.4f} ({result.heading_source})"
+              if result.heading_source else "heading (deg)  not answered (above)"),
+             "gyro bias, body FRD (deg/h): " + ", ".join(f"{b:.2f} +- {s:.2f}" for b, s in zip(bias, bias_sd))
+             + f"  ({', '.join(f'{b / 3600:.4f}' for b in bias)} deg/s)",
+             "1 sigma: roll and pitch from the accelerometer bias of the grade and the measured noise over the "
+             "whole log; the gyro bias less the Earth rate's known part", noise_line(payload)]
+    if "truth_error_deg" in payload:
+        e = payload["truth_error_deg"]
+        lines.append(f"truth: roll {truth.roll_deg:.4f}, pitch {truth.pitch_deg:.4f} deg; error roll {e['roll']:+.4f}, "
+                     f"pitch {e['pitch']:+.4f} deg")
+    if payload.get("files"):
+        lines.append(f"wrote {', '.join(payload['files'])}")
+    lines.append(f"({payload['wall_s']:.2f} s)")
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def noise_line(payload: dict) -> str:
+    """Where the filter's figures came from, and the disturbance, in one line each."""
+    f = payload["figures"]
+    d = payload["disturbance"]
+    spans = "; ".join(f"{s['start_s']:.1f}-{s['end_s']:.1f} s (rate {s['rms_rate_deg_s']:.3g} deg/s, velocity "
+                      f"{s['rms_velocity_m_s']:.3g} m/s)" for s in d["spans"][:5])
+    more = f" and {len(d['spans']) - 5} more" if len(d["spans"]) > 5 else ""
+    return (f"noise: ARW {f['gyro_arw_deg_rt_h']['value']:.4g} deg/rt-h ({f['gyro_arw_deg_rt_h']['source']}), VRW "
+            f"{f['accel_vrw_ug_rt_hz']['value']:.4g} ug/rt-Hz ({f['accel_vrw_ug_rt_hz']['source']}), turn-on biases "
+            f"{f['gyro_bias_deg_h']['value']:.4g} deg/h and {f['accel_bias_ug']['value']:.4g} ug "
+            f"({f['gyro_bias_deg_h']['source']})\n"
+            f"disturbance: rms rate {d['rms_rate_deg_s']:.3g} deg/s, rms velocity {d['rms_velocity_m_s']:.3g} m/s; "
+            + (f"disturbed spans: {spans}{more}" if d["spans"] else "no disturbed span"))
 
 
 def align_text(log, prep, fields: dict, payload) -> str:
@@ -102,13 +219,20 @@ def align_text(log, prep, fields: dict, payload) -> str:
     c, cs = payload["coarse"], payload["coarse"]["sigma_deg"]
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
              f"({log.duration_s:g} s), {log.sensor_type}s",
-             f"place lat {lat:g} deg, lon {lon:g} deg, height {h:g} m ({payload['place']['source']}); "
+             f"place lat {lat:.6g} deg, lon {lon:g} deg, height {h:g} m ({payload['place']['source']}); "
              f"grade {payload['grade']}",
              f"coarse alignment over the first {c['window_s']:g} s: roll {c['roll_deg']:.4f}, pitch {c['pitch_deg']:.4f}, "
              f"heading {c['heading_deg']:.3f} deg (expected 1 sigma {cs['roll']:.4f}, {cs['pitch']:.4f}, "
              f"{cs['heading']:.3f} deg)",
-             f"fine alignment: {prep.steps} steps at {payload['filter_rate_hz']:g} Hz, feed-forward; "
-             "1 sigma = the actual error covariance of each filter", ""]
+             f"coarse method: {payload['coarse_method']} ({'sway-proof, ' if payload['coarse_method'] == 'inertial' else ''}"
+             f"1 sigma from the grade's biases and the noise used)",
+             noise_line(payload),
+             f"zero-velocity measurement: 1 sigma {payload['zupt_sigma_m_s']['value']:.3g} m/s per step "
+             f"({payload['zupt_sigma_m_s']['source']})",
+             f"fine alignment: {prep.steps} steps at {payload['filter_rate_hz']:g} Hz, {payload['alignment']}; "
+             "1 sigma = the actual error covariance of each filter; innovations: mean NIS / 2 = "
+             f"{payload['innovations']['mean_over_expected']:.3g} (1: consistent), "
+             f"{payload['innovations']['beyond_95_percent']:.1%} beyond the 95 % bound", ""]
     cols = list(fields.values())
     head = "".join(f"{FILTER_LABEL[f['filter']] + ' (' + f['gain'] + ')':>34}" for f in cols)
     lines.append(f"{'':<22}{head}")
@@ -139,8 +263,44 @@ def align_text(log, prep, fields: dict, payload) -> str:
     return "\n".join(lines)
 
 
-def write_outputs(out, prep, histories, limits, truth) -> list:
-    """history.csv (per filter: attitude, 1 sigma, biases at each kept step) and the error plot."""
+def write_allan_png(path, noise):
+    """The Allan deviation of every axis with its fitted terms, log-log."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..imu.allan import TERMS, term_variances
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for ax, sensor, unit, scale in ((axes[0], noise.gyro, "deg/h", 180 / np.pi * 3600),
+                                    (axes[1], noise.accel, "ug", 1 / 9.80665e-6)):
+        for a in sensor:
+            line, = ax.loglog(a.taus_s, a.adev * scale, "o", ms=3, label=f"{a.axis} measured")
+            ax.loglog(a.taus_s, a.fitted_adev(a.taus_s) * scale, "-", lw=1, color=line.get_color(),
+                      label=f"{a.axis} fit" + ("" if a.resolved else " (not the noise: motion)"))
+            values = np.array([a.terms[t].value for t in TERMS])
+            shares = term_variances(values, a.taus_s)
+            for i, name in enumerate(TERMS):
+                if values[i] > 0 and a.terms[name].tau_range_s is not None:
+                    ax.loglog(a.taus_s, np.sqrt(shares[:, i]) * scale, ":", lw=0.8, color=line.get_color())
+        ax.set_xlabel("averaging time tau (s)")
+        ax.set_ylabel(f"Allan deviation ({unit})")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    axes[0].set_title("gyros (dotted: the fitted terms)", fontsize=9)
+    axes[1].set_title("accelerometers (dotted: the fitted terms)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(out, prep, histories, limits, truth, runs=None) -> list:
+    """history.csv (per filter: attitude, 1 sigma, biases at each kept step), the error plot, the
+    innovations (NIS per step and their 10 s means, CSV and plot) and the Allan deviation plot."""
+    from ..imu.align import nis_summary
+
     paths = []
     for name, r in histories.items():
         path = out / f"history-{name}.csv"
@@ -176,52 +336,178 @@ def write_outputs(out, prep, histories, limits, truth) -> list:
     png = out / "attitude.png"
     fig.savefig(png, dpi=110)
     plt.close(fig)
-    return paths + [png]
+    paths.append(png)
+    if runs:
+        from scipy.stats import chi2
+
+        period = prep.mechanization.period_s
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        for name, run in runs.items():
+            t = prep.start_s + np.arange(len(run.nis)) * period
+            path = out / f"innovations-{name}.csv"
+            np.savetxt(path, np.column_stack([t, run.nis]), delimiter=",", header="time_s,nis", comments="", fmt="%.10g")
+            paths.append(path)
+            s = nis_summary(run, period)
+            n = int(round(s["window_s"] / period))
+            ax.plot(prep.start_s + (np.arange(len(s["windows"])) + 0.5) * s["window_s"], s["windows"], lw=0.9,
+                    label=f"{FILTER_LABEL[name]}: mean NIS / 2 per {s['window_s']:g} s")
+        lo, hi = chi2.ppf([0.025, 0.975], 2 * n) / (2 * n)
+        ax.axhspan(lo, hi, color="0.85", label="95 % band of a consistent filter")
+        ax.axhline(1.0, color="k", lw=0.6)
+        ax.set_yscale("log")
+        ax.set_xlabel("log time (s)")
+        ax.set_ylabel("NIS / 2")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3, which="both")
+        fig.tight_layout()
+        png = out / "innovations.png"
+        fig.savefig(png, dpi=110)
+        plt.close(fig)
+        paths.append(png)
+    paths.append(write_allan_png(out / "allan.png", prep.inspection.noise))
+    return paths
+
+
+def cmd_noise(args) -> int:
+    """The log's noise by the Allan deviation: the table, allan.png and a grade TOML (--out)."""
+    from ..imu.align import NOISE_UNITS, noise_fields
+    from ..imu.allan import measure_noise
+    from ..imu.grade import grade_toml, load_grade
+
+    t0 = time.perf_counter()
+    log = read_args_log(args)
+    gyro, accel = log.rates()
+    noise = measure_noise(gyro, accel, log.dt_s)
+    base = load_grade(args.grade)
+    arw = noise.arw_rad_rt_s * NOISE_UNITS["white"][1][1]
+    vrw = noise.vrw_m_s_rt_s * NOISE_UNITS["white"][0][1]
+    payload = {"source": log.source, "format": log.format, "samples": log.samples, "duration_s": log.duration_s,
+               "log_rate_hz": 1 / log.dt_s, "axes": noise_fields(noise),
+               "resolved": {"gyro": noise.resolved("gyro"), "accel": noise.resolved("accel")},
+               "misfit_sigma": {a.axis: a.misfit for a in noise.axes},
+               "gyro_arw_deg_rt_h": arw, "accel_vrw_ug_rt_hz": vrw}
+    lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {1 / log.dt_s:g} Hz ({log.duration_s:g} s); "
+             "overlapping Allan deviation (allantools), terms fitted by non-negative least squares", "",
+             f"{'axis':<9}{'quantization':>24}{'white (ARW / VRW)':>26}{'bias instability':>24}{'rate random walk':>26}"]
+    for axis, terms in payload["axes"].items():
+        cells = []
+        for name in ("quantization", "white", "bias_instability", "rate_random_walk"):
+            t = terms[name]
+            where = ("tau " + "-".join(f"{v:.3g}" for v in t["tau_range_s"]) + " s") if t["tau_range_s"] else "not seen"
+            cells.append(f"{t['value']:.3g} {t['unit']} ({where})")
+        lines.append(f"{axis:<9}" + "".join(f"{c:>25}" for c in cells))
+    for sensor, label in (("gyro", "gyros"), ("accel", "accelerometers")):
+        if not noise.resolved(sensor):
+            lines.append(f"{label}: the deviation is not a sum of noise terms (misfit "
+                         f"{max(a.misfit for a in noise.sensor(sensor)):.3g} standard errors): the base moved (sway, "
+                         "vibration); the white noise is at most the figure above")
+    lines.append(f"the filter would use: ARW {arw:.4g} deg/rt-h, VRW {vrw:.4g} ug/rt-Hz "
+                 f"(the largest axis{'' if noise.resolved('gyro') and noise.resolved('accel') else '; upper bounds where not resolved'})")
+    if args.out:
+        out = output_dir(args.out)
+        png = write_allan_png(out / "allan.png", noise)
+        toml = out / "grade.toml"
+        measured = base.__class__(name=f"{base.name}-measured", gyro_bias_deg_h=base.gyro_bias_deg_h,
+                                  gyro_arw_deg_rt_h=arw, accel_bias_ug=base.accel_bias_ug, accel_vrw_ug_rt_hz=vrw,
+                                  gyro_bias_tau_s=base.gyro_bias_tau_s, accel_bias_tau_s=base.accel_bias_tau_s)
+        note = f"from grade {base.name}: no single log shows the turn-on bias"
+        toml.write_text(f"# measured from {log.source} by odfdist noise (Allan deviation, largest axis)\n"
+                        + grade_toml(measured, {"gyro_bias_deg_h": note, "accel_bias_ug": note,
+                                                "gyro_arw_deg_rt_h": "measured", "accel_vrw_ug_rt_hz": "measured"}))
+        payload["files"] = [str(png), str(toml)]
+        lines.append(f"wrote {png}, {toml}")
+    payload["wall_s"] = time.perf_counter() - t0
+    lines.append(f"({payload['wall_s']:.2f} s)")
+    emit(args, payload, "\n".join(lines))
+    return 0
+
+
+def numbers(text: str, count: int, option: str) -> tuple[float, ...]:
+    """'0.2,0.3,0.05' -> three floats, for the imu-sim vector options."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option}: {text!r} is not {count} comma-separated numbers") from None
+    if len(values) != count:
+        raise UsageError(f"{option}: {text!r} is not {count} comma-separated numbers")
+    return values
 
 
 def cmd_imu_sim(args) -> int:
     from ..imu.grade import load_grade
-    from ..imu.simulate import StationaryTrajectory, simulate_stationary, write_log
+    from ..imu.simulate import Disturbance, StationaryTrajectory, simulate_stationary, write_log
 
     if args.format == "auto":
         raise UsageError("--format: imu-sim needs one of csv, gnss-ins-sim, psins")
     sensor_type = args.sensor_type or ("increment" if args.format == "psins" else "rate")
     trajectory = StationaryTrajectory(args.lat_deg, args.lon_deg, args.height_m, args.roll_deg, args.pitch_deg,
                                       args.heading_deg)
+    disturbance = Disturbance(numbers(args.sway_deg, 3, "--sway-deg"), numbers(args.sway_period_s, 3, "--sway-period-s"),
+                              numbers(args.lever_arm_m, 3, "--lever-arm-m"), args.vibration_m_s2,
+                              numbers(args.vibration_band_hz, 2, "--vibration-band-hz"))
     grade = load_grade(args.grade)
-    log = simulate_stationary(trajectory, grade, args.duration_s, args.rate_hz, args.seed, sensor_type)
-    path = write_log(log, args.format, args.out, grade, args.seed)
+    log = simulate_stationary(trajectory, grade, args.duration_s, args.rate_hz, args.seed, sensor_type, disturbance)
+    path = write_log(log, args.format, args.out, grade, args.seed, args.axes)
+    truth = log.truth_euler_deg
     payload = {"path": str(path), "format": args.format, "sensor_type": sensor_type, "samples": len(log.time_s),
-               "duration_s": args.duration_s, "rate_hz": args.rate_hz, "grade": grade.name, "seed": args.seed}
+               "duration_s": args.duration_s, "rate_hz": args.rate_hz, "grade": grade.name, "seed": args.seed,
+               "axes": args.axes, "disturbed": disturbance.active}
     emit(args, payload, f"wrote {path}: {args.format}, {len(log.time_s)} {sensor_type} samples at {args.rate_hz:g} Hz, "
-                        f"grade {grade.name}, seed {args.seed}; truth: roll {args.roll_deg:g}, pitch {args.pitch_deg:g},"
-                        f" heading {args.heading_deg % 360:g} deg at lat {args.lat_deg:g}, lon {args.lon_deg:g}, "
-                        f"height {args.height_m:g} m")
+                        f"grade {grade.name}, seed {args.seed}, body axes {args.axes}"
+                        f"{', disturbed base' if disturbance.active else ''}; truth: roll {truth[0]:.4f}, pitch "
+                        f"{truth[1]:.4f}, heading {truth[2]:.4f} deg{' (at the last sample)' if disturbance.active else ''}"
+                        f" at lat {args.lat_deg:g}, lon {args.lon_deg:g}, height {args.height_m:g} m")
     return 0
 
 
 def add_imu_options(p: argparse.ArgumentParser, required_place: bool = False) -> None:
-    p.add_argument("--lat-deg", type=float, default=None, required=required_place,
-                   help="latitude of the place, deg (default: the log's own, where it carries one)")
+    p.add_argument("--lat-deg", type=latitude_arg, default=None, required=required_place,
+                   help="latitude of the place, deg, or auto (from the gyros' Earth rate; default: the log's own, "
+                        "where it carries one)")
     p.add_argument("--lon-deg", type=float, default=None, required=required_place, help="longitude, deg")
     p.add_argument("--height-m", type=float, default=None, required=required_place,
                    help="height above the WGS-84 ellipsoid, m")
+    add_log_options(p)
+    p.add_argument("--grade", default="navigation",
+                   help="the sensors' error figures: navigation, tactical, mems or a TOML file (README: grades)")
+
+
+def add_log_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", choices=FORMATS, default="auto", help="the log's format (see below)")
     p.add_argument("--sensor-type", choices=SENSOR_TYPES, default=None,
                    help="rates or increments over the preceding interval (default: the format's own; csv: rate)")
-    p.add_argument("--grade", default="navigation",
-                   help="the sensors' error figures: navigation, tactical or a TOML file (README: grades)")
+    p.add_argument("--axes", choices=AXES, default=None,
+                   help="a csv log's body axes: frd, flu (ROS), rfu (default: frd)")
+    p.add_argument("--start-s", type=float, default=None, help="use the log from this time on (its own time, s)")
+    p.add_argument("--end-s", type=float, default=None, help="use the log up to this time (its own time, s)")
+
+
+def add_alignment_options(p: argparse.ArgumentParser, distributed: bool = False) -> None:
+    """The options of the alignment's model, shared by align and launch --imu."""
+    prefix = "with --imu: " if distributed else ""
+    p.add_argument("--coarse-s", type=float, default=60.0, help=f"{prefix}the coarse-alignment window, s")
+    p.add_argument("--coarse", choices=["auto", "inertial", "analytic"], default="auto",
+                   help=f"{prefix}the coarse alignment: inertial-frame (follows sway with the gyros), analytic (mean "
+                        "rate and specific force), auto: inertial where the log sways")
+    p.add_argument("--zupt-sigma-m-s", type=float, default=None,
+                   help=f"{prefix}1 sigma of the zero-velocity measurement per filter step, m/s (default: measured "
+                        "from the mechanized velocity)")
+    p.add_argument("--noise", choices=["log", "grade"], default="log",
+                   help=f"{prefix}the filter's ARW and VRW: measured from the log (Allan) or the grade's")
 
 
 def add_commands(sub) -> None:
     p = sub.add_parser("align", formatter_class=Formatter, epilog=CONVENTIONS,
                        help="align a real IMU at rest: roll, pitch, heading with their 1 sigma, and the biases",
-                       description="Stationary alignment of an IMU log: coarse alignment over the first --coarse-s, "
-                                   "strapdown mechanization at the known place over the rest, and fine alignment "
-                                   "of the mechanized velocity by the chosen filter beside the full Kalman filter. "
-                                   "Prints roll, pitch and heading with the actual 1 sigma of each filter, the gyro "
-                                   "drifts and accelerometer biases, the static limits of the grade, and the error "
-                                   "against truth where the log carries it.")
+                       description="Stationary alignment of an IMU log: its noise measured (Allan deviation), its "
+                                   "physics checked against the place, units and axes given, coarse alignment over "
+                                   "the first --coarse-s, strapdown mechanization at the known place over the rest, "
+                                   "and fine alignment of the mechanized velocity by the chosen filter beside the full "
+                                   "Kalman filter. Prints roll, pitch and heading with the actual 1 sigma of each "
+                                   "filter, the gyro drifts and accelerometer biases, the static limits of the grade, "
+                                   "and the error against truth where the log carries it. A sensor whose gyros cannot "
+                                   "find north (MEMS) is levelled: roll, pitch, the gyro bias, and the heading only "
+                                   "from --heading-deg.")
     p.add_argument("imu_path", metavar="IMU_PATH", help="the log: a file, or a gnss-ins-sim folder")
     add_imu_options(p)
     p.add_argument("--filter", choices=["odf", "kalman", "ordinary", "federated"], default="odf",
@@ -229,31 +515,59 @@ def add_commands(sub) -> None:
     p.add_argument("--gain", choices=["time-varying", "fixed"], default="time-varying",
                    help="time-varying (Kalman-type covariance recursions) or the paper's fixed steady-state gains")
     p.add_argument("--rate-hz", type=float, default=10.0, help="the filter's rate, Hz (the log's divided by a whole number)")
-    p.add_argument("--coarse-s", type=float, default=60.0, help="the coarse-alignment window, s")
-    p.add_argument("--zupt-sigma-m-s", type=float, default=1e-3,
-                   help="1 sigma of the zero-velocity measurement per filter step (sway, vibration), m/s")
-    p.add_argument("--out", default=None, help="write the history (CSV) and the attitude-error plot (PNG) here")
+    add_alignment_options(p)
+    p.add_argument("--loop", choices=["feed-forward", "closed"], default="feed-forward",
+                   help="feed-forward (the mechanization runs uncorrected) or closed (attitude and velocity reset "
+                        "into it every step: the small-angle model holds for any grade)")
+    p.add_argument("--heading-deg", type=float, default=None,
+                   help="for a sensor that can only level (MEMS): the heading from a magnetometer or a survey, deg")
+    p.add_argument("--heading-sigma-deg", type=float, default=5.0, help="with --heading-deg: its 1 sigma, deg")
+    p.add_argument("--out", default=None, help="write the history, innovations (CSV), the attitude-error, innovations "
+                                               "and Allan plots (PNG) here")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_align)
+
+    p = sub.add_parser("noise", formatter_class=Formatter, epilog=CONVENTIONS,
+                       help="the noise of an IMU log at rest: Allan deviation, ARW, VRW, bias instability",
+                       description="The overlapping Allan deviation of every axis of a log at rest (allantools) and "
+                                   "its noise terms fitted by non-negative least squares: quantization, white noise "
+                                   "(angle and velocity random walk), bias instability, rate random walk, each with "
+                                   "the tau range it leads; whether the deviation is the sensor's noise at all (a "
+                                   "swaying base is motion). --out writes allan.png and grade.toml (the measured "
+                                   "figures, turn-on biases from --grade).")
+    p.add_argument("imu_path", metavar="IMU_PATH", help="the log: a file, or a gnss-ins-sim folder")
+    add_log_options(p)
+    p.add_argument("--grade", default="navigation", help="the turn-on biases written into grade.toml")
+    p.add_argument("--out", default=None, help="write allan.png and grade.toml here")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_noise)
 
     p = sub.add_parser("imu-sim", formatter_class=Formatter, epilog=CONVENTIONS,
                        help="write a stationary IMU log with truth, in any of the three formats",
                        description="A vehicle standing still at a given place and attitude, its sensors of a "
-                                   "given grade (turn-on biases drawn from the seed, white noise); written as csv, "
-                                   "a gnss-ins-sim folder or a PSINS array, with the truth.")
+                                   "given grade (turn-on biases drawn from the seed, white noise), optionally on a "
+                                   "disturbed base (sway about a centre at a lever arm, band-limited vibration); "
+                                   "written as csv (in any body axes), a gnss-ins-sim folder or a PSINS array, with "
+                                   "the truth.")
     p.add_argument("out", help="the file to write (a folder for gnss-ins-sim)")
     p.add_argument("--format", choices=FORMATS, default="csv", help="the log's format")
     p.add_argument("--sensor-type", choices=SENSOR_TYPES, default=None,
                    help="rates or increments (default: rate; psins: increment)")
+    p.add_argument("--axes", choices=AXES, default="frd", help="the csv log's body axes: frd, flu (ROS), rfu")
     p.add_argument("--lat-deg", type=float, default=45.0, help="latitude, deg")
     p.add_argument("--lon-deg", type=float, default=10.0, help="longitude, deg")
     p.add_argument("--height-m", type=float, default=100.0, help="height above the ellipsoid, m")
     p.add_argument("--roll-deg", type=float, default=1.0, help="roll, deg")
     p.add_argument("--pitch-deg", type=float, default=-2.0, help="pitch, deg")
     p.add_argument("--heading-deg", type=float, default=135.0, help="heading, deg clockwise from north")
-    p.add_argument("--grade", default="navigation", help="navigation, tactical or a TOML file")
+    p.add_argument("--grade", default="navigation", help="navigation, tactical, mems or a TOML file")
     p.add_argument("--duration-s", type=float, default=600.0, help="length, s")
     p.add_argument("--rate-hz", type=float, default=100.0, help="sample rate, Hz")
     p.add_argument("--seed", type=int, default=1, help="seed of the biases and the noise (>= 0)")
+    p.add_argument("--sway-deg", default="0,0,0", help="roll, pitch, heading sway amplitude, deg")
+    p.add_argument("--sway-period-s", default="3,4,6", help="their central periods, s")
+    p.add_argument("--lever-arm-m", default="0,0,0", help="from the sway centre to the IMU, body FRD, m")
+    p.add_argument("--vibration-m-s2", type=float, default=0.0, help="rms band-limited vibration per sample, m/s^2")
+    p.add_argument("--vibration-band-hz", default="8,30", help="the vibration's band, Hz")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_imu_sim)

@@ -33,7 +33,7 @@ from .common import (
 RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
-               "zupt_sigma_m_s")
+               "zupt_sigma_m_s", "axes", "noise", "coarse", "start_s", "end_s")
 
 
 # ---------------------------------------------------------------- options to specs
@@ -53,9 +53,9 @@ def imu_spec(args) -> ImuSpec | None:
 
     lat, lon, height = args.lat_deg, args.lon_deg, args.height_m
     if None in (lat, lon, height):   # the place from the log's own truth (it is read again to align)
-        lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type))
-    return ImuSpec(args.imu, lat, lon, height, args.format, args.sensor_type, args.grade, args.coarse_s,
-                   args.zupt_sigma_m_s)
+        lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type, args.axes))
+    return ImuSpec(args.imu, None if lat == "auto" else lat, lon, height, args.format, args.sensor_type, args.grade,
+                   args.coarse_s, args.zupt_sigma_m_s, args.axes, args.noise, args.coarse, args.start_s, args.end_s)
 
 
 def run_spec(args, decomposition: str | None = None) -> RunSpec:
@@ -322,15 +322,13 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="keep the dashboard up this long after the run ends, s")
     p.add_argument("--bench-json", default=None,
                    help="benchmark results to show (default: out/bench/bench.json, else docs/bench/bench.json)")
-    from .align import add_imu_options
+    from .align import add_alignment_options, add_imu_options
 
     p.add_argument("--imu", default=None, metavar="IMU_PATH",
                    help="align this IMU log instead of simulating the scenario (as odfdist align does; the run's "
                         "length is the log's, --rate-hz the filter's rate, --duration-s is not used)")
     add_imu_options(p)
-    p.add_argument("--coarse-s", type=float, default=60.0, help="with --imu: the coarse-alignment window, s")
-    p.add_argument("--zupt-sigma-m-s", type=float, default=1e-3,
-                   help="with --imu: 1 sigma of the zero-velocity measurement per filter step, m/s")
+    add_alignment_options(p, distributed=True)
 
 
 def add_commands(sub) -> None:

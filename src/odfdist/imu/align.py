@@ -28,7 +28,7 @@ error covariance of the filter used (its gains applied to the true model,
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -46,15 +46,30 @@ from ..filters.gains import design_filters
 from ..model.alignment import SENSOR_STATES, STATE_NAMES
 from ..model.checks import check_number
 from ..model.discretize import discretize
-from ..model.earth import EARTH_RATE_RAD_S, check_latitude, normal_gravity
+from ..model.earth import EARTH_RATE_RAD_S, check_latitude, earth_rate_ned_vector, normal_gravity
 from ..model.scenario import Scenario, load_scenario
 from ..model.sensors import SensorModel
 from ..model.setup import AlignmentSetup
-from .coarse import CoarseAlignment, coarse_align, euler_deg, euler_jacobian
+from .allan import NoiseReport, measure_noise
+from .coarse import CoarseAlignment, coarse_align, euler_deg, euler_jacobian, inertial_coarse_align
 from .grade import Grade
 from .log import ImuLog
+from .physics import (
+    LEVEL_ONLY_HEADING_LIMIT_DEG,
+    GyroReading,
+    LogWarning,
+    Motion,
+    check_gravity,
+    check_gyro_magnitude,
+    check_latitude_given,
+    check_roll,
+    find_motion,
+    latitude_from_gyros,
+    zupt_noise,
+)
 from .strapdown import (
     Mechanization,
+    Strapdown,
     combine,
     mechanize,
     sample_increments,
@@ -68,36 +83,176 @@ DEG_H = DEG / 3600.0
 UG = 9.80665e-6
 
 
+NOISE_SOURCES = ("log", "grade")
+COARSE_METHODS = ("auto", "inertial", "analytic")
+#: a coarse heading known worse than this (1 sigma) leaves the fine alignment's small-angle model
+SMALL_ANGLE_LIMIT_DEG = 15.0
+LOOPS = ("feed-forward", "closed")
+NOISIER_FACTOR = 2.0     # a log whose white noise exceeds the grade's by this factor gets a warning
+
+
 @dataclass(frozen=True)
 class AlignmentOptions:
-    """lat_deg, lon_deg, height_m : the known place (geodetic, WGS-84); grade : the sensors'
-    error figures; rate_hz : the filter's rate (the log's rate divided by a whole number);
-    coarse_s : the coarse-alignment window, s (the fine alignment runs on the rest);
-    zupt_sigma_m_s : 1 sigma of the zero-velocity measurement at each filter step (sway,
-    vibration), m/s."""
+    """lat_deg, lon_deg, height_m : the known place (geodetic, WGS-84; lat_deg None: from the gyros,
+    ``--lat-deg auto``); grade : the sensors' error figures; rate_hz : the filter's rate (the log's
+    rate divided by a whole number); coarse_s : the coarse-alignment window, s (the fine alignment
+    runs on the rest); zupt_sigma_m_s : 1 sigma of the zero-velocity measurement at each filter
+    step, m/s (None: measured from the mechanized velocity, :func:`.physics.zupt_noise`); noise :
+    the filter's ARW and VRW from the ``log`` (Allan deviation) or the ``grade``; coarse : the
+    ``inertial`` (sway-proof) or the ``analytic`` coarse alignment, or ``auto``: inertial where the
+    log sways (its gyro noise unresolved, or disturbed spans), else analytic (less noisy at rest); loop : ``feed-forward`` or
+    ``closed`` (attitude and velocity reset into the mechanization every step); heading_deg,
+    heading_sigma_deg : a heading from elsewhere (magnetometer, survey) for a sensor that can only
+    level."""
 
-    lat_deg: float
+    lat_deg: float | None
     lon_deg: float
     height_m: float
     grade: Grade
     rate_hz: float = 10.0
     coarse_s: float = 60.0
-    zupt_sigma_m_s: float = 1e-3
+    zupt_sigma_m_s: float | None = None
+    noise: str = "log"
+    coarse: str = "auto"
+    loop: str = "feed-forward"
+    heading_deg: float | None = None
+    heading_sigma_deg: float = 5.0
 
     def __post_init__(self) -> None:
-        check_latitude(self.lat_deg, "--lat-deg")
+        if self.lat_deg is not None:
+            check_latitude(self.lat_deg, "--lat-deg")
         check_number(self.lon_deg, "--lon-deg", minimum=-180, maximum=360)
         check_number(self.height_m, "--height-m", minimum=-500, maximum=20_000)
         check_number(self.rate_hz, "--rate-hz", minimum=0, strict=True)
         check_number(self.coarse_s, "--coarse-s", minimum=0, strict=True)
-        check_number(self.zupt_sigma_m_s, "--zupt-sigma-m-s", minimum=0, strict=True)
+        if self.zupt_sigma_m_s is not None:
+            check_number(self.zupt_sigma_m_s, "--zupt-sigma-m-s", minimum=0, strict=True)
+        for value, name, allowed in ((self.noise, "--noise", NOISE_SOURCES), (self.coarse, "--coarse", COARSE_METHODS),
+                                     (self.loop, "--loop", LOOPS)):
+            if value not in allowed:
+                raise InputError(f"{name}: {value!r} is not one of {list(allowed)}")
+        if self.heading_deg is not None:
+            check_number(self.heading_deg, "--heading-deg", minimum=-360, maximum=360)
+        check_number(self.heading_sigma_deg, "--heading-sigma-deg", minimum=0, strict=True)
+
+
+@dataclass(frozen=True)
+class Inspection:
+    """What the log says before any filter runs: its noise (Allan), its disturbance, the coarse
+    window's mean rate and specific force, what the gyros can do, the latitude used (and where it
+    came from), the grade the filter uses (figures: each one's value and source), the warnings."""
+
+    noise: NoiseReport
+    motion: Motion
+    w_mean_rad_s: np.ndarray
+    f_mean_m_s2: np.ndarray
+    window_s: float
+    gyro: GyroReading
+    lat_deg: float
+    lat_source: str
+    lat_sigma_deg: float | None
+    grade: Grade
+    figures: dict
+    warnings: tuple[LogWarning, ...]
+
+    @property
+    def level_only(self) -> bool:
+        return not self.gyro.can_gyrocompass
+
+    @property
+    def disturbed(self) -> bool:
+        """Whether the base moved: the gyros' deviation is not their noise, or some spans stand out."""
+        return not self.noise.resolved("gyro") or bool(self.motion.spans)
+
+    def coarse_method(self, requested: str) -> str:
+        return requested if requested != "auto" else ("inertial" if self.disturbed else "analytic")
+
+
+def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list[LogWarning]) -> tuple[Grade, dict]:
+    """The grade the filter uses: ARW and VRW from the log (``source`` "log") where the log resolves them
+    (:mod:`.allan`), else the grade's; the turn-on biases always from the grade (no single log shows
+    them).  figures: {key: {value, source}}."""
+    figures = {"gyro_bias_deg_h": {"value": grade.gyro_bias_deg_h, "source": f"grade {grade.name}"},
+               "accel_bias_ug": {"value": grade.accel_bias_ug, "source": f"grade {grade.name}"}}
+    used = {}
+    for key, sensor, label, unit, factor in (
+            ("gyro_arw_deg_rt_h", "gyro", "angle random walk", "deg/rt-h", 60 / DEG),
+            ("accel_vrw_ug_rt_hz", "accel", "velocity random walk", "ug/rt-Hz", 1 / UG)):
+        given = getattr(grade, key)
+        measured = noise.white(sensor) * factor
+        if not noise.resolved(sensor):
+            figures[key] = {"value": given, "source": f"grade {grade.name} (the log's motion masks its noise: at most "
+                                                      f"{measured:.4g} {unit})"}
+            continue
+        if measured > NOISIER_FACTOR * given:
+            warnings.append(LogWarning("noise", f"the log's {label} is {measured:.4g} {unit}, {measured / given:.3g}x "
+                                                f"the grade {grade.name}'s {given:.4g} {unit}"
+                                                + ("; the filter uses the log's" if source == "log" else
+                                                   "; --noise grade keeps the grade's: its 1 sigma is optimistic")))
+        if source == "log":
+            used[key] = measured
+            figures[key] = {"value": measured, "source": "log (Allan)"}
+        else:
+            figures[key] = {"value": given, "source": f"grade {grade.name} (--noise grade; the log: {measured:.4g} {unit})"}
+    if used:
+        grade = replace(grade, **used)
+    return grade, figures
+
+
+def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
+    """Measure the log's noise and disturbance and check its physics against the options (module
+    :mod:`.physics`); refuses a log whose answer would be meaningless."""
+    gyro, accel = log.rates()
+    n_coarse = int(round(options.coarse_s / log.dt_s))
+    if n_coarse < 2 or n_coarse >= log.samples - 1:
+        raise InputError(f"--coarse-s: {options.coarse_s:g} s is not within the {log.duration_s:.6g} s log")
+    noise = measure_noise(gyro, accel, log.dt_s)
+    motion = find_motion(log.time_s, gyro, accel)
+    warnings: list[LogWarning] = []
+    grade, figures = measured_grade(options.grade, noise, options.noise, warnings)
+    # the checks average the whole log (at rest, as find_motion made sure): noise and sway shrink with it
+    window = log.duration_s
+    w_mean, f_mean = gyro.mean(axis=0), accel.mean(axis=0)
+    sigma_mean = float(np.hypot(grade.arw_rad_rt_s / np.sqrt(window), motion.mean_rate_sigma(window).max()))
+    # the gyro's reach first at the latitude given (or the equator's, the widest Earth rate horizontal)
+    reading = check_gyro_magnitude(w_mean, options.lat_deg or 0.0, grade, sigma_mean, warnings)
+    sigma_w = float(np.hypot(grade.gyro_bias_rad_s, sigma_mean))
+    lat_sigma = None
+    if reading.can_gyrocompass:
+        measured = latitude_from_gyros(w_mean, f_mean, sigma_w)
+        lat_sigma = measured[1]
+        if options.lat_deg is None:
+            lat, lat_source = measured[0], "from the gyros"
+            check_latitude(lat, "--lat-deg auto")
+        else:
+            check_latitude_given(options.lat_deg, measured, "--lat-deg", warnings)
+            lat, lat_source = options.lat_deg, "given"
+        reading = check_gyro_magnitude(w_mean, lat, grade, sigma_mean, [])
+    elif options.lat_deg is None:
+        raise InputError(f"--lat-deg auto: gyros reading {reading.ratio:.4g}x the Earth rate (a bias of at least "
+                         f"{reading.least_bias_rad_s / DEG_H:.4g} deg/h) cannot measure the latitude; give --lat-deg")
+    else:
+        lat, lat_source = options.lat_deg, "given"
+    if not reading.can_gyrocompass and grade.heading_limit_rad(lat) < np.radians(LEVEL_ONLY_HEADING_LIMIT_DEG):
+        # the grade says the gyros find north, the log says they cannot: its figures (the accelerometer
+        # bias that sets the level's 1 sigma too) do not describe this sensor
+        raise InputError(f"--grade {options.grade.name}: the gyros read {reading.ratio:.4g}x the Earth rate at rest (a "
+                         f"bias of at least {reading.least_bias_rad_s / DEG_H:.4g} deg/h, the grade says "
+                         f"{grade.gyro_bias_deg_h:.4g} deg/h): the grade does not describe this sensor; give --grade mems "
+                         "or a TOML with its figures")
+    check_gravity(f_mean, lat, options.height_m, grade, grade.vrw_m_s_rt_s, window, warnings)
+    return Inspection(noise, motion, w_mean, f_mean, window, reading, float(lat), lat_source, lat_sigma, grade,
+                      figures, tuple(warnings))
 
 
 @dataclass
 class Prepared:
     """A log reduced to what the filters need: coarse alignment, mechanization from its end,
     the measurements z (steps, 2) = mechanized (vE, uN) m/s, and the model (``setup``: natural
-    and scaled systems, discrete model, scaled P0) of the SI alignment scenario."""
+    and scaled systems, discrete model, scaled P0) of the SI alignment scenario; ``increments``:
+    the fine part's step increments (phi, dv_b0) for a closed-loop mechanization; ``inspection``
+    what the log said; ``zupt_sigma_m_s`` the zero-velocity measurement's 1 sigma used and its
+    ``zupt_source``."""
 
     log: ImuLog
     options: AlignmentOptions
@@ -107,6 +262,11 @@ class Prepared:
     setup: AlignmentSetup
     z: np.ndarray
     gravity_m_s2: float
+    increments: tuple[np.ndarray, np.ndarray]
+    inspection: Inspection
+    zupt_sigma_m_s: float
+    zupt_source: str
+    warnings: tuple[LogWarning, ...]
 
     @property
     def steps(self) -> int:
@@ -116,6 +276,15 @@ class Prepared:
     def start_s(self) -> float:
         """Log time of filter step 0 (the end of the coarse window)."""
         return float(self.log.time_s[0] + self.coarse.window_s)
+
+    @property
+    def lat_deg(self) -> float:
+        return self.inspection.lat_deg
+
+    @property
+    def grade(self) -> Grade:
+        """The figures the filter uses (the log's ARW and VRW unless --noise grade)."""
+        return self.inspection.grade
 
 
 def alignment_scenario(grade: Grade, lat_deg: float, gravity_m_s2: float, rate_hz: float,
@@ -142,9 +311,11 @@ def initial_covariance(coarse: CoarseAlignment, grade: Grade, velocity_sigma_m_s
     """(10, 10) covariance of the fine filter's initial error, natural units, STATE_NAMES order.
 
     x0 = M u with u = (accel bias b (3), gyro bias b (3), mean accel noise (3), mean gyro noise (3)):
-    phi0 = J_f (b_a + n_a) + J_w (b_g + n_g), nabla = (C b_a)_NE, eps = -(C b_g).  The velocity
-    error starts at 0 (mechanization starts from rest); it is given the zero-velocity
-    measurement's variance, so that P0 is regular (the federated filter inverts it).
+    phi0 = J_f (b_a + n_a) + J_w (b_g + n_g), nabla = (C b_a)_NE, eps = -(C b_g).  Where the coarse
+    alignment measured its own noise covariance (the inertial method), that replaces the mean-noise
+    terms.  The velocity error starts at 0 but for the disturbance (mechanization starts from rest);
+    it is given the zero-velocity measurement's variance, so that P0 is regular (the federated
+    filter inverts it).
     """
     T = coarse.window_s
     C = coarse.attitude.as_matrix()
@@ -158,16 +329,30 @@ def initial_covariance(coarse: CoarseAlignment, grade: Grade, velocity_sigma_m_s
     M[idx["nablaN"], 0:3], M[idx["nablaE"], 0:3] = C[0], C[1]
     for row, state in enumerate(("epsN", "epsE", "epsD")):
         M[idx[state], 3:6] = -C[row]
+    mean_noise = (np.zeros(6) if coarse.noise_cov is not None else
+                  np.concatenate([np.full(3, grade.vrw_m_s_rt_s ** 2 / T), np.full(3, grade.arw_rad_rt_s ** 2 / T)]))
     variances = np.concatenate([np.full(3, grade.accel_bias_m_s2 ** 2), np.full(3, grade.gyro_bias_rad_s ** 2),
-                                np.full(3, grade.vrw_m_s_rt_s ** 2 / T), np.full(3, grade.arw_rad_rt_s ** 2 / T)])
+                                mean_noise])
     P0 = M @ np.diag(variances) @ M.T
+    if coarse.noise_cov is not None:
+        att = [idx[s] for s in ("phiN", "phiE", "phiD")]
+        P0[np.ix_(att, att)] += coarse.noise_cov
     for state in ("uN", "vE"):
         P0[idx[state], idx[state]] = velocity_sigma_m_s ** 2
     return P0
 
 
-def prepare_alignment(log: ImuLog, options: AlignmentOptions) -> Prepared:
-    """Coarse alignment over the first ``coarse_s``, mechanization over the rest, and the model."""
+def refuse_level_only(inspection: Inspection, source: str) -> None:
+    if inspection.level_only:
+        raise InputError(f"IMU log {source}: its gyros cannot find north (heading limit "
+                         f"{inspection.gyro.heading_limit_deg:.3g} deg, gyro bias at least "
+                         f"{max(inspection.gyro.least_bias_rad_s, inspection.grade.gyro_bias_rad_s) / DEG_H:.4g} deg/h):"
+                         " odfdist align levels it (roll, pitch; heading from --heading-deg); the fine alignment "
+                         "needs a sensor that gyrocompasses")
+
+
+def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection | None = None) -> Prepared:
+    """Inspection, coarse alignment over the first ``coarse_s``, mechanization over the rest, and the model."""
     per = samples_per_step(log, options.rate_hz)
     period = per * log.dt_s
     theta, dv, dt = sample_increments(log)
@@ -176,32 +361,49 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions) -> Prepared:
         raise InputError(f"--coarse-s: {options.coarse_s:g} s leaves {max(0.0, log.duration_s - options.coarse_s):.3g} s "
                          f"of a {log.duration_s:.3g} s log for the fine alignment; it needs at least {10 * period:g} s "
                          "(10 filter steps) after the coarse window")
-    window = float(dt[:n_coarse].sum())
-    f_mean = dv[:n_coarse].sum(axis=0) / window
-    w_mean = theta[:n_coarse].sum(axis=0) / window
-    coarse = coarse_align(f_mean, w_mean, window, n_coarse, options.lat_deg, options.height_m)
-    grade = options.grade
+    inspection = inspection or inspect_log(log, options)
+    refuse_level_only(inspection, log.source)
+    grade, lat = inspection.grade, inspection.lat_deg
+    warnings = list(inspection.warnings)
+    if inspection.coarse_method(options.coarse) == "inertial":
+        n_coarse -= n_coarse % per
+        phi_c, dv_c = combine(theta[:n_coarse], dv[:n_coarse], per)
+        coarse = inertial_coarse_align(phi_c, dv_c, period, lat, options.height_m,
+                                       grade.arw_rad_rt_s * np.sqrt(period), grade.vrw_m_s_rt_s * np.sqrt(period))
+    else:
+        window = float(dt[:n_coarse].sum())
+        f_mean = dv[:n_coarse].sum(axis=0) / window
+        w_mean = theta[:n_coarse].sum(axis=0) / window
+        coarse = coarse_align(f_mean, w_mean, window, n_coarse, lat, options.height_m)
+    check_roll(float(coarse.euler_deg[0]), warnings)
     phi, dv_b0 = combine(theta[n_coarse:], dv[n_coarse:], per)
-    mech = mechanize(coarse.attitude, phi, dv_b0, period, options.lat_deg, options.height_m)
-    gravity = normal_gravity(options.lat_deg, options.height_m)
-    P0 = initial_covariance(coarse, grade, options.zupt_sigma_m_s)
-    coarse_cov = P0[np.ix_([STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")],
-                           [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")])]
+    mech = mechanize(coarse.attitude, phi, dv_b0, period, lat, options.height_m)
+    gravity = normal_gravity(lat, options.height_m)
+    steps = len(phi)
+    # measurement k: the mechanized velocity at step k, in the model's measurement order (vE, uN)
+    z = mech.velocity[:steps][:, [1, 0]]
+    if options.zupt_sigma_m_s is None:
+        zupt, zupt_source = zupt_noise(z, period, grade.vrw_m_s_rt_s * np.sqrt(period)), "log (mechanized velocity)"
+    else:
+        zupt, zupt_source = options.zupt_sigma_m_s, "given"
+    P0 = initial_covariance(coarse, grade, zupt)
+    att = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
     E = euler_jacobian(coarse.attitude)
-    coarse_sigma_deg = np.degrees(np.sqrt(np.diag(E @ coarse_cov @ E.T)))
+    coarse_sigma_deg = np.degrees(np.sqrt(np.diag(E @ P0[np.ix_(att, att)] @ E.T)))
+    if coarse_sigma_deg[2] > SMALL_ANGLE_LIMIT_DEG:
+        raise InputError(f"IMU log {log.source}: the coarse heading is known to {coarse_sigma_deg[2]:.3g} deg only, "
+                         "outside the fine alignment's small-angle model: a longer --coarse-s, or odfdist align "
+                         "levels it with --heading-deg")
     sigma0 = np.sqrt(np.diag(P0))
-    nav_sigma = {s: float(max(sigma0[STATE_NAMES.index(s)], options.zupt_sigma_m_s))
-                 for s in ("uN", "vE", "phiN", "phiE", "phiD")}
-    scenario = alignment_scenario(grade, options.lat_deg, gravity, 1.0 / period, options.zupt_sigma_m_s, nav_sigma)
+    nav_sigma = {s: float(max(sigma0[STATE_NAMES.index(s)], zupt)) for s in ("uN", "vE", "phiN", "phiE", "phiD")}
+    scenario = alignment_scenario(grade, lat, gravity, 1.0 / period, zupt, nav_sigma)
     system = scenario.system()
     scaled = system.scaled()
     S = system.state_scale
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, period)
-    steps = len(phi)
     setup = AlignmentSetup(scenario, system, scaled, model, P0 / np.outer(S, S), 1.0 / period, steps)
-    # measurement k: the mechanized velocity at step k, in the model's measurement order (vE, uN)
-    z = mech.velocity[:steps][:, [1, 0]]
-    return Prepared(log, options, coarse, coarse_sigma_deg, mech, setup, z, gravity)
+    return Prepared(log, options, coarse, coarse_sigma_deg, mech, setup, z, gravity, (phi, dv_b0), inspection, zupt,
+                    zupt_source, tuple(warnings))
 
 
 def build_filter(prepared: Prepared, name: str, gain: str) -> LinearGainFilter:
@@ -236,32 +438,83 @@ def build_filter(prepared: Prepared, name: str, gain: str) -> LinearGainFilter:
 
 @dataclass
 class FilterRun:
-    """x (steps + 1, 10) estimates and P (steps + 1, 10, 10) their actual error covariance, natural units."""
+    """x (steps + 1, 10) estimates and P (steps + 1, 10, 10) their actual error covariance, natural units;
+    nis (steps,) the normalized innovation squared of each step against that covariance (2 degrees of
+    freedom: mean 2 for a consistent filter); mechanization and z: the run's own (closed loop), else None
+    (the prepared feed-forward ones)."""
 
     name: str
     gain: str
     x: np.ndarray
     P: np.ndarray
     wall_s: float
+    nis: np.ndarray
+    loop: str = "feed-forward"
+    mechanization: Mechanization | None = None
 
 
-def run_filter(prepared: Prepared, name: str, gain: str, progress=None) -> FilterRun:
+def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: str | None = None) -> FilterRun:
+    """Run the named filter over the prepared measurements (feed-forward), or (``loop`` "closed") with
+    the estimated attitude and velocity errors reset into the mechanization every step.
+
+    The reset moves the error and its estimate by the same amount, so the estimation error and its
+    actual covariance are those of the feed-forward filter; what changes is that the mechanized
+    attitude stays within the filter's 1 sigma of the truth, where the small-angle model holds."""
+    loop = loop or prepared.options.loop
+    if loop not in LOOPS:
+        raise InputError(f"--loop: {loop!r} is not one of {list(LOOPS)}")
     t0 = time.perf_counter()
     f = build_filter(prepared, name, gain)
     setup = prepared.setup
-    S = setup.S
-    z_scaled = prepared.z / setup.N
+    S, N = setup.S, setup.N
+    model = setup.model
     xs = np.empty((setup.steps + 1, 10))
+    nis = np.empty(setup.steps)
     state = f.init_state(1)
     xs[0] = state[0]
     every = max(1, setup.steps // 100)
+    closed = loop == "closed"
+    att = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
+    vel = [STATE_NAMES.index(s) for s in ("uN", "vE")]
+    if closed:
+        phi, dv_b0 = prepared.increments
+        nav = Strapdown(prepared.coarse.attitude, prepared.mechanization.period_s, prepared.lat_deg,
+                        prepared.options.height_m)
+        turns = Rotation.from_rotvec(phi).as_matrix()
+        attitudes = np.empty((setup.steps + 1, 3, 3))
+        attitudes[0] = nav.attitude
     for k in range(setup.steps):
-        state = f.step(k, state, z_scaled[k:k + 1])
+        z_k = (nav.velocity[[1, 0]] if closed else prepared.z[k]) / N
+        nu = z_k - model.C @ state[0]                                    # innovation, scaled
+        P_k = f.predicted_cov[k]
+        nis[k] = nu @ np.linalg.solve(model.C @ P_k @ model.C.T + model.Rd, nu)
+        state = f.step(k, state, z_k[None, :])
+        if closed:
+            nav.advance(turns[k], dv_b0[k])
+            x = state[0] * S
+            nav.correct(x[att], x[vel])
+            state = state.copy()
+            state[0, att + vel] = 0.0
+            attitudes[k + 1] = nav.attitude
         xs[k + 1] = state[0]
         if progress is not None and (k % every == 0 or k + 1 == setup.steps):
             progress(k + 1, setup.steps)
     P = f.predicted_cov * np.outer(S, S)[None]
-    return FilterRun(name, gain, xs * S, P, time.perf_counter() - t0)
+    mech = None
+    if closed:
+        mech = Mechanization(Rotation.from_matrix(attitudes), np.zeros((setup.steps + 1, 3)),
+                             prepared.mechanization.period_s)
+    return FilterRun(name, gain, xs * S, P, time.perf_counter() - t0, nis, loop, mech)
+
+
+def nis_summary(run: FilterRun, period_s: float, window_s: float = 10.0) -> dict:
+    """The innovations' consistency: mean NIS / 2 (1 when the filter's covariance is honest), the share of
+    steps beyond the 95 % bound of chi-square(2) (5.99), and the mean NIS / 2 per ``window_s``."""
+    n = max(1, int(round(window_s / period_s)))
+    m = len(run.nis) // n
+    windows = run.nis[: m * n].reshape(m, n).mean(axis=1) / 2 if m else np.array([])
+    return {"mean_over_expected": float(run.nis.mean() / 2), "beyond_95_percent": float(np.mean(run.nis > 5.991)),
+            "window_s": n * period_s, "windows": windows}
 
 
 # ---------------------------------------------------------------- the answer
@@ -298,10 +551,12 @@ def corrected_attitude(mechanized: Rotation, phi_hat: np.ndarray) -> Rotation:
     return Rotation.from_rotvec(phi_hat) * mechanized
 
 
-def attitude_from_estimate(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int) -> Attitude:
-    """The attitude at step k from an estimate x (10,) and covariance P (10, 10), natural units."""
+def attitude_from_estimate(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int,
+                           mechanization: Mechanization | None = None) -> Attitude:
+    """The attitude at step k from an estimate x (10,) and covariance P (10, 10), natural units, of the
+    prepared mechanization (or a closed-loop run's own)."""
     idx = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
-    rotation = corrected_attitude(prepared.mechanization.attitude[k], x[idx])
+    rotation = corrected_attitude((mechanization or prepared.mechanization).attitude[k], x[idx])
     E = euler_jacobian(rotation)
     sigma = np.degrees(np.sqrt(np.clip(np.diag(E @ P[np.ix_(idx, idx)] @ E.T), 0, None)))
     return Attitude(euler_deg(rotation), sigma)
@@ -336,9 +591,9 @@ def summarize(prepared: Prepared, run: FilterRun, history_every: int = 1) -> Ali
     keep = np.unique(np.r_[np.arange(0, n + 1, history_every), n])
     eulers, sigmas = np.empty((len(keep), 3)), np.empty((len(keep), 3))
     for i, k in enumerate(keep):
-        a = attitude_from_estimate(prepared, run.x[k], run.P[k], k)
+        a = attitude_from_estimate(prepared, run.x[k], run.P[k], k, run.mechanization)
         eulers[i], sigmas[i] = a.euler_deg, a.sigma_deg
-    final = attitude_from_estimate(prepared, run.x[n], run.P[n], n)
+    final = attitude_from_estimate(prepared, run.x[n], run.P[n], n, run.mechanization)
     gyro, gyro_sd, accel, accel_sd = biases(run.x[n], run.P[n])
     history = [biases(run.x[k], run.P[k]) for k in keep]
     period = prepared.mechanization.period_s
@@ -354,9 +609,9 @@ def summarize(prepared: Prepared, run: FilterRun, history_every: int = 1) -> Ali
 def static_limits_deg(prepared: Prepared) -> dict[str, float]:
     """What no stationary alignment can beat with this grade: level (accel bias / g) and
     heading (east gyro bias / (Omega cos L)), deg."""
-    g = prepared.options.grade
+    g = prepared.grade
     return {"level": float(np.degrees(g.level_limit_rad(prepared.gravity_m_s2))),
-            "heading": float(np.degrees(g.heading_limit_rad(prepared.options.lat_deg)))}
+            "heading": float(np.degrees(g.heading_limit_rad(prepared.lat_deg)))}
 
 
 def angle_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -366,10 +621,11 @@ def angle_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- report fields (align and the coordinator)
-def estimate_fields(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int) -> dict:
+def estimate_fields(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int,
+                    mechanization: Mechanization | None = None) -> dict:
     """The answer at step k from an estimate x (10,) and its actual covariance P (10, 10), natural
     units: roll/pitch/heading (deg) with 1 sigma, gyro drift NED (deg/h) and accel bias NE (ug)."""
-    a = attitude_from_estimate(prepared, x, P, k)
+    a = attitude_from_estimate(prepared, x, P, k, mechanization)
     gyro, gyro_sd, accel, accel_sd = biases(x, P)
     return {"roll_deg": float(a.euler_deg[0]), "pitch_deg": float(a.euler_deg[1]),
             "heading_deg": float(a.euler_deg[2]),
@@ -384,12 +640,48 @@ def context_fields(prepared: Prepared) -> dict:
     return {"coarse": {"roll_deg": float(c[0]), "pitch_deg": float(c[1]), "heading_deg": float(c[2]),
                        "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, prepared.coarse_sigma_deg))),
                        "window_s": prepared.coarse.window_s},
-            "limits_deg": static_limits_deg(prepared), "gyrocompass": o.grade.can_gyrocompass(o.lat_deg),
+            "limits_deg": static_limits_deg(prepared), "gyrocompass": prepared.grade.can_gyrocompass(prepared.lat_deg),
             "samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
             "sensor_type": log.sensor_type, "source": log.source,
-            "place": {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m},
+            "place": {"lat_deg": prepared.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m,
+                      "lat_source": prepared.inspection.lat_source},
             "grade": o.grade.name, "filter_steps": prepared.steps,
-            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": "feed-forward"}
+            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": o.loop,
+            "coarse_method": prepared.coarse.method,
+            **inspection_fields(prepared.inspection),
+            "zupt_sigma_m_s": {"value": prepared.zupt_sigma_m_s, "source": prepared.zupt_source},
+            "warnings": [w.to_dict() for w in prepared.warnings]}
+
+
+def noise_fields(noise: NoiseReport) -> dict:
+    """Per axis: every fitted term (SI and the field's units) and the tau range it came from."""
+    out = {}
+    for axis in noise.axes:
+        gyro = axis.axis.startswith("gyro")
+        terms = {}
+        for name, term in axis.terms.items():
+            terms[name] = {"value_si": term.value, "value": term.value * NOISE_UNITS[name][gyro][1],
+                           "unit": NOISE_UNITS[name][gyro][0],
+                           "tau_range_s": None if term.tau_range_s is None else list(term.tau_range_s)}
+        out[axis.axis] = terms
+    return out
+
+
+#: term -> (accel (unit, factor from SI), gyro (unit, factor from SI))
+NOISE_UNITS = {
+    "quantization": (("m/s", 1.0), ("deg", 1 / DEG)),
+    "white": (("ug/rt-Hz", 1 / UG), ("deg/rt-h", 60 / DEG)),
+    "bias_instability": (("ug", 1 / UG), ("deg/h", 1 / DEG_H)),
+    "rate_random_walk": (("ug/rt-s", 1 / UG), ("deg/h/rt-h", 60 / DEG_H)),
+}
+
+
+def inspection_fields(inspection: Inspection) -> dict:
+    m = inspection.motion
+    return {"noise": noise_fields(inspection.noise), "figures": inspection.figures,
+            "disturbance": {"rms_rate_deg_s": m.rms_rate_deg_s, "rms_velocity_m_s": m.rms_velocity_m_s,
+                            "spans": [s.to_dict() for s in m.spans]},
+            "gyro_ratio_to_earth_rate": inspection.gyro.ratio}
 
 
 def truth_error_fields(prepared: Prepared, fields: dict) -> dict | None:
@@ -412,3 +704,68 @@ def kalman_on(prepared: Prepared, z: np.ndarray) -> tuple[np.ndarray, np.ndarray
     for k in range(len(z)):
         state = f.step(k, state, z_scaled[k:k + 1])
     return state[0] * setup.S, f.predicted_cov[len(z)] * np.outer(setup.S, setup.S)
+
+
+# ---------------------------------------------------------------- a sensor that can only level
+@dataclass(frozen=True)
+class LevelAlignment:
+    """What a sensor that cannot find north gives at rest: roll, pitch (deg) from the mean specific
+    force over the whole log, with 1 sigma from the accelerometer bias and the measured noise; the
+    heading (deg) only where supplied (``heading_source``; else None and ``heading_reason``); the
+    gyro bias (body FRD, deg/h) as the mean rate less the Earth rate's known part, with its 1 sigma
+    (the Earth rate's horizontal part in an unknown direction where no heading is supplied)."""
+
+    euler_deg: np.ndarray              # (3,), heading NaN where none
+    sigma_deg: np.ndarray              # (3,)
+    heading_source: str | None
+    heading_reason: str | None
+    gyro_bias_body_deg_h: np.ndarray
+    gyro_bias_sigma_deg_h: np.ndarray
+    window_s: float
+
+
+def level_angles_deg(f_b: np.ndarray) -> np.ndarray:
+    """(roll, pitch) deg from a specific force f_b (3,) at rest: f_b = (g sin pitch, -g cos pitch sin roll,
+    -g cos pitch cos roll) for ZYX angles."""
+    return np.degrees([np.arctan2(-f_b[1], -f_b[2]), np.arctan2(f_b[0], np.hypot(f_b[1], f_b[2]))])
+
+
+def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection) -> LevelAlignment:
+    gyro, accel = log.rates()
+    T = log.duration_s
+    f_b, w_b = accel.mean(axis=0), gyro.mean(axis=0)
+    grade = inspection.grade
+    roll_pitch = level_angles_deg(f_b)
+    J = np.empty((2, 3))
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = 1e-4
+        J[:, i] = angle_error_deg(level_angles_deg(f_b + d), level_angles_deg(f_b - d)) / 2e-4
+    f_var = grade.accel_bias_m_s2 ** 2 + grade.vrw_m_s_rt_s ** 2 / T
+    level_sigma = np.sqrt(np.diag(J @ J.T) * f_var)
+    noise_cov = np.eye(3) * grade.arw_rad_rt_s ** 2 / T
+    lat = inspection.lat_deg
+    w_n = earth_rate_ned_vector(lat)
+    if options.heading_deg is None:
+        up = f_b / np.linalg.norm(f_b)
+        bias = w_b - EARTH_RATE_RAD_S * np.sin(np.radians(lat)) * up
+        horizontal = (EARTH_RATE_RAD_S * np.cos(np.radians(lat))) ** 2 / 2 * (np.eye(3) - np.outer(up, up))
+        bias_cov = noise_cov + horizontal
+        heading, heading_sigma, source = np.nan, np.nan, None
+        reason = (f"the gyros cannot find north: heading limit {inspection.gyro.heading_limit_deg:.3g} deg (gyro bias "
+                  f"{max(inspection.gyro.least_bias_rad_s, grade.gyro_bias_rad_s) / DEG_H:.4g} deg/h against the Earth "
+                  f"rate's {EARTH_RATE_RAD_S * np.cos(np.radians(lat)) / DEG_H:.4g} deg/h horizontal part); give "
+                  "--heading-deg from a magnetometer or a survey")
+    else:
+        heading, heading_sigma = options.heading_deg % 360.0, options.heading_sigma_deg
+        source, reason = "given (--heading-deg)", None
+
+        def earth_in_body(h_deg: float) -> np.ndarray:
+            return Rotation.from_euler("ZYX", [h_deg, roll_pitch[1], roll_pitch[0]], degrees=True).inv().apply(w_n)
+
+        bias = w_b - earth_in_body(heading)
+        dh = (earth_in_body(heading + 1e-3) - earth_in_body(heading - 1e-3)) / 2e-3
+        bias_cov = noise_cov + np.outer(dh, dh) * heading_sigma ** 2
+    return LevelAlignment(np.array([roll_pitch[0], roll_pitch[1], heading]),
+                          np.array([level_sigma[0], level_sigma[1], heading_sigma]), source, reason,
+                          bias / DEG_H, np.sqrt(np.diag(bias_cov)) / DEG_H, T)

@@ -14,6 +14,23 @@ phi = J_f df + J_w dw, with df, dw the mean accelerometer and gyro errors over t
 (the turn-on biases plus the white noise averaged over T: VRW / rt-T, ARW / rt-T).  J is
 computed here by differences of the same function, so the expected accuracy and the fine
 filter's initial covariance follow from the grade without a separate formula.
+
+On a base that sways (wind, an engine, people boarding) the mean rate is corrupted by the net
+sway over the window, far beyond the Earth rate.  The *inertial-frame* coarse alignment
+(:func:`inertial_coarse_align`; Qin, Yan et al., "A novel inertial-frame alignment", and PSINS
+``aligni0``) follows the sway with the gyros instead: with b0 and n0 the body and NED frames at
+the window's start frozen in inertial space,
+
+    C_nb(t) = C_n0^n(t) C_b0^n0 C_b^b0(t),   C_n0^n(t) = exp(-[w_ie x] t),  C_b^b0 from the gyros,
+
+and the specific force integrated in both frames, V_b0(t) = sum C_b^b0 dv and V_n0(t) =
+int exp([w_ie x] s) (0, 0, -g) ds, satisfies V_n0 = C_b0^n0 V_b0 at every t, and so do their
+integrals S(t) (the velocity-integration form of Wu and Pan, IEEE Trans. Aerosp. Electron.
+Syst. 49(2), 2013); gravity's slow turn about the Earth axis gives north.  C_b0^n0 is the Wahba
+solution over the S of every step of the window (scipy ``Rotation.align_vectors``), each series
+less its best straight line in t (the same linear map on both sides, so the relation holds): that
+removes the velocity the sway had at the window's start, unknown, which S would carry as v0 t.
+Sway and vibration then leave bounded displacements against g t^2 / 2, so they average out.
 """
 
 from __future__ import annotations
@@ -60,6 +77,32 @@ def euler_jacobian(rotation: Rotation, step: float = 1e-7) -> np.ndarray:
     return J
 
 
+def inertial_attitude(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg: float, height_m: float) -> Rotation:
+    """C_nb at the end of the window from its step increments phi, dv (M, 3) (rad, m/s, body at each
+    step's start; ``strapdown.combine``) over steps of ``period_s``: the method of the module docstring."""
+    m = len(phi)
+    steps = Rotation.from_rotvec(phi).as_matrix()
+    bodies = np.empty((m + 1, 3, 3))       # C_b^b0 at the start of each step: a product of 3x3 matrices,
+    bodies[0] = np.eye(3)                  # which numpy chains ten times faster than Rotation objects
+    for k in range(m):
+        bodies[k + 1] = bodies[k] @ steps[k]
+    v_b0 = np.cumsum(np.einsum("kij,kj->ki", bodies[:-1], dv), axis=0)
+    w_ie = earth_rate_ned_vector(lat_deg)
+    f_n = np.array([0.0, 0.0, -normal_gravity(lat_deg, height_m)])
+    mid = (np.arange(m) + 0.5) * period_s
+    v_n0 = np.cumsum(Rotation.from_rotvec(np.outer(mid, w_ie)).apply(f_n) * period_s, axis=0)
+    # the relation holds for any linear combination of the velocities at the same times: their
+    # integrals (positions) reduce the sway's and the vibration's velocity to bounded displacements,
+    # and removing each series' best line in t removes the unknown velocity at the window's start
+    t = np.arange(1, m + 1, dtype=float)
+    basis, _ = np.linalg.qr(np.column_stack([np.ones(m), t]))
+    s_n0, s_b0 = np.cumsum(v_n0, axis=0), np.cumsum(v_b0, axis=0)
+    s_n0 -= basis @ (basis.T @ s_n0)
+    s_b0 -= basis @ (basis.T @ s_b0)
+    b0_to_n0, _ = Rotation.align_vectors(s_n0, s_b0)
+    return Rotation.from_rotvec(-w_ie * m * period_s) * b0_to_n0 * Rotation.from_matrix(bodies[-1])
+
+
 @dataclass(frozen=True)
 class CoarseAlignment:
     """attitude : C_nb; window_s : the averaging window; J_f (3, 3) rad per m/s^2 and J_w (3, 3)
@@ -70,6 +113,8 @@ class CoarseAlignment:
     samples: int
     J_f: np.ndarray
     J_w: np.ndarray
+    method: str = "analytic"
+    noise_cov: np.ndarray | None = None     # (3, 3) rad^2: phi's covariance from the white noise, where measured
 
     @property
     def euler_deg(self) -> np.ndarray:
@@ -100,3 +145,38 @@ def coarse_align(f_b: np.ndarray, w_b: np.ndarray, window_s: float, samples: int
             # error a sensor error of +d causes
             J[:, i] = (plus - minus) / (2 * step)
     return CoarseAlignment(attitude, window_s, samples, J_f, J_w)
+
+
+def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg: float, height_m: float,
+                          gyro_noise_rad: float, accel_noise_m_s: float, draws: int = 128) -> CoarseAlignment:
+    """The inertial-frame coarse alignment (module docstring) with its error model.
+
+    phi, dv (M, 3): the window's step increments; gyro_noise_rad, accel_noise_m_s: 1 sigma of one
+    step's angle and velocity increment from the sensors' white noise (ARW rt-T, VRW rt-T).
+    J_f, J_w by central differences of the same function for constant biases (as mean-rate
+    errors, rad per m/s^2 and rad per rad/s); the noise's share of phi's covariance by ``draws``
+    seeded draws of that white noise through the same function (their sample covariance).
+    """
+    if abs(lat_deg) > 89.0:
+        raise InputError(f"--lat-deg: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
+                         "to find north by")
+    args = (period_s, lat_deg, height_m)
+    attitude = inertial_attitude(phi, dv, *args)
+    J_f, J_w = np.empty((3, 3)), np.empty((3, 3))
+    for J, step, gyro in ((J_f, 1e-4, False), (J_w, 1e-9, True)):
+        for i in range(3):
+            d = np.zeros(3)
+            d[i] = step * period_s
+            errors = []
+            for sign in (1.0, -1.0):
+                moved = (phi + sign * d, dv) if gyro else (phi, dv + sign * d)
+                errors.append(attitude_error(inertial_attitude(*moved, *args), attitude))
+            J[:, i] = (errors[0] - errors[1]) / (2 * step)
+    rng = np.random.default_rng(0)   # fixed: the same log gets the same expected accuracy
+    samples = np.empty((draws, 3))
+    for j in range(draws):
+        noisy = (phi + gyro_noise_rad * rng.standard_normal(phi.shape),
+                 dv + accel_noise_m_s * rng.standard_normal(dv.shape))
+        samples[j] = attitude_error(inertial_attitude(*noisy, *args), attitude)
+    noise_cov = samples.T @ samples / draws
+    return CoarseAlignment(attitude, len(phi) * period_s, len(phi), J_f, J_w, "inertial", noise_cov)

@@ -13,6 +13,8 @@ Navigation Systems*, 2nd ed., 2013, chapter 4; D. H. Titterton and J. L. Weston,
                 (navigation-grade gyro bias below 0.01 deg/h, accelerometer bias tens of ug)
 ``tactical``    1 deg/h, 0.125 deg/rt-h, 1000 ug (1 mg), 50 ug/rt-Hz: a tactical-grade IMU
                 (gyro bias 1 to 10 deg/h, accelerometer bias about 1 mg)
+``mems``        360 deg/h (0.1 deg/s), 0.3 deg/rt-h, 3000 ug (3 mg), 100 ug/rt-Hz: an industrial
+                MEMS IMU (turn-on gyro bias of hundreds of deg/h: it cannot find north, only level)
 
 A TOML file gives the same keys: ``gyro_bias_deg_h``, ``gyro_arw_deg_rt_h``,
 ``accel_bias_ug``, ``accel_vrw_ug_rt_hz``, and optionally ``gyro_bias_tau_s``,
@@ -84,7 +86,20 @@ class Grade:
 PRESETS = {
     "navigation": Grade("navigation", 0.0035, 0.002, 25.0, 5.0),
     "tactical": Grade("tactical", 1.0, 0.125, 1000.0, 50.0),
+    "mems": Grade("mems", 360.0, 0.3, 3000.0, 100.0),
 }
+
+
+def grade_toml(grade: Grade, comments: dict[str, str] | None = None) -> str:
+    """The grade as the TOML file :func:`load_grade` reads; ``comments``: a note per key."""
+    comments = comments or {}
+    lines = [f'name = "{grade.name}"']
+    for key in KEYS + OPTIONAL[:2]:
+        value = getattr(grade, key)
+        if value is not None:
+            note = f"    # {comments[key]}" if key in comments else ""
+            lines.append(f"{key} = {value:.6g}{note}")
+    return "\n".join(lines) + "\n"
 
 
 def grade_from_mapping(data: dict, source: str) -> Grade:

@@ -57,8 +57,26 @@ UNITS = {
     ("gyro", "increment"): {"rad": 1.0, "deg": DEG},
     ("accel", "rate"): {"m/s^2": 1.0, "m/s2": 1.0, "g": STANDARD_GRAVITY, "mg": STANDARD_GRAVITY / 1e3},
     ("accel", "increment"): {"m/s": 1.0},
-    ("time", None): {"s": 1.0, "sec": 1.0},
+    ("time", None): {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6},
 }
+AXES = ("frd", "flu", "rfu")
+#: the body axes a log may be written in, as the FRD vector's components: v_frd = v[:, index] * sign
+TO_FRD = {"frd": ((0, 1, 2), (1, 1, 1)), "flu": ((0, 1, 2), (1, -1, -1)), "rfu": ((1, 0, 2), (1, 1, -1))}
+MAX_SAMPLE_INTERVAL_S = 0.5   # no strapdown IMU samples slower than 2 Hz: a longer interval is a wrong time unit
+
+
+def to_frd(v: np.ndarray, axes: str) -> np.ndarray:
+    """(N, 3) vectors in body axes ``axes`` (frd, flu: ROS REP-103, rfu: PSINS) -> forward-right-down."""
+    index, sign = TO_FRD[axes]
+    return v[:, list(index)] * np.array(sign, dtype=float)
+
+
+def from_frd(v: np.ndarray, axes: str) -> np.ndarray:
+    """The inverse of :func:`to_frd` (each map is its own inverse up to the index swap)."""
+    index, sign = TO_FRD[axes]
+    out = np.empty_like(v)
+    out[:, list(index)] = v * np.array(sign, dtype=float)
+    return out
 
 
 @dataclass(frozen=True)
@@ -110,8 +128,11 @@ class ImuLog:
 
 
 # ---------------------------------------------------------------- reading
-def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None) -> ImuLog:
-    """Read and check one IMU log; ``sensor_type`` None: the format's own (csv: rate)."""
+def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None, axes: str | None = None) -> ImuLog:
+    """Read and check one IMU log; ``sensor_type`` None: the format's own (csv: rate); ``axes``: the
+    body axes of a csv log (frd, flu, rfu; None: frd), turned into FRD here."""
+    if axes is not None and axes not in AXES:
+        raise InputError(f"--axes: {axes!r} is not one of {list(AXES)}")
     if fmt not in FORMATS:
         raise InputError(f"--format: {fmt!r} is not one of {list(FORMATS)}")
     if sensor_type is not None and sensor_type not in SENSOR_TYPES:
@@ -127,6 +148,12 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
         log = _read_psins(p, sensor_type)
     else:
         log = _read_csv(p, sensor_type or "rate")
+    if axes not in (None, "frd"):
+        if fmt != "csv":
+            raise InputError(f"--axes: {axes}: a {fmt} log has its own axes (README: conventions); --axes is for csv")
+        from dataclasses import replace
+
+        log = replace(log, gyro=to_frd(log.gyro, axes), accel=to_frd(log.accel, axes))
     if fmt != "gnss-ins-sim":
         log = _with_sidecar_truth(log, p)
     check_log(log)
@@ -335,9 +362,25 @@ def _read_psins(path: Path, sensor_type: str | None) -> ImuLog:
         raise InputError(f"{source}: shape {table.shape}; the PSINS array is [wm_x wm_y wm_z vm_x vm_y vm_z t], "
                          "7 columns")
     _check_finite(source, table, ["wm_x", "wm_y", "wm_z", "vm_x", "vm_y", "vm_z", "t"], 1)
-    rfu_to_frd = lambda v: np.column_stack([v[:, 1], v[:, 0], -v[:, 2]])  # noqa: E731
-    return ImuLog(table[:, 6].copy(), rfu_to_frd(table[:, 0:3]), rfu_to_frd(table[:, 3:6]), "increment", source,
-                  "psins")
+    return ImuLog(table[:, 6].copy(), to_frd(table[:, 0:3], "rfu"), to_frd(table[:, 3:6], "rfu"), "increment",
+                  source, "psins")
+
+
+def crop_log(log: ImuLog, start_s: float | None = None, end_s: float | None = None) -> ImuLog:
+    """The samples with start_s <= time <= end_s (the log's own time, s); None: that end of the log."""
+    from dataclasses import replace
+
+    if start_s is None and end_s is None:
+        return log
+    lo = -math.inf if start_s is None else start_s
+    hi = math.inf if end_s is None else end_s
+    keep = (log.time_s >= lo) & (log.time_s <= hi)
+    if keep.sum() < 3:
+        raise InputError(f"--start-s, --end-s: {lo:g} to {hi:g} s keeps {int(keep.sum())} samples of a log from "
+                         f"{log.time_s[0]:.6g} to {log.time_s[-1]:.6g} s")
+    out = replace(log, time_s=log.time_s[keep], gyro=log.gyro[keep], accel=log.accel[keep])
+    check_log(out)
+    return out
 
 
 # ---------------------------------------------------------------- checks
@@ -361,8 +404,11 @@ def check_log(log: ImuLog) -> None:
     bad = np.flatnonzero(dt <= 0)
     if len(bad):
         i = int(bad[0])
-        raise InputError(f"{src}: time does not increase at sample {i + 1}: {t[i]!r} then {t[i + 1]!r}")
+        raise InputError(f"{src}: time does not increase at sample {i + 1}: {t[i]:.9g} s then {t[i + 1]:.9g} s")
     median = float(np.median(dt))
+    if median > MAX_SAMPLE_INTERVAL_S:
+        raise InputError(f"{src}: time: the sample interval is {median:.6g} s ({1 / median:.3g} Hz), too long for "
+                         "a strapdown IMU: is time in ms? say so in the header: time (ms)")
     off = np.flatnonzero(np.abs(dt - median) > SAMPLING_TOLERANCE * median)
     if len(off):
         i = int(off[0])

@@ -9,6 +9,19 @@ the grade gives a correlation time) and white noise of the grade's density (ARW,
 a rate sample is the interval's mean rate, noise 1 sigma density / rt-T; an increment
 sample its integral, density * rt-T.  The tests check the ideal readings against
 python-ins' ``sim.generate_imu``.
+
+A :class:`Disturbance` makes the base move as a parked vehicle does: the attitude sways about
+its mean (per axis a narrow-band sum of sinusoids about a period, random phases), the IMU sits at
+a lever arm r (body, m) from the centre the vehicle sways about, and the mount vibrates (a
+band-limited acceleration, Butterworth band-pass of white noise).  Then, with w the body rate
+against NED (from the Euler rates), C = C_nb and r fixed in the body,
+
+    gyro  = w + C^T w_ie,    v = C (w x r),    a = C (dw/dt x r + w x (w x r)),
+    accel = C^T (a + 2 w_ie x v - g_n) + vibration,
+
+sampled as instantaneous rates (rate logs) or as increments over each interval (increment logs:
+the exact rotation vector between the sampled attitudes, the trapezoid of the specific force).
+The truth of a disturbed log is its attitude at the last sample (where the alignment ends).
 """
 
 from __future__ import annotations
@@ -24,7 +37,7 @@ from ..errors import InputError
 from ..model.checks import check_int, check_number, output_folder
 from ..model.earth import check_latitude, earth_rate_ned_vector, normal_gravity
 from .grade import Grade
-from .log import FORMATS, SENSOR_TYPES, TRUTH_SUFFIX
+from .log import FORMATS, SENSOR_TYPES, TRUTH_SUFFIX, from_frd
 
 DEG = np.pi / 180.0
 
@@ -74,6 +87,105 @@ def stationary_draws(count: int, seed: int):
 
 
 @dataclass(frozen=True)
+class Disturbance:
+    """sway_deg (3,) amplitude of roll, pitch, heading sway (deg, peak of each component sum's rms *
+    rt-2); sway_period_s (3,) their central periods; lever_arm_m (3,) body FRD from the sway centre
+    to the IMU; vibration_m_s2: rms of the mount's band-limited acceleration per sample, in
+    vibration_band_hz (lo, hi)."""
+
+    sway_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sway_period_s: tuple[float, float, float] = (3.0, 4.0, 6.0)
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vibration_m_s2: float = 0.0
+    vibration_band_hz: tuple[float, float] = (8.0, 30.0)
+
+    def __post_init__(self) -> None:
+        for name, values, n in (("--sway-deg", self.sway_deg, 3), ("--sway-period-s", self.sway_period_s, 3),
+                                ("--lever-arm-m", self.lever_arm_m, 3), ("--vibration-band-hz", self.vibration_band_hz, 2)):
+            if len(values) != n:
+                raise InputError(f"{name}: {list(values)} must be {n} numbers")
+            for v in values:
+                check_number(v, name)
+        for v in self.sway_deg:
+            check_number(v, "--sway-deg", minimum=0, maximum=10)
+        for v in self.sway_period_s:
+            check_number(v, "--sway-period-s", minimum=0, strict=True)
+        check_number(self.vibration_m_s2, "--vibration-m-s2", minimum=0)
+        lo, hi = self.vibration_band_hz
+        if not 0 < lo < hi:
+            raise InputError(f"--vibration-band-hz: {lo:g},{hi:g} must be 0 < low < high")
+
+    @property
+    def active(self) -> bool:
+        return any(self.sway_deg) or self.vibration_m_s2 > 0
+
+
+SWAY_COMPONENTS = 6   # sinusoids per axis, periods spread +-30 % about the central one
+
+
+def _sway(rng: np.random.Generator, amplitude_rad: float, period_s: float):
+    """A function t -> (angle, rate, angular acceleration) of one axis's narrow-band sway."""
+    freqs = 2 * np.pi / (period_s * rng.uniform(0.7, 1.3, SWAY_COMPONENTS))
+    phases = rng.uniform(0, 2 * np.pi, SWAY_COMPONENTS)
+    amps = rng.uniform(0.5, 1.0, SWAY_COMPONENTS)
+    amps *= amplitude_rad / np.sqrt(0.5 * np.sum(amps ** 2)) / np.sqrt(2)   # rms amplitude / rt-2
+
+    def at(t: np.ndarray):
+        arg = np.outer(t, freqs) + phases
+        return (np.sin(arg) @ amps, np.cos(arg) @ (amps * freqs), -np.sin(arg) @ (amps * freqs ** 2))
+
+    return at
+
+
+def _euler_to_body_rate(e: np.ndarray, e_dot: np.ndarray) -> np.ndarray:
+    """Body rate against NED (N, 3) from ZYX Euler angles (roll, pitch, heading) e and their rates."""
+    roll, pitch = e[:, 0], e[:, 1]
+    dr, dp, dy = e_dot[:, 0], e_dot[:, 1], e_dot[:, 2]
+    return np.column_stack([dr - dy * np.sin(pitch),
+                            dp * np.cos(roll) + dy * np.sin(roll) * np.cos(pitch),
+                            -dp * np.sin(roll) + dy * np.cos(roll) * np.cos(pitch)])
+
+
+def disturbed_readings(trajectory: StationaryTrajectory, disturbance: Disturbance, t: np.ndarray,
+                       rng: np.random.Generator) -> tuple[Rotation, np.ndarray, np.ndarray, np.ndarray]:
+    """(C_nb (N,), gyro rad/s (N, 3), accel m/s^2 (N, 3), velocity NED m/s (N, 3)): what perfect
+    sensors read at times t on the disturbed base (module docstring)."""
+    base = np.radians([trajectory.roll_deg, trajectory.pitch_deg, trajectory.heading_deg])
+    sways = [_sway(rng, np.radians(a), p) for a, p in zip(disturbance.sway_deg, disturbance.sway_period_s)]
+    h = 1e-4   # s: the angular acceleration by central differences of the analytic body rate
+
+    def rates(time: np.ndarray):
+        parts = [s(time) for s in sways]
+        e = base + np.column_stack([p[0] for p in parts])
+        e_dot = np.column_stack([p[1] for p in parts])
+        return e, _euler_to_body_rate(e, e_dot)
+
+    e, w = rates(t)
+    w_dot = (rates(t + h)[1] - rates(t - h)[1]) / (2 * h)
+    C = Rotation.from_euler("ZYX", e[:, ::-1])
+    r = np.array(disturbance.lever_arm_m, dtype=float)
+    w_ie = earth_rate_ned_vector(trajectory.lat_deg)
+    g_n = np.array([0.0, 0.0, normal_gravity(trajectory.lat_deg, trajectory.height_m)])
+    wxr = np.cross(w, r)
+    v = C.apply(wxr)
+    a = C.apply(np.cross(w_dot, r) + np.cross(w, wxr))
+    gyro = w + C.inv().apply(w_ie)
+    accel = C.inv().apply(a + 2 * np.cross(w_ie, v) - g_n)
+    if disturbance.vibration_m_s2 > 0:
+        from scipy.signal import butter, sosfiltfilt
+
+        dt = float(t[1] - t[0])
+        nyquist = 0.5 / dt
+        lo, hi = disturbance.vibration_band_hz
+        if hi >= nyquist:
+            raise InputError(f"--vibration-band-hz: {hi:g} Hz must lie below the log's Nyquist rate {nyquist:g} Hz")
+        sos = butter(2, [lo / nyquist, hi / nyquist], btype="band", output="sos")
+        vib = sosfiltfilt(sos, rng.standard_normal((len(t), 3)), axis=0)
+        accel = accel + vib * (disturbance.vibration_m_s2 / np.sqrt(np.mean(vib ** 2)))
+    return C, gyro, accel, v
+
+
+@dataclass(frozen=True)
 class SimulatedLog:
     """time_s (N,), gyro and accel (N, 3) body FRD, rates or increments; the biases drawn (SI)."""
 
@@ -84,6 +196,14 @@ class SimulatedLog:
     trajectory: StationaryTrajectory
     gyro_bias_rad_s: np.ndarray
     accel_bias_m_s2: np.ndarray
+    end_euler_deg: np.ndarray | None = None    # (3,) roll, pitch, heading at the last sample (disturbed logs)
+
+    @property
+    def truth_euler_deg(self) -> np.ndarray:
+        """Roll, pitch, heading (deg, heading in [0, 360)) at the last sample."""
+        t = self.trajectory
+        e = np.array([t.roll_deg, t.pitch_deg, t.heading_deg]) if self.end_euler_deg is None else self.end_euler_deg
+        return np.array([e[0], e[1], e[2] % 360.0])
 
 
 def _bias(rng: np.random.Generator, sigma: float, tau_s: float | None, n: int, dt: float) -> np.ndarray:
@@ -102,7 +222,7 @@ def _bias(rng: np.random.Generator, sigma: float, tau_s: float | None, n: int, d
 
 
 def simulate_stationary(trajectory: StationaryTrajectory, grade: Grade, duration_s: float, rate_hz: float,
-                        seed: int, sensor_type: str = "rate") -> SimulatedLog:
+                        seed: int, sensor_type: str = "rate", disturbance: Disturbance | None = None) -> SimulatedLog:
     check_number(duration_s, "--duration-s", minimum=0, strict=True)
     check_number(rate_hz, "--rate-hz", minimum=0, strict=True)
     check_int(seed, "--seed", minimum=0)
@@ -116,30 +236,49 @@ def simulate_stationary(trajectory: StationaryTrajectory, grade: Grade, duration
     accel_bias = _bias(rng, grade.accel_bias_m_s2, grade.accel_bias_tau_s, n, dt)
     gyro_noise = rng.standard_normal((n, 3)) * grade.arw_rad_rt_s
     accel_noise = rng.standard_normal((n, 3)) * grade.vrw_m_s_rt_s
+    end = None
+    if disturbance is not None and disturbance.active:
+        t = np.arange(n) * dt
+        C, w_b, f_b, _ = disturbed_readings(trajectory, disturbance, t, np.random.default_rng([seed, 1]))
+        yaw, pitch, roll = C[-1].as_euler("ZYX", degrees=True)
+        end = np.array([roll, pitch, yaw % 360.0])
+        if sensor_type == "increment":
+            # the exact rotation between sampled attitudes (inertial: the Earth's turn included) and the
+            # body-frame velocity change; increments over the preceding interval
+            body_i = Rotation.from_rotvec(np.outer(t, earth_rate_ned_vector(trajectory.lat_deg))) * C
+            turn = (body_i[:-1].inv() * body_i[1:]).as_rotvec()
+            mean_f = 0.5 * (f_b[:-1] + f_b[1:])
+            w_b = np.vstack([turn[:1], turn]) / dt
+            f_b = np.vstack([mean_f[:1], mean_f])
     if sensor_type == "rate":
         gyro = w_b + gyro_bias + gyro_noise / np.sqrt(dt)
         accel = f_b + accel_bias + accel_noise / np.sqrt(dt)
     else:
         gyro = (w_b + gyro_bias) * dt + gyro_noise * np.sqrt(dt)
         accel = (f_b + accel_bias) * dt + accel_noise * np.sqrt(dt)
-    return SimulatedLog(np.arange(n) * dt, gyro, accel, sensor_type, trajectory, gyro_bias[0], accel_bias[0])
+    return SimulatedLog(np.arange(n) * dt, gyro, accel, sensor_type, trajectory, gyro_bias[0], accel_bias[0], end)
 
 
 # ---------------------------------------------------------------- writers
 def truth_record(log: SimulatedLog, grade: Grade, seed: int) -> dict:
     t = log.trajectory
-    return {"roll_deg": t.roll_deg, "pitch_deg": t.pitch_deg, "heading_deg": t.heading_deg % 360.0,
+    roll, pitch, heading = (float(v) for v in log.truth_euler_deg)
+    return {"roll_deg": roll, "pitch_deg": pitch, "heading_deg": heading,
             "lat_deg": t.lat_deg, "lon_deg": t.lon_deg, "height_m": t.height_m,
             "gyro_bias_body_deg_h": (log.gyro_bias_rad_s / DEG * 3600).tolist(),
             "accel_bias_body_ug": (log.accel_bias_m_s2 / 9.80665e-6).tolist(),
-            "grade": asdict(grade), "seed": seed, "sensor_type": log.sensor_type}
+            "grade": asdict(grade), "seed": seed, "sensor_type": log.sensor_type,
+            "attitude_at": "the last sample"}
 
 
-def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: int) -> Path:
+def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: int, axes: str = "frd") -> Path:
     """Write ``log`` as ``fmt`` (csv, gnss-ins-sim, psins) at ``out`` (a file, or a folder for
-    gnss-ins-sim); csv and psins get the truth beside them in ``<out>.truth.json``."""
+    gnss-ins-sim), a csv log in body ``axes`` (frd, flu, rfu); csv and psins get the truth beside
+    them in ``<out>.truth.json``."""
     if fmt not in FORMATS[1:]:
         raise InputError(f"--format: {fmt!r} is not one of {list(FORMATS[1:])}")
+    if axes != "frd" and fmt != "csv":
+        raise InputError(f"--axes: {axes}: a {fmt} log has its own axes; --axes is for csv")
     out = Path(out)
     truth = truth_record(log, grade, seed)
     if fmt == "gnss-ins-sim":
@@ -153,7 +292,7 @@ def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: 
                  "gyro-0.csv": ("gyro_x (deg/s),gyro_y (deg/s),gyro_z (deg/s)", rates),
                  "accel-0.csv": ("accel_x (m/s^2),accel_y (m/s^2),accel_z (m/s^2)", log.accel),
                  "ref_att_euler.csv": ("ref_Yaw (deg),ref_Pitch (deg),ref_Roll (deg)",
-                                       np.tile([t.heading_deg, t.pitch_deg, t.roll_deg], (n, 1))),
+                                       np.tile(log.truth_euler_deg[::-1], (n, 1))),
                  "ref_pos.csv": ("ref_pos_lat (deg),ref_pos_lon (deg),ref_pos_alt (m)",
                                  np.tile([t.lat_deg, t.lon_deg, t.height_m], (n, 1)))}
         for name, (header, data) in files.items():
@@ -165,13 +304,12 @@ def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: 
     if fmt == "csv":
         unit = ("rad/s", "m/s^2") if log.sensor_type == "rate" else ("rad", "m/s")
         header = ",".join(["time (s)"] + [f"gyro_{a} ({unit[0]})" for a in "xyz"] + [f"accel_{a} ({unit[1]})" for a in "xyz"])
-        np.savetxt(out, np.column_stack([log.time_s, log.gyro, log.accel]), delimiter=",", header=header, comments="",
-                   fmt="%.17g")
+        np.savetxt(out, np.column_stack([log.time_s, from_frd(log.gyro, axes), from_frd(log.accel, axes)]), delimiter=",",
+                   header=header, comments="", fmt="%.17g")
     else:
         if log.sensor_type != "increment":
             raise InputError("--sensor-type: the PSINS array holds increments; give --sensor-type increment")
-        frd_to_rfu = lambda v: np.column_stack([v[:, 1], v[:, 0], -v[:, 2]])  # noqa: E731
-        table = np.column_stack([frd_to_rfu(log.gyro), frd_to_rfu(log.accel), log.time_s])
+        table = np.column_stack([from_frd(log.gyro, "rfu"), from_frd(log.accel, "rfu"), log.time_s])
         if out.suffix.lower() == ".npy":
             np.save(out, table)
         elif out.suffix.lower() == ".mat":

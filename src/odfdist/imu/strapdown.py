@@ -13,7 +13,7 @@ Then, with the position fixed (the vehicle stands still, so the navigation frame
 with the Earth only, omega_in = omega_ie):
 
     C_nb(k+1) = exp(-[omega_ie x] T) C_nb(k) exp([phi_k x])
-    v(k+1)    = v(k) + (I - 1/2 [omega_ie x] T) C_nb(k) dv_b0,k + (g_n - 2 omega_ie x v(k)) T
+    v(k+1)    = v(k) + (I - 1/2 [omega_ie x] T) C_nb(k) dv_b0,k + (g_n - 2 omega_ie x v(k)) T,  v_D = 0
 
 with g_n = (0, 0, normal gravity) in NED.  Rotations are scipy ``Rotation`` objects (body
 to NED).  Units: rad, m/s, s.
@@ -83,25 +83,52 @@ class Mechanization:
     period_s: float
 
 
+class Strapdown:
+    """The strapdown equations of the module docstring, one filter interval at a time.
+
+    attitude : C_nb as a (3, 3) matrix; velocity : (3,) m/s NED.  The vertical velocity is held at 0:
+    the height is known (the vehicle stands still), and an undamped vertical channel would feed the
+    vertical accelerometer bias into the horizontal velocity through the Coriolis term, which the
+    error model has no state for.  ``correct`` applies a closed-loop reset.
+    """
+
+    def __init__(self, start: Rotation, period_s: float, lat_deg: float, height_m: float) -> None:
+        self.attitude = start.as_matrix()
+        self.velocity = np.zeros(3)
+        self.period_s = period_s
+        self.w_ie = earth_rate_ned_vector(lat_deg)
+        self.g_n = np.array([0.0, 0.0, normal_gravity(lat_deg, height_m)])
+        self.earth_turn = Rotation.from_rotvec(-self.w_ie * period_s).as_matrix()
+
+    def advance(self, body_turn: np.ndarray, dv_b0: np.ndarray) -> None:
+        """One interval: the body's turn exp([phi x]) (3, 3) and the velocity increment dv_b0 (3,) m/s
+        (body at the interval's start)."""
+        T = self.period_s
+        dv_n = self.attitude @ dv_b0
+        dv_n = dv_n - 0.5 * T * np.cross(self.w_ie, dv_n)
+        v = self.velocity + dv_n + (self.g_n - 2 * np.cross(self.w_ie, self.velocity)) * T
+        v[2] = 0.0
+        self.velocity = v
+        self.attitude = self.earth_turn @ self.attitude @ body_turn
+
+    def correct(self, phi_hat: np.ndarray, velocity_error_ne: np.ndarray) -> None:
+        """Reset by an estimated attitude error phi (3,) rad (C_true = exp([phi x]) C) and north, east
+        velocity error (2,) m/s."""
+        self.attitude = Rotation.from_rotvec(phi_hat).as_matrix() @ self.attitude
+        self.velocity = self.velocity - np.r_[velocity_error_ne, 0.0]
+
+
 def mechanize(start: Rotation, phi: np.ndarray, dv_b0: np.ndarray, period_s: float, lat_deg: float,
               height_m: float) -> Mechanization:
-    """The strapdown equations of the module docstring over M intervals."""
+    """The strapdown equations of the module docstring over M intervals (feed-forward: no correction)."""
     m = len(phi)
-    w_ie = earth_rate_ned_vector(lat_deg)
-    g_n = np.array([0.0, 0.0, normal_gravity(lat_deg, height_m)])
-    earth_turn = Rotation.from_rotvec(-w_ie * period_s)
-    body_turns = Rotation.from_rotvec(phi)
-    quats = np.empty((m + 1, 4))
-    attitude = start
-    quats[0] = attitude.as_quat()
-    for k in range(m):
-        attitude = earth_turn * attitude * body_turns[k]
-        quats[k + 1] = attitude.as_quat()
-    rotations = Rotation.from_quat(quats)
-    dv_n = rotations[:-1].apply(dv_b0)
-    dv_n -= 0.5 * period_s * np.cross(w_ie, dv_n)
+    nav = Strapdown(start, period_s, lat_deg, height_m)
+    turns = Rotation.from_rotvec(phi).as_matrix()
+    attitudes = np.empty((m + 1, 3, 3))
     velocity = np.zeros((m + 1, 3))
-    for k in range(m):   # the Coriolis term couples the steps: a short recursion on (3,) vectors
-        v = velocity[k]
-        velocity[k + 1] = v + dv_n[k] + (g_n - 2 * np.cross(w_ie, v)) * period_s
-    return Mechanization(rotations, velocity, period_s)
+    attitudes[0] = nav.attitude
+    for k in range(m):
+        nav.advance(turns[k], dv_b0[k])
+        attitudes[k + 1] = nav.attitude
+        velocity[k + 1] = nav.velocity
+    return Mechanization(Rotation.from_matrix(attitudes), velocity, period_s)

@@ -122,19 +122,26 @@ class DashboardSpec:
 
 @dataclass(frozen=True)
 class ImuSpec:
-    """An IMU log to align over the distributed runtime: the log (path, --format, --sensor-type),
-    the place (deg, m), the grade (preset or TOML path), the coarse window (s) and the
-    zero-velocity measurement's 1 sigma (m/s).  The filter rate is the RunSpec's rate_hz."""
+    """An IMU log to align over the distributed runtime: the log (path, --format, --sensor-type,
+    --axes, the part --start-s to --end-s), the place (deg, m; lat_deg None: from the gyros), the
+    grade (preset or TOML path), where the noise comes from (log, grade), the coarse method and
+    window (s) and the zero-velocity measurement's 1 sigma (m/s; None: from the log).  The filter
+    rate is the RunSpec's rate_hz; the distributed fine alignment is feed-forward."""
 
     path: str
-    lat_deg: float
+    lat_deg: float | None
     lon_deg: float
     height_m: float
     format: str = "auto"
     sensor_type: str | None = None
     grade: str = "navigation"
     coarse_s: float = 60.0
-    zupt_sigma_m_s: float = 1e-3
+    zupt_sigma_m_s: float | None = None
+    axes: str | None = None
+    noise: str = "log"
+    coarse: str = "auto"
+    start_s: float | None = None
+    end_s: float | None = None
 
     def to_dict(self) -> dict:
         return {k: v for k, v in asdict(self).items() if v is not None}
@@ -142,19 +149,19 @@ class ImuSpec:
     @classmethod
     def from_dict(cls, data: dict, source: str = "imu") -> "ImuSpec":
         known = {f.name for f in fields(cls)}
-        if not isinstance(data, dict) or set(data) - known or not {"path", "lat_deg", "lon_deg", "height_m"} <= set(data):
+        if not isinstance(data, dict) or set(data) - known or not {"path", "lon_deg", "height_m"} <= set(data):
             raise InputError(f"{source}: {data!r} is not an IMU specification (fields {sorted(known)})")
-        return cls(**data)
+        return cls(**{"lat_deg": None, **data})
 
     def prepare(self, rate_hz: float):
         """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
         from ..imu.align import AlignmentOptions, prepare_alignment
         from ..imu.grade import load_grade
-        from ..imu.log import read_log
+        from ..imu.log import crop_log, read_log
 
-        log = read_log(self.path, self.format, self.sensor_type)
+        log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes), self.start_s, self.end_s)
         options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade), rate_hz,
-                                   self.coarse_s, self.zupt_sigma_m_s)
+                                   self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse)
         return prepare_alignment(log, options)
 
 

@@ -1,0 +1,181 @@
+"""Sensor noise measured from a log at rest: the overlapping Allan deviation and its noise terms.
+
+For each axis the overlapping Allan deviation sigma(tau) of the rate (rad/s or m/s^2) is computed
+by allantools (``oadev``, IEEE Std 952-1997, annex C) on octave-spaced averaging times from one
+sample to a fifth of the log, and the Allan variance is fitted by non-negative least squares as
+the sum of the four classical terms (IEEE Std 952, table C.1; El-Sheimy, Hou and Niu, *IEEE
+Trans. Instrum. Meas.* 57(1), 2008):
+
+    sigma^2(tau) = 3 Q^2 / tau^2 + N^2 / tau + (2 ln 2 / pi) B^2 + K^2 tau / 3
+
+Q quantization (rad; m/s), N white noise (angle random walk, rad/rt-s; velocity random walk,
+m/s/rt-s), B bias instability (rad/s; m/s^2), K rate random walk (rad/s/rt-s; m/s^2/rt-s).
+Each row of the fit is divided by the measured variance (a relative fit, every tau weighs alike
+on the log-log plot) and weighted by the root of the number of independent averages at that tau.
+A term's tau range is where it is the largest of the four in the fit; a term that is never the
+largest has no range and its value is only an upper bound of what the log can show.
+
+Sway and vibration on a real vehicle are motion the sensor measures, not noise: the gyros see
+the sway, the accelerometers the vibration, and the mechanization follows both.  Their deviation
+has a hump (rising as tau below their period, falling as 1 / tau above it) that no sum of the four
+terms follows.  So a sensor's white noise counts as *resolved* only where the fit follows the
+measured deviation at every tau within RESOLVED_MISFIT standard errors of the estimate (the
+deviation's relative standard error is about 1 / rt(2 (K - 1)) with K = T / tau averages); for an
+unresolved sensor the log gives only an upper bound on its white noise, min over tau of
+sigma(tau) rt(tau) (no term can exceed the whole), and the filter keeps the grade's figure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+
+from ..errors import InputError
+
+TERMS = ("quantization", "white", "bias_instability", "rate_random_walk")
+POWERS = np.array([-2.0, -1.0, 0.0, 1.0])          # of tau in each term's Allan variance
+#: Allan variance = COEFFICIENT * value^2 * tau^power
+COEFFICIENT = np.array([3.0, 1.0, 2.0 * math.log(2.0) / math.pi, 1.0 / 3.0])
+MIN_CLUSTERS = 5        # the longest tau is a fifth of the log
+RESOLVED_MISFIT = 5.0   # standard errors: a fit further from the measured deviation anywhere is not the noise
+AXIS_NAMES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
+
+
+@dataclass(frozen=True)
+class NoiseTerm:
+    """One fitted term: value (SI, see the module docstring) and the tau range (s) where it leads."""
+
+    name: str
+    value: float
+    tau_range_s: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
+class AxisNoise:
+    """One axis: taus_s (T,), adev (T,) measured (rad/s or m/s^2), and the fitted terms by name."""
+
+    axis: str
+    taus_s: np.ndarray
+    adev: np.ndarray
+    terms: dict[str, NoiseTerm]
+
+    def fitted_adev(self, taus_s: np.ndarray) -> np.ndarray:
+        values = np.array([self.terms[t].value for t in TERMS])
+        return np.sqrt(term_variances(values, taus_s).sum(axis=1))
+
+    duration_s: float = 0.0
+
+    @property
+    def white(self) -> float:
+        return self.terms["white"].value
+
+    @property
+    def misfit(self) -> float:
+        """The fit's largest departure from the measured deviation, in standard errors of the estimate."""
+        clusters = self.duration_s / self.taus_s
+        return float(np.max(np.abs(np.log(self.fitted_adev(self.taus_s) / self.adev)) * np.sqrt(2 * (clusters - 1))))
+
+    @property
+    def resolved(self) -> bool:
+        return self.misfit <= RESOLVED_MISFIT
+
+    @property
+    def white_upper_bound(self) -> float:
+        """What the white noise cannot exceed: min over tau of sigma(tau) rt(tau)."""
+        return float(np.min(self.adev * np.sqrt(self.taus_s)))
+
+
+def term_variances(values: np.ndarray, taus_s: np.ndarray) -> np.ndarray:
+    """(T, 4) Allan variance of each term at each tau."""
+    return COEFFICIENT[None, :] * values[None, :] ** 2 * np.asarray(taus_s)[:, None] ** POWERS[None, :]
+
+
+def octave_taus(dt_s: float, duration_s: float) -> np.ndarray:
+    """Averaging times dt * 2^(j/2), j = 0, 1, ..., up to duration / MIN_CLUSTERS."""
+    top = duration_s / MIN_CLUSTERS
+    if top < 4 * dt_s:
+        raise InputError(f"noise: a {duration_s:g} s log is too short for an Allan analysis (needs >= "
+                         f"{20 * dt_s:g} s)")
+    j = np.arange(0, int(2 * math.log2(top / dt_s)) + 1)
+    return dt_s * 2.0 ** (j / 2.0)
+
+
+def fit_terms(taus_s: np.ndarray, avar: np.ndarray, duration_s: float) -> np.ndarray:
+    """(4,) non-negative term values (Q, N, B, K) fitting the Allan variance ``avar`` (T,)."""
+    weight = np.sqrt(duration_s / taus_s) / avar
+    design = COEFFICIENT[None, :] * taus_s[:, None] ** POWERS[None, :] * weight[:, None]
+    coefficients, _ = nnls(design, avar * weight)
+    return np.sqrt(coefficients)
+
+
+def axis_noise(axis: str, rate: np.ndarray, dt_s: float) -> AxisNoise:
+    """The Allan deviation of one axis's rate samples (N,) and its fitted terms."""
+    import allantools
+
+    duration = len(rate) * dt_s
+    taus = octave_taus(dt_s, duration)
+    taus_out, adev, _, _ = allantools.oadev(np.asarray(rate, dtype=float), rate=1.0 / dt_s, data_type="freq",
+                                            taus=taus)
+    taus_out, adev = np.asarray(taus_out, dtype=float), np.asarray(adev, dtype=float)
+    keep = adev > 0
+    taus_out, adev = taus_out[keep], adev[keep]
+    if len(taus_out) < 3:
+        raise InputError(f"noise: {axis}: the samples do not vary (a constant or quantized-to-nothing column?)")
+    values = fit_terms(taus_out, adev ** 2, duration)
+    shares = term_variances(values, taus_out)
+    leading = np.argmax(shares, axis=1)
+    terms = {}
+    for i, name in enumerate(TERMS):
+        where = taus_out[leading == i]
+        rng = (float(where.min()), float(where.max())) if len(where) and values[i] > 0 else None
+        terms[name] = NoiseTerm(name, float(values[i]), rng)
+    return AxisNoise(axis, taus_out, adev, terms, duration)
+
+
+@dataclass(frozen=True)
+class NoiseReport:
+    """The six axes' noise (gyro x, y, z then accel x, y, z) of a log at rest, and what the
+    filter takes from it: ARW (rad/rt-s) and VRW (m/s/rt-s), the largest axis of each."""
+
+    axes: tuple[AxisNoise, ...]
+    duration_s: float
+    dt_s: float
+
+    @property
+    def gyro(self) -> tuple[AxisNoise, ...]:
+        return self.axes[:3]
+
+    @property
+    def accel(self) -> tuple[AxisNoise, ...]:
+        return self.axes[3:]
+
+    def sensor(self, name: str) -> tuple[AxisNoise, ...]:
+        return self.gyro if name == "gyro" else self.accel
+
+    def resolved(self, sensor: str) -> bool:
+        """Whether every axis of ``sensor`` (gyro, accel) follows the noise model (module docstring)."""
+        return all(a.resolved for a in self.sensor(sensor))
+
+    def white(self, sensor: str) -> float:
+        """The largest axis's white noise (rad/rt-s or m/s/rt-s): the fitted one where resolved, else the
+        upper bound."""
+        axes = self.sensor(sensor)
+        return max(a.white if self.resolved(sensor) else a.white_upper_bound for a in axes)
+
+    @property
+    def arw_rad_rt_s(self) -> float:
+        return self.white("gyro")
+
+    @property
+    def vrw_m_s_rt_s(self) -> float:
+        return self.white("accel")
+
+
+def measure_noise(gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray, dt_s: float) -> NoiseReport:
+    """The noise of every axis from rate samples gyro (N, 3) rad/s and accel (N, 3) m/s^2 at rest."""
+    columns = np.column_stack([gyro_rad_s, accel_m_s2])
+    axes = tuple(axis_noise(name, columns[:, i], dt_s) for i, name in enumerate(AXIS_NAMES))
+    return NoiseReport(axes, len(columns) * dt_s, dt_s)

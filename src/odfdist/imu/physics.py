@@ -1,0 +1,270 @@
+"""The log's physics checked against what the user said: units, latitude, gravity, axes, rest.
+
+A sensor at rest reads the Earth rate (Omega, 15.04 deg/h) on its gyros and normal gravity on its
+accelerometers, both constant in the body frame.  What the log reads over the coarse window is
+compared with what the place, the grade and the declared units and axes imply; each departure is
+a :class:`LogWarning` naming the quantity, the value measured and the value expected, or an
+:class:`~odfdist.errors.InputError` where the answer would be meaningless (a unit off by 57.3, a
+latitude in the wrong hemisphere, a vehicle that moved).
+
+Motion and disturbance are found in the samples themselves (:func:`find_motion`): the rates less
+their median (which removes the bias and the Earth rate, constant for a sensor at rest) turn a
+body-fixed frame, the specific force is integrated in it, and per window the turn and the
+velocity are compared with the quiet windows of the same log.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError
+from ..model.earth import EARTH_RATE_RAD_S, normal_gravity
+
+DEG = math.pi / 180.0
+DEG_H = DEG / 3600.0
+UG = 9.80665e-6
+#: a sensor whose heading limit (gyro bias / (Omega cos lat)) exceeds this cannot find north:
+#: it is levelled, and its heading is not answered (the small-angle error model would not hold)
+LEVEL_ONLY_HEADING_LIMIT_DEG = 10.0
+#: the gyro magnitudes a wrong unit gives, as multiples of the Earth rate
+UNIT_MISTAKES = {"deg/s under a rad/s header? write gyro_x (deg/s)": 1 / DEG,
+                 "rad/s under a deg/s header? write gyro_x (rad/s)": DEG,
+                 "deg/h under a rad/s header? write gyro_x (deg/h)": 1 / DEG_H}
+GRAVITY_ANOMALY_M_S2 = 3e-3       # |g - normal gravity| the Earth's anomalies and deflections reach
+TURN_LIMIT_DEG = 3.0              # a turn beyond this within MOTION_WINDOW_S is motion, not sway
+SPEED_LIMIT_M_S = 0.1             # a velocity change beyond this within MOTION_WINDOW_S is motion
+MOTION_WINDOW_S = 10.0
+SPAN_WINDOW_S = 5.0               # disturbed spans: windows this long
+DISTURBED_FACTOR = 3.0            # a window this many times the log's median rms is disturbed
+
+
+@dataclass(frozen=True)
+class LogWarning:
+    """quantity: what was checked ("gyro magnitude", "latitude", ...); message: one line, plain numbers."""
+
+    quantity: str
+    message: str
+
+    def to_dict(self) -> dict:
+        return {"quantity": self.quantity, "message": self.message}
+
+
+def hemisphere(lat_deg: float) -> str:
+    return f"{abs(lat_deg):.2f} deg {'N' if lat_deg >= 0 else 'S'}"
+
+
+# ---------------------------------------------------------------- units and the gyros' reach
+@dataclass(frozen=True)
+class GyroReading:
+    """What the mean rate says: ratio to the Earth rate, the least bias it implies (rad/s), and whether
+    the sensor can gyrocompass (its effective heading limit, deg, below LEVEL_ONLY_HEADING_LIMIT_DEG)."""
+
+    ratio: float
+    least_bias_rad_s: float
+    heading_limit_deg: float
+
+    @property
+    def can_gyrocompass(self) -> bool:
+        return self.heading_limit_deg <= LEVEL_ONLY_HEADING_LIMIT_DEG
+
+
+def check_gyro_magnitude(w_mean_rad_s: np.ndarray, lat_deg: float, grade, sigma_mean_rad_s: float,
+                         warnings: list[LogWarning]) -> GyroReading:
+    """The mean rate's magnitude against the Earth rate: a wrong unit is an error where the grade rules
+    out the bias it would take; a bias beyond the grade's is a warning; both set what the sensor can do.
+    sigma_mean_rad_s: 1 sigma per axis of the mean rate's error from noise and sway (not the bias)."""
+    magnitude = float(np.linalg.norm(w_mean_rad_s))
+    ratio = magnitude / EARTH_RATE_RAD_S
+    least_bias = abs(magnitude - EARTH_RATE_RAD_S)
+    sigma = math.sqrt(3 * grade.gyro_bias_rad_s ** 2 + 3 * sigma_mean_rad_s ** 2)
+    plausible = least_bias <= 5 * sigma
+    if not plausible:
+        for hint, factor in UNIT_MISTAKES.items():
+            if abs(ratio / factor - 1) < 0.15 and grade.gyro_bias_rad_s < 0.1 * factor * EARTH_RATE_RAD_S:
+                raise InputError(f"gyro magnitude: the gyros read {ratio:.4g}x the Earth rate at rest: {hint}")
+        warnings.append(LogWarning(
+            "gyro magnitude",
+            f"the gyros read {ratio:.4g}x the Earth rate at rest ({magnitude / DEG:.4g} deg/s): a bias of at least "
+            f"{least_bias / DEG_H:.4g} deg/h, beyond the grade {grade.name}'s {grade.gyro_bias_deg_h:.4g} deg/h "
+            "(a MEMS sensor? --grade mems or a TOML with its figures)"))
+    cos_lat = math.cos(math.radians(lat_deg))
+    limit = max(grade.gyro_bias_rad_s, least_bias if not plausible else 0.0) / (EARTH_RATE_RAD_S * cos_lat)
+    return GyroReading(ratio, least_bias, math.degrees(min(limit, math.pi)))
+
+
+# ---------------------------------------------------------------- place
+def latitude_from_gyros(w_mean_rad_s: np.ndarray, f_mean_m_s2: np.ndarray, sigma_w_rad_s: float) -> tuple[float, float]:
+    """(latitude deg, 1 sigma deg) from the Earth rate's vertical component: sin L = w . f / (|f| Omega),
+    the specific force pointing up at rest; sigma from a rate error ``sigma_w_rad_s`` on that component."""
+    sin_lat = float(np.dot(w_mean_rad_s, f_mean_m_s2) / (np.linalg.norm(f_mean_m_s2) * EARTH_RATE_RAD_S))
+    lat = math.degrees(math.asin(max(-1.0, min(1.0, sin_lat))))
+    cos_lat = max(math.cos(math.radians(lat)), 1e-3)
+    return lat, math.degrees(sigma_w_rad_s / EARTH_RATE_RAD_S / cos_lat)
+
+
+def check_latitude_given(lat_deg: float, measured: tuple[float, float], option: str,
+                         warnings: list[LogWarning]) -> None:
+    """--lat-deg against the gyros' latitude: an error beyond 5 sigma + 0.5 deg, a warning beyond 3 sigma + 0.1."""
+    lat, sigma = measured
+    off = abs(lat - lat_deg)
+    text = (f"the gyros put you at {abs(lat):.2f} +- {sigma:.2g} deg {'N' if lat >= 0 else 'S'}, not "
+            f"{hemisphere(lat_deg)}")
+    if off > 5 * sigma + 0.5:
+        raise InputError(f"{option}: {lat_deg:g}: {text}; give the latitude of the place, or {option} auto")
+    if off > 3 * sigma + 0.1:
+        warnings.append(LogWarning("latitude", f"{option} {lat_deg:g}: {text}"))
+
+
+def check_gravity(f_mean_m_s2: np.ndarray, lat_deg: float, height_m: float, grade, vrw_m_s_rt_s: float,
+                  window_s: float, warnings: list[LogWarning]) -> None:
+    """The specific force's magnitude against normal gravity at the place (tolerance: 5 sigma of the grade's
+    bias and the measured noise, plus what the Earth's gravity anomalies reach)."""
+    measured = float(np.linalg.norm(f_mean_m_s2))
+    expected = normal_gravity(lat_deg, height_m)
+    sigma = math.sqrt(grade.accel_bias_m_s2 ** 2 + vrw_m_s_rt_s ** 2 / window_s)
+    if abs(measured - expected) > 5 * sigma + GRAVITY_ANOMALY_M_S2:
+        warnings.append(LogWarning(
+            "gravity",
+            f"the accelerometers read {measured:.5f} m/s^2 at rest; normal gravity at {hemisphere(lat_deg)}, "
+            f"{height_m:g} m is {expected:.5f} m/s^2 ({abs(measured - expected) / UG:.0f} ug apart): check --lat-deg, "
+            "--height-m and the accelerometers' scale"))
+
+
+def check_roll(roll_deg: float, warnings: list[LogWarning]) -> None:
+    if abs(roll_deg) > 90.0:
+        warnings.append(LogWarning(
+            "roll", f"roll {roll_deg:.1f} deg: upside down, or forward-left-up axes (ROS)? declare them: --axes flu"))
+
+
+# ---------------------------------------------------------------- motion and disturbance
+@dataclass(frozen=True)
+class Span:
+    """A stretch of the log (s, log time) and its rms rate (deg/s, less the log's median) and velocity (m/s)."""
+
+    start_s: float
+    end_s: float
+    rms_rate_deg_s: float
+    rms_velocity_m_s: float
+
+    def to_dict(self) -> dict:
+        return {"start_s": self.start_s, "end_s": self.end_s, "rms_rate_deg_s": self.rms_rate_deg_s,
+                "rms_velocity_m_s": self.rms_velocity_m_s}
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The log's disturbance: spans (windows DISTURBED_FACTOR x the median), the whole log's rms rate
+    (deg/s) and velocity (m/s), and sway_rad (3,): the rms per axis of the attitude's wobble (the
+    integrated rate less its median and its best line), which corrupts a mean rate over T by up to
+    rt-2 sway / T."""
+
+    spans: tuple[Span, ...]
+    rms_rate_deg_s: float
+    rms_velocity_m_s: float
+    sway_rad: np.ndarray
+
+    def mean_rate_sigma(self, window_s: float) -> np.ndarray:
+        """(3,) rad/s: 1 sigma of a mean rate over ``window_s`` from the sway's net turn."""
+        return np.sqrt(2.0) * self.sway_rad / window_s
+
+
+def _windows(x: np.ndarray, n: int) -> np.ndarray:
+    m = len(x) // n
+    return x[: m * n].reshape(m, n, *x.shape[1:])
+
+
+def _detrended(blocks: np.ndarray) -> np.ndarray:
+    """(W, n, 3) windows less each one's best line in time: a velocity's slow drift from an offset in
+    the specific force (a frame the gyro noise has turned a little) is no motion."""
+    n = blocks.shape[1]
+    basis, _ = np.linalg.qr(np.column_stack([np.ones(n), np.arange(n, dtype=float)]))
+    return blocks - np.einsum("ij,wjk->wik", basis, np.einsum("ji,wjk->wik", basis, blocks))
+
+
+def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> Motion:
+    """Refuse a log in which the vehicle moved (a turn or a velocity change beyond the limits within
+    MOTION_WINDOW_S); return its disturbed spans.  gyro, accel: rates (N, 3), body."""
+    dt = float(np.median(np.diff(time_s)))
+    rate = gyro_rad_s - np.median(gyro_rad_s, axis=0)
+    turns = Rotation.from_rotvec(rate[:-1] * dt).as_matrix()
+    frames = np.empty((len(time_s), 3, 3))
+    frames[0] = np.eye(3)
+    for k in range(len(turns)):   # the body-fixed frame the sensor would keep at rest
+        frames[k + 1] = frames[k] @ turns[k]
+    f_fixed = np.einsum("kij,kj->ki", frames, accel_m_s2)
+    velocity = np.cumsum(f_fixed - np.median(f_fixed, axis=0), axis=0) * dt
+    angle = np.cumsum(rate, axis=0) * dt
+    n_motion = max(2, int(round(MOTION_WINDOW_S / dt)))
+    step = max(1, n_motion // 4)
+    starts = np.arange(0, max(1, len(time_s) - n_motion), step)
+    for what, series, limit, unit, scale in (("turned", angle, TURN_LIMIT_DEG * DEG, "deg", 1 / DEG),
+                                             ("moved", velocity, SPEED_LIMIT_M_S, "m/s", 1.0)):
+        blocks = np.stack([series[i:i + n_motion] for i in starts])
+        if what == "moved":
+            blocks = _detrended(blocks)
+        spreads = np.linalg.norm(blocks.max(axis=1) - blocks.min(axis=1), axis=1)
+        if spreads.max() > limit:
+            first = int(np.argmax(spreads > limit))
+            last = first
+            while last + 1 < len(spreads) and spreads[last + 1] > limit:
+                last += 1
+            i, j = starts[first], starts[last] + n_motion - 1
+            span = series[i:j + 1]
+            spread = float(np.linalg.norm(span.max(axis=0) - span.min(axis=0))) if what == "turned" else spreads[first:last + 1].max()
+            detail = f"{spread * scale:.3g} {unit}" if what == "turned" else f"a velocity change of {spread:.3g} m/s"
+            raise InputError(f"IMU log: the vehicle {what} ({detail}) between {time_s[i]:.2f} s and "
+                             f"{time_s[j]:.2f} s; alignment needs it at rest: cut the log with --start-s and --end-s")
+    n_span = max(2, int(round(SPAN_WINDOW_S / dt)))
+    rate_w = _windows(rate, n_span)
+    vel_w = _windows(velocity, n_span)
+    rms_rate = np.sqrt(np.mean(np.sum(rate_w ** 2, axis=2), axis=1))
+    vel_dev = _detrended(vel_w)
+    rms_vel = np.sqrt(np.mean(np.sum(vel_dev ** 2, axis=2), axis=1))
+    disturbed = (rms_rate > DISTURBED_FACTOR * np.median(rms_rate)) | (rms_vel > DISTURBED_FACTOR * np.median(rms_vel))
+    spans = []
+    k = 0
+    while k < len(disturbed):
+        if not disturbed[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(disturbed) and disturbed[j + 1]:
+            j += 1
+        sl = slice(k, j + 1)
+        spans.append(Span(float(time_s[k * n_span]), float(time_s[min((j + 1) * n_span, len(time_s) - 1)]),
+                          float(np.sqrt(np.mean(rms_rate[sl] ** 2)) / DEG), float(np.sqrt(np.mean(rms_vel[sl] ** 2)))))
+        k = j + 1
+    wobble = _detrended(angle[None])[0]
+    return Motion(tuple(spans), float(np.sqrt(np.mean(rms_rate ** 2)) / DEG), float(np.sqrt(np.mean(rms_vel ** 2))),
+                  np.sqrt(np.mean(wobble ** 2, axis=0)))
+
+
+def zupt_noise(z_m_s: np.ndarray, period_s: float, step_sigma_m_s: float, window_s: float = 30.0) -> float:
+    """1 sigma (m/s) of the zero-velocity measurement's disturbance, from the mechanized velocity z
+    (steps, 2) itself.  The velocity that sway at a lever arm and vibration add wanders and returns;
+    the error states make it grow slowly.  So: the variance of z's departure from a local quadratic
+    (Savitzky-Golay over ``window_s``, which follows the slow growth), less what the velocity random
+    walk (``step_sigma_m_s`` per step, the filter's own VRW rt-T) leaves in that departure (exactly:
+    the sum of the squared partial sums of the detrending's impulse response), on the worse axis;
+    and never below the white-velocity term Q of the Allan analysis of z's rate of change
+    (:mod:`.allan`) nor ``step_sigma_m_s`` itself."""
+    from scipy.signal import savgol_coeffs, savgol_filter
+
+    from .allan import axis_noise
+
+    width = int(round(window_s / period_s)) | 1
+    if len(z_m_s) < 3 * width:
+        return step_sigma_m_s
+    residual = z_m_s - savgol_filter(z_m_s, width, 2, axis=0, mode="interp")
+    residual = residual[width // 2: len(z_m_s) - width // 2]
+    response = -savgol_coeffs(width, 2)
+    response[width // 2] += 1.0
+    walk_share = float(np.sum(np.cumsum(response) ** 2))
+    disturbance = float(np.max(np.mean(residual ** 2, axis=0))) - walk_share * step_sigma_m_s ** 2
+    rate = np.diff(z_m_s, axis=0) / period_s
+    q = [axis_noise(f"velocity {i}", rate[:, i], period_s).terms["quantization"].value for i in range(rate.shape[1])]
+    return math.sqrt(max(step_sigma_m_s ** 2, max(q) ** 2, disturbance))
