@@ -241,6 +241,14 @@ def alignment_lines(report: dict) -> list[str]:
     lines.append(f"gyro drift NED {g[0]:+.5f}, {g[1]:+.5f}, {g[2]:+.5f} deg/h; accel bias NE {a[0]:+.1f}, "
                  f"{a[1]:+.1f} ug; static limits: level {lim['level']:.4f}, heading {lim['heading']:.4f} deg"
                  + ("" if report["gyrocompass"] else " (this grade cannot gyrocompass)"))
+    if "figures" in report:   # what the log said (align's lines), and its warnings on stderr
+        from .align import noise_line, warn
+
+        lines.extend(noise_line(report).splitlines())
+        z = report["zupt_sigma_m_s"]
+        lines.append(f"coarse method {report['coarse_method']}; zero-velocity measurement 1 sigma {z['value']:.3g} m/s "
+                     f"({z['source']})")
+        warn(report.get("warnings", []))
     return lines
 
 

@@ -203,9 +203,7 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
     """Measure the log's noise and disturbance and check its physics against the options (module
     :mod:`.physics`); refuses a log whose answer would be meaningless."""
     gyro, accel = log.rates()
-    n_coarse = int(round(options.coarse_s / log.dt_s))
-    if n_coarse < 2 or n_coarse >= log.samples - 1:
-        raise InputError(f"--coarse-s: {options.coarse_s:g} s is not within the {log.duration_s:.6g} s log")
+    coarse_samples(log, options)
     noise = measure_noise(gyro, accel, log.dt_s)
     motion = find_motion(log.time_s, gyro, accel)
     warnings: list[LogWarning] = []
@@ -351,16 +349,22 @@ def refuse_level_only(inspection: Inspection, source: str) -> None:
                          "needs a sensor that gyrocompasses")
 
 
+def coarse_samples(log: ImuLog, options: AlignmentOptions) -> tuple[int, int]:
+    """(samples per filter step, samples of the coarse window), or why the log cannot be split so."""
+    per = samples_per_step(log, options.rate_hz)
+    n_coarse = int(round(options.coarse_s / log.dt_s))
+    if n_coarse < 2 or n_coarse > log.samples - 1 - 10 * per:
+        raise InputError(f"--coarse-s: {options.coarse_s:g} s leaves {max(0.0, log.duration_s - options.coarse_s):.3g} s "
+                         f"of a {log.duration_s:.3g} s log for the fine alignment; it needs at least "
+                         f"{10 * per * log.dt_s:g} s (10 filter steps) after the coarse window")
+    return per, n_coarse
+
+
 def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection | None = None) -> Prepared:
     """Inspection, coarse alignment over the first ``coarse_s``, mechanization over the rest, and the model."""
-    per = samples_per_step(log, options.rate_hz)
+    per, n_coarse = coarse_samples(log, options)
     period = per * log.dt_s
     theta, dv, dt = sample_increments(log)
-    n_coarse = int(round(options.coarse_s / log.dt_s))
-    if n_coarse < 2 or n_coarse > len(dt) - 10 * per:
-        raise InputError(f"--coarse-s: {options.coarse_s:g} s leaves {max(0.0, log.duration_s - options.coarse_s):.3g} s "
-                         f"of a {log.duration_s:.3g} s log for the fine alignment; it needs at least {10 * period:g} s "
-                         "(10 filter steps) after the coarse window")
     inspection = inspection or inspect_log(log, options)
     refuse_level_only(inspection, log.source)
     grade, lat = inspection.grade, inspection.lat_deg
@@ -476,6 +480,8 @@ def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: st
     closed = loop == "closed"
     att = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
     vel = [STATE_NAMES.index(s) for s in ("uN", "vE")]
+    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
+    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
     if closed:
         phi, dv_b0 = prepared.increments
         nav = Strapdown(prepared.coarse.attitude, prepared.mechanization.period_s, prepared.lat_deg,
@@ -493,8 +499,12 @@ def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: st
             nav.advance(turns[k], dv_b0[k])
             x = state[0] * S
             nav.correct(x[att], x[vel])
-            state = state.copy()
-            state[0, att + vel] = 0.0
+            # the bias states are the biases seen through the mechanized attitude: they turn with it
+            turn = Rotation.from_rotvec(x[att]).as_matrix()
+            x[eps] = turn @ x[eps]
+            x[nab] = (turn @ np.r_[x[nab], 0.0])[:2]
+            x[att + vel] = 0.0
+            state = (x / S)[None, :]
             attitudes[k + 1] = nav.attitude
         xs[k + 1] = state[0]
         if progress is not None and (k % every == 0 or k + 1 == setup.steps):

@@ -74,7 +74,10 @@ class AxisNoise:
 
     @property
     def misfit(self) -> float:
-        """The fit's largest departure from the measured deviation, in standard errors of the estimate."""
+        """The fit's largest departure from the measured deviation, in standard errors of the estimate
+        (infinite for a column that does not vary)."""
+        if not np.all(self.adev > 0):
+            return math.inf
         clusters = self.duration_s / self.taus_s
         return float(np.max(np.abs(np.log(self.fitted_adev(self.taus_s) / self.adev)) * np.sqrt(2 * (clusters - 1))))
 
@@ -121,9 +124,9 @@ def axis_noise(axis: str, rate: np.ndarray, dt_s: float) -> AxisNoise:
                                             taus=taus)
     taus_out, adev = np.asarray(taus_out, dtype=float), np.asarray(adev, dtype=float)
     keep = adev > 0
+    if keep.sum() < 3:   # a noise-free column (a simulation): nothing to measure, so nothing resolved
+        return AxisNoise(axis, taus_out, adev, {t: NoiseTerm(t, 0.0, None) for t in TERMS}, duration)
     taus_out, adev = taus_out[keep], adev[keep]
-    if len(taus_out) < 3:
-        raise InputError(f"noise: {axis}: the samples do not vary (a constant or quantized-to-nothing column?)")
     values = fit_terms(taus_out, adev ** 2, duration)
     shares = term_variances(values, taus_out)
     leading = np.argmax(shares, axis=1)
