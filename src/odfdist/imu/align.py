@@ -373,7 +373,8 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
         n_coarse -= n_coarse % per
         phi_c, dv_c = combine(theta[:n_coarse], dv[:n_coarse], per)
         coarse = inertial_coarse_align(phi_c, dv_c, period, lat, options.height_m,
-                                       grade.arw_rad_rt_s * np.sqrt(period), grade.vrw_m_s_rt_s * np.sqrt(period))
+                                       grade.arw_rad_rt_s * np.sqrt(period), grade.vrw_m_s_rt_s * np.sqrt(period),
+                                       inspection.motion.rms_velocity_m_s)
     else:
         window = float(dt[:n_coarse].sum())
         f_mean = dv[:n_coarse].sum(axis=0) / window

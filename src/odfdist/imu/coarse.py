@@ -148,14 +148,18 @@ def coarse_align(f_b: np.ndarray, w_b: np.ndarray, window_s: float, samples: int
 
 
 def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg: float, height_m: float,
-                          gyro_noise_rad: float, accel_noise_m_s: float, draws: int = 128) -> CoarseAlignment:
+                          gyro_noise_rad: float, accel_noise_m_s: float, velocity_wander_m_s: float = 0.0,
+                          draws: int = 128) -> CoarseAlignment:
     """The inertial-frame coarse alignment (module docstring) with its error model.
 
     phi, dv (M, 3): the window's step increments; gyro_noise_rad, accel_noise_m_s: 1 sigma of one
-    step's angle and velocity increment from the sensors' white noise (ARW rt-T, VRW rt-T).
-    J_f, J_w by central differences of the same function for constant biases (as mean-rate
-    errors, rad per m/s^2 and rad per rad/s); the noise's share of phi's covariance by ``draws``
-    seeded draws of that white noise through the same function (their sample covariance).
+    step's angle and velocity increment from the sensors' white noise (ARW rt-T, VRW rt-T);
+    velocity_wander_m_s: the rms of the velocity the base's disturbance adds and takes back (sway
+    at a lever arm, vibration), m/s.  J_f, J_w by central differences of the same function for
+    constant biases (as mean-rate errors, rad per m/s^2 and rad per rad/s); the noise's and the
+    disturbance's share of phi's covariance by ``draws`` seeded draws of both through the same
+    function (their sample covariance; the disturbance as a white velocity, whose increments are
+    its differences).
     """
     if abs(lat_deg) > 89.0:
         raise InputError(f"--lat-deg: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
@@ -175,8 +179,9 @@ def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_
     rng = np.random.default_rng(0)   # fixed: the same log gets the same expected accuracy
     samples = np.empty((draws, 3))
     for j in range(draws):
+        wander = velocity_wander_m_s * rng.standard_normal((len(dv) + 1, 3))
         noisy = (phi + gyro_noise_rad * rng.standard_normal(phi.shape),
-                 dv + accel_noise_m_s * rng.standard_normal(dv.shape))
+                 dv + accel_noise_m_s * rng.standard_normal(dv.shape) + np.diff(wander, axis=0))
         samples[j] = attitude_error(inertial_attitude(*noisy, *args), attitude)
     noise_cov = samples.T @ samples / draws
     return CoarseAlignment(attitude, len(phi) * period_s, len(phi), J_f, J_w, "inertial", noise_cov)

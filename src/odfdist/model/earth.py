@@ -22,7 +22,7 @@ def check_latitude(lat_deg: float, name: str = "lat_deg") -> float:
     except (TypeError, ValueError):
         raise InputError(f"{name}: {lat_deg!r} is not a number") from None
     if not math.isfinite(lat) or not -90.0 < lat < 90.0:
-        raise InputError(f"{name}: {lat:g} must lie strictly between -90 and 90 degrees")
+        raise InputError(f"{name}: {lat!r} must lie strictly between -90 and 90 degrees")
     return lat
 
 

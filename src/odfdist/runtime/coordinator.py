@@ -649,6 +649,8 @@ class Coordinator:
             context_fields,
             estimate_fields,
             kalman_on,
+            nis_summary,
+            run_filter,
             truth_error_fields,
         )
 
@@ -663,7 +665,10 @@ class Coordinator:
             error = truth_error_fields(prep, entry)
             if error is not None:
                 entry["truth_error_deg"] = error
-        return {**fields, **context_fields(prep), "kalman": kalman}
+        # the innovations of the filter the run equals (checked at every step), on the same measurements
+        innovations = nis_summary(run_filter(prep, "odf", self.config.mode), prep.mechanization.period_s)
+        return {**fields, **context_fields(prep), "kalman": kalman,
+                "innovations": {k: v for k, v in innovations.items() if k != "windows"}}
 
     # ---------------------------------------------------------------- own checkpoint
     STATE_FILE = "state.bin"
