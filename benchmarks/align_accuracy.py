@@ -1,14 +1,15 @@
 """Benchmark: how honest and how good each filter's alignment is, over seeded stationary logs.
 
     python benchmarks/align_accuracy.py [--family quiet|disturbed|mems] [--logs 50] [--duration-s 600]
-                                        [--grade navigation] [--json]
+                                        [--grade navigation] [--loop feed-forward|closed] [--json]
 
 Each log: a random place (both hemispheres, |lat| 10 to 65 deg), heading (all quadrants) and
 tilts of a few degrees, aligned with a 60 s coarse window and a 10 Hz filter.
 
 * quiet: simulated at 20 Hz; per filter and angle the share of logs whose final error lies within
   3 sigma, the mean of (error / sigma)^2 (1 for an honest sigma), and the mean final sigma over
-  the grade's static limit (level: accel bias / g; heading: east gyro bias / (Omega cos L)).
+  the grade's static limit (level: accel bias / g; heading: east gyro bias / (Omega cos L)), and
+  the mean (error / sigma)^2 of the gyro drift estimates (NED) against the drawn biases.
 * disturbed: 100 Hz, the base swaying (roll and pitch 0.1 to 0.3 deg, heading 0.02 to 0.1 deg,
   periods 2 to 6 s), the IMU at a lever arm of up to 1.5 m per axis, band-limited vibration of
   0.13 to 0.18 m/s^2 per sample (8 to 30 Hz); the same shares, the innovations' mean NIS / 2, and
@@ -25,6 +26,7 @@ import time
 
 import numpy as np
 
+from odfdist.errors import InputError
 from odfdist.imu.align import (
     AlignmentOptions,
     angle_error_deg,
@@ -64,13 +66,19 @@ def quiet_or_disturbed(args, grade, disturbed: bool) -> dict:
     ratios = {f: [] for f in filters}
     over = {f: [] for f in filters}
     nis = {f: [] for f in filters}
+    drift = {f: [] for f in filters}
+    refused: list[str] = []
     rate = 100.0 if disturbed else 20.0
     rng = np.random.default_rng(11)
     for seed, traj in stationary_draws(args.logs, 7):
-        options = AlignmentOptions(traj.lat_deg, traj.lon_deg, traj.height_m, grade, 10.0, 60.0)
+        options = AlignmentOptions(traj.lat_deg, traj.lon_deg, traj.height_m, grade, 10.0, 60.0, loop=args.loop)
         disturbance = disturbance_draw(rng) if disturbed else None
         sim = simulate_stationary(traj, grade, args.duration_s, rate, seed, disturbance=disturbance)
-        prep = prepare_alignment(as_log(sim, seed), options)
+        try:
+            prep = prepare_alignment(as_log(sim, seed), options)
+        except InputError as exc:   # refused (a coarse heading beyond the small-angle model): counted, said why
+            refused.append(f"lat {traj.lat_deg:.1f}: {exc}")
+            continue
         if disturbed:   # the same sensor and seed on a quiet base: the sigma to compare with
             quiet = prepare_alignment(as_log(simulate_stationary(traj, grade, args.duration_s, rate, seed), seed), options)
         limits = static_limits_deg(prep)
@@ -81,17 +89,21 @@ def quiet_or_disturbed(args, grade, disturbed: bool) -> dict:
             err = angle_error_deg(r.attitude.euler_deg, sim.truth_euler_deg)
             ratios[name].append(err / r.attitude.sigma_deg)
             nis[name].append(run.nis.mean() / 2)
+            true_drift = traj.attitude.apply(sim.gyro_bias_rad_s) / (np.pi / 180 / 3600)
+            drift[name].append((r.gyro_drift_ned_deg_h - true_drift) / r.gyro_drift_sigma_deg_h)
             if disturbed:
                 q = summarize(quiet, run_filter(quiet, name, "time-varying"), 10**9).attitude.sigma_deg
                 over[name].append(r.attitude.sigma_deg / q)
             else:
                 over[name].append(r.attitude.sigma_deg / limit)
-    out = {}
+    out = {"refused": refused} if refused else {}
     key = "sigma_over_quiet" if disturbed else "sigma_over_limit"
     for name in filters:
         out[name] = {**shares(np.array(ratios[name])),
                      key: dict(zip(ANGLES, np.array(over[name]).mean(axis=0).tolist())),
-                     "mean_nis_over_expected": float(np.mean(nis[name]))}
+                     "mean_nis_over_expected": float(np.mean(nis[name])),
+                     "gyro_drift_mean_squared_error_over_sigma": dict(zip("NED", (np.array(drift[name]) ** 2)
+                                                                          .mean(axis=0).tolist()))}
         if disturbed:
             out[name]["sigma_over_quiet_max"] = dict(zip(ANGLES, np.array(over[name]).max(axis=0).tolist()))
     return out
@@ -120,17 +132,20 @@ def main() -> None:
     ap.add_argument("--logs", type=int, default=50)
     ap.add_argument("--duration-s", type=float, default=600.0)
     ap.add_argument("--grade", default=None, help="default: navigation (mems for --family mems)")
+    ap.add_argument("--loop", choices=["feed-forward", "closed"], default="feed-forward")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     grade = load_grade(args.grade or ("mems" if args.family == "mems" else "navigation"))
     t0 = time.perf_counter()
     filters = mems(args, grade) if args.family == "mems" else quiet_or_disturbed(args, grade, args.family == "disturbed")
-    out = {"family": args.family, "logs": args.logs, "duration_s": args.duration_s, "grade": grade.name,
+    out = {"family": args.family, "loop": args.loop, "logs": args.logs, "duration_s": args.duration_s, "grade": grade.name,
            "wall_s": time.perf_counter() - t0, "filters": filters}
     if args.json:
         print(json.dumps(out, indent=2))
         return
     print(f"{args.logs} {args.family} logs of {args.duration_s:g} s, {grade.name} grade ({out['wall_s']:.0f} s)")
+    for reason in filters.pop("refused", []):
+        print(f"refused: {reason}")
     for name, f in filters.items():
         cells = [f"{k}: " + "/".join(f"{v:.2f}" for v in f[k].values()) for k, v in f.items() if isinstance(v, dict)]
         extra = [f"{k}: {v:.2f}" for k, v in f.items() if isinstance(v, float)]

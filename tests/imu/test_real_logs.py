@@ -86,6 +86,19 @@ def test_rate_random_walk_and_quantization_fit_their_levels():
     assert axis_noise("b", rate, dt).terms["quantization"].value == pytest.approx(q, rel=0.1)
 
 
+def test_the_noise_of_the_gnss_ins_sim_log_is_the_one_it_was_made_with():
+    from odfdist.imu.log import read_log
+
+    log = read_log(Path(__file__).resolve().parents[1] / "data" / "gnss-ins-sim-static-48N")
+    noise = measure_noise(*log.rates(), log.dt_s)
+    # the simulator's figures (tests/data/.../README.md): ARW 0.002 deg/rt-h, VRW 10 ug/rt-Hz
+    assert noise.resolved("gyro") and noise.resolved("accel")
+    for axis in noise.gyro:
+        assert axis.white / (DEG / 60) == pytest.approx(0.002, rel=0.1)
+    for axis in noise.accel:
+        assert axis.white / 9.80665e-6 == pytest.approx(10.0, rel=0.1)
+
+
 def test_a_swaying_base_is_motion_not_noise_and_the_filter_keeps_the_grade():
     quiet = simulate_stationary(PLACE, NAV, 600, 100, 1)
     swaying = simulate_stationary(PLACE, NAV, 600, 100, 1, disturbance=SWAY)

@@ -388,14 +388,15 @@ def cmd_noise(args) -> int:
                "gyro_arw_deg_rt_h": arw, "accel_vrw_ug_rt_hz": vrw}
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {1 / log.dt_s:g} Hz ({log.duration_s:g} s); "
              "overlapping Allan deviation (allantools), terms fitted by non-negative least squares", "",
-             f"{'axis':<9}{'quantization':>24}{'white (ARW / VRW)':>26}{'bias instability':>24}{'rate random walk':>26}"]
+             f"{'axis':<9}" + "".join(f"{h:>37}" for h in ("quantization", "white (ARW / VRW)", "bias instability",
+                                                           "rate random walk"))]
     for axis, terms in payload["axes"].items():
         cells = []
         for name in ("quantization", "white", "bias_instability", "rate_random_walk"):
             t = terms[name]
             where = ("tau " + "-".join(f"{v:.3g}" for v in t["tau_range_s"]) + " s") if t["tau_range_s"] else "not seen"
             cells.append(f"{t['value']:.3g} {t['unit']} ({where})")
-        lines.append(f"{axis:<9}" + "".join(f"{c:>25}" for c in cells))
+        lines.append(f"{axis:<9}" + "".join(f"{c:>37}" for c in cells))
     for sensor, label in (("gyro", "gyros"), ("accel", "accelerometers")):
         if not noise.resolved(sensor):
             lines.append(f"{label}: the deviation is not a sum of noise terms (misfit "

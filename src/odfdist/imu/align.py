@@ -88,6 +88,9 @@ COARSE_METHODS = ("auto", "inertial", "analytic")
 #: a coarse heading known worse than this (1 sigma) leaves the fine alignment's small-angle model
 SMALL_ANGLE_LIMIT_DEG = 15.0
 LOOPS = ("feed-forward", "closed")
+#: --lat-deg auto needs the gyros to measure the latitude this well (1 sigma, deg): the down gyro
+#: drift goes into it, and an Earth rate off by Omega dL would pass for a north gyro drift
+AUTO_LATITUDE_SIGMA_DEG = 0.5
 NOISIER_FACTOR = 2.0     # a log whose white noise exceeds the grade's by this factor gets a warning
 
 
@@ -222,6 +225,9 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
         if options.lat_deg is None:
             lat, lat_source = measured[0], "from the gyros"
             check_latitude(lat, "--lat-deg auto")
+            if lat_sigma > AUTO_LATITUDE_SIGMA_DEG:
+                raise InputError(f"--lat-deg auto: the gyros put this log at {abs(lat):.1f} +- {lat_sigma:.2g} deg "
+                                 f"{'N' if lat >= 0 else 'S'} only (its bias, noise and sway): give --lat-deg")
         else:
             check_latitude_given(options.lat_deg, measured, "--lat-deg", warnings)
             lat, lat_source = options.lat_deg, "given"
