@@ -341,6 +341,19 @@ def test_closed_loop_matches_feed_forward_where_both_hold():
     np.testing.assert_allclose(out["closed"].sigma_deg, out["feed-forward"].sigma_deg, rtol=1e-6)
 
 
+def test_align_closed_loop_answers_as_feed_forward_does(quiet_csv, capsys):
+    path, sim = quiet_csv
+    answers = {}
+    for loop in ("feed-forward", "closed"):
+        assert main(["align", str(path), *PLACE_ARGS, "--loop", loop, "--json"]) == 0
+        answers[loop] = json.loads(capsys.readouterr().out)
+    assert answers["closed"]["alignment"] == "closed"
+    for angle in ("roll", "pitch", "heading"):
+        closed, ff = answers["closed"], answers["feed-forward"]
+        assert abs(closed["truth_error_deg"][angle]) <= 3 * closed["sigma_deg"][angle]
+        assert abs(closed[f"{angle}_deg"] - ff[f"{angle}_deg"]) < 0.2 * ff["sigma_deg"][angle]
+
+
 def test_the_noise_command_writes_a_grade_that_align_reads(tmp_path, capsys):
     noisy = Grade("noisy", 0.0035, 0.02, 25.0, 50.0)
     sim = simulate_stationary(PLACE, noisy, 300, 100, 6)

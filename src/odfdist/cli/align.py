@@ -60,7 +60,7 @@ def place_from(args, log) -> tuple[float | str, float, float, str]:
 def result_json(prep, run, name: str, gain: str) -> dict:
     from ..imu.align import estimate_fields, truth_error_fields
 
-    fields = {"filter": name, "gain": gain, **estimate_fields(prep, run.x[-1], run.P[-1], prep.steps),
+    fields = {"filter": name, "gain": gain, **estimate_fields(prep, run.x[-1], run.P[-1], prep.steps, run.mechanization),
               "filter_wall_s": run.wall_s}
     error = truth_error_fields(prep, fields)
     return fields if error is None else {**fields, "truth_error_deg": error}

@@ -141,9 +141,10 @@ class AlignmentOptions:
 
 @dataclass(frozen=True)
 class Inspection:
-    """What the log says before any filter runs: its noise (Allan), its disturbance, the coarse
-    window's mean rate and specific force, what the gyros can do, the latitude used (and where it
-    came from), the grade the filter uses (figures: each one's value and source), the warnings."""
+    """What the log says before any filter runs: its noise (Allan), its disturbance, the whole log's
+    mean rate (rad/s) and specific force (m/s^2) over window_s (its length, s), what the gyros can
+    do, the latitude used (deg; where it came from, and its 1 sigma from the gyros where they
+    measure it), the grade the filter uses (figures: each one's value and source), the warnings."""
 
     noise: NoiseReport
     motion: Motion
