@@ -81,6 +81,10 @@ def test_rate_random_walk_and_quantization_fit_their_levels():
     walk = 1e-5
     rate = np.cumsum(walk * np.sqrt(dt) * rng.standard_normal(n)) + 1e-6 / np.sqrt(dt) * rng.standard_normal(n)
     assert axis_noise("a", rate, dt).terms["rate_random_walk"].value == pytest.approx(walk, rel=0.1)
+    ramp = 1e-6   # a rate growing by R per s: Allan variance R^2 tau^2 / 2
+    rate = ramp * np.arange(n) * dt + 1e-5 / np.sqrt(dt) * rng.standard_normal(n)
+    fitted = axis_noise("r", rate, dt)
+    assert fitted.terms["rate_ramp"].value == pytest.approx(ramp, rel=0.1) and fitted.resolved
     q = 5e-4   # white angle noise of 1 sigma Q: Allan variance 3 Q^2 / tau^2
     rate = np.diff(q * rng.standard_normal(n + 1)) / dt
     assert axis_noise("b", rate, dt).terms["quantization"].value == pytest.approx(q, rel=0.1)
@@ -361,7 +365,8 @@ def test_the_noise_command_writes_a_grade_that_align_reads(tmp_path, capsys):
     assert main(["noise", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
     assert payload["gyro_arw_deg_rt_h"] == pytest.approx(0.02, rel=0.1) and payload["resolved"]["gyro"]
-    assert set(payload["axes"]["gyro_x"]) == {"quantization", "white", "bias_instability", "rate_random_walk"}
+    assert set(payload["axes"]["gyro_x"]) == {"quantization", "white", "bias_instability", "rate_random_walk",
+                                              "rate_ramp"}
     assert (tmp_path / "out" / "allan.png").stat().st_size > 10_000
     grade = load_grade(str(tmp_path / "out" / "grade.toml"))
     assert grade.accel_vrw_ug_rt_hz == pytest.approx(50.0, rel=0.1) and grade.gyro_bias_deg_h == NAV.gyro_bias_deg_h

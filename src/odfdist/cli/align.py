@@ -389,10 +389,10 @@ def cmd_noise(args) -> int:
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {1 / log.dt_s:g} Hz ({log.duration_s:g} s); "
              "overlapping Allan deviation (allantools), terms fitted by non-negative least squares", "",
              f"{'axis':<9}" + "".join(f"{h:>37}" for h in ("quantization", "white (ARW / VRW)", "bias instability",
-                                                           "rate random walk"))]
+                                                           "rate random walk", "rate ramp"))]
     for axis, terms in payload["axes"].items():
         cells = []
-        for name in ("quantization", "white", "bias_instability", "rate_random_walk"):
+        for name in ("quantization", "white", "bias_instability", "rate_random_walk", "rate_ramp"):
             t = terms[name]
             where = ("tau " + "-".join(f"{v:.3g}" for v in t["tau_range_s"]) + " s") if t["tau_range_s"] else "not seen"
             cells.append(f"{t['value']:.3g} {t['unit']} ({where})")

@@ -691,6 +691,7 @@ NOISE_UNITS = {
     "white": (("ug/rt-Hz", 1 / UG), ("deg/rt-h", 60 / DEG)),
     "bias_instability": (("ug", 1 / UG), ("deg/h", 1 / DEG_H)),
     "rate_random_walk": (("ug/rt-s", 1 / UG), ("deg/h/rt-h", 60 / DEG_H)),
+    "rate_ramp": (("ug/s", 1 / UG), ("deg/h/h", 3600 / DEG_H)),
 }
 
 

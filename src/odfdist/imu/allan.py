@@ -3,13 +3,14 @@
 For each axis the overlapping Allan deviation sigma(tau) of the rate (rad/s or m/s^2) is computed
 by allantools (``oadev``, IEEE Std 952-1997, annex C) on octave-spaced averaging times from one
 sample to a fifth of the log, and the Allan variance is fitted by non-negative least squares as
-the sum of the four classical terms (IEEE Std 952, table C.1; El-Sheimy, Hou and Niu, *IEEE
+the sum of the five classical terms (IEEE Std 952, table C.1; El-Sheimy, Hou and Niu, *IEEE
 Trans. Instrum. Meas.* 57(1), 2008):
 
-    sigma^2(tau) = 3 Q^2 / tau^2 + N^2 / tau + (2 ln 2 / pi) B^2 + K^2 tau / 3
+    sigma^2(tau) = 3 Q^2 / tau^2 + N^2 / tau + (2 ln 2 / pi) B^2 + K^2 tau / 3 + R^2 tau^2 / 2
 
 Q quantization (rad; m/s), N white noise (angle random walk, rad/rt-s; velocity random walk,
-m/s/rt-s), B bias instability (rad/s; m/s^2), K rate random walk (rad/s/rt-s; m/s^2/rt-s).
+m/s/rt-s), B bias instability (rad/s; m/s^2), K rate random walk (rad/s/rt-s; m/s^2/rt-s), R
+rate ramp (rad/s^2; m/s^3: a sensor warming up after turn-on drifts so).
 Each row of the fit is divided by the measured variance (a relative fit, every tau weighs alike
 on the log-log plot) and weighted by the root of the number of independent averages at that tau.
 A term's tau range is where it is the largest of the four in the fit; a term that is never the
@@ -35,10 +36,10 @@ from scipy.optimize import nnls
 
 from ..errors import InputError
 
-TERMS = ("quantization", "white", "bias_instability", "rate_random_walk")
-POWERS = np.array([-2.0, -1.0, 0.0, 1.0])          # of tau in each term's Allan variance
+TERMS = ("quantization", "white", "bias_instability", "rate_random_walk", "rate_ramp")
+POWERS = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])          # of tau in each term's Allan variance
 #: Allan variance = COEFFICIENT * value^2 * tau^power
-COEFFICIENT = np.array([3.0, 1.0, 2.0 * math.log(2.0) / math.pi, 1.0 / 3.0])
+COEFFICIENT = np.array([3.0, 1.0, 2.0 * math.log(2.0) / math.pi, 1.0 / 3.0, 0.5])
 MIN_CLUSTERS = 5        # the longest tau is a fifth of the log
 RESOLVED_MISFIT = 5.0   # standard errors: a fit further from the measured deviation anywhere is not the noise
 AXIS_NAMES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
@@ -92,7 +93,7 @@ class AxisNoise:
 
 
 def term_variances(values: np.ndarray, taus_s: np.ndarray) -> np.ndarray:
-    """(T, 4) Allan variance of each term at each tau."""
+    """(T, 5) Allan variance of each term at each tau."""
     return COEFFICIENT[None, :] * values[None, :] ** 2 * np.asarray(taus_s)[:, None] ** POWERS[None, :]
 
 
@@ -107,7 +108,7 @@ def octave_taus(dt_s: float, duration_s: float) -> np.ndarray:
 
 
 def fit_terms(taus_s: np.ndarray, avar: np.ndarray, duration_s: float) -> np.ndarray:
-    """(4,) non-negative term values (Q, N, B, K) fitting the Allan variance ``avar`` (T,)."""
+    """(5,) non-negative term values (Q, N, B, K, R) fitting the Allan variance ``avar`` (T,)."""
     weight = np.sqrt(duration_s / taus_s) / avar
     design = COEFFICIENT[None, :] * taus_s[:, None] ** POWERS[None, :] * weight[:, None]
     coefficients, _ = nnls(design, avar * weight)
