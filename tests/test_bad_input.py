@@ -160,9 +160,11 @@ def test_a_restart_shows_in_the_text_summary():
               "memory_mb": {"coordinator": 100.0},
               "speedup": {"gain_synthesis": None, "gain_synthesis_note": None,
                           "cores": {"machine": 2, "centralized": None, "distributed": {"subsystems": 2}},
-                          "step": {k: None for k in ("full_ms", "distributed_ms", "critical_ms", "wall_per_step_ms",
-                                                     "speedup_end_to_end", "speedup_critical", "speedup_throughput",
-                                                     "full_what")} | {"full_steps_timed": 0}}}
+                          "step": {k: None for k in ("full_ms", "latency_ms", "critical_ms", "wall_per_step_ms",
+                                                     "speedup_latency", "speedup_critical", "speedup_throughput",
+                                                     "steps_per_s", "compute_bound", "verdict", "full_what")}
+                          | {"full_steps_timed": 0, "latency_window": 8,
+                             "latency_note": "with 8 measurements in flight the latency includes their wait"}}}
     text = launch_summary(report)
     assert "restarts: subsystem-2 1x; paused for subsystem-2 0.80 s at step 4" in text
     assert "largest difference undefined" in text and "logs removed" in text

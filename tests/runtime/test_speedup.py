@@ -31,8 +31,13 @@ def test_a_fixed_chain_run_times_gain_synthesis_and_steps_side_by_side():
     assert g["gain_rel_diff"] <= 1e-9   # the services' gains are the coordinator's own solve
     # the run's gain judged on the full system: never better than the optimal filter, close on a chain
     assert 1 - 1e-9 <= g["suboptimality"]["trace_ratio"] < 1.05
-    assert positive(st["full_ms"], st["distributed_ms"], st["critical_ms"], st["speedup_critical"])
-    assert st["speedup_end_to_end"] == pytest.approx(st["full_ms"] / st["distributed_ms"])
+    assert positive(st["full_ms"], st["latency_ms"], st["critical_ms"], st["speedup_critical"])
+    # launch's default window: the latency holds the queue, so it is no speedup; the throughput is
+    assert st["latency_window"] == 8 and st["speedup_latency"] is None and "--window 1" in st["latency_note"]
+    assert st["speedup_throughput"] == pytest.approx(st["full_ms"] / st["wall_per_step_ms"])
+    assert st["steps_per_s"] == pytest.approx(1e3 / st["wall_per_step_ms"])
+    # the bound: the centralized step over the subsystems' own compute spread on the cores, never below it
+    assert st["compute_bound"] <= st["speedup_critical"] * (1 + 1e-12)
     assert "steady-state estimator" in st["full_what"] and st["full_steps_timed"] == 50
     assert sp["cores"]["distributed"]["subsystems"] == 4 and sp["cores"]["centralized"] >= 1
     # every 5th step checked against the centralized update from the contracted prior

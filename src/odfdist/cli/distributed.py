@@ -216,13 +216,21 @@ def speedup_lines(sp: dict) -> list[str]:
                         f"{g['suboptimality']['worst_state_ratio']:.4f} (1 sigma, actual)"))
     elif sp.get("gain_synthesis_note"):
         lines.append(f"gain synthesis: {sp['gain_synthesis_note']}")
-    lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}; "
-                 f"{st['full_steps_timed']} steps timed after the run) against the distributed "
-                 f"{fmt(st['distributed_ms'], '.4g')} ms end to end (median latency), slowest subsystem's own compute "
-                 f"{fmt(st['critical_ms'], '.4g')} ms: speedup {fmt(st['speedup_end_to_end'], '.3g')} end to end, "
-                 f"{fmt(st['speedup_critical'], '.3g')} critical path; {fmt(st['wall_per_step_ms'], '.4g')} ms of "
-                 f"wall time per step: {fmt(st['speedup_throughput'], '.3g')} in throughput ({cores['machine']} cores "
-                 "here)")
+    lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}, "
+                 f"{cores['centralized']} BLAS threads; {st['full_steps_timed']} steps timed after the run) against "
+                 f"the slowest subsystem's own compute {fmt(st['critical_ms'], '.4g')} ms (one BLAS thread): "
+                 f"{fmt(st['speedup_critical'], '.3g')} on the critical path")
+    if st.get("verdict"):
+        lines.append(f"  {st['verdict']}; what distributing it costs:")
+    if st["speedup_latency"] is not None:
+        lines.append(f"  latency, lock-step (one measurement's trip to the contracted estimate, median): "
+                     f"{fmt(st['latency_ms'], '.4g')} ms: speedup {fmt(st['speedup_latency'], '.3g')}")
+    else:
+        lines.append(f"  latency: not compared ({st['latency_note']})")
+    lines.append(f"  throughput ({st['latency_window']} measurement{'s' if st['latency_window'] > 1 else ''} in "
+                 f"flight): {fmt(st['steps_per_s'], '.4g')} steps per second, {fmt(st['wall_per_step_ms'], '.4g')} ms "
+                 f"a step: speedup {fmt(st['speedup_throughput'], '.3g')}; the bound on this machine's "
+                 f"{cores['machine']} cores from the subsystems' own compute: {fmt(st['compute_bound'], '.3g')}")
     return lines
 
 

@@ -819,17 +819,31 @@ class Coordinator:
                     "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, self.K + 1)],
                     "full_error": are.error if are is not None and are.error else None,
                     "suboptimality": self.suboptimality}
-        distributed_ms = self.records.latency_summary()["median"]
+        latency_ms = self.records.latency_summary()["median"]
         computes = [self.done.get(name(i), {}).get("step_compute_ms") for i in range(1, self.K + 1)]
-        critical_ms = max(c for c in computes if isinstance(c, (int, float))) \
-            if any(isinstance(c, (int, float)) for c in computes) else None
+        measured = [c for c in computes if isinstance(c, (int, float))]
+        critical_ms = max(measured) if measured else None
         wall = (self.t_end or self.t_running) - self.t_running
         per_step_ms = 1e3 * wall / self.step if self.step and self.t_end else None
         full_ms = self.full_step.median_ms if self.full_step is not None else None
-        step = {"full_ms": full_ms, "distributed_ms": distributed_ms, "critical_ms": critical_ms,
+        machine = os.cpu_count() or 1
+        # the best any schedule of the subsystems' own compute can do on this machine's cores
+        bound_ms = max(critical_ms, sum(measured) / machine) if measured else None
+        lock_step = self.spec.window == 1
+        step = {"full_ms": full_ms, "critical_ms": critical_ms, "speedup_critical": _ratio(full_ms, critical_ms),
+                "latency_ms": latency_ms, "latency_window": self.spec.window,
+                "speedup_latency": _ratio(full_ms, latency_ms) if lock_step else None,
+                "latency_note": None if lock_step else
+                f"with {self.spec.window} measurements in flight the latency includes their wait in the queue; "
+                "--window 1 measures one step's own",
                 "wall_per_step_ms": per_step_ms,
-                "speedup_end_to_end": _ratio(full_ms, distributed_ms), "speedup_critical": _ratio(full_ms, critical_ms),
+                "steps_per_s": 1e3 / per_step_ms if per_step_ms else None,
                 "speedup_throughput": _ratio(full_ms, per_step_ms),
+                "compute_bound": _ratio(full_ms, bound_ms),
+                "verdict": None if full_ms is None or critical_ms is None or full_ms >= critical_ms else
+                f"no distribution of this system can beat its centralized step: the full filter's step "
+                f"({full_ms:.3g} ms) is shorter than one subsystem's own compute ({critical_ms:.3g} ms), let alone a "
+                "message between processes",
                 "subsystem_compute_ms": computes,
                 "full_what": self.full_step.what if self.full_step is not None else None,
                 "full_steps_timed": self.full_step.steps if self.full_step is not None else 0}

@@ -352,7 +352,8 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         if spec.restart:
             state_dir.mkdir(exist_ok=True)
         run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if spec.restart else None,
-                      recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0)
+                      recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0,
+                      window=1 if spec.speed > 0 else spec.window)
         spec_path = log_dir / "spec.json"
         spec_path.write_text(run.to_json())
         coordinator = cluster.start("coordinator", ["coordinator", *common, *zenoh_config("coordinator"), "--spec",

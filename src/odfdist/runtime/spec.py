@@ -182,7 +182,9 @@ class RunSpec:
     the contracted prior, so that the check costs nothing between), or never (0); design : the
     ODF's steady-state gain (fixed mode): ``paper`` (each subsystem's own ARE), ``structured``
     (computed by the coordinator, each subsystem applies its rows), ``weighted`` (the paper's
-    gains, overlap weights computed by each subsystem from its peers' variances).
+    gains, overlap weights computed by each subsystem from its peers' variances); window : the
+    measurements the source lets run ahead (launch's --window, 1 when paced or lock-step), which
+    says what the measured latency is: one step's own (1) or one step's with the queue (more).
     """
 
     scenario: str = "paper"
@@ -201,10 +203,12 @@ class RunSpec:
     system: str | None = None
     check_every: int = 1
     design: str = "paper"
+    window: int = 1
 
     def __post_init__(self) -> None:
         from ..filters.structured import DESIGNS
 
+        check_int(self.window, "--window", minimum=1, maximum=wire.STEP_WINDOW)
         if self.design not in DESIGNS:
             raise InputError(f"--design: {self.design!r} is not one of {list(DESIGNS)}")
         if self.design != "paper" and self.mode != "fixed":
