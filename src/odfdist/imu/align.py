@@ -1,5 +1,8 @@
-"""Stationary alignment of a real IMU: coarse alignment, mechanization, and fine alignment by
-the ODF, the full Kalman filter, the ordinary decomposed filter or the federated filter.
+"""Stationary alignment of a real IMU: the log inspected (its noise by the Allan deviation, its
+disturbance, its physics against the options: :func:`inspect_log`), coarse alignment,
+mechanization, and fine alignment by the ODF, the full Kalman filter, the ordinary decomposed
+filter or the federated filter; a sensor that cannot find north is levelled instead
+(:func:`level_alignment`).
 
 Fine alignment is *feed-forward*: the strapdown mechanization (:mod:`.strapdown`) runs
 uncorrected from the coarse attitude, and its horizontal velocity is the measurement (the
@@ -15,7 +18,9 @@ that a real IMU has and the paper's model does not: the angle random walk on phi
 velocity random walk on (uN, vE).  The final attitude is the mechanized one corrected by the
 estimated phi.  Feed-forward keeps the measurement stream independent of the filter (so the
 distributed runtime can replay it) and is exact as long as the attitude errors stay small
-angles, which a coarse alignment of a few degrees or less gives.
+angles, which a coarse alignment of a few degrees or less gives; the closed loop
+(:func:`run_filter` with ``loop="closed"``) resets the estimated errors into the mechanization
+every step, with the same estimation error and actual covariance.
 
 The filter's initial covariance is the coarse alignment's actual error covariance, jointly
 with the biases (the coarse tilt error *is* the horizontal accelerometer bias over g, the
