@@ -318,6 +318,17 @@ def test_hostile_logs_are_refused_in_one_line_a_user_can_act_on(quiet_csv, capsy
         assert "np.float64" not in err, name
 
 
+def test_time_in_ms_declared_in_the_header_is_read_as_such(quiet_csv, tmp_path):
+    from odfdist.imu.log import read_log
+
+    path, _ = quiet_csv
+    data = np.loadtxt(path, delimiter=",", skiprows=1)[:3000]
+    data[:, 0] *= 1000
+    head = path.read_text().splitlines()[0].replace("time (s)", "time (ms)")
+    log = read_log(variant(tmp_path / "x.csv", "ms-declared.csv", data, head))
+    assert log.dt_s == pytest.approx(0.01) and log.duration_s == pytest.approx(29.99)
+
+
 def test_forward_left_up_read_as_frd_is_answered_with_the_hint_and_declared_is_right(quiet_csv, capsys, tmp_path):
     _, sim = quiet_csv
     flu = write_log(sim, "csv", tmp_path / "flu.csv", NAV, 1, axes="flu")
@@ -377,6 +388,7 @@ def test_align_out_writes_innovations_and_allan_and_reports_where_the_figures_ca
     path = write_log(sim, "csv", tmp_path / "d.csv", NAV, 7)
     assert main(["align", str(path), *PLACE_ARGS, "--out", str(tmp_path / "o"), "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
+    assert payload["mode"] == "gyrocompass"
     names = {Path(p).name for p in payload["files"]}
     assert {"innovations.png", "allan.png", "innovations-odf.csv", "attitude.png"} <= names
     assert payload["coarse_method"] == "inertial"
