@@ -31,7 +31,6 @@ from typing import Sequence
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 
 from ..decomposition.overlapping import OverlappingDecomposition, decompose
 from ..errors import NumericalError
