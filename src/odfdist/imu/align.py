@@ -82,6 +82,11 @@ from .strapdown import (
 )
 
 FILTERS = ("odf", "kalman", "ordinary", "federated")
+#: positions in STATE_NAMES of the attitude error, the horizontal velocity error, the gyro and the accelerometer states
+ATTITUDE = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
+VELOCITY = [STATE_NAMES.index(s) for s in ("uN", "vE")]
+GYRO = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
+ACCEL = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
 GAINS = ("time-varying", "fixed")
 DEG = np.pi / 180.0
 DEG_H = DEG / 3600.0
@@ -345,8 +350,7 @@ def initial_covariance(coarse: CoarseAlignment, grade: Grade, velocity_sigma_m_s
                                 mean_noise])
     P0 = M @ np.diag(variances) @ M.T
     if coarse.noise_cov is not None:
-        att = [idx[s] for s in ("phiN", "phiE", "phiD")]
-        P0[np.ix_(att, att)] += coarse.noise_cov
+        P0[np.ix_(ATTITUDE, ATTITUDE)] += coarse.noise_cov
     for state in ("uN", "vE"):
         P0[idx[state], idx[state]] = velocity_sigma_m_s ** 2
     return P0
@@ -404,9 +408,8 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
     else:
         zupt, zupt_source = options.zupt_sigma_m_s, "given"
     P0 = initial_covariance(coarse, grade, zupt)
-    att = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
     E = euler_jacobian(coarse.attitude)
-    coarse_sigma_deg = np.degrees(np.sqrt(np.diag(E @ P0[np.ix_(att, att)] @ E.T)))
+    coarse_sigma_deg = np.degrees(np.sqrt(np.diag(E @ P0[np.ix_(ATTITUDE, ATTITUDE)] @ E.T)))
     if coarse_sigma_deg[2] > SMALL_ANGLE_LIMIT_DEG:
         raise InputError(f"IMU log {log.source}: the coarse heading is known to {coarse_sigma_deg[2]:.3g} deg only, "
                          "outside the fine alignment's small-angle model: a longer --coarse-s, or odfdist align "
@@ -491,10 +494,6 @@ def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: st
     xs[0] = state[0]
     every = max(1, setup.steps // 100)
     closed = loop == "closed"
-    att = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
-    vel = [STATE_NAMES.index(s) for s in ("uN", "vE")]
-    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
-    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
     if closed:
         phi, dv_b0 = prepared.increments
         nav = Strapdown(prepared.coarse.attitude, prepared.mechanization.period_s, prepared.lat_deg,
@@ -511,12 +510,12 @@ def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: st
         if closed:
             nav.advance(turns[k], dv_b0[k])
             x = state[0] * S
-            nav.correct(x[att], x[vel])
+            nav.correct(x[ATTITUDE], x[VELOCITY])
             # the bias states are the biases seen through the mechanized attitude: they turn with it
-            turn = Rotation.from_rotvec(x[att]).as_matrix()
-            x[eps] = turn @ x[eps]
-            x[nab] = (turn @ np.r_[x[nab], 0.0])[:2]
-            x[att + vel] = 0.0
+            turn = Rotation.from_rotvec(x[ATTITUDE]).as_matrix()
+            x[GYRO] = turn @ x[GYRO]
+            x[ACCEL] = (turn @ np.r_[x[ACCEL], 0.0])[:2]
+            x[ATTITUDE + VELOCITY] = 0.0
             state = (x / S)[None, :]
             attitudes[k + 1] = nav.attitude
         xs[k + 1] = state[0]
@@ -578,10 +577,9 @@ def attitude_from_estimate(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: 
                            mechanization: Mechanization | None = None) -> Attitude:
     """The attitude at step k from an estimate x (10,) and covariance P (10, 10), natural units, of the
     prepared mechanization (or a closed-loop run's own)."""
-    idx = [STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]
-    rotation = corrected_attitude((mechanization or prepared.mechanization).attitude[k], x[idx])
+    rotation = corrected_attitude((mechanization or prepared.mechanization).attitude[k], x[ATTITUDE])
     E = euler_jacobian(rotation)
-    sigma = np.degrees(np.sqrt(np.clip(np.diag(E @ P[np.ix_(idx, idx)] @ E.T), 0, None)))
+    sigma = np.degrees(np.sqrt(np.clip(np.diag(E @ P[np.ix_(ATTITUDE, ATTITUDE)] @ E.T), 0, None)))
     return Attitude(euler_deg(rotation), sigma)
 
 
@@ -595,15 +593,13 @@ def biases(x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     (first order in the error of phi, which is a second-order term here).  The vertical accelerometer
     bias is no state (taken as 0 in the turn).
     """
-    phi = x[[STATE_NAMES.index(s) for s in ("phiN", "phiE", "phiD")]]
+    phi = x[ATTITUDE]
     R = Rotation.from_rotvec(phi).as_matrix()
-    eps = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
-    nab = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
-    gyro = R @ -x[eps]
-    gyro_cov = R @ P[np.ix_(eps, eps)] @ R.T
+    gyro = R @ -x[GYRO]
+    gyro_cov = R @ P[np.ix_(GYRO, GYRO)] @ R.T
     A = R[:2, :2]
-    accel = A @ x[nab]
-    accel_cov = A @ P[np.ix_(nab, nab)] @ A.T
+    accel = A @ x[ACCEL]
+    accel_cov = A @ P[np.ix_(ACCEL, ACCEL)] @ A.T
     return (gyro / DEG_H, np.sqrt(np.clip(np.diag(gyro_cov), 0, None)) / DEG_H,
             accel / UG, np.sqrt(np.clip(np.diag(accel_cov), 0, None)) / UG)
 
