@@ -42,6 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..model.earth import earth_rate_ned_vector, normal_gravity
+from .strapdown import chained_turns, detrended
 
 
 def attitude_from_vectors(f_b: np.ndarray, w_b: np.ndarray, lat_deg: float, height_m: float) -> Rotation:
@@ -81,11 +82,7 @@ def inertial_attitude(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg:
     """C_nb at the end of the window from its step increments phi, dv (M, 3) (rad, m/s, body at each
     step's start; ``strapdown.combine``) over steps of ``period_s``: the method of the module docstring."""
     m = len(phi)
-    steps = Rotation.from_rotvec(phi).as_matrix()
-    bodies = np.empty((m + 1, 3, 3))       # C_b^b0 at the start of each step: a product of 3x3 matrices,
-    bodies[0] = np.eye(3)                  # which numpy chains ten times faster than Rotation objects
-    for k in range(m):
-        bodies[k + 1] = bodies[k] @ steps[k]
+    bodies = chained_turns(Rotation.from_rotvec(phi).as_matrix())   # C_b^b0 at the start of each step
     v_b0 = np.cumsum(np.einsum("kij,kj->ki", bodies[:-1], dv), axis=0)
     w_ie = earth_rate_ned_vector(lat_deg)
     f_n = np.array([0.0, 0.0, -normal_gravity(lat_deg, height_m)])
@@ -94,12 +91,7 @@ def inertial_attitude(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg:
     # the relation holds for any linear combination of the velocities at the same times: their
     # integrals (positions) reduce the sway's and the vibration's velocity to bounded displacements,
     # and removing each series' best line in t removes the unknown velocity at the window's start
-    t = np.arange(1, m + 1, dtype=float)
-    basis, _ = np.linalg.qr(np.column_stack([np.ones(m), t]))
-    s_n0, s_b0 = np.cumsum(v_n0, axis=0), np.cumsum(v_b0, axis=0)
-    s_n0 -= basis @ (basis.T @ s_n0)
-    s_b0 -= basis @ (basis.T @ s_b0)
-    b0_to_n0, _ = Rotation.align_vectors(s_n0, s_b0)
+    b0_to_n0, _ = Rotation.align_vectors(detrended(np.cumsum(v_n0, axis=0)), detrended(np.cumsum(v_b0, axis=0)))
     return Rotation.from_rotvec(-w_ie * m * period_s) * b0_to_n0 * Rotation.from_matrix(bodies[-1])
 
 

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..model.earth import EARTH_RATE_RAD_S, normal_gravity
+from .strapdown import chained_turns, detrended
 
 DEG = math.pi / 180.0
 DEG_H = DEG / 3600.0
@@ -177,35 +178,22 @@ def _windows(x: np.ndarray, n: int) -> np.ndarray:
     return x[: m * n].reshape(m, n, *x.shape[1:])
 
 
-def _detrended(blocks: np.ndarray) -> np.ndarray:
-    """(W, n, 3) windows less each one's best line in time: a velocity's slow drift from an offset in
-    the specific force (a frame the gyro noise has turned a little) is no motion."""
-    n = blocks.shape[1]
-    basis, _ = np.linalg.qr(np.column_stack([np.ones(n), np.arange(n, dtype=float)]))
-    return blocks - np.einsum("ij,wjk->wik", basis, np.einsum("ji,wjk->wik", basis, blocks))
-
-
 def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> Motion:
     """Refuse a log in which the vehicle moved (a turn or a velocity change beyond the limits within
     MOTION_WINDOW_S); return its disturbed spans.  gyro, accel: rates (N, 3), body."""
     dt = float(np.median(np.diff(time_s)))
     rate = gyro_rad_s - np.median(gyro_rad_s, axis=0)
-    turns = Rotation.from_rotvec(rate[:-1] * dt).as_matrix()
-    frames = np.empty((len(time_s), 3, 3))
-    frames[0] = np.eye(3)
-    for k in range(len(turns)):   # the body-fixed frame the sensor would keep at rest
-        frames[k + 1] = frames[k] @ turns[k]
+    frames = chained_turns(Rotation.from_rotvec(rate[:-1] * dt).as_matrix())   # the frame a sensor at rest keeps
     f_fixed = np.einsum("kij,kj->ki", frames, accel_m_s2)
     velocity = np.cumsum(f_fixed - np.median(f_fixed, axis=0), axis=0) * dt
     angle = np.cumsum(rate, axis=0) * dt
     n_motion = max(2, int(round(MOTION_WINDOW_S / dt)))
     step = max(1, n_motion // 4)
     starts = np.arange(0, max(1, len(time_s) - n_motion), step)
-    for what, series, limit, unit, scale in (("turned", angle, TURN_LIMIT_DEG * DEG, "deg", 1 / DEG),
-                                             ("moved", velocity, SPEED_LIMIT_M_S, "m/s", 1.0)):
+    for what, series, limit in (("turned", angle, TURN_LIMIT_DEG * DEG), ("moved", velocity, SPEED_LIMIT_M_S)):
         blocks = np.stack([series[i:i + n_motion] for i in starts])
-        if what == "moved":
-            blocks = _detrended(blocks)
+        if what == "moved":   # a slow drift from an offset in the specific force (a frame turned by gyro noise)
+            blocks = detrended(blocks)
         spreads = np.linalg.norm(blocks.max(axis=1) - blocks.min(axis=1), axis=1)
         if spreads.max() > limit:
             first = int(np.argmax(spreads > limit))
@@ -213,16 +201,18 @@ def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarr
             while last + 1 < len(spreads) and spreads[last + 1] > limit:
                 last += 1
             i, j = starts[first], starts[last] + n_motion - 1
-            span = series[i:j + 1]
-            spread = float(np.linalg.norm(span.max(axis=0) - span.min(axis=0))) if what == "turned" else spreads[first:last + 1].max()
-            detail = f"{spread * scale:.3g} {unit}" if what == "turned" else f"a velocity change of {spread:.3g} m/s"
+            if what == "turned":   # the whole turn, from its first window over the limit to its last
+                turn = series[i:j + 1]
+                detail = f"{np.degrees(np.linalg.norm(turn.max(axis=0) - turn.min(axis=0))):.3g} deg"
+            else:
+                detail = f"a velocity change of {spreads[first:last + 1].max():.3g} m/s"
             raise InputError(f"IMU log: the vehicle {what} ({detail}) between {time_s[i]:.2f} s and "
                              f"{time_s[j]:.2f} s; alignment needs it at rest: cut the log with --start-s and --end-s")
     n_span = max(2, int(round(SPAN_WINDOW_S / dt)))
     rate_w = _windows(rate, n_span)
     vel_w = _windows(velocity, n_span)
     rms_rate = np.sqrt(np.mean(np.sum(rate_w ** 2, axis=2), axis=1))
-    vel_dev = _detrended(vel_w)
+    vel_dev = detrended(vel_w)
     rms_vel = np.sqrt(np.mean(np.sum(vel_dev ** 2, axis=2), axis=1))
     disturbed = (rms_rate > DISTURBED_FACTOR * np.median(rms_rate)) | (rms_vel > DISTURBED_FACTOR * np.median(rms_vel))
     spans = []
@@ -238,7 +228,7 @@ def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarr
         spans.append(Span(float(time_s[k * n_span]), float(time_s[min((j + 1) * n_span, len(time_s) - 1)]),
                           float(np.sqrt(np.mean(rms_rate[sl] ** 2)) / DEG), float(np.sqrt(np.mean(rms_vel[sl] ** 2)))))
         k = j + 1
-    wobble = _detrended(angle[None])[0]
+    wobble = detrended(angle)
     return Motion(tuple(spans), float(np.sqrt(np.mean(rms_rate ** 2)) / DEG), float(np.sqrt(np.mean(rms_vel ** 2))),
                   np.sqrt(np.mean(wobble ** 2, axis=0)))
 

@@ -64,6 +64,24 @@ def combine(theta: np.ndarray, dv: np.ndarray, per: int) -> tuple[np.ndarray, np
     return phi, dv_b0
 
 
+def chained_turns(turns: np.ndarray) -> np.ndarray:
+    """(M + 1, 3, 3): the frame after each of M turns (M, 3, 3) applied in order from the identity,
+    F_(k+1) = F_k turn_k (products of 3x3 matrices, which numpy chains ten times faster than
+    Rotation objects)."""
+    frames = np.empty((len(turns) + 1, 3, 3))
+    frames[0] = np.eye(3)
+    for k in range(len(turns)):
+        frames[k + 1] = frames[k] @ turns[k]
+    return frames
+
+
+def detrended(series: np.ndarray) -> np.ndarray:
+    """(..., n, d) series less each one's best straight line in its sample index (least squares)."""
+    n = series.shape[-2]
+    basis, _ = np.linalg.qr(np.column_stack([np.ones(n), np.arange(n, dtype=float)]))
+    return series - basis @ (basis.T @ series)
+
+
 def samples_per_step(log: ImuLog, rate_hz: float) -> int:
     """Samples per filter step; the filter period must be a whole number of sample intervals."""
     ratio = 1.0 / (rate_hz * log.dt_s)
