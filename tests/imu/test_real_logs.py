@@ -212,14 +212,14 @@ def test_the_gyro_magnitude_check_names_a_unit_mistake():
     w = np.array([EARTH_RATE_RAD_S / DEG, 0.0, 0.0])    # deg/s read as rad/s: 57.3x the Earth rate
     with pytest.raises(InputError, match=r"^gyro magnitude: the gyros read 57.3x the Earth rate at rest: deg/s under a "
                                          r"rad/s header\? write gyro_x \(deg/s\)$"):
-        check_gyro_magnitude(w, 45.0, NAV, 1e-9, [])
+        check_gyro_magnitude(w, NAV, 1e-9, [])
     with pytest.raises(InputError, match="rad/s under a deg/s header"):
-        check_gyro_magnitude(np.array([EARTH_RATE_RAD_S * DEG, 0, 0]), 45.0, NAV, 1e-9, [])
+        check_gyro_magnitude(np.array([EARTH_RATE_RAD_S * DEG, 0, 0]), NAV, 1e-9, [])
     warnings: list[LogWarning] = []
-    reading = check_gyro_magnitude(np.array([1e-3, 0, 0]), 45.0, MEMS, 1e-9, warnings)   # a MEMS may read that
-    assert not reading.can_gyrocompass and not warnings
-    reading = check_gyro_magnitude(np.array([1e-3, 0, 0]), 45.0, NAV, 1e-9, warnings)    # a navigation INS may not
-    assert not reading.can_gyrocompass
+    reading = check_gyro_magnitude(np.array([1e-3, 0, 0]), MEMS, 1e-9, warnings)   # a MEMS may read that
+    assert not reading.can_gyrocompass(45.0) and not warnings
+    reading = check_gyro_magnitude(np.array([1e-3, 0, 0]), NAV, 1e-9, warnings)    # a navigation INS may not
+    assert not reading.can_gyrocompass(45.0)
     assert warnings[0].message == ("the gyros read 13.71x the Earth rate at rest (0.0573 deg/s): a bias of at least "
                                    "191.2 deg/h, beyond the grade navigation's 0.0035 deg/h (a MEMS sensor? --grade mems "
                                    "or a TOML with its figures)")

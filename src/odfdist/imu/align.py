@@ -171,7 +171,7 @@ class Inspection:
 
     @property
     def level_only(self) -> bool:
-        return not self.gyro.can_gyrocompass
+        return not self.gyro.can_gyrocompass(self.lat_deg)
 
     @property
     def disturbed(self) -> bool:
@@ -226,11 +226,12 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
     window = log.duration_s
     w_mean, f_mean = gyro.mean(axis=0), accel.mean(axis=0)
     sigma_mean = float(np.hypot(grade.arw_rad_rt_s / np.sqrt(window), motion.mean_rate_sigma(window).max()))
-    # the gyro's reach first at the latitude given (or the equator's, the widest Earth rate horizontal)
-    reading = check_gyro_magnitude(w_mean, options.lat_deg or 0.0, grade, sigma_mean, warnings)
+    reading = check_gyro_magnitude(w_mean, grade, sigma_mean, warnings)
     sigma_w = float(np.hypot(grade.gyro_bias_rad_s, sigma_mean))
     lat_sigma = None
-    if reading.can_gyrocompass:
+    # whether the gyros can measure the latitude: at the latitude given, or (auto) at the equator's,
+    # where the Earth rate's horizontal part is widest
+    if reading.can_gyrocompass(options.lat_deg or 0.0):
         measured = latitude_from_gyros(w_mean, f_mean, sigma_w)
         lat_sigma = measured[1]
         if options.lat_deg is None:
@@ -242,13 +243,12 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
         else:
             check_latitude_given(options.lat_deg, measured, "--lat-deg", warnings)
             lat, lat_source = options.lat_deg, "given"
-        reading = check_gyro_magnitude(w_mean, lat, grade, sigma_mean, [])
     elif options.lat_deg is None:
         raise InputError(f"--lat-deg auto: gyros reading {reading.ratio:.4g}x the Earth rate (a bias of at least "
                          f"{reading.least_bias_rad_s / DEG_H:.4g} deg/h) cannot measure the latitude; give --lat-deg")
     else:
         lat, lat_source = options.lat_deg, "given"
-    if not reading.can_gyrocompass and grade.heading_limit_rad(lat) < np.radians(LEVEL_ONLY_HEADING_LIMIT_DEG):
+    if not reading.can_gyrocompass(lat) and grade.heading_limit_rad(lat) < np.radians(LEVEL_ONLY_HEADING_LIMIT_DEG):
         # the grade says the gyros find north, the log says they cannot: its figures (the accelerometer
         # bias that sets the level's 1 sigma too) do not describe this sensor
         raise InputError(f"--grade {options.grade.name}: the gyros read {reading.ratio:.4g}x the Earth rate at rest (a "
@@ -359,8 +359,8 @@ def initial_covariance(coarse: CoarseAlignment, grade: Grade, velocity_sigma_m_s
 def refuse_level_only(inspection: Inspection, source: str) -> None:
     if inspection.level_only:
         raise InputError(f"IMU log {source}: its gyros cannot find north (heading limit "
-                         f"{inspection.gyro.heading_limit_deg:.3g} deg, gyro bias at least "
-                         f"{max(inspection.gyro.least_bias_rad_s, inspection.grade.gyro_bias_rad_s) / DEG_H:.4g} deg/h):"
+                         f"{inspection.gyro.heading_limit_deg(inspection.lat_deg):.3g} deg, gyro bias at least "
+                         f"{inspection.gyro.bias_rad_s / DEG_H:.4g} deg/h):"
                          " odfdist align levels it (roll, pitch; heading from --heading-deg); the fine alignment "
                          "needs a sensor that gyrocompasses")
 
@@ -772,8 +772,8 @@ def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspecti
         horizontal = (EARTH_RATE_RAD_S * np.cos(np.radians(lat))) ** 2 / 2 * (np.eye(3) - np.outer(up, up))
         bias_cov = noise_cov + horizontal
         heading, heading_sigma, source = np.nan, np.nan, None
-        reason = (f"the gyros cannot find north: heading limit {inspection.gyro.heading_limit_deg:.3g} deg (gyro bias "
-                  f"{max(inspection.gyro.least_bias_rad_s, grade.gyro_bias_rad_s) / DEG_H:.4g} deg/h against the Earth "
+        reason = (f"the gyros cannot find north: heading limit {inspection.gyro.heading_limit_deg(lat):.3g} deg (gyro "
+                  f"bias {inspection.gyro.bias_rad_s / DEG_H:.4g} deg/h against the Earth "
                   f"rate's {EARTH_RATE_RAD_S * np.cos(np.radians(lat)) / DEG_H:.4g} deg/h horizontal part); give "
                   "--heading-deg from a magnetometer or a survey")
     else:

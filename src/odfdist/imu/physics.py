@@ -61,19 +61,23 @@ def hemisphere(lat_deg: float) -> str:
 # ---------------------------------------------------------------- units and the gyros' reach
 @dataclass(frozen=True)
 class GyroReading:
-    """What the mean rate says: ratio to the Earth rate, the least bias it implies (rad/s), and whether
-    the sensor can gyrocompass (its effective heading limit, deg, below LEVEL_ONLY_HEADING_LIMIT_DEG)."""
+    """What the mean rate says: its ratio to the Earth rate, the least bias it implies (rad/s), and
+    the bias the sensor must be taken to have (rad/s): the grade's, or that least bias where it is
+    beyond the grade's reach."""
 
     ratio: float
     least_bias_rad_s: float
-    heading_limit_deg: float
+    bias_rad_s: float
 
-    @property
-    def can_gyrocompass(self) -> bool:
-        return self.heading_limit_deg <= LEVEL_ONLY_HEADING_LIMIT_DEG
+    def heading_limit_deg(self, lat_deg: float) -> float:
+        """The heading 1 sigma no alignment at ``lat_deg`` can beat: bias / (Omega cos lat), at most 180 deg."""
+        return math.degrees(min(self.bias_rad_s / (EARTH_RATE_RAD_S * math.cos(math.radians(lat_deg))), math.pi))
+
+    def can_gyrocompass(self, lat_deg: float) -> bool:
+        return self.heading_limit_deg(lat_deg) <= LEVEL_ONLY_HEADING_LIMIT_DEG
 
 
-def check_gyro_magnitude(w_mean_rad_s: np.ndarray, lat_deg: float, grade, sigma_mean_rad_s: float,
+def check_gyro_magnitude(w_mean_rad_s: np.ndarray, grade, sigma_mean_rad_s: float,
                          warnings: list[LogWarning]) -> GyroReading:
     """The mean rate's magnitude against the Earth rate: a wrong unit is an error where the grade rules
     out the bias it would take; a bias beyond the grade's is a warning; both set what the sensor can do.
@@ -92,9 +96,7 @@ def check_gyro_magnitude(w_mean_rad_s: np.ndarray, lat_deg: float, grade, sigma_
             f"the gyros read {ratio:.4g}x the Earth rate at rest ({magnitude / DEG:.4g} deg/s): a bias of at least "
             f"{least_bias / DEG_H:.4g} deg/h, beyond the grade {grade.name}'s {grade.gyro_bias_deg_h:.4g} deg/h "
             "(a MEMS sensor? --grade mems or a TOML with its figures)"))
-    cos_lat = math.cos(math.radians(lat_deg))
-    limit = max(grade.gyro_bias_rad_s, least_bias if not plausible else 0.0) / (EARTH_RATE_RAD_S * cos_lat)
-    return GyroReading(ratio, least_bias, math.degrees(min(limit, math.pi)))
+    return GyroReading(ratio, least_bias, max(grade.gyro_bias_rad_s, least_bias if not plausible else 0.0))
 
 
 # ---------------------------------------------------------------- place
