@@ -146,7 +146,7 @@ def cmd_align(args) -> int:
 
 def level_only(args, log, options, inspection, place_note: str, t0: float) -> int:
     """A sensor that cannot find north: levelled, the heading given or not answered."""
-    from ..imu.align import angle_error_deg, inspection_fields, level_alignment
+    from ..imu.align import angle_error_deg, inspection_fields, level_alignment, log_fields
 
     result = level_alignment(log, options, inspection)
     roll, pitch, heading = (float(v) for v in result.euler_deg)
@@ -157,8 +157,7 @@ def level_only(args, log, options, inspection, place_note: str, t0: float) -> in
                              "heading": None if result.heading_source is None else float(result.sigma_deg[2])},
                "gyro_bias_body_deg_h": result.gyro_bias_body_deg_h.tolist(),
                "gyro_bias_sigma_deg_h": result.gyro_bias_sigma_deg_h.tolist(), "window_s": result.window_s,
-               "samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
-               "sensor_type": log.sensor_type, "source": log.source, "grade": options.grade.name,
+               **log_fields(log), "grade": options.grade.name,
                "place": {"lat_deg": inspection.lat_deg, "lon_deg": options.lon_deg, "height_m": options.height_m,
                          "source": place_note},
                **inspection_fields(inspection), "warnings": [w.to_dict() for w in inspection.warnings]}
@@ -370,7 +369,9 @@ def write_outputs(out, prep, histories, limits, truth, runs=None) -> list:
 
 def cmd_noise(args) -> int:
     """The log's noise by the Allan deviation: the table, allan.png and a grade TOML (--out)."""
-    from ..imu.align import NOISE_UNITS, noise_fields
+    from dataclasses import replace
+
+    from ..imu.align import NOISE_UNITS, log_fields, noise_fields
     from ..imu.allan import measure_noise
     from ..imu.grade import grade_toml, load_grade
 
@@ -381,8 +382,7 @@ def cmd_noise(args) -> int:
     base = load_grade(args.grade)
     arw = noise.arw_rad_rt_s * NOISE_UNITS["white"][1][1]
     vrw = noise.vrw_m_s_rt_s * NOISE_UNITS["white"][0][1]
-    payload = {"source": log.source, "format": log.format, "samples": log.samples, "duration_s": log.duration_s,
-               "log_rate_hz": 1 / log.dt_s, "axes": noise_fields(noise),
+    payload = {**log_fields(log), "axes": noise_fields(noise),
                "resolved": {"gyro": noise.resolved("gyro"), "accel": noise.resolved("accel")},
                "misfit_sigma": {a.axis: a.misfit for a in noise.axes},
                "gyro_arw_deg_rt_h": arw, "accel_vrw_ug_rt_hz": vrw}
@@ -408,9 +408,7 @@ def cmd_noise(args) -> int:
         out = output_dir(args.out)
         png = write_allan_png(out / "allan.png", noise)
         toml = out / "grade.toml"
-        measured = base.__class__(name=f"{base.name}-measured", gyro_bias_deg_h=base.gyro_bias_deg_h,
-                                  gyro_arw_deg_rt_h=arw, accel_bias_ug=base.accel_bias_ug, accel_vrw_ug_rt_hz=vrw,
-                                  gyro_bias_tau_s=base.gyro_bias_tau_s, accel_bias_tau_s=base.accel_bias_tau_s)
+        measured = replace(base, name=f"{base.name}-measured", gyro_arw_deg_rt_h=arw, accel_vrw_ug_rt_hz=vrw)
         note = f"from grade {base.name}: no single log shows the turn-on bias"
         toml.write_text(f"# measured from {log.source} by odfdist noise (Allan deviation, largest axis)\n"
                         + grade_toml(measured, {"gyro_bias_deg_h": note, "accel_bias_ug": note,

@@ -189,9 +189,9 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
     figures = {"gyro_bias_deg_h": {"value": grade.gyro_bias_deg_h, "source": f"grade {grade.name}"},
                "accel_bias_ug": {"value": grade.accel_bias_ug, "source": f"grade {grade.name}"}}
     used = {}
-    for key, sensor, label, unit, factor in (
-            ("gyro_arw_deg_rt_h", "gyro", "angle random walk", "deg/rt-h", 60 / DEG),
-            ("accel_vrw_ug_rt_hz", "accel", "velocity random walk", "ug/rt-Hz", 1 / UG)):
+    for key, sensor, label in (("gyro_arw_deg_rt_h", "gyro", "angle random walk"),
+                               ("accel_vrw_ug_rt_hz", "accel", "velocity random walk")):
+        unit, factor = NOISE_UNITS["white"][sensor == "gyro"]
         given = getattr(grade, key)
         measured = noise.white(sensor) * factor
         if not noise.resolved(sensor):
@@ -660,8 +660,7 @@ def context_fields(prepared: Prepared) -> dict:
                        "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, prepared.coarse_sigma_deg))),
                        "window_s": prepared.coarse.window_s},
             "limits_deg": static_limits_deg(prepared), "gyrocompass": prepared.grade.can_gyrocompass(prepared.lat_deg),
-            "samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
-            "sensor_type": log.sensor_type, "source": log.source,
+            **log_fields(log),
             "place": {"lat_deg": prepared.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m,
                       "lat_source": prepared.inspection.lat_source},
             "grade": o.grade.name, "filter_steps": prepared.steps,
@@ -670,6 +669,12 @@ def context_fields(prepared: Prepared) -> dict:
             **inspection_fields(prepared.inspection),
             "zupt_sigma_m_s": {"value": prepared.zupt_sigma_m_s, "source": prepared.zupt_source},
             "warnings": [w.to_dict() for w in prepared.warnings]}
+
+
+def log_fields(log: ImuLog) -> dict:
+    """What was read: samples, length (s), rate (Hz), format, sensor type, where from."""
+    return {"samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
+            "sensor_type": log.sensor_type, "source": log.source}
 
 
 def noise_fields(noise: NoiseReport) -> dict:
