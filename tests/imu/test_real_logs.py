@@ -187,6 +187,7 @@ def test_a_mems_sensor_is_levelled_its_gyro_bias_measured_and_no_heading_given()
     inspection = inspect_log(log, options(MEMS))
     assert inspection.level_only
     level = level_alignment(log, options(MEMS), inspection)
+    assert not inspection.gyro.can_gyrocompass(45.0)
     assert level.heading_source is None and "cannot find north" in level.heading_reason
     err = angle_error_deg(level.euler_deg[:2], sim.truth_euler_deg[:2])
     assert np.all(np.abs(err) <= 3 * level.sigma_deg[:2])
@@ -388,7 +389,7 @@ def test_align_out_writes_innovations_and_allan_and_reports_where_the_figures_ca
     path = write_log(sim, "csv", tmp_path / "d.csv", NAV, 7)
     assert main(["align", str(path), *PLACE_ARGS, "--out", str(tmp_path / "o"), "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
-    assert payload["mode"] == "gyrocompass"
+    assert payload["alignment_mode"] == "gyrocompass"
     names = {Path(p).name for p in payload["files"]}
     assert {"innovations.png", "allan.png", "innovations-odf.csv", "attitude.png"} <= names
     assert payload["coarse_method"] == "inertial"

@@ -165,6 +165,7 @@ def test_launch_imu_equals_the_in_process_alignment_and_shows_the_attitude_live(
     assert proc.returncode == 0, err
     report = json.loads(out)
     assert report["max_rel_diff"] < 1e-9 and report["steps"] == 900
+    assert report["mode"] == "time-varying"   # the run's gains, not overwritten by the alignment's fields
     meta = state["meta"]
     assert meta["states"][:3] == ["roll", "pitch", "heading"] and meta["units"]["heading"] == "deg"
     assert meta["limits"]["heading"] > 0 and state["series"]["x"][-1][2] == pytest.approx(report["heading_deg"])

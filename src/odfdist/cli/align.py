@@ -150,7 +150,7 @@ def level_only(args, log, options, inspection, place_note: str, t0: float) -> in
 
     result = level_alignment(log, options, inspection)
     roll, pitch, heading = (float(v) for v in result.euler_deg)
-    payload = {"mode": "level", "roll_deg": roll, "pitch_deg": pitch,
+    payload = {"alignment_mode": "level", "roll_deg": roll, "pitch_deg": pitch,
                "heading_deg": None if result.heading_source is None else heading,
                "heading_source": result.heading_source, "heading_reason": result.heading_reason,
                "sigma_deg": {"roll": float(result.sigma_deg[0]), "pitch": float(result.sigma_deg[1]),

@@ -664,7 +664,7 @@ def context_fields(prepared: Prepared) -> dict:
             "place": {"lat_deg": prepared.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m,
                       "lat_source": prepared.inspection.lat_source},
             "grade": o.grade.name, "filter_steps": prepared.steps,
-            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": o.loop, "mode": "gyrocompass",
+            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": o.loop, "alignment_mode": "gyrocompass",
             "coarse_method": prepared.coarse.method,
             **inspection_fields(prepared.inspection),
             "zupt_sigma_m_s": {"value": prepared.zupt_sigma_m_s, "source": prepared.zupt_source},
