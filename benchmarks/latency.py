@@ -13,12 +13,15 @@ and bytes per step and the steps per second.  ``--window 1`` (the default here) 
 latency then includes the wait in the queue.
 
 In the same run it measures the floor: the Zenoh round trip between two Python processes
-with the services' configuration (peers through a router on loopback), two ways: *raw*,
-each side blocking on the subscriber's own channel and answering at once; and *service*,
-through :class:`odfdist.runtime.service.Service` as every service receives (callback thread,
-message decoded and its tag checked, handed to the main loop) and sends (encoded, tagged).
-A lock-step INS step is three such hops in a row (measurement, exchange, estimate), so its
-latency is reported as a multiple of the round trip.
+with the services' configuration (peers through a router on loopback), three ways: *raw*,
+each side blocking on the subscriber's own channel and answering at once; *service*,
+through :class:`odfdist.runtime.service.Service` as every service receives (Zenoh's callback
+thread decodes the frame and checks its tag, then hands it to the main loop) and sends
+(encoded, tagged); and *hops*, that path taken apart with an INS subsystem step on each side:
+encode, tag, put, delivery (the far callback starting, after the put), decode, wake-up (the
+callback's hand-off to the main thread) and step, each hop's median.  A lock-step INS step
+is three one-way trips in a row (measurement, exchange, estimate) plus the acknowledgement,
+so its latency is reported as a multiple of the raw round trip.
 """
 
 from __future__ import annotations
@@ -42,6 +45,95 @@ def run_once(duration_s: float, mode: str, zenoh_mode: str, subsystems: int, win
 
 PING, PONG = "odf/floor/ping", "odf/floor/pong"
 STOP_STEP = 10**9
+HOPS = ("encode", "tag", "put", "delivery", "decode", "wake-up", "step")
+FLOOR_KEY = b"f" * 32
+
+
+def ins_subsystem():
+    """Subsystem 1 of the paper scenario's ODF decomposition, time-varying: the filter whose step a
+    lock-step INS run does, for the step hop."""
+    import numpy as np
+
+    from odfdist.filters.distributed import build_plan
+    from odfdist.model.scenario import load_scenario
+
+    scenario = load_scenario("paper")
+    system = scenario.system()
+    plan = build_plan(system.scaled(), scenario.decomposition_states("odf"), "time-varying", 10.0,
+                      np.eye(system.n_states))
+    return plan.subsystems[0], system.n_measurements
+
+
+def hop_loop(session, listen: str, answer: str, sender: str, rounds: int, start: bool) -> dict:
+    """One side of the hop benchmark: each message is an exchange frame of the INS size (7 floats,
+    the first the sender's time.perf_counter() right after its put; CLOCK_MONOTONIC, one clock for
+    every process here). Received: decoded and its tag checked in Zenoh's callback, handed to this
+    thread through a SimpleQueue (the services' path); then one INS subsystem step; then the answer
+    is encoded, tagged and put. Returns each hop's samples, s."""
+    import queue
+    import time
+
+    import numpy as np
+    import zenoh
+
+    from odfdist.runtime import wire
+
+    sub_filter, m = ins_subsystem()
+    z = np.zeros(m)
+    received = [np.zeros(sub_filter.n_states)] * len(sub_filter.inbound_from)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    times = {hop: [] for hop in (*HOPS, "sent") if hop != "delivery"}
+
+    def on_sample(sample) -> None:
+        t0 = time.perf_counter()
+        msg = wire.decode(sample.payload.to_bytes(), run="floor", expect=wire.Exchange, key=FLOOR_KEY)
+        t1 = time.perf_counter()
+        inbox.put((msg, t0, t1))
+
+    subscriber = session.declare_subscriber(listen, on_sample)
+    pub = session.declare_publisher(answer, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+    payload = np.zeros(sub_filter.n_states)
+
+    def send(step: int) -> None:
+        t0 = payload[0] = time.perf_counter()   # the message carries when its sending began
+        data = wire.encode(wire.Exchange(1, payload), run="floor", step=step, sender=sender)
+        t1 = time.perf_counter()
+        tagged = wire.mac(FLOOR_KEY, data) + data
+        t2 = time.perf_counter()
+        pub.put(tagged)
+        t3 = time.perf_counter()
+        times["encode"].append(t1 - t0)
+        times["tag"].append(t2 - t1)
+        times["put"].append(t3 - t2)
+
+    if start:
+        while not pub.matching_status.matching:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        send(0)
+    for k in range(rounds):
+        try:
+            msg, t_callback, t_decoded = inbox.get(timeout=5.0)
+        except queue.Empty:
+            break
+        t_main = time.perf_counter()
+        if msg.step == STOP_STEP:
+            break
+        times["sent"].append(t_callback - msg.body.contribution[0])   # encode, tag, put and delivery
+        times["decode"].append(t_decoded - t_callback)
+        times["wake-up"].append(t_main - t_decoded)
+        t0 = time.perf_counter()
+        xc = sub_filter.stacked(sub_filter.correction(sub_filter.innovation(z)))
+        sub_filter.messages(xc)
+        sub_filter.advance(xc, received)
+        sub_filter.after_send()
+        times["step"].append(time.perf_counter() - t0)
+        send(msg.step + 1)
+    if start:
+        data = wire.encode(wire.Exchange(1, payload), run="floor", step=STOP_STEP, sender=sender)
+        pub.put(wire.mac(FLOOR_KEY, data) + data)
+    subscriber.undeclare()
+    return times
 
 
 def echo(endpoint: str, how: str) -> None:
@@ -53,6 +145,10 @@ def echo(endpoint: str, how: str) -> None:
     from odfdist.runtime.zconfig import session_config
 
     with zenoh.open(session_config("subsystem", connect=[endpoint])) as session:
+        if how == "hops":
+            times = hop_loop(session, PING, PONG, "subsystem-2", 10**9, start=False)
+            print(json.dumps(times))
+            return
         pub = session.declare_publisher(PONG)
         if how == "raw":
             sub = session.declare_subscriber(PING)
@@ -61,7 +157,7 @@ def echo(endpoint: str, how: str) -> None:
                 if sample.payload.to_bytes() == b"stop":
                     return
                 pub.put(sample.payload.to_bytes())
-        svc = Service("subsystem-2", "floor", session, key=b"f" * 32)
+        svc = Service("subsystem-2", "floor", session, key=FLOOR_KEY)
         svc.subscribe("odf/floor/exchange/2/1", wire.Exchange)
         while True:
             item = svc.next_message(30.0)
@@ -70,11 +166,16 @@ def echo(endpoint: str, how: str) -> None:
             body = item.message.body
             if item.message.step == STOP_STEP:
                 return
-            svc.send("odf/floor/exchange/1/2", wire.Exchange(1, body.compensation, body.correction), item.message.step)
+            svc.send("odf/floor/exchange/1/2", wire.Exchange(1, body.contribution), item.message.step)
 
 
 def round_trip_ms(samples: int = 2000) -> dict:
-    """Median and p99 round trip (ms) between two Python processes: raw Zenoh and our Service path."""
+    """Median and p99 round trip (ms) between two Python processes, three ways: *raw* Zenoh (each
+    side blocking on its subscriber's own channel, answering at once); *service*, through
+    :class:`odfdist.runtime.service.Service` as every service receives and sends; and *hops*, the
+    same path taken apart (each hop's median, ms, both directions pooled; delivery is from one
+    process's sending to the other's callback starting, less the encoding, the tag and the put),
+    with an INS subsystem step on each side as in a lock-step run."""
     import time
 
     import numpy as np
@@ -92,38 +193,48 @@ def round_trip_ms(samples: int = 2000) -> dict:
     out = {}
     try:
         wait_for_port("127.0.0.1", port, 20.0, router)
-        for how in ("raw", "service"):
-            far = subprocess.Popen([sys.executable, __file__, "--echo", endpoint, how])
+        for how in ("raw", "service", "hops"):
+            far = subprocess.Popen([sys.executable, __file__, "--echo", endpoint, how], stdout=subprocess.PIPE,
+                                   text=True)
             with zenoh.open(session_config("subsystem", connect=[endpoint])) as session:
                 times = []
                 if how == "raw":
                     pub, sub = session.declare_publisher(PING), session.declare_subscriber(PONG)
-                    payload = bytes(200)
+                    while not pub.matching_status.matching:
+                        time.sleep(0.05)
+                    time.sleep(0.5)
+                    payload = bytes(120)
                     for i in range(samples + 200):
                         t0 = time.perf_counter()
                         pub.put(payload)
-                        while sub.try_recv() is None:
-                            if time.perf_counter() - t0 > 2.0:   # the far end not yet subscribed
-                                pub.put(payload)
-                                t0 = time.perf_counter()
+                        sub.recv()
                         times.append(time.perf_counter() - t0)
                     pub.put(b"stop")
-                else:
-                    svc = Service("subsystem-1", "floor", session, key=b"f" * 32)
+                elif how == "service":
+                    svc = Service("subsystem-1", "floor", session, key=FLOOR_KEY)
                     svc.subscribe("odf/floor/exchange/1/2", wire.Exchange)
                     x = np.zeros(7)
                     for i in range(samples + 200):
                         t0 = time.perf_counter()
-                        svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x, x), i)
+                        svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x), i)
                         while not isinstance(item := svc.next_message(2.0), Received) or item.message.step != i:
                             if item is None:
-                                svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x, x), i)
+                                svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x), i)
                                 t0 = time.perf_counter()
                         times.append(time.perf_counter() - t0)
-                    svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x, x), STOP_STEP)
+                    svc.send("odf/floor/exchange/2/1", wire.Exchange(2, x), STOP_STEP)
+                else:
+                    near = hop_loop(session, PONG, PING, "subsystem-1", samples + 200, start=True)
+                    far_times = json.loads(far.communicate(timeout=30)[0])
+                    hops = {hop: 1e3 * statistics.median(near[hop][200:] + far_times[hop][200:])
+                            for hop in (*HOPS, "sent") if hop != "delivery"}
+                    # delivery: from the put's start to the far callback's, less the put itself
+                    hops["delivery"] = hops.pop("sent") - hops["encode"] - hops["tag"] - hops["put"]
+                    out["hops"] = hops
                 far.wait(10)
-            kept = sorted(times[200:])   # after the connection has settled
-            out[how] = {"median": 1e3 * statistics.median(kept), "p99": 1e3 * kept[int(0.99 * len(kept))]}
+            if times:
+                kept = sorted(times[200:])   # after the connection has settled
+                out[how] = {"median": 1e3 * statistics.median(kept), "p99": 1e3 * kept[int(0.99 * len(kept))]}
     finally:
         router.terminate()
         router.wait(10)
@@ -145,7 +256,15 @@ def main() -> None:
     args = ap.parse_args()
     floors = [round_trip_ms()]
     if args.floor_only:
-        print(json.dumps(floors[0], indent=2))
+        if args.json:
+            print(json.dumps(floors[0], indent=2))
+            return
+        f = floors[0]
+        print(f"round trip between two Python processes, median (p99): raw Zenoh {f['raw']['median']:.3f} "
+              f"({f['raw']['p99']:.3f}) ms, through the services' path {f['service']['median']:.3f} "
+              f"({f['service']['p99']:.3f}) ms")
+        print("one way through the services' path, each hop's median (ms): "
+              + ", ".join(f"{hop} {f['hops'][hop]:.4f}" for hop in HOPS))
         return
     rows = []
     for mode in ("fixed", "time-varying"):
@@ -167,16 +286,18 @@ def main() -> None:
     floor = statistics.median(f["service"]["median"] for f in floors)
     raw = statistics.median(f["raw"]["median"] for f in floors)
     for r in rows:
-        r["median_over_round_trip"] = r["median_ms"]["median"] / floor
+        r["median_over_round_trip"] = r["median_ms"]["median"] / raw
     if args.json:
         print(json.dumps({"subsystems": args.subsystems, "repeats": args.repeats, "rows": rows,
                           "round_trip_ms": floors}, indent=2))
         return
     print(f"Zenoh round trip between two Python processes (median of {len(floors)} measurements, each the median "
           f"of 2,000): raw {raw:.3f} ms, through the services' receive and send path {floor:.3f} ms")
+    print("one way through the services' path, each hop's median (ms, the first measurement): "
+          + ", ".join(f"{hop} {floors[0]['hops'][hop]:.4f}" for hop in HOPS))
     print(f"{args.subsystems} subsystems, {rows[0]['steps']} steps, {args.repeats} runs each "
           "(latency: min / median / max over runs of each run's median)")
-    print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x trip':>8}{'p99 ms (median)':>17}{'msg/step':>10}"
+    print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x raw':>8}{'p99 ms (median)':>17}{'msg/step':>10}"
           f"{'B/step':>9}{'steps/s':>9}{'compute ms':>11}{'max rel diff':>14}")
     for r in rows:
         m = r["median_ms"]

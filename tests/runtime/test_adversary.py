@@ -72,7 +72,7 @@ def test_a_rogue_session_cannot_forge_stall_or_fill_up_a_live_run(router, tmp_pa
             (keys.control, forged(wire.Control(wire.Command.ACK), 500, "coordinator")),
             (keys.status("source"), msgpack.packb({"v": 1, "type": "status", "run": run, "step": 0, "sender": "source",
                                                     "t_ns": 0, "body": {"state": "done", "pid": "x", "detail": {}}})),
-            (keys.exchange(1, 2), forged(wire.Exchange(1, np.full(7, 1e9), np.zeros(7)), 100, "subsystem-2")),
+            (keys.exchange(1, 2), forged(wire.Exchange(1, np.full(7, 1e9)), 100, "subsystem-2")),
         ]
         peak = 0.0
         for key, payload in attacks:

@@ -74,14 +74,14 @@ class Run:
     def estimates(self, z_scaled):
         """One step of every subsystem filter (the messages they would exchange, in process)."""
         subs = self.plan.subsystems
-        corrections = [s.correction(s.innovation(z_scaled)) for s in subs]
-        outbound = [s.messages(c) for s, c in zip(subs, corrections)]
+        stacked = [s.stacked(s.correction(s.innovation(z_scaled))) for s in subs]
+        outbound = [dict(s.messages(xc)) for s, xc in zip(subs, stacked)]
         for s in subs:
             s.after_send()
         xs = []
         for i, s in enumerate(subs):
             received_terms = [outbound[j][i] for j in sorted(s.inbound_from)]
-            xs.append(s.advance(corrections[i], received_terms))
+            xs.append(s.advance(stacked[i], received_terms))
         return xs
 
     def step(self, k):
@@ -153,9 +153,11 @@ def test_a_step_without_progress_is_nudged_then_fails_after_the_step_timeout():
     run.ready_all()
     run.tick()
     run.step(0)
+    assert run.transport.sent[-1][0] == run.coord.svc.keys.ack   # the ack of a step: only the source's key
     sent = len(run.transport.controls())
     run.tick(NUDGE_S + 0.01)
-    assert run.transport.controls()[sent:] == [(wire.Command.ACK, 0)]  # the last control, repeated
+    assert run.transport.controls()[sent:] == [(wire.Command.START, 1)]  # the step under way, started again
+    assert run.transport.sent[-1][0] == run.coord.svc.keys.control       # on the key every service hears
     assert run.coord.nudges == 1
     run.tick(0.01)                                                      # not again at once
     assert run.coord.nudges == 1

@@ -42,9 +42,9 @@ def test_a_message_whose_tag_does_not_verify_is_rejected_before_it_is_read():
     (wire.Control(wire.Command.STOP), "coordinator", "odf/r/control", True),
     (wire.Control(wire.Command.STOP), "source", "odf/r/control", False),
     (wire.Control(wire.Command.ACK), "subsystem-2", "odf/r/control", False),
-    (wire.Exchange(1, np.zeros(2), np.zeros(2)), "subsystem-2", "odf/r/exchange/1/2", True),
-    (wire.Exchange(1, np.zeros(2), np.zeros(2)), "subsystem-3", "odf/r/exchange/1/2", False),
-    (wire.Exchange(2, np.zeros(2), np.zeros(2)), "subsystem-2", "odf/r/exchange/1/2", False),
+    (wire.Exchange(1, np.zeros(2)), "subsystem-2", "odf/r/exchange/1/2", True),
+    (wire.Exchange(1, np.zeros(2)), "subsystem-3", "odf/r/exchange/1/2", False),
+    (wire.Exchange(2, np.zeros(2)), "subsystem-2", "odf/r/exchange/1/2", False),
     (wire.Estimate(2, np.zeros(2)), "subsystem-2", "odf/r/estimate/2", True),
     (wire.Estimate(2, np.zeros(2)), "subsystem-1", "odf/r/estimate/2", False),
     (wire.Status(wire.ServiceState.DONE, 1, {}), "source", "odf/r/status/source", True),
@@ -138,3 +138,16 @@ def test_a_subsystem_alive_but_making_no_progress_is_restarted_under_restart(tmp
     # are restarted one at a time, the hung one first or second
     assert 1 <= sum(report["restarts"].values()) <= 2
     assert report["max_rel_diff"] < 1e-9 and report["steps"] == 400
+
+
+def test_a_query_refusal_is_acted_on_only_when_it_verifies():
+    """The coordinator's refusal of a query (a subsystem index the run lacks) is tagged under the run's
+    key; a refusal anyone else sends is not taken as the coordinator's."""
+    from odfdist.runtime.service import Service, refusal_payload
+
+    svc = Service("subsystem-5", "r", session=None, key=KEY)
+    text = "--index: 5 is not a subsystem of run 'r' (it has 2: 1 .. 2)"
+    assert svc._refusal(refusal_payload(text, KEY)) == (text, True)
+    assert svc._refusal(refusal_payload(text, b"x" * 32))[1] is False
+    assert svc._refusal(text.encode())[1] is False
+    assert Service("subsystem-5", "r", session=None)._refusal(text.encode()) == (text, True)   # a run without a key

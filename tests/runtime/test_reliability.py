@@ -8,7 +8,6 @@ import subprocess
 import sys
 import time
 
-import msgpack
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -131,25 +130,26 @@ def test_lost_duplicated_and_reordered_messages_leave_the_estimate_exact(tmp_pat
 
 KEY = bytes(range(32))   # the run's secret, handed to the launch below, so that the malformed messages
 #                          get past authentication and each rejection reason is exercised
-VALID = wire.encode(wire.Exchange(1, np.zeros(7), np.zeros(7)), run="bad1", step=3, sender="subsystem-2")
+VALID = wire.encode(wire.Exchange(1, np.zeros(7)), run="bad1", step=3, sender="subsystem-2")
 
 
 def mutations():
-    def packed(**changes):
-        return msgpack.packb({**msgpack.unpackb(VALID, raw=False), **changes}, use_bin_type=True)
+    """One message per rejection reason (a frame, the step's encoding, altered as a forger would)."""
+    import struct
 
-    body_nan = msgpack.unpackb(VALID, raw=False)["body"]
-    body_nan["correction"] = wire.encode_array(np.full(7, np.nan))
-    body_shape = msgpack.unpackb(VALID, raw=False)["body"]
-    body_shape["correction"] = wire.encode_array(np.zeros(5))
+    def frame(offset, fmt, value, data=VALID):
+        out = bytearray(data)
+        struct.pack_into(fmt, out, offset, value)
+        return bytes(out)
+
     return {
         "malformed": b"\x93\x01\x02",
-        "version": packed(v=99),
-        "run": packed(run="someone-else"),
-        "nonfinite": packed(body=body_nan),
-        "shape": packed(body=body_shape),
-        "type": packed(type="bogus"),
-        "field": packed(step=-4),
+        "version": frame(1, "<B", 99),
+        "run": wire.encode(wire.Exchange(1, np.zeros(7)), run="someone-else", step=3, sender="subsystem-2"),
+        "nonfinite": frame(len(VALID) - 8, "<d", float("nan")),
+        "shape": wire.encode(wire.Exchange(1, np.zeros(5)), run="bad1", step=3, sender="subsystem-2"),
+        "type": frame(2, "<B", 77),
+        "field": frame(8, "<Q", 2**64 - 1),
     }
 
 
@@ -170,7 +170,7 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
     collect(drawn)  # hypothesis draws the payloads first; they are then sent at full rate
 
     def well_formed(p):
-        for expect, shapes in ((wire.Exchange, {"compensation": (7,), "correction": (7,)}),
+        for expect, shapes in ((wire.Exchange, {"contribution": (7,)}),
                                (wire.Measurement, {"z": (2,)})):
             try:
                 msg = wire.decode(p, run="bad1", expect=expect, shapes=shapes)

@@ -1,4 +1,7 @@
-"""The wire schema: round trips, every rejection reason, and no crash on arbitrary bytes."""
+"""The wire schema: round trips, every rejection reason, and no crash on arbitrary bytes, for
+both encodings (frames for the step's messages, msgpack envelopes for the rest)."""
+
+import struct
 
 import msgpack
 import numpy as np
@@ -10,22 +13,46 @@ from odfdist.runtime import wire
 
 
 def exchange(**override):
-    body = {"to": 2, "compensation": np.arange(6.0), "correction": np.ones(6)}
+    body = {"to": 2, "contribution": np.arange(6.0)}
     body.update(override)
     return wire.encode(wire.Exchange(**body), run="run1", step=7, sender="subsystem-1")
 
 
+def status(**override):
+    """A valid msgpack message (a status), as a forger would alter it."""
+    return wire.encode(wire.Status(wire.ServiceState.READY, 12, {"step": 3}), run="run1", step=7, sender="source")
+
+
 def test_round_trip_keeps_arrays_and_envelope():
-    msg = wire.decode(exchange(), run="run1", expect=wire.Exchange, shapes={"compensation": (6,)})
+    msg = wire.decode(exchange(), run="run1", expect=wire.Exchange, shapes={"contribution": (6,)})
     assert (msg.type, msg.run, msg.step, msg.sender) == ("exchange", "run1", 7, "subsystem-1")
     assert isinstance(msg.body, wire.Exchange) and msg.body.to == 2
-    np.testing.assert_array_equal(msg.body.compensation, np.arange(6.0))
+    np.testing.assert_array_equal(msg.body.contribution, np.arange(6.0))
     assert msg.nbytes == len(exchange())
+
+
+def test_a_frame_is_its_documented_layout():
+    """The header fields at the offsets the module docstring gives, the run id and sender after
+    it, the floats little endian from the next multiple of 8: read here with struct, not wire."""
+    data = wire.encode(wire.Estimate(3, np.array([1.5, -2.0]), np.array([[1.0], [2.0]])), run="r1", step=9,
+                       sender="subsystem-3")
+    magic, version, code, command, target, run_len, sender_len, step, t_ns, dim_a, dim_b = \
+        struct.unpack_from("<BBBBHBBQqII", data)
+    assert (magic, version, code, command, target) == (0xC1, wire.FRAME_VERSION, 3, 0, 3)
+    assert (run_len, sender_len, step, dim_a, dim_b) == (2, 11, 9, 2, 1) and t_ns > 0
+    assert data[32:45] == b"r1subsystem-3"
+    start = 32 + 13 + 3
+    assert len(data) == start + 8 * 4
+    assert struct.unpack_from("<4d", data, start) == (1.5, -2.0, 1.0, 2.0)
+    # msgpack never writes 0xC1, so the two encodings cannot be taken for each other
+    assert status()[0] != 0xC1 and data[0] == 0xC1
 
 
 @pytest.mark.parametrize("body", [
     wire.Control(wire.Command.ACK), wire.Status(wire.ServiceState.READY, 12, {"step": 3}),
     wire.Measurement(np.array([1.5, -2.0]), 0.25), wire.Estimate(1, np.zeros(3)),
+    wire.Estimate(2, np.arange(3.0), np.ones((3, 2))), wire.Exchange(5, np.array([0.5, 1e300])),
+    wire.Control(wire.Command.START), wire.Control(wire.Command.STOP),
     wire.Checkpoint(2, np.ones(2), np.zeros((0, 0))),
     wire.GainReply(4, np.eye(2), 0.1, 0.05, 1e-12, ""),
 ])
@@ -42,13 +69,17 @@ def test_every_body_type_round_trips_to_an_equal_typed_body(body):
 
 def test_a_body_that_does_not_fit_its_schema_fails_at_the_sender():
     with pytest.raises(TypeError):  # a misspelt field
-        wire.Exchange(too=2, compensation=np.zeros(2), correction=np.zeros(2))
+        wire.Exchange(too=2, contribution=np.zeros(2))
     with pytest.raises(wire.WireError, match="exchange.to"):
-        wire.encode(wire.Exchange("2", np.zeros(2), np.zeros(2)), run="r", step=0, sender="s")
+        wire.encode(wire.Exchange("2", np.zeros(2)), run="r", step=0, sender="s")
     with pytest.raises(wire.WireError, match="NaN"):
         wire.encode(wire.Measurement(np.array([np.nan]), 0.0), run="r", step=0, sender="s")
-    with pytest.raises(ValueError):  # not a command
+    with pytest.raises(wire.WireError, match="control.command"):  # not a command
         wire.encode(wire.Control("pause"), run="r", step=0, sender="s")
+    with pytest.raises(wire.WireError, match="estimate.gain"):
+        wire.encode(wire.Estimate(1, np.zeros(3), np.zeros((2, 2))), run="r", step=0, sender="s")
+    with pytest.raises(wire.WireError, match="measurement.z"):
+        wire.encode(wire.Measurement(np.zeros((2, 2)), 0.0), run="r", step=0, sender="s")
 
 
 def test_the_vocabulary_holds_only_what_is_sent():
@@ -56,17 +87,29 @@ def test_the_vocabulary_holds_only_what_is_sent():
     assert {s.value for s in wire.ServiceState} == {"ready", "done"}
 
 
+def checkpoint():
+    return wire.encode(wire.Checkpoint(2, np.arange(6.0), np.zeros((0, 0))), run="run1", step=7,
+                       sender="coordinator")
+
+
 def raw_body(**override):
-    """A valid exchange with body fields replaced by raw (undecoded) values, as a forger sends them."""
-    env = msgpack.unpackb(exchange(), raw=False)
+    """A valid checkpoint with body fields replaced by raw (undecoded) values, as a forger sends them."""
+    env = msgpack.unpackb(checkpoint(), raw=False)
     env["body"].update({k: (wire.encode_array(v) if isinstance(v, np.ndarray) else v) for k, v in override.items()})
     return msgpack.packb(env, use_bin_type=True)
 
 
 def raw_envelope(**override):
-    env = msgpack.unpackb(exchange(), raw=False)
+    env = msgpack.unpackb(checkpoint(), raw=False)
     env.update(override)
     return msgpack.packb(env, use_bin_type=True)
+
+
+def raw_frame(offset, fmt, value, data=None):
+    """A valid exchange frame with one header field (or float) overwritten, as a forger writes it."""
+    data = bytearray(exchange() if data is None else data)
+    struct.pack_into(fmt, data, offset, value)
+    return bytes(data)
 
 
 @pytest.mark.parametrize("payload, kwargs, reason", [
@@ -75,17 +118,34 @@ def raw_envelope(**override):
     (raw_envelope(v=2), {}, "version"),
     (raw_envelope(type="gossip"), {}, "type"),
     (exchange(), {"expect": wire.Measurement}, "type"),
+    (checkpoint(), {"expect": wire.Measurement}, "type"),
     (raw_envelope(v=True), {}, "version"),
     (raw_envelope(v=1.0), {}, "version"),
     (raw_envelope(step=2**64 - 1), {}, "field"),
     (exchange(), {"run": "other-run"}, "run"),
+    (checkpoint(), {"run": "other-run"}, "run"),
     (raw_envelope(step=-1), {}, "field"),
     (raw_envelope(step="7"), {}, "field"),
     (raw_envelope(extra=1), {}, "field"),
-    (exchange(compensation=np.arange(5.0)), {"shapes": {"compensation": (6,)}}, "shape"),
-    (raw_body(correction=np.array([1.0, np.nan, 0, 0, 0, 0])), {}, "nonfinite"),
-    (raw_body(correction=np.array([np.inf] * 6)), {}, "nonfinite"),
-    (raw_body(to="two"), {}, "field"),
+    (exchange(contribution=np.arange(5.0)), {"shapes": {"contribution": (6,)}}, "shape"),
+    (raw_body(x=np.array([1.0, np.nan, 0, 0, 0, 0])), {}, "nonfinite"),
+    (raw_body(x=np.array([np.inf] * 6)), {}, "nonfinite"),
+    (raw_body(index="two"), {}, "field"),
+    # frames: every header field and the floats
+    (raw_frame(1, "<B", 2), {}, "version"),
+    (raw_frame(2, "<B", 9), {}, "type"),
+    (raw_frame(8, "<Q", 2**64 - 1), {}, "field"),
+    (raw_frame(24, "<I", 7), {}, "shape"),
+    (raw_frame(24, "<I", 2**32 - 1), {}, "shape"),
+    (exchange()[:-8], {}, "shape"),
+    (exchange() + bytes(8), {}, "shape"),
+    (raw_frame(6, "<B", 200), {}, "shape"),
+    (raw_frame(48, "<d", np.nan), {}, "nonfinite"),
+    (raw_frame(88, "<d", -np.inf), {}, "nonfinite"),
+    (raw_frame(32, "<B", 0xFF), {}, "malformed"),
+    (raw_frame(3, "<B", 7, wire.encode(wire.Control(wire.Command.ACK), run="run1", step=1, sender="c")), {},
+     "field"),
+    (exchange()[:20], {}, "malformed"),
 ])
 def test_each_malformation_is_rejected_with_its_reason(payload, kwargs, reason):
     with pytest.raises(wire.WireError) as info:
@@ -95,12 +155,12 @@ def test_each_malformation_is_rejected_with_its_reason(payload, kwargs, reason):
 
 
 def test_wrong_dtype_and_truncated_data():
-    env = msgpack.unpackb(exchange(), raw=False)
-    env["body"]["correction"]["dtype"] = "<f4"
+    env = msgpack.unpackb(checkpoint(), raw=False)
+    env["body"]["x"]["dtype"] = "<f4"
     with pytest.raises(wire.WireError, match="dtype"):
         wire.decode(msgpack.packb(env, use_bin_type=True))
-    env = msgpack.unpackb(exchange(), raw=False)
-    env["body"]["correction"]["data"] = env["body"]["correction"]["data"][:-8]
+    env = msgpack.unpackb(checkpoint(), raw=False)
+    env["body"]["x"]["data"] = env["body"]["x"]["data"][:-8]
     with pytest.raises(wire.WireError) as info:
         wire.decode(msgpack.packb(env, use_bin_type=True))
     assert info.value.reason == "shape"
@@ -115,6 +175,37 @@ def test_arbitrary_bytes_only_ever_raise_wire_error(data):
         pass
 
 
+@given(st.integers(0, 95), st.integers(0, 255), st.integers(0, 3))
+@settings(max_examples=2000, deadline=None)
+def test_a_frame_with_any_byte_changed_decodes_to_its_layout_or_is_rejected(position, value, cut):
+    """Any one byte of an exchange frame changed (and 0 to 3 bytes cut): a WireError, or a message
+    whose fields are the frame's bytes read by its layout, never anything else."""
+    data = bytearray(exchange())
+    assert len(data) == 96   # 32 header, 15 names, 1 pad, 6 floats
+    data[position] = value
+    data = bytes(data[:len(data) - cut])
+    try:
+        msg = wire.decode(data, run="run1", expect=wire.Exchange, shapes={"contribution": (6,)})
+    except wire.WireError:
+        return
+    assert cut == 0 and msg.body.to == struct.unpack_from("<H", data, 4)[0]
+    np.testing.assert_array_equal(msg.body.contribution, np.frombuffer(data, "<f8", 6, 48))
+
+
+@given(st.binary(min_size=1, max_size=200), st.integers(0, 200))
+@settings(max_examples=500, deadline=None)
+def test_a_tagged_frame_changed_anywhere_fails_its_tag(junk, position):
+    key = b"k" * 32
+    good = wire.encode(wire.Exchange(1, np.ones(3)), run="run1", step=2, sender="subsystem-2", key=key)
+    position %= len(good)
+    bad = good[:position] + junk + good[position + len(junk):]
+    if bad == good:
+        return
+    with pytest.raises(wire.WireError) as info:
+        wire.decode(bad, run="run1", key=key)
+    assert info.value.reason in ("mac", "size")
+
+
 json_like = st.recursive(
     st.none() | st.booleans() | st.integers(-2**40, 2**40) | st.floats(allow_nan=True) | st.text(max_size=8)
     | st.binary(max_size=16),
@@ -122,13 +213,13 @@ json_like = st.recursive(
     max_leaves=12)
 
 
-@given(st.sampled_from(["to", "compensation", "correction"]), json_like)
+@given(st.sampled_from(["index", "x", "P"]), json_like)
 @settings(max_examples=1000, deadline=None)
 def test_mutated_body_fields_only_ever_raise_wire_error(field, value):
-    env = msgpack.unpackb(exchange(), raw=False)
+    env = msgpack.unpackb(checkpoint(), raw=False)
     env["body"][field] = value
     try:
-        wire.decode(msgpack.packb(env, use_bin_type=True), run="run1", expect=wire.Exchange,
-                    shapes={"compensation": (6,), "correction": (6,)})
+        wire.decode(msgpack.packb(env, use_bin_type=True), run="run1", expect=wire.Checkpoint,
+                    shapes={"x": (6,)})
     except wire.WireError:
         pass

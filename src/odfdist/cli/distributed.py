@@ -176,9 +176,12 @@ def launch_summary(report: dict) -> str:
         "contracted distributed estimate not compared with the centralized filter (--check off)"
     lines += speedup_lines(report["speedup"])
     memory = [v for k, v in report["memory_mb"].items() if isinstance(k, int) or str(k).isdigit()]
+    now = [v for k, v in report.get("memory_now_mb", {}).items() if (isinstance(k, int) or str(k).isdigit())
+           and v is not None]
     if memory:
         lines.append(f"memory (peak resident): subsystems {min(memory):.0f} to {max(memory):.0f} MB each, coordinator "
-                     f"{report['memory_mb']['coordinator']:.0f} MB")
+                     f"{report['memory_mb']['coordinator']:.0f} MB"
+                     + (f"; at the end {min(now):.0f} to {max(now):.0f} MB each" if now else ""))
     subs = report["subsystems"]
     for sub in subs if len(subs) <= 4 else subs[:2]:
         what = "gain" if report["mode"] == "fixed" else "set-up"
@@ -218,8 +221,15 @@ def speedup_lines(sp: dict) -> list[str]:
         lines.append(f"gain synthesis: {sp['gain_synthesis_note']}")
     lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}, "
                  f"{cores['centralized']} BLAS threads; {st['full_steps_timed']} steps timed after the run) against "
-                 f"the slowest subsystem's own compute {fmt(st['critical_ms'], '.4g')} ms (one BLAS thread): "
-                 f"{fmt(st['speedup_critical'], '.3g')} on the critical path")
+                 f"the slowest subsystem's own step arithmetic {fmt(st['critical_ms'], '.4g')} ms (one BLAS thread, "
+                 f"timed the same way): {fmt(st['speedup_critical'], '.3g')} on the critical path (the cost model "
+                 f"(n / n_i)^{st.get('cost_model_power')}: {fmt(st.get('cost_model'), '.3g')})")
+    computes = [c for c in st.get("subsystem_compute_ms") or [] if c is not None]
+    puts = [c for c in st.get("subsystem_put_ms") or [] if c is not None]
+    if computes:
+        lines.append(f"  in the run (a subsystem's thread CPU a step, median, slowest): its own step with the "
+                     f"encoding {max(computes):.4g} ms, and {fmt(max(puts) if puts else None, '.4g')} ms in "
+                     "Zenoh's puts")
     if st.get("verdict"):
         lines.append(f"  {st['verdict']}; what distributing it costs:")
     if st["speedup_latency"] is not None:

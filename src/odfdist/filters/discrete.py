@@ -65,8 +65,13 @@ class SubsystemKalman:
         return kalman_gain(self.P, self.model.C, self.model.Rd)
 
     def advance(self, K: np.ndarray) -> None:
-        Pp = joseph_update(self.P, K, self.model.C, self.model.Rd)
-        P = self.model.Phi @ Pp @ self.model.Phi.T + self.model.Qd
+        """P <- Phi [(I - K C) P (I - K C)^T + K Rd K^T] Phi^T + Qd (Joseph update, then the
+        prediction), as P <- F P F^T + L Rd L^T + Qd with L = Phi K, F = Phi - L C: the same
+        product in fewer matrix operations (what a step of numpy costs at small n)."""
+        m = self.model
+        L = m.Phi @ K
+        F = m.Phi - L @ m.C
+        P = F @ self.P @ F.T + L @ m.Rd @ L.T + m.Qd
         self.P = 0.5 * (P + P.T)
 
 

@@ -7,13 +7,16 @@ of an overlapping decomposition.  Subsystem i holds x^[S_i] and, every step:
 1. forms its innovation nu~_i = z[M_i] - C~_i x^[S_i] from its own measurements;
 2. applies its own gain, c_i = V_i K~_i nu~_i (V_i: a state held by k subsystems gets
    1/k of each one's correction; the *overlap correction* for the shared states);
-3. sends every other subsystem j
+3. sends every other subsystem j its *contribution*, the sum of
    * the off-diagonal *compensation* Phi[S_j, T_ij] x^[T_ij], where T_ij are the states
      i is the canonical holder of (the lowest-numbered subsystem holding them) that j
      does not hold, and
    * the *correction* B[S_j, S_i] c_i;
-4. advances x^[S_i] <- Phi[S_i, S_i] x^[S_i] + B[S_i, S_i] c_i + sum_j (compensation_ji +
-   correction_ji).
+4. advances x^[S_i] <- Phi[S_i, S_i] x^[S_i] + B[S_i, S_i] c_i + sum_j contribution_ji.
+
+Every block is fixed per run, so each subsystem stacks them once: all its outgoing
+contributions are one product ``send_matrix @ [x^[S_i]; c_i]`` (a slice per receiver) and its
+own part of the next states another, ``advance_matrix @ [x^[S_i]; c_i]``.
 
 Summed over the subsystems this is exactly the centralized update (each row of Phi x^
 and of B K_E nu is split into the parts each holder computes), so the contracted
@@ -50,12 +53,19 @@ def check_mode(mode: str) -> str:
 
 @dataclass
 class Outbound:
-    """What subsystem i sends subsystem j every step."""
+    """What subsystem i sends subsystem j every step: contribution = Phi_comp x^[S_i][comp_src] + B_corr c_i."""
 
     to: int
     comp_src: np.ndarray        # positions in S_i of T_ij
     Phi_comp: np.ndarray        # Phi[S_j, T_ij], (n_j, |T_ij|)
     B_corr: np.ndarray          # B[S_j, S_i], (n_j, n_i)
+
+    def stacked(self, n_i: int) -> np.ndarray:
+        """[Phi_comp on the columns comp_src | B_corr], (n_j, 2 n_i): contribution = stacked @ [x; c]."""
+        out = np.zeros((self.B_corr.shape[0], 2 * n_i))
+        out[:, self.comp_src] = self.Phi_comp
+        out[:, n_i:] = self.B_corr
+        return out
 
 
 @dataclass
@@ -79,12 +89,24 @@ class SubsystemFilter:
     kalman: SubsystemKalman | None  # own covariance recursion (time-varying mode)
     x: np.ndarray = field(default=None)
     _gain: np.ndarray | None = field(default=None, repr=False)
+    send_matrix: np.ndarray = field(init=False, repr=False)     # (sum n_j, 2 n_i), every Outbound stacked
+    send_slices: list[tuple[int, slice]] = field(init=False, repr=False)   # (j, its rows of send_matrix)
+    advance_matrix: np.ndarray = field(init=False, repr=False)  # [Phi_local | B_local], (n_i, 2 n_i)
+
+    def __post_init__(self) -> None:
+        n_i = self.n_states
+        blocks = [o.stacked(n_i) for o in self.outbound]
+        self.send_matrix = np.vstack(blocks) if blocks else np.zeros((0, 2 * n_i))
+        ends = np.cumsum([b.shape[0] for b in blocks]).tolist()
+        self.send_slices = [(o.to, slice(end - b.shape[0], end)) for o, b, end in zip(self.outbound, blocks, ends)]
+        self.advance_matrix = np.hstack([self.Phi_local, self.B_local])
 
     @property
     def n_states(self) -> int:
         return len(self.state_idx)
 
     def innovation(self, z_scaled: np.ndarray) -> np.ndarray:
+        """nu~_i = z[M_i] - C~_i x^[S_i], (m_i,)."""
         return z_scaled[self.meas_idx] - self.C_local @ self.x
 
     def current_gain(self) -> np.ndarray:
@@ -125,15 +147,21 @@ class SubsystemFilter:
         self.kalman.advance(self.current_gain())
         self._gain = self.kalman.gain()
 
-    def messages(self, c: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-        """{j: (compensation, correction)} for every other subsystem j."""
-        return {o.to: (o.Phi_comp @ self.x[o.comp_src], o.B_corr @ c) for o in self.outbound}
+    def stacked(self, c: np.ndarray) -> np.ndarray:
+        """[x^[S_i]; c_i], (2 n_i,): what both products of a step multiply."""
+        return np.concatenate((self.x, c))
 
-    def advance(self, c: np.ndarray, received: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-        """x^[S_i] at the next step from the own correction and every inbound (compensation, correction)."""
-        x = self.Phi_local @ self.x + self.B_local @ c
-        for comp, corr in received:
-            x = x + comp + corr
+    def messages(self, xc: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """[(j, contribution_ij)] for every subsystem j this one sends to; ``xc`` from :meth:`stacked`
+        (the contributions are views of one product)."""
+        out = self.send_matrix @ xc
+        return [(j, out[rows]) for j, rows in self.send_slices]
+
+    def advance(self, xc: np.ndarray, received: Sequence[np.ndarray]) -> np.ndarray:
+        """x^[S_i] at the next step from [x; c] (:meth:`stacked`) and every inbound contribution."""
+        x = self.advance_matrix @ xc
+        for contribution in received:
+            x += contribution
         self.x = x
         return x
 
@@ -186,6 +214,13 @@ def _outbound(dec: OverlappingDecomposition, holder: np.ndarray, model: Discrete
     return Outbound(to=j, comp_src=src, Phi_comp=Phi_comp, B_corr=B_corr)
 
 
+def own_kalman(model_i: LinearStochasticSystem, dt_s: float, P0_i: np.ndarray) -> SubsystemKalman:
+    """Subsystem i's own covariance recursion (time-varying mode): its model A~_ii, W~_i, C~_i, R~_i
+    discretized at dt_s, from its prior covariance P0_i (n_i, n_i)."""
+    dm = discretize(model_i.A, model_i.W, model_i.C, model_i.R, dt_s)
+    return SubsystemKalman(dm, np.array(P0_i, dtype=float))
+
+
 def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> SubsystemFilter:
     """Subsystem i's filter from the shared parts (decomposition, model, B, mode).
 
@@ -213,9 +248,7 @@ def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> Subsyste
     if mode == "fixed":
         K_fixed = plan_parts["gains"].get(i)
     else:
-        model_i = dec.subsystem_model(i)
-        dm = discretize(model_i.A, model_i.W, model_i.C, model_i.R, model.dt_s)
-        kalman = SubsystemKalman(dm, P0[np.ix_(S_i, S_i)].copy())
+        kalman = own_kalman(dec.subsystem_model(i), model.dt_s, P0[np.ix_(S_i, S_i)])
     return SubsystemFilter(
         index=i, mode=mode, state_idx=S_i, meas_idx=np.array(sub.measurement_idx),
         C_local=model.C[np.ix_(list(sub.measurement_idx), S_i)],
@@ -361,15 +394,14 @@ def run_in_process(plan: DistributedPlan, measurements_scaled: np.ndarray) -> np
         sub.x = np.zeros(sub.n_states)
     for k in range(steps):
         z = measurements_scaled[k]
-        corrections = {}
+        stacked = {}
         outbox = {}
         for sub in plan.subsystems:
-            c = sub.correction(sub.innovation(z))
-            corrections[sub.index] = c
-            outbox[sub.index] = sub.messages(c)
+            xc = stacked[sub.index] = sub.stacked(sub.correction(sub.innovation(z)))
+            outbox[sub.index] = dict(sub.messages(xc))
             sub.after_send()
         for sub in plan.subsystems:
             received = [outbox[j][sub.index] for j in sub.inbound_from]
-            sub.advance(corrections[sub.index], received)
+            sub.advance(stacked[sub.index], received)
         out[k + 1] = plan.contract([s.x for s in plan.subsystems])
     return out

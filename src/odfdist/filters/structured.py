@@ -112,9 +112,17 @@ def subsystem_weights(dec: OverlappingDecomposition, i: int, variances: np.ndarr
     sub = dec.subsystems[i]
     rows = np.asarray(sub.state_idx)
     full = (complete if complete is not None else complete_holders(dec))[i]
-    own = np.where(full, information(variances), 0.0)
+    return own_weights(rows, full, 1.0 / dec.multiplicity[rows], variances, totals)
+
+
+def own_weights(rows: np.ndarray, complete: np.ndarray, inv_multiplicity: np.ndarray, variances: np.ndarray,
+                totals: np.ndarray) -> np.ndarray:
+    """:func:`subsystem_weights` from what the subsystem itself holds: its rows S_i in the full
+    system, (n_i,) whether it is a complete holder of each, (n_i,) 1 / multiplicity, its own
+    variances (n_i,) and the totals (n,)."""
+    own = np.where(complete, information(variances), 0.0)
     has = totals[rows] > 0
-    return np.where(has, own / np.where(has, totals[rows], 1.0), 1.0 / dec.multiplicity[rows])
+    return np.where(has, own / np.where(has, totals[rows], 1.0), inv_multiplicity)
 
 
 def information_weights(dec: OverlappingDecomposition, covariances: Sequence[np.ndarray]) -> list[np.ndarray]:

@@ -21,36 +21,34 @@ from __future__ import annotations
 import enum
 import json
 import logging
-import os
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from ..errors import InputError
 from ..filters.distributed import CentralizedReference, plan_parts
-from . import wire
+from . import runreport, wire
+from .gainphase import GainEvent, GainOutcome, GainPhase
 from .keys import Keys, sender_index, subsystem_name
 from .runconfig import RunConfig
+from .savedstate import NO_REFERENCE, SavedState, config_hash, read_state, write_state
 from .service import (
     LivelinessChange,
     Received,
     Rejected,
-    Reservoir,
     Service,
     ServiceError,
-    max_rss_mb,
     open_service,
+    refusal_payload,
 )
-from .spec import RunSpec, ServiceOptions, check_label
+from .spec import RunSpec, ServiceOptions
+from .steprecords import Lost, StepRecord, StepRecords, check_record_size
 
 log = logging.getLogger("odfdist")
 TIMED_STEPS = 200   # measurements kept for timing the centralized filter's step after the run
-EXACT_GAIN_TOL = 1e-9   # the subsystems' gains solve the same AREs as the coordinator's: equal to rounding
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
 STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
@@ -97,94 +95,6 @@ class NullDashboard:
         pass
 
 
-@dataclass
-class StepRecord:
-    estimates: dict = field(default_factory=dict)   # index -> x^[S_i]
-    gains: dict = field(default_factory=dict)       # index -> K~_i,k at a checked time-varying step
-    z: np.ndarray | None = None
-    t_measurement_ns: int | None = None
-
-
-@dataclass
-class Lost:
-    """A service whose liveliness went away while the run was under way."""
-
-    service: str
-    at: float        # monotonic s
-    step: int
-    wall: float      # time.time() s
-
-
-def check_record_size(config: RunConfig) -> None:
-    """An IMU run keeps every received measurement (for the Kalman filter beside the ODF at the
-    end; the log itself is in memory anyway): refuse one whose measurements would not fit in half
-    the machine's memory.  Other runs keep bounded records (:class:`StepRecords`), whatever their
-    length."""
-    if not config.imu:
-        return
-    need = 8 * config.steps * config.system.n_measurements
-    try:
-        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError):
-        return
-    if need > have / 2:
-        raise InputError(f"--imu: {config.steps} steps need {need / 2**30:.1f} GiB of measurements, more than half "
-                         f"of this machine's {have / 2**30:.1f} GiB")
-
-
-class StepRecords:
-    """The coordinator's records of the steps, bounded whatever the run's length.
-
-    The last ``capacity`` steps of the contracted and the centralized estimate (scaled) and of
-    the measurements (what the dashboard, conflict checks and a restart need), indexed by step
-    in a ring; running maxima of the contracted-minus-centralized difference; and the per-step
-    latencies in a reservoir of at most LATENCY_KEEP (every one while the run is shorter).
-    """
-
-    LATENCY_KEEP = 200_000
-
-    def __init__(self, n: int, m: int, capacity: int) -> None:
-        self.capacity = capacity
-        self.contracted = np.zeros((capacity, n))
-        self.centralized = np.zeros((capacity, n))
-        self.measured = np.zeros((capacity, m))
-        self.max_abs_diff = 0.0
-        self.max_rel_diff = 0.0
-        self.latencies = Reservoir(self.LATENCY_KEEP)
-
-    def row(self, k: int) -> int:
-        return k % self.capacity
-
-    def compare(self, k: int) -> None:
-        """Fold step k's contracted-minus-centralized difference into the running maxima."""
-        c, x = self.centralized[self.row(k)], self.contracted[self.row(k)]
-        diff = float(np.abs(x - c).max())
-        self.max_abs_diff = max(self.max_abs_diff, diff)
-        self.max_rel_diff = max(self.max_rel_diff, diff / max(float(np.abs(c).max()), 1e-300))
-
-    def latency(self, ms: float) -> None:
-        self.latencies.add(ms)
-
-    def latency_summary(self) -> dict:
-        """{median, p99} of the sampled latencies, ms (None before any)."""
-        lat = np.asarray(self.latencies.samples, dtype=float)
-        lat = lat[lat > 0]
-        if not lat.size:
-            return {"median": None, "p99": None}
-        i = min(lat.size - 1, int(0.99 * lat.size))
-        return {"median": float(np.median(lat)), "p99": float(np.partition(lat, i)[i])}
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {"rec_contracted": self.contracted, "rec_centralized": self.centralized,
-                "rec_measured": self.measured, "rec_latencies": np.array(self.latencies.samples, dtype=float)}
-
-    def restore(self, arrays: dict, meta: dict) -> None:
-        self.contracted, self.centralized = arrays["rec_contracted"].copy(), arrays["rec_centralized"].copy()
-        self.measured = arrays["rec_measured"].copy()
-        self.latencies = Reservoir(self.LATENCY_KEEP, arrays["rec_latencies"], meta["latency_seen"])
-        self.max_abs_diff, self.max_rel_diff = meta["max_abs_diff"], meta["max_rel_diff"]
-
-
 class Coordinator:
     """The run's state machine: phase, steps, counters; the centralized reference beside it."""
 
@@ -203,12 +113,11 @@ class Coordinator:
         scaled = config.system.scaled()
         self.S = config.system.state_scale
         parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
+        self.parts = parts
         self.dec = parts["decomposition"]
         self.model, self.B = parts["model"], parts["B"]
-        self.design_rows: list[np.ndarray] | None = None    # the structured design's K~_i
-        self.information: np.ndarray | None = None          # the weighted design's totals
-        self.design_s = 0.0                                  # the central synthesis of the structured design
-        self.K_fixed = self._design_gain(parts) if config.mode == "fixed" else None
+        self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
+        self.K_fixed = self.gains.K_fixed if self.gains is not None else None
         self.C_scaled = scaled.C
         self.check_every = config.check_every
         self.checked = 0
@@ -219,7 +128,7 @@ class Coordinator:
         self.reference = CentralizedReference(parts, config.P0, track_covariance=track, K=self.K_fixed) \
             if self.check_every == 1 else None
         self.centralized = centralized
-        self.gain_phase: dict = {}      # job, t0, replies, the figures once complete
+        self._subsystem_configs: dict[int, bytes] = {}
         self.full_are = None            # reference.AreTiming
         self.full_step = None           # reference.StepTiming
         self.suboptimality: dict | None = None   # the run's gain against the optimal filter (fixed mode)
@@ -272,7 +181,8 @@ class Coordinator:
         self._set_phase(Phase.FAILED, now, why)
 
     def _send_control(self, command: wire.Command, step: int) -> None:
-        self.svc.send(self.svc.keys.control, wire.Control(command), step)
+        keys = self.svc.keys
+        self.svc.send(keys.ack if command is wire.Command.ACK else keys.control, wire.Control(command), step)
 
     def begin(self, now: float, resumed: bool = False) -> None:
         """Start waiting for the services; a resumed coordinator tells them where the run stands
@@ -298,8 +208,7 @@ class Coordinator:
             if body.state is wire.ServiceState.READY and entry.get("gain_pending") and 1 <= index <= self.K \
                     and self.config.design != "paper" and self.phase in (Phase.RUNNING, Phase.PAUSED):
                 # a restarted subsystem: its design's gain again (it waits for it before joining)
-                self.svc.send(self.svc.keys.gain_request(index),
-                              self._design_request(index, 2 if self.config.design == "weighted" else 1), 0)
+                self.svc.send(self.svc.keys.gain_request(index), self.gains.restart_request(index), 0)
         elif isinstance(body, wire.Measurement):
             k = msg.step
             if k >= self.config.steps or k > self.step + wire.STEP_WINDOW:
@@ -359,42 +268,10 @@ class Coordinator:
         self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
 
     # ---------------------------------------------------------------- gain phase
-    def _design_gain(self, parts: dict) -> np.ndarray:
-        """The run's contracted steady-state gain (scaled), by its design, from this coordinator's
-        own solves of the subsystem AREs: what the subsystems' gains must equal."""
-        from ..filters.structured import (
-            information_totals,
-            structured_optimal_gain,
-            subsystem_rows,
-            subsystem_weights,
-        )
-
-        gains = [parts["gains"][i] for i in range(self.config.n_subsystems)]
-        paper = self.dec.contract_gain(gains)
-        if self.config.design == "weighted":
-            variances = [parts["variances"][i] for i in range(self.config.n_subsystems)]
-            self.information = information_totals(self.dec, variances)
-            weights = [subsystem_weights(self.dec, i, v, self.information) for i, v in enumerate(variances)]
-            return self.dec.contract_gain(gains, weights)
-        if self.config.design == "structured":
-            t0 = time.perf_counter()
-            result = structured_optimal_gain(self.dec.system, self.dec, paper)
-            self.design_rows = subsystem_rows(self.dec, result.K)
-            self.design_s = time.perf_counter() - t0
-            log.info("structured gain: tr P %.6g -> %.6g in %d iterations (%.3g s)", result.start_cost, result.cost,
-                     result.iterations, self.design_s)
-            return result.K
-        return paper
-
-    def _design_request(self, index: int, job: int) -> wire.GainRequest:
-        """What subsystem ``index`` is asked: solve its own gain (job 1), apply its structured rows,
-        or (weighted, job 2) compute its overlap weights from the complete holders' information."""
-        empty = (np.zeros((0, 0)),) * 4
-        if self.config.design == "structured":
-            return wire.GainRequest(job, *empty, K=self.design_rows[index - 1])
-        if self.config.design == "weighted" and job == 2:
-            return wire.GainRequest(job, *empty, information=self.information)
-        return wire.GainRequest(job, *empty)
+    @property
+    def gain_phase(self) -> dict:
+        """The gain phase's figures (runtime.gainphase), empty outside fixed mode."""
+        return self.gains.figures if self.gains is not None else {}
 
     def _begin_gains(self, now: float) -> None:
         """Every service is ready: time the centralized ARE in its own process (the services idle),
@@ -402,58 +279,26 @@ class Coordinator:
         if self.centralized is not None and self.full_are is None:
             self.full_are = self.centralized.are()
             self.dashboard.speedup(self.speedup())
-        self.gain_phase = {"job": 1, "t0": time.perf_counter(), "replies": {}}
+        requests = self.gains.begin()
         self._set_phase(Phase.GAINS, now)
         self.last_progress = now
-        for i in range(1, self.K + 1):
-            self.svc.send(self.svc.keys.gain_request(i), self._design_request(i, 1), 0)
+        for i, request in requests:
+            self.svc.send(self.svc.keys.gain_request(i), request, 0)
 
     def _on_gain_reply(self, msg: wire.Message, body: wire.GainReply, now: float) -> None:
-        index = sender_index(msg.sender)
-        g = self.gain_phase
-        if self.phase is not Phase.GAINS or body.job != g.get("job") or not 1 <= index <= self.K \
-                or index in g["replies"]:
-            self.svc.rejected["late" if self.phase is not Phase.GAINS else "duplicate"] += 1
-            return
-        if body.error:
-            self._fail(now, f"{msg.sender}: {body.error}")
-            return
-        sub = self.dec.subsystems[index - 1]
-        if self.config.design == "weighted" and g["job"] == 2 and body.variances.shape != (sub.n_states,):
-            self._fail(now, f"{msg.sender}: overlap weights of shape {body.variances.shape}, expected ({sub.n_states},)")
-            return
-        if body.K.shape != (sub.n_states, len(sub.measurement_idx)):
-            self._fail(now, f"{msg.sender}: gain of shape {body.K.shape}, expected "
-                            f"({sub.n_states}, {len(sub.measurement_idx)})")
-            return
-        g["replies"][index] = body
-        if len(g["replies"]) < self.K:
-            return
-        if self.config.design == "weighted" and g["job"] == 1:   # now the overlap weights, in the subsystems
-            g.update(solves=g["replies"], job=2, replies={})
-            for i in range(1, self.K + 1):
-                self.svc.send(self.svc.keys.gain_request(i), self._design_request(i, 2), 0)
-            return
-        solves = g.get("solves", g["replies"])
-        weights = [g["replies"][i].variances for i in range(1, self.K + 1)] \
-            if self.config.design == "weighted" else None
-        K_E = self.dec.contract_gain([g["replies"][i].K for i in range(1, self.K + 1)], weights)
-        # contraction included, and a structured design's central synthesis before the requests went out
-        g["end_to_end_s"] = time.perf_counter() - g["t0"] + self.design_s
-        g["critical_s"] = max(r.solve_cpu_s for r in solves.values()) + self.design_s
-        g["solve_wall_s"] = max(r.solve_time_s for r in solves.values())
-        g["central_design_s"] = self.design_s
-        # the subsystems' gains against this coordinator's own solve of the same subsystem AREs
-        g["gain_rel_diff"] = float(np.abs(K_E - self.K_fixed).max() / max(np.abs(self.K_fixed).max(), 1e-300))
-        if g["gain_rel_diff"] > EXACT_GAIN_TOL:
-            self._fail(now, f"the subsystems' contracted gain differs from the coordinator's by "
-                            f"{g['gain_rel_diff']:.3g} (relative)")
-            return
-        log.info("gain phase: %d subsystem gains in %.4g s end to end (slowest solve %.4g s CPU)",
-                 self.K, g["end_to_end_s"], g["critical_s"])
-        self.dashboard.speedup(self.speedup())
-        self.t_running = now   # the run's wall time starts with its first step, after the gain phase
-        self._start_running(now)
+        outcome = self.gains.on_reply(sender_index(msg.sender), msg.sender, body, self.phase is Phase.GAINS) \
+            if self.gains is not None else GainOutcome(GainEvent.IGNORED, "late")
+        if outcome.event is GainEvent.IGNORED:
+            self.svc.rejected[outcome.text] += 1
+        elif outcome.event is GainEvent.FAILED:
+            self._fail(now, outcome.text)
+        elif outcome.event is GainEvent.NEXT:
+            for i, request in outcome.requests:
+                self.svc.send(self.svc.keys.gain_request(i), request, 0)
+        elif outcome.event is GainEvent.DONE:
+            self.dashboard.speedup(self.speedup())
+            self.t_running = now   # the run's wall time starts with its first step, after the gain phase
+            self._start_running(now)
 
     def on_liveliness(self, change: LivelinessChange, now: float) -> None:
         service = change.service
@@ -516,10 +361,10 @@ class Coordinator:
             # the last control message; every service handles repeats idempotently
             self.nudges += 1
             self.last_nudge = now
-            if self.step == 0:
-                self._send_control(wire.Command.START, 0)
-            else:
-                self._send_control(wire.Command.ACK, self.step - 1)
+            # a start at the step under way: to the source it means what the ack of the step before
+            # does (repeat what is unacknowledged), and unlike the ack, which only the source hears,
+            # it reaches a subsystem that restarted and missed the run's start
+            self._send_control(wire.Command.START, self.step)
         if now - self.last_progress > self.spec.step_timeout_s:
             self._fail(now, f"no progress for --step-timeout-s {self.spec.step_timeout_s:g} at step {self.step}")
         return completed
@@ -643,135 +488,64 @@ class Coordinator:
         return self.records.centralized[self.records.row(k)]
 
     def alignment_report(self) -> dict:
-        """For an IMU run that completed: the same keys as ``odfdist align``, from the contracted
-        estimate and its actual covariance, with the Kalman filter on the same measurements beside it."""
-        from ..imu.align import (
-            context_fields,
-            estimate_fields,
-            kalman_on,
-            nis_summary,
-            run_filter,
-            truth_error_fields,
-        )
-
-        prep = self.prepared
-        S2 = np.outer(self.S, self.S)
-        n = self.config.steps
-        fields = {"filter": "odf", "gain": self.config.mode,
-                  **estimate_fields(prep, self.contracted_at(n) * self.S, self.final_P * S2, n)}
-        x_kf, P_kf = kalman_on(prep, np.array(self.received_z[:n]))
-        kalman = {"filter": "kalman", "gain": "time-varying", **estimate_fields(prep, x_kf, P_kf, n)}
-        for entry in (fields, kalman):
-            error = truth_error_fields(prep, entry)
-            if error is not None:
-                entry["truth_error_deg"] = error
-        # the innovations of the filter the run equals (checked at every step), on the same measurements
-        innovations = nis_summary(run_filter(prep, "odf", self.config.mode), prep.mechanization.period_s)
-        return {**fields, **context_fields(prep), "kalman": kalman,
-                "innovations": {k: v for k, v in innovations.items() if k != "windows"}}
+        return runreport.alignment_report(self)
 
     # ---------------------------------------------------------------- own checkpoint
-    STATE_FILE = "state.bin"
-    STATE_MAGIC = b"ODFDIST-STATE-1\n"
-
     def config_hash(self) -> str:
-        """What makes two runs the same run: the options that decide every number."""
-        import hashlib
-
-        s = self.spec
-        fields = {"scenario": s.scenario, "duration_s": s.duration_s, "rate_hz": s.rate_hz, "mode": s.mode,
-                  "decomposition": s.decomposition, "seed": s.seed, "imu": s.imu.to_dict() if s.imu else None,
-                  "steps": self.config.steps, "system": s.system, "check_every": s.check_every, "design": s.design}
-        return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
+        return config_hash(self.spec, self.config.steps)
 
     def persist(self) -> None:
-        """Write this coordinator's state at the completed step, atomically: an npz of plain arrays
-        (no pickle) with a JSON header, behind a SHA-256 checksum, so that a restarted coordinator
-        resumes the run where this one stopped and a damaged file is found out."""
+        """Write this coordinator's state at the completed step (runtime.savedstate), so that a
+        restarted coordinator resumes the run where this one stopped."""
         if self.state_dir is None:
             return
-        import hashlib
-        import io
-
-        ref = self.reference.state() if self.reference is not None else \
-            {"x": np.zeros(0), "k": 0, "P": None, "next_K": None, "kalman_P": None, "history": {}}
-        arrays = {"ref_x": ref["x"]}
-        for name in ("P", "next_K"):
-            if ref[name] is not None:
-                arrays[f"ref_{name}"] = ref[name]
-        for i, P in enumerate(ref["kalman_P"] or []):
-            arrays[f"kalman_P_{i}"] = P
-        for k, Ps in ref["history"].items():
-            for i, P in enumerate(Ps):
-                arrays[f"history_{k}_{i}"] = P
-        for i, (_, x) in self.checkpoints.items():
-            arrays[f"checkpoint_{i}"] = x
-        arrays.update(self.records.arrays())
-        if self.received_z is not None:
-            arrays["received_z"] = np.array(self.received_z).reshape(-1, self.config.system.n_measurements)
-        meta = {"run": self.svc.run, "config_hash": self.config_hash(), "step": self.step,
-                "reference_step": self.reference_step, "reference_k": ref["k"],
-                "kalmans": len(ref["kalman_P"] or []), "history": {str(k): len(v) for k, v in ref["history"].items()},
-                "checkpoint_steps": {str(i): s for i, (s, _) in self.checkpoints.items()},
-                "nudges": self.nudges, "recoveries": self.recoveries, "ready": self.ready,
-                "max_abs_diff": self.records.max_abs_diff, "max_rel_diff": self.records.max_rel_diff,
-                "latency_seen": self.records.latencies.seen}
-        buffer = io.BytesIO()
-        np.savez(buffer, meta=np.array(json.dumps(meta)), **arrays)
-        data = buffer.getvalue()
-        tmp = self.state_dir / (self.STATE_FILE + ".tmp")
-        tmp.write_bytes(self.STATE_MAGIC + hashlib.sha256(data).hexdigest().encode() + b"\n" + data)
-        os.replace(tmp, self.state_dir / self.STATE_FILE)
+        records = self.records
+        write_state(self.state_dir, SavedState(
+            run=self.svc.run, config_hash=self.config_hash(), step=self.step, reference_step=self.reference_step,
+            reference=self.reference.state() if self.reference is not None else NO_REFERENCE,
+            checkpoints=self.checkpoints, records=records.arrays(),
+            records_meta={"max_abs_diff": records.max_abs_diff, "max_rel_diff": records.max_rel_diff,
+                          "latency_seen": records.latencies.seen},
+            received_z=None if self.received_z is None else
+            np.array(self.received_z).reshape(-1, self.config.system.n_measurements),
+            nudges=self.nudges, recoveries=self.recoveries, ready=self.ready))
 
     def resume(self) -> bool:
-        """Load the state a previous coordinator of this run left; True if there was one.
-
-        Refused with a ServiceError naming the file: a damaged file (checksum), another run's or
-        another configuration's state, and a run already finished (nothing to resume)."""
+        """Load the state a previous coordinator of this run left; True if there was one (refused
+        with a ServiceError naming the file where it cannot be this run's: runtime.savedstate)."""
         if self.state_dir is None:
             return False
-        path = self.state_dir / self.STATE_FILE
-        if not path.exists():
+        saved = read_state(self.state_dir, self.svc.run, self.config_hash(), self.config.steps)
+        if saved is None:
             return False
-        import hashlib
-        import io
-
-        blob = path.read_bytes()
-        head, _, rest = blob.partition(b"\n")
-        digest, _, data = rest.partition(b"\n")
-        if head + b"\n" != self.STATE_MAGIC or hashlib.sha256(data).hexdigest().encode() != digest:
-            raise ServiceError(f"--state-dir: {path} is damaged (its checksum does not match); remove the folder "
-                               "to start the run afresh")
-        try:
-            with np.load(io.BytesIO(data), allow_pickle=False) as z:
-                arrays = {k: z[k] for k in z.files}
-            meta = json.loads(str(arrays.pop("meta")))
-        except (OSError, ValueError, KeyError) as exc:
-            raise ServiceError(f"--state-dir: {path} cannot be read ({exc})") from None
-        if meta.get("run") != self.svc.run or meta.get("config_hash") != self.config_hash():
-            raise ServiceError(f"--state-dir: {path} holds run {meta.get('run')!r} with another configuration, "
-                               f"not this run {self.svc.run!r}")
-        if meta["step"] >= self.config.steps:
-            raise ServiceError(f"--state-dir: {path} holds a finished run ({meta['step']} steps): nothing to "
-                               "resume (use another --log-dir or --run-id for a new run)")
         if self.reference is not None:
-            self.reference.restore({
-                "x": arrays["ref_x"], "k": meta["reference_k"], "P": arrays.get("ref_P"),
-                "next_K": arrays.get("ref_next_K"),
-                "kalman_P": [arrays[f"kalman_P_{i}"] for i in range(meta["kalmans"])] if meta["kalmans"] else None,
-                "history": {int(k): [arrays[f"history_{k}_{i}"] for i in range(n)]
-                            for k, n in meta["history"].items()}})
-        self.step, self.reference_step = meta["step"], meta["reference_step"]
-        self.checkpoints = {int(i): (s, arrays[f"checkpoint_{i}"]) for i, s in meta["checkpoint_steps"].items()}
-        self.nudges, self.recoveries, self.ready = meta["nudges"], meta["recoveries"], meta["ready"]
-        self.records.restore(arrays, meta)
+            self.reference.restore(saved.reference)
+        self.step, self.reference_step = saved.step, saved.reference_step
+        self.checkpoints = saved.checkpoints
+        self.nudges, self.recoveries, self.ready = saved.nudges, saved.recoveries, saved.ready
+        self.records.restore(saved.records, saved.records_meta)
         if self.received_z is not None:
-            self.received_z = list(arrays.get("received_z", np.zeros((0, self.config.system.n_measurements))))
+            self.received_z = list(saved.received_z if saved.received_z is not None else
+                                   np.zeros((0, self.config.system.n_measurements)))
         # measurements the reference had used beyond the completed step: the step records need them
         for k in range(self.step, self.reference_step):
             self.pending[k] = StepRecord(z=np.array(self.records.measured[self.records.row(k)]))
         log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
         return True
+
+    def subsystem_config_reply(self, key: str) -> bytes | str:
+        """The reply to a subsystem's query for its own configuration (encoded once per subsystem),
+        or the reason there is none."""
+        from .runconfig import subsystem_config
+
+        index = key.rsplit("/", 1)[1]
+        if not (index.isascii() and index.isdigit() and 1 <= int(index) <= self.K):
+            return f"--index: {index} is not a subsystem of run {self.svc.run!r} (it has {self.K}: 1 .. {self.K})"
+        i = int(index)
+        if i not in self._subsystem_configs:
+            self._subsystem_configs[i] = wire.encode(subsystem_config(self.parts, self.config, i), run=self.svc.run,
+                                                     step=0, sender="coordinator", key=getattr(self.svc, "key", None))
+        return self._subsystem_configs[i]
 
     def checkpoint_reply(self, key: str) -> bytes | None:
         """The checkpoint message for ``odf/<run>/checkpoint/<index>``, or None."""
@@ -791,7 +565,7 @@ class Coordinator:
         return wire.encode(wire.Checkpoint(index, x, P), run=self.svc.run, step=step, sender="coordinator",
                            key=getattr(self.svc, "key", None))
 
-    # ---------------------------------------------------------------- speedup
+    # ---------------------------------------------------------------- speedup, report
     def time_centralized_steps(self) -> None:
         """After the run (the services idle): the centralized filter's step timed in its own process
         on this run's first measurements."""
@@ -801,139 +575,29 @@ class Coordinator:
             self.suboptimality = self.centralized.suboptimality(self.K_fixed)
 
     def speedup(self) -> dict:
-        """The speedup report, side by side in this run (None where not measured)."""
-        from .keys import subsystem_name as name
+        """The speedup report, side by side in this run (runtime.runreport.speedup)."""
+        return runreport.speedup(self)
 
-        g = self.gain_phase
-        are = self.full_are
-        gain = None
-        if self.config.mode == "fixed" and "end_to_end_s" in g:
-            full_s = are.wall_s if are is not None and not are.error else None
-            gain = {"full_s": full_s, "full_cpu_s": are.cpu_s if are is not None else None,
-                    "critical_s": g["critical_s"], "end_to_end_s": g["end_to_end_s"],
-                    "slowest_solve_wall_s": g["solve_wall_s"],
-                    "speedup_critical": _ratio(full_s, g["critical_s"]),
-                    "speedup_end_to_end": _ratio(full_s, g["end_to_end_s"]),
-                    "gain_rel_diff": g["gain_rel_diff"], "design": self.config.design,
-                    "central_design_s": g.get("central_design_s", 0.0),
-                    "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, self.K + 1)],
-                    "full_error": are.error if are is not None and are.error else None,
-                    "suboptimality": self.suboptimality}
-        latency_ms = self.records.latency_summary()["median"]
-        computes = [self.done.get(name(i), {}).get("step_compute_ms") for i in range(1, self.K + 1)]
-        measured = [c for c in computes if isinstance(c, (int, float))]
-        critical_ms = max(measured) if measured else None
-        wall = (self.t_end or self.t_running) - self.t_running
-        per_step_ms = 1e3 * wall / self.step if self.step and self.t_end else None
-        full_ms = self.full_step.median_ms if self.full_step is not None else None
-        machine = os.cpu_count() or 1
-        # the best any schedule of the subsystems' own compute can do on this machine's cores
-        bound_ms = max(critical_ms, sum(measured) / machine) if measured else None
-        lock_step = self.spec.window == 1
-        step = {"full_ms": full_ms, "critical_ms": critical_ms, "speedup_critical": _ratio(full_ms, critical_ms),
-                "latency_ms": latency_ms, "latency_window": self.spec.window,
-                "speedup_latency": _ratio(full_ms, latency_ms) if lock_step else None,
-                "latency_note": None if lock_step else
-                f"with {self.spec.window} measurements in flight the latency includes their wait in the queue; "
-                "--window 1 measures one step's own",
-                "wall_per_step_ms": per_step_ms,
-                "steps_per_s": 1e3 / per_step_ms if per_step_ms else None,
-                "speedup_throughput": _ratio(full_ms, per_step_ms),
-                "compute_bound": _ratio(full_ms, bound_ms),
-                "verdict": None if full_ms is None or critical_ms is None or full_ms >= critical_ms else
-                f"no distribution of this system can beat its centralized step: the full filter's step "
-                f"({full_ms:.3g} ms) is shorter than one subsystem's own compute ({critical_ms:.3g} ms), let alone a "
-                "message between processes",
-                "subsystem_compute_ms": computes,
-                "full_what": self.full_step.what if self.full_step is not None else None,
-                "full_steps_timed": self.full_step.steps if self.full_step is not None else 0}
-        cores = {"machine": os.cpu_count(),
-                 "centralized": self.centralized.cores if self.centralized is not None else None,
-                 "distributed": {"processes": self.K + 2, "subsystems": self.K, "blas_threads_each": 1}}
-        return {"gain_synthesis": gain, "step": step, "cores": cores,
-                "gain_synthesis_note": None if self.config.mode == "fixed" else
-                "no steady-state gain in time-varying mode: each subsystem runs its own Riccati recursion every "
-                "step, and the step figures compare them"}
-
-    # ---------------------------------------------------------------- report
     def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
-        """The run's JSON report; ``sent``: this coordinator's (messages, bytes)."""
-        services = {**self.done}
-        messages = sent[0] + sum(_count(d.get("sent_messages")) for d in services.values())
-        nbytes = sent[1] + sum(_count(d.get("sent_bytes")) for d in services.values())
-        rejected = Counter(self.svc.rejected)
-        faults = Counter(faults)
-        for d in services.values():
-            for table, total in ((d.get("rejected"), rejected), (d.get("faults_injected"), faults)):
-                for reason, count in (table.items() if isinstance(table, dict) else ()):
-                    total[str(reason)] += _count(count)
-        integrity = list(self.integrity)
-        for name, d in services.items():
-            seen = d.get("rejected", {}).get("conflict", 0) if isinstance(d.get("rejected"), dict) else 0
-            if _count(seen):
-                integrity.append(f"{name} received {_count(seen)} conflicting messages")
-        subsystems = []
-        for i in range(1, self.K + 1):
-            r = self.ready.get(subsystem_name(i), {})
-            d = self.done.get(subsystem_name(i), {})
-            subsystems.append({"index": i, "states": list(self.config.subsystems[i - 1]), "pid": r.get("pid"),
-                               "gain_time_s": d.get("gain_time_s", r.get("gain_time_s")),
-                               "peers": r.get("peers"), "step_compute_ms": d.get("step_compute_ms"),
-                               "max_rss_mb": d.get("max_rss_mb", r.get("max_rss_mb"))})
-        steps = self.step
-        return {
-            "run_id": self.svc.run, "scenario": self.config.scenario, "mode": self.config.mode,
-            "design": self.config.design,
-            "rate_hz": self.config.rate_hz, "steps": steps, "steps_planned": self.config.steps,
-            "phase": self.phase.value, "error": self.error, "integrity_errors": integrity,
-            "final_estimate": dict(zip(self.config.system.state_names,
-                                       map(float, self.contracted_at(self.step) * self.S))),
-            # None where no step was completed: nothing was compared
-            "max_abs_diff": self.records.max_abs_diff if steps and self.checked else None,
-            "max_rel_diff": self.records.max_rel_diff if steps and self.checked else None,
-            "latency_ms": self.records.latency_summary(),
-            "messages": messages, "bytes": nbytes,
-            "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
-            "rejected": dict(rejected), "nudges": self.nudges, "recoveries": self.recoveries,
-            "faults_injected": dict(faults),
-            "subsystems": subsystems,
-            "source_pid": self.ready.get("source", {}).get("pid"),
-            "coordinator_pid": os.getpid(),
-            "wall_s": (self.t_end or self.t_running) - self.t_running,
-            "check": {"every": check_label(self.check_every), "steps_checked": self.checked,
-                      "kind": {1: "the centralized filter's whole trajectory", 0: "none"}.get(
-                          self.check_every, "the centralized update from the contracted prior, every "
-                                            f"{self.check_every}th step")},
-            "speedup": self.speedup(),
-            "memory_mb": {"coordinator": max_rss_mb(), "source": self.done.get("source", {}).get("max_rss_mb"),
-                          **{s["index"]: s["max_rss_mb"] for s in subsystems}},
-            **(self.alignment_report() if self.prepared is not None and steps == self.config.steps
-               and self.final_P is not None else {}),
-        }
-
-
-def _ratio(a, b) -> float | None:
-    return float(a / b) if isinstance(a, (int, float)) and isinstance(b, (int, float)) and b > 0 else None
-
-
-def _count(value) -> int:
-    """A counter from another service's report: an int, else 0 (never trusted to be one)."""
-    return value if type(value) is int and value >= 0 else 0
+        """The run's JSON report; ``sent``: this coordinator's (messages, bytes) (runtime.runreport.report)."""
+        return runreport.report(self, sent, faults)
 
 
 QUERIES_PER_LOOP = 16   # a flood of queries cannot starve the run: the rest wait for the next loop
+QUERY_POLL_S = 0.01     # queries (configuration, checkpoints) are answered within this long while the run steps
 
 
-def serve_queries(queryable, reply) -> None:
+def serve_queries(queryable, reply, key: bytes | None) -> None:
     """Answer pending queries of a queryable, at most QUERIES_PER_LOOP per call (polled from the
-    main loop, never in a callback)."""
+    main loop, never in a callback).  ``reply(key)``: the payload, or None ("no such checkpoint")
+    or a string saying why there is none (sent tagged under the run's ``key``)."""
     for _ in range(QUERIES_PER_LOOP):
         query = queryable.try_recv()
         if query is None:
             return
         payload = reply(str(query.key_expr))
-        if payload is None:
-            query.reply_err(b"no such checkpoint")
+        if payload is None or isinstance(payload, str):
+            query.reply_err(refusal_payload(payload or "no such checkpoint", key))
         else:
             query.reply(query.key_expr, payload)
 
@@ -967,6 +631,7 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
     resumed = coord.resume()
     config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator", key=options.key)
     config_queries = session.declare_queryable(svc.keys.config)
+    subsystem_queries = session.declare_queryable(svc.keys.subsystem_config())
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
     m = config.system.n_measurements
     # size limits from the schema's shapes: an estimate holds at most the largest subsystem's states,
@@ -979,10 +644,13 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
     svc.watch_liveliness()
     token = svc.declare_alive()
     coord.begin(time.monotonic(), resumed)
-    next_progress = 0.0
+    next_progress = next_queries = 0.0
     while not stop_event.is_set() and not coord.finished:
-        serve_queries(config_queries, lambda key: config_bytes)
-        serve_queries(checkpoint_queries, coord.checkpoint_reply)
+        if time.monotonic() >= next_queries:   # not on every message: three polls of Zenoh a step otherwise
+            serve_queries(config_queries, lambda key: config_bytes, options.key)
+            serve_queries(subsystem_queries, coord.subsystem_config_reply, options.key)
+            serve_queries(checkpoint_queries, coord.checkpoint_reply, options.key)
+            next_queries = time.monotonic() + QUERY_POLL_S
         item = svc.next_message(coord.wait_s)
         now = time.monotonic()
         if isinstance(item, Received):

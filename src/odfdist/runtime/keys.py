@@ -6,10 +6,13 @@ All keys of a run live under ``odf/<run>/``:
 key                                what                                        publisher
 =================================  ==========================================  ==========
 ``odf/<run>/config``               the run configuration (a queryable)         coordinator
-``odf/<run>/control``              start, stop, ack of a completed step        coordinator
+``odf/<run>/config/<index>``       subsystem <index>'s own configuration       coordinator
+``odf/<run>/control``              start, stop                                 coordinator
+``odf/<run>/control/ack``          ack of a completed step (the source's pace;  coordinator
+                                   no subsystem needs it, so none is woken)
 ``odf/<run>/status/<service>``     ready, done                                 every service
 ``odf/<run>/measurement``          z_k                                         source
-``odf/<run>/exchange/<to>/<from>`` compensation + correction, step k           subsystem <from>
+``odf/<run>/exchange/<to>/<from>`` contribution (compensation + correction), k   subsystem <from>
 ``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
 ``odf/<run>/alive/<service>``      liveliness token                            every service
 ``odf/<run>/checkpoint/<index>``   a subsystem's states at the last step (queryable) coordinator
@@ -61,7 +64,7 @@ def sender_fits(msg, key: str) -> bool:
     sender, kind = msg.sender, msg.type
     if kind == "measurement":
         return sender == "source"
-    if kind in ("control", "config", "checkpoint"):
+    if kind in ("control", "config", "subsystem_config", "checkpoint"):
         return sender == "coordinator"
     if kind == "status":
         return sender == last
@@ -87,9 +90,16 @@ class Keys:
     def config(self) -> str:
         return f"{self.root}/config"
 
+    def subsystem_config(self, index: int | str = "*") -> str:
+        return f"{self.root}/config/{index}"
+
     @property
     def control(self) -> str:
         return f"{self.root}/control"
+
+    @property
+    def ack(self) -> str:
+        return f"{self.root}/control/ack"
 
     def status(self, service: str = "*") -> str:
         return f"{self.root}/status/{service}"

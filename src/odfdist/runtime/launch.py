@@ -296,7 +296,7 @@ def check_run_plan(spec: LaunchSpec) -> None:
     """Build the run here first (scenario, decomposition, every subsystem's gain in fixed mode),
     so that a run that cannot work fails with one line before any process starts."""
     from ..filters.distributed import plan_parts
-    from .coordinator import check_record_size
+    from .steprecords import check_record_size
 
     config = spec.run.config()
     check_record_size(config)

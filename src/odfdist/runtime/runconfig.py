@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +12,9 @@ from ..errors import InputError
 from ..filters.distributed import check_mode
 from ..model.system import LinearStochasticSystem
 from . import wire
+
+if TYPE_CHECKING:
+    from ..filters.distributed import SubsystemFilter
 
 
 @dataclass(frozen=True)
@@ -71,3 +75,118 @@ class RunConfig:
                        b.steps, b.seed, b.scenario, b.imu, b.check_every, b.design)
         except InputError as exc:
             raise wire.WireError("field", f"config: {exc}") from None
+
+
+def state_space_noise(model: LinearStochasticSystem) -> LinearStochasticSystem:
+    """The same model with its noise in state space, G = I and Q = W = G Q G^T (n x n): all a filter
+    of it uses (its ARE and its discretization take W), and n x n instead of the full system's
+    (p, p) noise intensity and (n, p) input."""
+    n = model.n_states
+    return LinearStochasticSystem(A=model.A, G=np.eye(n), Q=model.W, C=model.C, R=model.R,
+                                  state_names=list(model.state_names), measurement_names=list(model.measurement_names),
+                                  noise_names=[f"w_{name}" for name in model.state_names],
+                                  state_scale=model.state_scale)
+
+
+def subsystem_config(parts: dict, config: RunConfig, index: int) -> wire.SubsystemConfig:
+    """Subsystem ``index``'s (1-based) own configuration from the coordinator's plan parts
+    (filters.distributed.plan_parts): its blocks, its own model and its prior covariance; no gain
+    (it solves its own in the gain phase, or receives its design's)."""
+    from ..filters.distributed import build_subsystem
+    from ..filters.structured import complete_holders
+
+    i = index - 1
+    dec = parts["decomposition"]
+    f = build_subsystem(parts, i, config.P0)
+    S_i = f.state_idx
+    names = config.system.state_names
+    return wire.SubsystemConfig(
+        index=index, n_subsystems=config.n_subsystems, mode=config.mode, rate_hz=float(config.rate_hz),
+        check_every=int(config.check_every), design=config.design, n_states=config.system.n_states,
+        state_names=[names[t] for t in S_i], state_idx=[int(t) for t in S_i], meas_idx=[int(r) for r in f.meas_idx],
+        measurement_scale=config.system.measurement_scale, model=wire.encode_system(state_space_noise(dec.subsystem_model(i))),
+        C_local=f.C_local, Phi_local=f.Phi_local, B_local=f.B_local, inv_multiplicity=f.inv_multiplicity,
+        complete=complete_holders(dec)[i].astype(float),
+        outbound=[[o.to, [int(a) for a in o.comp_src], wire.encode_array(o.Phi_comp), wire.encode_array(o.B_corr)]
+                  for o in f.outbound],
+        inbound_from=list(map(int, f.inbound_from)), P0=config.P0[np.ix_(S_i, S_i)])
+
+
+@dataclass(frozen=True)
+class SubsystemSetup:
+    """A subsystem's configuration as received, checked: its filter (no gain yet), its own scaled
+    model, and the run's settings it needs."""
+
+    index: int
+    n_subsystems: int
+    mode: str
+    rate_hz: float
+    check_every: int
+    design: str
+    n_states: int
+    state_names: tuple[str, ...]
+    measurement_scale: np.ndarray
+    model: LinearStochasticSystem
+    complete: np.ndarray
+    P0: np.ndarray
+    filter: "SubsystemFilter"
+
+    @property
+    def n_measurements(self) -> int:
+        return self.measurement_scale.shape[0]
+
+    @classmethod
+    def from_message(cls, msg: wire.Message) -> "SubsystemSetup":
+        from ..filters.distributed import Outbound, SubsystemFilter, own_kalman
+
+        b = msg.body
+
+        def ints(field: str, value, limit: int) -> np.ndarray:
+            if not isinstance(value, list) or not all(type(v) is int and 0 <= v < limit for v in value):
+                raise wire.WireError("field", f"subsystem_config.{field}: not a list of ints in 0 .. {limit - 1}")
+            return np.array(value, dtype=int)
+
+        def shaped(field: str, arr: np.ndarray, shape: tuple) -> np.ndarray:
+            if arr.shape != shape:
+                raise wire.WireError("shape", f"subsystem_config.{field}: shape {arr.shape}, expected {shape}")
+            return np.array(arr)
+
+        try:
+            check_mode(b.mode)
+        except InputError as exc:
+            raise wire.WireError("field", f"subsystem_config: {exc}") from None
+        S_i = ints("state_idx", b.state_idx, b.n_states)
+        m = b.measurement_scale.shape[0]
+        M_i = ints("meas_idx", b.meas_idx, m)
+        n_i = S_i.size
+        model = wire.decode_system(b.model)
+        if model.n_states != n_i or len(b.state_names) != n_i or not all(isinstance(x, str) for x in b.state_names):
+            raise wire.WireError("shape", f"subsystem_config: a model of {model.n_states} states and "
+                                          f"{len(b.state_names)} names for {n_i} states")
+        outbound = []
+        if not isinstance(b.outbound, list):
+            raise wire.WireError("field", "subsystem_config.outbound: not a list")
+        for entry in b.outbound:
+            if not (isinstance(entry, list) and len(entry) == 4 and type(entry[0]) is int
+                    and 0 <= entry[0] < b.n_subsystems):
+                raise wire.WireError("field", f"subsystem_config.outbound: {str(entry)[:60]} is not "
+                                              "[to, comp_src, Phi_comp, B_corr]")
+            src = ints("outbound comp_src", entry[1], n_i)
+            B_corr = wire.decode_array("subsystem_config.outbound B_corr", entry[3])
+            n_j = B_corr.shape[0] if B_corr.ndim == 2 else -1
+            Phi_comp = shaped("outbound Phi_comp", wire.decode_array("subsystem_config.outbound Phi_comp", entry[2]),
+                              (n_j, src.size))
+            outbound.append(Outbound(entry[0], src, Phi_comp, shaped("outbound B_corr", B_corr, (n_j, n_i))))
+        inbound = ints("inbound_from", b.inbound_from, b.n_subsystems)
+        P0 = shaped("P0", b.P0, (n_i, n_i))
+        dt_s = 1.0 / b.rate_hz
+        f = SubsystemFilter(
+            index=b.index - 1, mode=b.mode, state_idx=S_i, meas_idx=M_i,
+            C_local=shaped("C_local", b.C_local, (M_i.size, n_i)), Phi_local=shaped("Phi_local", b.Phi_local, (n_i, n_i)),
+            B_local=shaped("B_local", b.B_local, (n_i, n_i)),
+            inv_multiplicity=shaped("inv_multiplicity", b.inv_multiplicity, (n_i,)), outbound=outbound,
+            inbound_from=inbound.tolist(), K_fixed=None,
+            kalman=own_kalman(model, dt_s, P0) if b.mode == "time-varying" else None, x=np.zeros(n_i))
+        return cls(b.index, b.n_subsystems, b.mode, float(b.rate_hz), b.check_every, b.design, b.n_states,
+                   tuple(b.state_names), np.array(b.measurement_scale), model,
+                   shaped("complete", b.complete, (n_i,)) > 0.5, P0, f)

@@ -86,7 +86,9 @@ def publishes(run_id: str, service: str) -> list[str]:
     root = f"odf/{run_id}"
     own = [f"{root}/status/{service}", f"{root}/alive/{service}"]
     if service == "coordinator":
-        return own + [f"{root}/control", f"{root}/config", f"{root}/checkpoint/*", f"{root}/gain/request/*"]
+        return own + [f"{root}/control", f"{root}/control/ack", f"{root}/config", f"{root}/config/*",
+                      f"{root}/checkpoint/*",
+                      f"{root}/gain/request/*"]
     if service == "source":
         return own + [f"{root}/measurement"]
     index = service.rsplit("-", 1)[1]
@@ -139,6 +141,7 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str, subsystems
                      "tx": {"lease": 1500, "keep_alive": 4}},
             "auth": {"usrpwd": {"user": "router", "password": secrets.token_urlsafe(18),
                                 "dictionary_file": str(creds)}},
+            "shared_memory": {"enabled": False},   # as the shipped configurations (services/peer.json5)
         },
         "access_control": {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
                            "policies": policies},
@@ -149,7 +152,8 @@ def secure_configs(out: Path, run_id: str, listen: str, connect: str, subsystems
                 "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
                 "transport": {"link": {"tls": {"root_ca_certificate": str(out / "ca.pem")},
                                        "tx": {"lease": 1500, "keep_alive": 4}},
-                              "auth": {"usrpwd": {"user": user, "password": passwords[user]}}}}
+                              "auth": {"usrpwd": {"user": user, "password": passwords[user]}},
+                              "shared_memory": {"enabled": False}}}
 
     router_path = out / "router.json5"
     router_path.write_text(json.dumps(router, indent=2))

@@ -9,6 +9,7 @@ service (logging, stop signals, the router reachable or a one-line error).
 
 from __future__ import annotations
 
+import hmac
 import logging
 import math
 import os
@@ -130,9 +131,10 @@ class Service:
         self.keys = Keys(run)
         self.run = run
         self.session = session
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.sent_messages = 0
         self.sent_bytes = 0
+        self.put_cpu_s = 0.0     # this service's thread CPU time in Zenoh puts, s (the transport's share)
         self.received = Counter()
         self.rejected = Counter()
         self.stop_event = stop_event or threading.Event()
@@ -144,33 +146,40 @@ class Service:
     # ------------------------------------------------------------ receiving
     def subscribe(self, key: str, expect: type | tuple[type, ...], shapes: Callable[[], Mapping] | None = None,
                   max_bytes: int | None = None) -> None:
-        """Receive ``expect`` messages on ``key``.  shapes : the expected array shapes (checked);
-        max_bytes : the largest payload taken (default: what the shapes allow, else 64 MiB),
-        checked before anything is unpacked."""
-        run, run_key = self.run, self.key
+        """Receive ``expect`` messages on ``key``.  shapes : the expected array shapes (checked),
+        asked once, at the first message; max_bytes : the largest payload taken (default: what the
+        shapes allow, else 64 MiB), checked before anything is unpacked.
+
+        Zenoh's thread runs the callback: it checks the tag and the sender, decodes, and hands the
+        typed message to the service's thread through a C-level queue (one wake-up of that thread
+        per message; nothing else is done there)."""
+        run, run_key, inbox, rejected = self.run, self.key, self.inbox, self.rejected
+        expected: list = []     # [shapes, limit] once known
+        kinds = (expect,) if isinstance(expect, type) else tuple(expect)
 
         def on_sample(sample) -> None:
             key_text = str(sample.key_expr)
-            if self.inbox.qsize() > self.INBOX_MAX:
-                self.rejected["overflow"] += 1   # recovered like a lost message (nudges, re-sends)
+            if inbox.qsize() > self.INBOX_MAX:
+                rejected["overflow"] += 1   # recovered like a lost message (nudges, re-sends)
                 return
-            expected = shapes() if shapes else None
-            limit = max_bytes if max_bytes is not None else (
-                64 * 1024 * 1024 if expected is None else 4096 + 8 * sum(math.prod(s) for s in expected.values()))
+            if not expected:
+                want = shapes() if shapes else None
+                expected.extend((want, max_bytes if max_bytes is not None else (
+                    64 * 1024 * 1024 if want is None else 4096 + 8 * sum(math.prod(s) for s in want.values()))))
             try:
-                msg = wire.decode(sample.payload.to_bytes(), run=run, expect=expect, shapes=expected,
-                                  max_bytes=limit, key=run_key)
+                msg = wire.decode(sample.payload.to_bytes(), run=run, expect=kinds, shapes=expected[0],
+                                  max_bytes=expected[1], key=run_key)
                 if run_key is not None and not sender_fits(msg, key_text):
                     raise wire.WireError("sender", f"{msg.sender!r} may not send {msg.type} on {key_text}")
             except wire.WireError as exc:
-                self.rejected[exc.reason] += 1  # counted here, logged by the main loop
-                self.inbox.put(Rejected(key_text, exc.reason, str(exc)))
+                rejected[exc.reason] += 1  # counted here, logged by the main loop
+                inbox.put(Rejected(key_text, exc.reason, str(exc)))
                 return
             except Exception as exc:  # never let a bad sample kill the callback thread
-                self.rejected["malformed"] += 1
-                self.inbox.put(Rejected(key_text, "malformed", f"{type(exc).__name__}: {exc}"))
+                rejected["malformed"] += 1
+                inbox.put(Rejected(key_text, "malformed", f"{type(exc).__name__}: {exc}"))
                 return
-            self.inbox.put(Received(key_text, msg))
+            inbox.put(Received(key_text, msg))
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
@@ -255,7 +264,9 @@ class Service:
         self._put(key, payload)
 
     def _put(self, key: str, payload: bytes) -> None:
+        t0 = time.thread_time()
         self.publisher(key).put(payload)
+        self.put_cpu_s += time.thread_time() - t0
         self.sent_messages += 1
         self.sent_bytes += len(payload)
 
@@ -267,11 +278,12 @@ class Service:
                 "received": dict(self.received), "rejected": dict(self.rejected),
                 "faults_injected": dict(self.faults.counts)}
 
-    def query(self, key: str, expect: type, timeout_s: float, what: str) -> wire.Message:
+    def query(self, key: str, expect: type, timeout_s: float, what: str, refusal_is_final: bool = False) -> wire.Message:
         """Query the coordinator (``config``, ``checkpoint``), retrying until ``timeout_s``.
 
         After a few seconds without a reply it logs once that the coordinator is not seen,
-        so a wrong run id or router shows long before the time-out.
+        so a wrong run id or router shows long before the time-out.  refusal_is_final : an error
+        reply (the coordinator refused, saying why) ends the query at once with a ServiceError.
         """
         deadline = time.monotonic() + timeout_s
         warn_at = time.monotonic() + min(5.0, timeout_s / 2)
@@ -283,7 +295,10 @@ class Service:
                 warn_at = None
             for reply in self.session.get(key, timeout=2.0):
                 if reply.ok is None:
-                    last_error = str(reply.err.payload.to_string()) if reply.err else "error reply"
+                    text, genuine = self._refusal(reply.err.payload.to_bytes() if reply.err else b"error reply")
+                    last_error = text if genuine else f"an error reply that does not verify ({text[:60]!r}; ignored)"
+                    if refusal_is_final and genuine:
+                        raise ServiceError(text)
                     continue
                 try:
                     msg = wire.decode(reply.ok.payload.to_bytes(), run=self.run, expect=expect, key=self.key)
@@ -297,8 +312,24 @@ class Service:
         raise ServiceError(f"no {what} for run {self.run!r} from the coordinator within {timeout_s:g} s "
                            f"(last: {last_error})")
 
+    def _refusal(self, data: bytes) -> tuple[str, bool]:
+        """An error reply's text, and whether it is genuine: tagged under the run's key by whoever
+        holds it (:func:`refusal_payload`), or any text in a run without a key."""
+        if self.key is None:
+            return data.decode(errors="replace"), True
+        body = data[wire.MAC_BYTES:]
+        genuine = len(data) > wire.MAC_BYTES and hmac.compare_digest(data[:wire.MAC_BYTES], wire.mac(self.key, body))
+        return (body if genuine else data).decode(errors="replace"), genuine
+
     def fetch_config(self, timeout_s: float) -> wire.Message:
         return self.query(self.keys.config, wire.Config, timeout_s, "configuration")
+
+
+def refusal_payload(text: str, key: bytes | None) -> bytes:
+    """An error reply to a query, tagged under the run's key so that the querier acts on it only
+    if it is genuine (:meth:`Service._refusal`)."""
+    data = text.encode()
+    return data if key is None else wire.mac(key, data) + data
 
 
 def install_stop_signals(stop_event: threading.Event) -> None:
@@ -367,11 +398,33 @@ def open_service(service: str, options: ServiceOptions, *, log_name: str | None 
         yield session, stop
 
 
+def _proc_status_mb(field: str) -> float | None:
+    """A memory figure of /proc/self/status (kB there), MB; None off Linux."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
 def max_rss_mb() -> float:
-    """This process's peak resident memory, MB (Linux reports kB)."""
+    """This process's peak resident memory, MB: VmHWM, which starts afresh with the program
+    (getrusage's ru_maxrss is kept across exec, so a service started by a big launch process
+    would report launch's peak), else getrusage where there is no /proc."""
+    peak = _proc_status_mb("VmHWM")
+    if peak is not None:
+        return peak
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def rss_mb() -> float | None:
+    """This process's resident memory now, MB (VmRSS; None off Linux)."""
+    return _proc_status_mb("VmRSS")
 
 
 class Reservoir:

@@ -30,7 +30,7 @@ from ..model.discretize import discretize
 from ..simulation.truth import TruthSimulator
 from . import wire
 from .runconfig import RunConfig
-from .service import Received, Service, ServiceError, max_rss_mb, open_service
+from .service import Received, Service, ServiceError, max_rss_mb, open_service, rss_mb
 from .spec import ImuSpec, ServiceOptions
 
 log = logging.getLogger("odfdist")
@@ -150,6 +150,7 @@ def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: t
     """
     svc = Service("source", options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.control, wire.Control, max_bytes=1024)
+    svc.subscribe(svc.keys.ack, wire.Control, max_bytes=1024)
     token = svc.declare_alive()
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     store = measurement_source(config, spec.recorded)
@@ -189,7 +190,7 @@ def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: t
             t_s, z = store.get(k)
             svc.send(svc.keys.measurement, wire.Measurement(z, t_s), k)
             sent_upto = max(sent_upto, k)
-    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "max_rss_mb": max_rss_mb()})
+    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb()})
     token.undeclare()
     return 0
 

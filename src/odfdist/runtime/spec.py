@@ -52,9 +52,9 @@ def run_key(key_file: str | None = None) -> bytes | None:
         key = bytes.fromhex(text)
     except ValueError:
         raise InputError(f"{'--key-file ' + key_file if key_file else RUN_KEY_ENV}: not a hex key") from None
-    if len(key) < 16:
+    if not 16 <= len(key) <= 64:   # 64: the longest key of the tag's keyed BLAKE2b (wire.mac)
         raise InputError(f"{'--key-file ' + key_file if key_file else RUN_KEY_ENV}: a key of {len(key)} bytes; "
-                         "at least 16")
+                         "16 to 64")
     return key
 def check_label(every: int) -> str:
     """--check's value as the user writes it: every, off, or N."""

@@ -3,10 +3,11 @@
 At start-up it fetches the run configuration, builds its own subsystem model and solves
 its own gain (fixed mode) or prepares its own covariance recursion (time-varying mode).
 Every step k it waits for z_k, computes its innovation and correction, publishes to each
-other subsystem the compensation and correction that one needs
-(:mod:`odfdist.filters.distributed`), waits for theirs, advances its states and
-publishes them to the coordinator.  Messages are buffered by step; a duplicate or a late
-message is rejected and counted.
+neighbour the contribution that one adds to its next states (compensation and correction,
+:mod:`odfdist.filters.distributed`), waits for theirs, advances its states and publishes
+them to the coordinator.  Messages are buffered by step; a duplicate or a late message is
+rejected and counted.  After the run it times its own step arithmetic as the coordinator
+times the centralized filter's (a loop of TIMED_STEPS), so the two compare like with like.
 """
 
 from __future__ import annotations
@@ -20,13 +21,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import InputError, OdfdistError
-from ..filters.distributed import build_subsystem, plan_parts
 from ..filters.gains import solve_or_explain
 from ..model.checks import check_int
 from ..model.system import LinearStochasticSystem
 from . import wire
 from .keys import sender_index, subsystem_name
-from .runconfig import RunConfig
+from .runconfig import SubsystemSetup
 from .service import (
     Received,
     Rejected,
@@ -35,39 +35,40 @@ from .service import (
     ServiceError,
     max_rss_mb,
     open_service,
+    rss_mb,
 )
 from .spec import ServiceOptions
 
 log = logging.getLogger("odfdist")
 HISTORY = 8          # steps of sent messages kept for re-sending
+TIMED_STEPS = 200    # steps of the own arithmetic timed after the run (as the centralized filter's)
 RESEND_S = 0.1       # a step's messages are re-sent at most this often
 READY_REPEAT_S = 1.0
 
 
 class SubsystemService:
-    def __init__(self, svc: Service, config: RunConfig, index: int) -> None:
-        if not 1 <= index <= config.n_subsystems:
-            raise ServiceError(f"--index: {index} is not a subsystem of run {svc.run!r} "
-                               f"(it has {config.n_subsystems}: 1 .. {config.n_subsystems})")
+    def __init__(self, svc: Service, config: SubsystemSetup, index: int) -> None:
+        if config.index != index:
+            raise ServiceError(f"--index: the coordinator's configuration is for subsystem {config.index}, not {index}")
         self.svc = svc
         self.config = config
         self.index = index
-        scaled = config.system.scaled()
-        self.N = config.system.measurement_scale
+        self.N = config.measurement_scale
         t0 = time.perf_counter()
         # the gain (fixed mode) is solved when the coordinator asks, all subsystems at once
-        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, only=index - 1, solve=False,
-                           noise=False)
-        self.dec = parts["decomposition"]
-        self.own_model = self.dec.subsystem_model(index - 1)
-        self.filter = build_subsystem(parts, index - 1, config.P0)
+        self.own_model = config.model
+        self.filter = config.filter
         self.setup_time_s = time.perf_counter() - t0
         self.gain_time_s: float | None = None
         self.step = 0
         self.measurements: dict[int, np.ndarray] = {}
-        self.exchanges: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
-        self.correction: np.ndarray | None = None
+        self.exchanges: dict[int, dict[int, np.ndarray]] = {}   # step -> {sender: contribution}
+        self.xc: np.ndarray | None = None   # [x; c] of the current step once its correction is made
         self.inbound = {j + 1 for j in self.filter.inbound_from}
+        self.inbound_order = sorted(self.inbound)
+        keys = svc.keys
+        self.exchange_keys = {o.to: keys.exchange(o.to + 1, index) for o in self.filter.outbound}
+        self.estimate_key = keys.estimate(index)
         self.sent: dict[int, list[tuple[str, wire.Body, int]]] = {}   # step -> (key, body, step) published
         self.resent: dict[int, float] = {}   # step -> monotonic time of its last re-send
         self.used: dict[int, np.ndarray] = {}  # the last HISTORY measurements used (scaled), to tell conflicts
@@ -101,23 +102,24 @@ class SubsystemService:
     def apply_weights(self, body: wire.GainRequest) -> wire.GainReply:
         """The weighted design: this subsystem's overlap weights from its own variances and the
         complete holders' summed information of its states (filters.structured.subsystem_weights)."""
-        from ..filters.structured import subsystem_weights
+        from ..filters.structured import own_weights
 
         if self.own_variances.size == 0:   # restarted: its own gain first
             reply = self.solve_own_gain()
             if reply.error:
                 return replace(reply, job=body.job)
-        if body.information.shape != (self.config.system.n_states,):
+        if body.information.shape != (self.config.n_states,):
             return wire.GainReply(body.job, np.zeros((0, 0)), 0.0, 0.0, 0.0,
                                   f"weights: information of shape {body.information.shape} (or no own gain yet)")
-        weights = subsystem_weights(self.dec, self.index - 1, self.own_variances, body.information)
+        f = self.filter
+        weights = own_weights(f.state_idx, self.config.complete, f.inv_multiplicity, self.own_variances,
+                              body.information)
         self.filter.inv_multiplicity = weights
         return wire.GainReply(body.job, self.filter.K_fixed, 0.0, 0.0, 0.0, "", weights)
 
     @property
     def state_names(self) -> list[str]:
-        names = self.config.system.state_names
-        return [names[i] for i in self.filter.state_idx]
+        return list(self.config.state_names)
 
     def restore(self, msg: wire.Message) -> None:
         """Start (or restart) from the coordinator's checkpoint: the states at its last completed step."""
@@ -129,7 +131,9 @@ class SubsystemService:
         except ValueError as exc:
             raise ServiceError(f"checkpoint from the coordinator does not fit subsystem {self.index}: {exc}") from None
         self.step = msg.step
+        self.xc = None
         self.measurements = {k: v for k, v in self.measurements.items() if k >= self.step}
+        self.sent = {k: v for k, v in self.sent.items() if k >= self.step - HISTORY}
         if self.step:
             log.info("resuming from the coordinator's checkpoint at step %d", self.step)
 
@@ -139,8 +143,7 @@ class SubsystemService:
         without the coordinator's centralized trajectory, --check N or off)."""
         from ..filters.discrete import SubsystemKalman
 
-        idx = list(self.filter.state_idx)
-        kalman = SubsystemKalman(self.filter.kalman.model, self.config.P0[np.ix_(idx, idx)].copy())
+        kalman = SubsystemKalman(self.filter.kalman.model, self.config.P0.copy())
         for _ in range(step):
             kalman.advance(kalman.gain())
         return kalman.P
@@ -161,7 +164,7 @@ class SubsystemService:
             return
         if isinstance(body, wire.Measurement):
             z = body.z / self.N
-            consumed = k < self.step or (k == self.step and self.correction is not None)
+            consumed = k < self.step or (k == self.step and self.xc is not None)
             known = self.measurements.get(k, self.used.get(k))
             if known is not None and not np.array_equal(known, z):
                 self._reject("conflict", f"two different measurements for step {k}")
@@ -184,12 +187,11 @@ class SubsystemService:
             return
         slot = self.exchanges.setdefault(k, {})
         if sender in slot:
-            old_comp, old_corr = slot[sender]
-            differs = not (np.array_equal(old_comp, body.compensation) and np.array_equal(old_corr, body.correction))
+            differs = not np.array_equal(slot[sender], body.contribution)
             self._reject("conflict" if differs else "duplicate",
                          f"exchange for step {k} from {msg.sender}: {'different from the first' if differs else 'duplicate'}")
             return
-        slot[sender] = (body.compensation, body.correction)
+        slot[sender] = body.contribution
 
     def _reject(self, reason: str, text: str) -> None:
         """Count and log (rate-limited) a message not used; a conflict is reported to the coordinator
@@ -208,71 +210,101 @@ class SubsystemService:
             self.svc.send(key, body, step)
 
     def publish(self, k: int, key: str, body: wire.Body, step: int) -> None:
-        """Send, and keep what was sent for step k for re-sending."""
+        """Send, and keep what was sent for step k for re-sending (the last HISTORY steps)."""
         self.svc.send(key, body, step)
         self.sent.setdefault(k, []).append((key, body, step))
-        for old in [s for s in self.resent if s < k - HISTORY]:
-            del self.resent[old]
-        for old in [s for s in self.sent if s < k - HISTORY]:
-            del self.sent[old]
 
     def progress(self) -> bool:
         """Do whatever the buffered messages allow; True if a step was completed."""
         f = self.filter
-        if self.correction is None and self.step in self.measurements:
-            t0 = time.thread_time()
-            z = self.measurements.pop(self.step)
-            self.used[self.step] = z
-            self.used.pop(self.step - HISTORY, None)
-            self.correction = f.correction(f.innovation(z))
+        k = self.step
+        if self.xc is None and k in self.measurements:
+            t0, put0 = time.thread_time(), self.svc.put_cpu_s
+            z = self.measurements.pop(k)
+            self.used[k] = z
+            self.used.pop(k - HISTORY, None)
+            self.xc = f.stacked(f.correction(f.innovation(z)))
             every = self.config.check_every
-            self.checked_gain = f.current_gain() if f.mode == "time-varying" and every > 1 and self.step % every == 0 \
+            self.checked_gain = f.current_gain() if f.mode == "time-varying" and every > 1 and k % every == 0 \
                 else None
-            for j, (comp, corr) in f.messages(self.correction).items():
-                self.publish(self.step, self.svc.keys.exchange(j + 1, self.index), wire.Exchange(j + 1, comp, corr),
-                             self.step)
-            self.compute.add_first(time.thread_time() - t0)
-        if self.correction is None:
+            for j, contribution in f.messages(self.xc):
+                self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
+            self.compute.add_first(time.thread_time() - t0, self.svc.put_cpu_s - put0)
+        if self.xc is None:
             return False
-        slot = self.exchanges.get(self.step, {})
-        if set(slot) != self.inbound:
+        slot = self.exchanges.get(k)
+        if slot is None or len(slot) != len(self.inbound):
             return False
-        t0 = time.thread_time()
-        received = [slot[j] for j in sorted(self.inbound)]
-        x = f.advance(self.correction, received)
-        self.exchanges.pop(self.step, None)
-        self.correction = None
+        t0, put0 = time.thread_time(), self.svc.put_cpu_s
+        x = f.advance(self.xc, [slot[j] for j in self.inbound_order])
+        del self.exchanges[k]
+        self.xc = None
         estimate = wire.Estimate(self.index, x) if self.checked_gain is None else \
             wire.Estimate(self.index, x, self.checked_gain)   # the coordinator checks this step's update
-        self.publish(self.step, self.svc.keys.estimate(self.index), estimate, self.step + 1)
+        self.publish(k, self.estimate_key, estimate, k + 1)
         # time-varying mode: the covariance step and the next gain once the estimate is out, off the
         # step's critical path (it does not depend on the messages)
         f.after_send()
-        self.compute.add_second(time.thread_time() - t0)
-        self.step += 1
+        self.sent.pop(k - HISTORY, None)
+        self.resent.pop(k - HISTORY, None)
+        self.compute.add_second(time.thread_time() - t0, self.svc.put_cpu_s - put0)
+        self.step = k + 1
         return True
+
+    def time_own_steps(self) -> float | None:
+        """Median wall time, ms, of this subsystem's whole step arithmetic (innovation, correction,
+        contributions, advance, and in time-varying mode the covariance step and next gain) over
+        TIMED_STEPS steps on a copy of its filter, as the coordinator times the centralized filter's
+        step: the like-for-like figure of the critical path.  The inbound contributions are zeros
+        (the cost does not depend on their values).  None before any measurement arrived."""
+        import copy
+        import statistics
+
+        if not self.used:
+            return None
+        f = copy.deepcopy(self.filter)
+        if f.mode == "fixed" and f.K_fixed is None:
+            return None
+        zs = list(self.used.values())
+        received = [np.zeros(f.n_states)] * len(self.inbound)
+        times = []
+        for k in range(TIMED_STEPS):
+            z = zs[k % len(zs)]
+            t0 = time.perf_counter()
+            xc = f.stacked(f.correction(f.innovation(z)))
+            f.messages(xc)
+            f.advance(xc, received)
+            f.after_send()
+            times.append(time.perf_counter() - t0)
+        return 1e3 * statistics.median(times)
 
 
 class ComputeTimes:
     """This service's own compute time per step, s of this thread's CPU time (what a core of its
-    own would take): from taking z_k to the exchanges sent (correction, messages), plus from the
-    last inbound exchange to the estimate sent and, in time-varying mode, the covariance step
-    after it; waiting for messages excluded.  A bounded reservoir."""
+    own would take): from taking z_k to the exchanges sent (correction, contributions), plus from
+    the last inbound exchange to the estimate sent and, in time-varying mode, the covariance step
+    after it; waiting for messages excluded, and the Zenoh puts counted apart (``puts``: the
+    transport's share, in this thread).  Bounded reservoirs."""
 
     CAPACITY = 4096
 
     def __init__(self) -> None:
-        self.first = 0.0
+        self.first = self.first_put = 0.0
         self.steps = Reservoir(self.CAPACITY)
+        self.puts = Reservoir(self.CAPACITY)
 
-    def add_first(self, seconds: float) -> None:
-        self.first = seconds
+    def add_first(self, seconds: float, put_s: float) -> None:
+        self.first, self.first_put = seconds - put_s, put_s
 
-    def add_second(self, seconds: float) -> None:
-        self.steps.add(self.first + seconds)
+    def add_second(self, seconds: float, put_s: float) -> None:
+        self.steps.add(self.first + seconds - put_s)
+        self.puts.add(self.first_put + put_s)
 
     def median_ms(self) -> float | None:
         return 1e3 * float(np.median(self.steps.samples)) if self.steps.samples else None
+
+    def put_median_ms(self) -> float | None:
+        return 1e3 * float(np.median(self.puts.samples)) if self.puts.samples else None
 
 
 def solve_gain(model, what: str, job: int = 0) -> wire.GainReply:
@@ -371,14 +403,15 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
         svc.subscribe(svc.keys.gain_request(index), wire.GainRequest)
         return serve_gains(svc, index, stop_event)
     svc.subscribe(svc.keys.gain_request(index), wire.GainRequest, max_bytes=4096)   # the run's: no model
-    config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
+    config = SubsystemSetup.from_message(svc.query(svc.keys.subsystem_config(index), wire.SubsystemConfig,
+                                                   options.config_timeout_s, "configuration",
+                                                   refusal_is_final=True))
     sub = SubsystemService(svc, config, index)
-    m = config.system.n_measurements
-    n_of = {j + 1: len(config.subsystems[j]) for j in range(config.n_subsystems)}
+    m = config.n_measurements
+    n_of = {index: sub.filter.n_states}
     sub.restore(svc.query(svc.keys.checkpoint(index), wire.Checkpoint, options.config_timeout_s, "checkpoint"))
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
-    svc.subscribe(svc.keys.exchange(index), wire.Exchange,
-                  shapes=lambda: {"compensation": (n_of[index],), "correction": (n_of[index],)})
+    svc.subscribe(svc.keys.exchange(index), wire.Exchange, shapes=lambda: {"contribution": (n_of[index],)})
     token = svc.declare_alive()
 
     def ready() -> dict:
@@ -420,7 +453,9 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
                     hang_here(stop_event)
     svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step, "gain_time_s": sub.gain_time_s,
                                              "step_compute_ms": sub.compute.median_ms(),
-                                             "max_rss_mb": max_rss_mb()})
+                                             "step_put_ms": sub.compute.put_median_ms(),
+                                             "step_arith_ms": sub.time_own_steps(),
+                                             "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb()})
     token.undeclare()
     return 0
 

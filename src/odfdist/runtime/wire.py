@@ -1,6 +1,24 @@
 """The wire schema: every message odfdist services exchange, in one place.
 
-A message is a msgpack map, the *envelope*::
+Two encodings carry the same typed messages.  The four sent every step (measurement,
+exchange, estimate, control) travel as a *frame*: a fixed 32-byte little-endian header,
+the run id and sender name, and the arrays as raw little-endian float64 (decoded without a
+copy by ``numpy.frombuffer``)::
+
+    offset  0  u8   FRAME_MAGIC (0xC1: a byte msgpack never writes, so the two cannot be confused)
+            1  u8   FRAME_VERSION
+            2  u8   message type (FRAME_CODES)
+            3  u8   control command (COMMAND_CODES), else 0
+            4  u16  exchange: the receiving subsystem; estimate: the sending one; else 0
+            6  u8   length of the run id;  7  u8  length of the sender's name
+            8  u64  step;  16  i64  the sender's time.time_ns() at send
+           24  u32  first dimension;  28  u32  second dimension (FRAME_LAYOUT says which)
+           32  run id, sender name (ASCII), zero bytes to a multiple of 8, then the floats
+
+The size of a frame follows from its header exactly, so a frame whose length differs is
+rejected before any array is made.  Every other message (configuration, status,
+checkpoint, gain request and reply: once a run, not once a step) is a msgpack map, the
+*envelope*::
 
     {"v": SCHEMA_VERSION, "type": <message type>, "run": <run id>, "step": <int >= 0>,
      "sender": <service name>, "t_ns": <sender's time.time_ns() at send>, "body": {...}}
@@ -13,18 +31,21 @@ endian float64) and must be finite; enums travel as their string values.
 (counted by the services) and a message naming the field and the value.  Shapes are
 checked against what the receiver expects.
 
-Authentication: with the run's secret key (``key``), a message is ``tag + envelope``, the tag
-the first MAC_BYTES of HMAC-SHA256(key, envelope); :func:`decode` with the key rejects a
+Authentication: with the run's secret key (``key``), a message is ``tag + envelope`` (or
+``tag + frame``), the tag keyed BLAKE2b(key, envelope) of MAC_BYTES; :func:`decode` with the key rejects a
 message whose tag does not verify (reason "mac") before it unpacks anything.  ``launch``
 hands its services the key in the environment (ODFDIST_RUN_KEY, never on a command line).
 
 Message types (``TYPE`` of each body class)
 -------------------------------------------
-``config``       :class:`Config`       coordinator -> all (reply to a query): system, decomposition, mode, rate, steps, seed
+``config``       :class:`Config`       coordinator -> source (reply to a query): system, decomposition, mode, rate, steps, seed
+``subsystem_config`` :class:`SubsystemConfig` coordinator -> subsystem i (reply to a query): its own blocks,
+                                       model and prior covariance, never the full system's matrices
 ``status``       :class:`Status`       any -> coordinator: ready / done, with pid and details (gain time, counters)
 ``control``      :class:`Control`      coordinator -> all: start, stop, ack (step k completed)
 ``measurement``  :class:`Measurement`  source -> subsystems, coordinator: z_k in the system's units, its time
-``exchange``     :class:`Exchange`     subsystem i -> subsystem j: compensation and correction for step k (scaled)
+``exchange``     :class:`Exchange`     subsystem i -> subsystem j: what j adds to its next states for step k
+                                       (compensation + correction, scaled)
 ``estimate``     :class:`Estimate`     subsystem -> coordinator: x^[S_i] at step k (scaled), and the gain of
                                        step k at a step the coordinator checks (--check N, time-varying)
 ``checkpoint``   :class:`Checkpoint`   coordinator -> a (re)starting subsystem (reply to a query): its states
@@ -46,6 +67,7 @@ import enum
 import hashlib
 import hmac
 import math
+import struct
 import time
 import typing
 from dataclasses import dataclass
@@ -61,13 +83,14 @@ ENVELOPE_KEYS = ("v", "type", "run", "step", "sender", "t_ns", "body")
 ENVELOPE_SET = frozenset(ENVELOPE_KEYS)
 ARRAY_KEYS = frozenset(("shape", "dtype", "data"))
 MAX_STEP = 2**53   # steps beyond this are absurd (and lose precision in JSON reports)
-MAC_BYTES = 16     # HMAC-SHA256 truncated to 128 bits
+MAC_BYTES = 16     # a 128-bit tag
 STEP_WINDOW = 256  # receivers reject messages for steps further ahead of their own (bounded buffers)
 
 
-def mac(key: bytes, data: bytes) -> bytes:
-    """The tag of ``data`` under ``key``."""
-    return hmac.new(key, data, hashlib.sha256).digest()[:MAC_BYTES]
+def mac(key: bytes, data) -> bytes:
+    """The tag of ``data`` (bytes-like) under ``key`` (at most 64 bytes): keyed BLAKE2b with a
+    MAC_BYTES digest (RFC 7693 sec. 2.9, BLAKE2's own MAC mode; one call, half HMAC-SHA256's cost)."""
+    return hashlib.blake2b(data, key=key, digest_size=MAC_BYTES).digest()
 
 
 class WireError(InputError):
@@ -109,6 +132,35 @@ class Config:
 
 
 @dataclass(frozen=True)
+class SubsystemConfig:
+    """What subsystem i needs of the run, and nothing of the full system's matrices: its blocks
+    (scaled), its own model, its prior covariance.  Built by the coordinator
+    (runconfig.subsystem_config)."""
+
+    TYPE: ClassVar[str] = "subsystem_config"
+    index: int            # 1-based
+    n_subsystems: int
+    mode: str
+    rate_hz: float
+    check_every: int
+    design: str
+    n_states: int         # the full system's n
+    state_names: list     # S_i's state names
+    state_idx: list       # S_i in the full system
+    meas_idx: list        # M_i
+    measurement_scale: np.ndarray   # (m,) the full system's N: z_scaled = z / N
+    model: dict           # encode_system() of its own scaled model (A~_ii, G~_i, Q~_i, C~_i, R~_i)
+    C_local: np.ndarray   # (m_i, n_i) C[M_i, S_i]
+    Phi_local: np.ndarray  # (n_i, n_i) Phi[S_i, S_i]
+    B_local: np.ndarray   # (n_i, n_i) B[S_i, S_i]
+    inv_multiplicity: np.ndarray   # (n_i,)
+    complete: np.ndarray  # (n_i,) 1 where it holds every driver of the state (the weighted design)
+    outbound: list        # [[to (0-based), comp_src (list), Phi_comp (array), B_corr (array)], ...]
+    inbound_from: list    # 0-based subsystems that send to this one
+    P0: np.ndarray        # (n_i, n_i) its block of the initial covariance, scaled
+
+
+@dataclass(frozen=True)
 class Status:
     TYPE: ClassVar[str] = "status"
     state: ServiceState
@@ -133,8 +185,9 @@ class Measurement:
 class Exchange:
     TYPE: ClassVar[str] = "exchange"
     to: int               # the receiving subsystem, 1-based
-    compensation: np.ndarray   # (n_to,) scaled
-    correction: np.ndarray     # (n_to,) scaled
+    # (n_to,) scaled: Phi[S_to, T] x^[T] + B[S_to, S_from] c_from, the compensation and the correction
+    # the receiver adds to its next states (filters.distributed)
+    contribution: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -182,7 +235,8 @@ class GainReply:
     variances: np.ndarray = _empty(0)   # (n_i,) own steady-state variances, or the overlap weights applied
 
 
-Body = typing.Union[Config, Status, Control, Measurement, Exchange, Estimate, Checkpoint, GainRequest, GainReply]
+Body = typing.Union[Config, SubsystemConfig, Status, Control, Measurement, Exchange, Estimate, Checkpoint,
+                    GainRequest, GainReply]
 BODY_TYPES: dict[str, type] = {cls.TYPE: cls for cls in typing.get_args(Body)}
 
 _KIND_OF_TYPE = {np.ndarray: "array", int: "int", float: "float", str: "str", bool: "bool", list: "list", dict: "map"}
@@ -254,6 +308,8 @@ def encode(body: Body, *, run: str, step: int, sender: str, key: bytes | None = 
     Raises WireError naming the field when a body does not fit its schema, so a bug shows
     at the sender rather than as a receiver's timeout.
     """
+    if type(body) in FRAME_CODES:
+        return encode_frame(body, run=run, step=step, sender=sender, key=key)
     schema = SCHEMAS.get(getattr(body, "TYPE", None))
     if schema is None or type(body) is not BODY_TYPES[body.TYPE]:
         raise WireError("type", f"body: {type(body).__name__} is not a message body type")
@@ -315,12 +371,14 @@ def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type,
         raise WireError("size", f"payload: {len(payload)} bytes exceeds {max_bytes}")
     size = len(payload)
     if key is not None:
-        data = bytes(payload[MAC_BYTES:])
-        if len(payload) <= MAC_BYTES or not hmac.compare_digest(bytes(payload[:MAC_BYTES]), mac(key, data)):
+        data = memoryview(payload)[MAC_BYTES:]
+        if size <= MAC_BYTES or not hmac.compare_digest(payload[:MAC_BYTES], mac(key, data)):
             raise WireError("mac", "payload: its tag does not verify under the run's key (forged, or another run's)")
         payload = data
+    if len(payload) and payload[0] == FRAME_MAGIC:
+        return decode_frame(payload, size, run, (expect,) if isinstance(expect, type) else expect, shapes)
     try:
-        raw = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_bin_len=max_bytes)
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_bin_len=max_bytes)
     except Exception as exc:  # msgpack raises several unrelated types for bad input
         raise WireError("malformed", f"payload: not msgpack ({type(exc).__name__}: {exc})") from None
     if not isinstance(raw, dict):
@@ -372,6 +430,140 @@ def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type,
         else:
             out[name] = value
     return Message(raw["run"], step, raw["sender"], raw["t_ns"], cls(**out), size)
+
+
+# ------------------------------------------------------------------ frames (the step's messages)
+FRAME_MAGIC = 0xC1
+FRAME_VERSION = 1
+_HEADER = struct.Struct("<BBBBHBBQqII")
+FRAME_HEADER_BYTES = _HEADER.size   # 32
+FRAME_CODES: dict[type, int] = {Measurement: 1, Exchange: 2, Estimate: 3, Control: 4}
+_FRAME_CLASSES = {code: cls for cls, code in FRAME_CODES.items()}
+COMMAND_CODES: dict[Command, int] = {Command.START: 1, Command.STOP: 2, Command.ACK: 3}
+_COMMANDS = {code: command for command, code in COMMAND_CODES.items()}
+#: what the two dimensions of each frame type count, and its floats in order
+FRAME_LAYOUT = {
+    "measurement": "dim_a = m; floats: t_s, z (m)",
+    "exchange": "dim_a = n_to; floats: contribution (n_to)",
+    "estimate": "dim_a = n_i, dim_b = m_i (0: no gain); floats: x (n_i), gain (n_i, m_i) row-major",
+    "control": "both 0; no floats",
+}
+_F8 = np.dtype("<f8")
+
+
+def _floats(field: str, value, ndim: int) -> np.ndarray:
+    arr = np.ascontiguousarray(value, dtype=_F8)
+    if arr.ndim != ndim:
+        raise WireError("field", f"{field}: {arr.ndim}-dimensional, expected {ndim}")
+    return arr
+
+
+def _small_int(field: str, value, limit: int) -> int:
+    if isinstance(value, np.integer):
+        value = int(value)
+    if type(value) is not int or not 0 <= value < limit:
+        raise WireError("field", f"{field}: {_short(value)} is not of kind int in 0 .. {limit - 1}")
+    return value
+
+
+def encode_frame(body: Body, *, run: str, step: int, sender: str, key: bytes | None = None) -> bytes:
+    """One step message as a frame (module docstring), tagged with ``key`` when given; its fields
+    are checked (kinds, dimensions, finite) so that a bug shows at the sender."""
+    command = target = dim_b = 0
+    if type(body) is Exchange:
+        target = _small_int("exchange.to", body.to, 1 << 16)
+        arrays = (_floats("exchange.contribution", body.contribution, 1),)
+        dim_a = arrays[0].size
+    elif type(body) is Measurement:
+        z = _floats("measurement.z", body.z, 1)
+        if not isinstance(body.t_s, (int, float)) or isinstance(body.t_s, bool):
+            raise WireError("field", f"measurement.t_s: {_short(body.t_s)} is not of kind float")
+        arrays, dim_a = (np.array([body.t_s], dtype=_F8), z), z.size
+    elif type(body) is Estimate:
+        target = _small_int("estimate.index", body.index, 1 << 16)
+        x, gain = _floats("estimate.x", body.x, 1), _floats("estimate.gain", body.gain, 2)
+        if gain.size and gain.shape[0] != x.size:
+            raise WireError("field", f"estimate.gain: shape {gain.shape} for {x.size} states")
+        arrays, dim_a, dim_b = (x, gain) if gain.size else (x,), x.size, gain.shape[1] if gain.size else 0
+    elif type(body) is Control:
+        try:
+            command = COMMAND_CODES[Command(body.command)]
+        except ValueError:
+            raise WireError("field", f"control.command: {_short(body.command)} not in "
+                                     f"{[c.value for c in Command]}") from None
+        arrays, dim_a = (), 0
+    else:
+        raise WireError("type", f"body: {type(body).__name__} does not travel as a frame")
+    for arr in arrays:
+        if not np.isfinite(arr).all():
+            raise WireError("nonfinite", f"{body.TYPE}: contains NaN or Inf")
+    run_b, sender_b = run.encode("ascii"), sender.encode("ascii")
+    names = run_b + sender_b
+    head = _HEADER.pack(FRAME_MAGIC, FRAME_VERSION, FRAME_CODES[type(body)], command, target, len(run_b),
+                        len(sender_b), _check_step(int(step)), time.time_ns(), dim_a, dim_b)
+    data = b"".join((head, names, bytes(-len(names) % 8), *(a.tobytes() for a in arrays)))
+    return data if key is None else mac(key, data) + data
+
+
+def _frame_floats(cls: type, dim_a: int, dim_b: int) -> int:
+    if cls is Measurement:
+        return 1 + dim_a
+    if cls is Estimate:
+        return dim_a + dim_a * dim_b
+    return dim_a if cls is Exchange else 0
+
+
+def decode_frame(data, size: int, run: str | None, expect: tuple[type, ...] | None,
+                 shapes: Mapping[str, tuple] | None) -> Message:
+    """A frame (bytes-like, its tag already checked) into a Message; ``size``: the payload's
+    length as received.  The arrays are read-only views of ``data``."""
+    if len(data) < FRAME_HEADER_BYTES:
+        raise WireError("malformed", f"payload: a frame of {len(data)} bytes, shorter than its "
+                                     f"{FRAME_HEADER_BYTES}-byte header")
+    _, version, code, command, target, run_len, sender_len, step, t_ns, dim_a, dim_b = _HEADER.unpack_from(data)
+    if version != FRAME_VERSION:
+        raise WireError("version", f"frame version {version}, expected {FRAME_VERSION}")
+    cls = _FRAME_CLASSES.get(code)
+    if cls is None:
+        raise WireError("type", f"type: unknown frame type {code}")
+    if expect is not None and cls not in expect:
+        raise WireError("type", f"type: {cls.TYPE!r} not accepted here (expected {[c.TYPE for c in expect]})")
+    start = FRAME_HEADER_BYTES + run_len + sender_len
+    start += -start % 8
+    count = _frame_floats(cls, dim_a, dim_b)
+    if len(data) != start + 8 * count:
+        raise WireError("shape", f"{cls.TYPE}: {len(data)} bytes for dimensions {dim_a}, {dim_b} "
+                                 f"(expected {start + 8 * count})")
+    try:
+        run_text = bytes(data[FRAME_HEADER_BYTES:FRAME_HEADER_BYTES + run_len]).decode("ascii")
+        sender = bytes(data[FRAME_HEADER_BYTES + run_len:FRAME_HEADER_BYTES + run_len + sender_len]).decode("ascii")
+    except UnicodeDecodeError:
+        raise WireError("malformed", "run/sender: not ASCII") from None
+    if run is not None and run_text != run:
+        raise WireError("run", f"run: unknown run id {_short(run_text)} (this run is {run!r})")
+    _check_step(step)
+    values = np.frombuffer(data, _F8, count, start)
+    if count and not np.isfinite(values).all():
+        raise WireError("nonfinite", f"{cls.TYPE}: contains NaN or Inf")
+    if cls is Exchange:
+        body, arrays = Exchange(target, values), {"contribution": values}
+    elif cls is Measurement:
+        z = values[1:]
+        body, arrays = Measurement(z, float(values[0])), {"z": z}
+    elif cls is Estimate:
+        x = values[:dim_a]
+        gain = values[dim_a:].reshape(dim_a, dim_b) if dim_b else np.zeros((0, 0))
+        body, arrays = Estimate(target, x, gain), {"x": x}
+    else:
+        if dim_a or dim_b or command not in _COMMANDS:
+            raise WireError("field", f"control: command {command}, dimensions {dim_a}, {dim_b}")
+        body, arrays = Control(_COMMANDS[command]), {}
+    if shapes:
+        for name, want in shapes.items():
+            got = arrays.get(name)
+            if got is not None and got.shape != tuple(want):
+                raise WireError("shape", f"{cls.TYPE}.{name}: shape {got.shape}, expected {tuple(want)}")
+    return Message(run_text, step, sender, t_ns, body, size)
 
 
 # ------------------------------------------------------------------ system transport
