@@ -298,12 +298,12 @@ def main() -> None:
     print(f"{args.subsystems} subsystems, {rows[0]['steps']} steps, {args.repeats} runs each "
           "(latency: min / median / max over runs of each run's median)")
     print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x raw':>8}{'p99 ms (median)':>17}{'msg/step':>10}"
-          f"{'B/step':>9}{'steps/s':>9}{'compute ms':>11}{'max rel diff':>14}")
+          f"{'B/step':>9}{'steps/s':>9}{'own step ms':>12}{'max rel diff':>14}")
     for r in rows:
         m = r["median_ms"]
         print(f"{r['mode']:<14}{r['zenoh_mode']:<8}{m['min']:>8.3f}{m['median']:>8.3f}{m['max']:>8.3f}"
               f"{r['median_over_round_trip']:>8.1f}{r['p99_ms']['median']:>17.3f}{r['messages_per_step']:>10.1f}"
-              f"{r['bytes_per_step']:>9.0f}{r['steps_per_s']:>9.0f}{r['subsystem_compute_ms']:>11.3f}"
+              f"{r['bytes_per_step']:>9.0f}{r['steps_per_s']:>9.0f}{r['subsystem_compute_ms']:>12.4f}"
               f"{r['max_rel_diff']:>14.2e}")
 
 

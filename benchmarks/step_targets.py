@@ -18,6 +18,9 @@ so that the machine's drift (tens of percent within minutes here) falls on both 
 * **chain n = 800, K = 8, fixed**: the gain synthesis speedup end to end, and the peak resident
   memory of the subsystem services, read from /proc (VmHWM) while the run goes, the same way
   for both codes.
+
+Each ratio sits beside its two times: a change that speeds the centralized filter too (the
+covariance step is shared code) lowers a ratio while both sides got faster.
 """
 
 from __future__ import annotations
@@ -92,6 +95,8 @@ def rows_once(baseline: Path | None, imu_log: Path, tag: str) -> dict:
     out["raw_round_trip_ms"] = raw
     out["ins_latency_over_round_trip"] = ins["latency_ms"]["median"] / raw
     out["ins_critical_path"] = st["speedup_critical"]
+    out["ins_centralized_ms"] = st["full_ms"]
+    out["ins_subsystem_ms"] = st["critical_ms"]
     out["ins_max_rel_diff"] = ins["max_rel_diff"]
     imu, _ = launch(["--imu", str(imu_log), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"], baseline,
                     f"{tag}-imu")
@@ -102,23 +107,37 @@ def rows_once(baseline: Path | None, imu_log: Path, tag: str) -> dict:
     flow, _ = launch([*chain, "--window", "8"], baseline, f"{tag}-c4t")
     out["chain400_latency_speedup"] = lock["speedup"]["step"]["speedup_latency"]
     out["chain400_throughput_speedup"] = flow["speedup"]["step"]["speedup_throughput"]
+    out["chain400_latency_ms"] = lock["latency_ms"]["median"]
+    out["chain400_steps_per_s"] = flow["steps"] / flow["wall_s"]
+    out["chain400_centralized_ms"] = lock["speedup"]["step"]["full_ms"]
     out["chain400_max_rel_diff"] = max(lock["max_rel_diff"], flow["max_rel_diff"])
     big, memory = launch(["--system", "chain:n=800,k=8", "--mode", "fixed", "--check", "10", "--duration-s", "5",
                           "--window", "1"], baseline, f"{tag}-c8f")
     out["chain800_gain_speedup"] = big["speedup"]["gain_synthesis"]["speedup_end_to_end"]
+    out["chain800_gain_end_to_end_s"] = big["speedup"]["gain_synthesis"]["end_to_end_s"]
+    out["chain800_centralized_are_s"] = big["speedup"]["gain_synthesis"]["full_s"]
     out["chain800_subsystem_peak_mb"] = max(memory.values()) if memory else None
     out["chain800_max_rel_diff"] = big["max_rel_diff"]
     return out
 
 
-TARGETS = {   # row: (what, the target, how it is judged)
-    "ins_latency_over_round_trip": ("INS lock-step latency / raw round trip", "<= 4", lambda v: v <= 4),
-    "ins_critical_path": ("INS critical path (centralized step / slowest subsystem's)", ">= 2", lambda v: v >= 2),
-    "imu_steps_per_s": ("IMU replay, steps per second", ">= 3x the baseline", None),
-    "chain400_latency_speedup": ("chain n=400 K=8 time-varying, speedup lock-step", ">= 6", lambda v: v >= 6),
-    "chain400_throughput_speedup": ("chain n=400 K=8 time-varying, speedup throughput", ">= 8", lambda v: v >= 8),
-    "chain800_gain_speedup": ("chain n=800 K=8 fixed, gain synthesis end to end", ">= 25", lambda v: v >= 25),
-    "chain800_subsystem_peak_mb": ("chain n=800 K=8, peak resident per subsystem, MB", "<= 80", lambda v: v <= 80),
+TARGETS = {   # row: (what, the target)
+    "ins_latency_ms": ("INS lock-step latency, median ms", ""),
+    "raw_round_trip_ms": ("raw Zenoh round trip, median ms", ""),
+    "ins_latency_over_round_trip": ("INS lock-step latency / raw round trip", "<= 4"),
+    "ins_centralized_ms": ("INS centralized step, ms", ""),
+    "ins_subsystem_ms": ("INS slowest subsystem step, ms (*)", ""),
+    "ins_critical_path": ("INS critical path (centralized / subsystem)", ">= 2"),
+    "imu_steps_per_s": ("IMU replay, steps per second", ">= 3x the baseline"),
+    "chain400_centralized_ms": ("chain n=400 K=8 tv, centralized step, ms", ""),
+    "chain400_latency_ms": ("chain n=400 K=8 tv, lock-step latency, ms", ""),
+    "chain400_latency_speedup": ("chain n=400 K=8 tv, speedup lock-step", ">= 6"),
+    "chain400_steps_per_s": ("chain n=400 K=8 tv, steps per second, window 8", ""),
+    "chain400_throughput_speedup": ("chain n=400 K=8 tv, speedup throughput", ">= 8"),
+    "chain800_centralized_are_s": ("chain n=800 K=8 fixed, centralized ARE, s", ""),
+    "chain800_gain_end_to_end_s": ("chain n=800 K=8 fixed, gain phase end to end, s", ""),
+    "chain800_gain_speedup": ("chain n=800 K=8 fixed, gain synthesis speedup", ">= 25"),
+    "chain800_subsystem_peak_mb": ("chain n=800 K=8, peak resident per subsystem, MB", "<= 80"),
 }
 
 
@@ -152,7 +171,7 @@ def main() -> None:
         print(json.dumps({"repeats": args.repeats, "table": table, "runs": runs, "max_rel_diff": diffs}, indent=2))
         return
     print(f"{'target':<62}{'goal':>20}{'this code (runs)':>34}{'baseline (runs)':>34}")
-    for row, (what, goal, _) in TARGETS.items():
+    for row, (what, goal) in TARGETS.items():
         t = table[row]
         print(f"{what:<62}{goal:>20}{' / '.join(f'{v:.3g}' for v in t['new']):>34}"
               f"{' / '.join(f'{v:.3g}' for v in t['baseline']):>34}")
@@ -160,6 +179,8 @@ def main() -> None:
     if n and o:
         print(f"IMU replay: {n / o:.2f}x the baseline's steps per second (medians)")
     print(f"largest difference from the centralized filter, this code, every run: {diffs:.2e} (relative)")
+    print("(*) this code: the subsystem's step arithmetic timed after the run as the centralized step is; the "
+          "baseline: its in-run thread CPU, encoding and puts included (what it reported)")
 
 
 if __name__ == "__main__":

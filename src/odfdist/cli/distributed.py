@@ -222,7 +222,7 @@ def speedup_lines(sp: dict) -> list[str]:
     lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}, "
                  f"{cores['centralized']} BLAS threads; {st['full_steps_timed']} steps timed after the run) against "
                  f"the slowest subsystem's own step arithmetic {fmt(st['critical_ms'], '.4g')} ms (one BLAS thread, "
-                 f"timed the same way): {fmt(st['speedup_critical'], '.3g')} on the critical path (the cost model "
+                 f"timed after the run too, in its CPU time): {fmt(st['speedup_critical'], '.3g')} on the critical path (the cost model "
                  f"(n / n_i)^{st.get('cost_model_power')}: {fmt(st.get('cost_model'), '.3g')})")
     computes = [c for c in st.get("subsystem_compute_ms") or [] if c is not None]
     puts = [c for c in st.get("subsystem_put_ms") or [] if c is not None]

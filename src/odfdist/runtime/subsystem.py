@@ -42,6 +42,7 @@ from .spec import ServiceOptions
 log = logging.getLogger("odfdist")
 HISTORY = 8          # steps of sent messages kept for re-sending
 TIMED_STEPS = 200    # steps of the own arithmetic timed after the run (as the centralized filter's)
+TIMED_BUDGET_S = 1.0  # ... or fewer, where they would take longer (the coordinator waits for the final counters)
 RESEND_S = 0.1       # a step's messages are re-sent at most this often
 READY_REPEAT_S = 1.0
 
@@ -252,13 +253,15 @@ class SubsystemService:
         return True
 
     def time_own_steps(self) -> float | None:
-        """Median wall time, ms, of this subsystem's whole step arithmetic (innovation, correction,
+        """Median time, ms, of this subsystem's whole step arithmetic (innovation, correction,
         contributions, advance, and in time-varying mode the covariance step and next gain) over
-        TIMED_STEPS steps on a copy of its filter, as the coordinator times the centralized filter's
-        step: the like-for-like figure of the critical path.  The inbound contributions are zeros
-        (the cost does not depend on their values).  None before any measurement arrived."""
+        TIMED_STEPS steps back to back (fewer where they pass TIMED_BUDGET_S) on a copy of its
+        filter after the run, as the coordinator times the centralized filter's step: the
+        like-for-like figure of the critical path.  In this thread's CPU time, because every
+        subsystem times itself at once and K of them may share fewer cores (CPU time is what a
+        core of its own would take).  The inbound contributions are zeros (the cost does not
+        depend on their values).  None before any measurement arrived."""
         import copy
-        import statistics
 
         if not self.used:
             return None
@@ -267,16 +270,16 @@ class SubsystemService:
             return None
         zs = list(self.used.values())
         received = [np.zeros(f.n_states)] * len(self.inbound)
-        times = []
-        for k in range(TIMED_STEPS):
-            z = zs[k % len(zs)]
-            t0 = time.perf_counter()
-            xc = f.stacked(f.correction(f.innovation(z)))
+        budget_end = time.perf_counter() + TIMED_BUDGET_S
+        times: list[float] = []
+        while len(times) < TIMED_STEPS and (len(times) < 2 or time.perf_counter() < budget_end):
+            t0 = time.thread_time()
+            xc = f.stacked(f.correction(f.innovation(zs[len(times) % len(zs)])))
             f.messages(xc)
             f.advance(xc, received)
             f.after_send()
-            times.append(time.perf_counter() - t0)
-        return 1e3 * statistics.median(times)
+            times.append(time.thread_time() - t0)
+        return 1e3 * float(np.median(times))
 
 
 class ComputeTimes:

@@ -1,0 +1,66 @@
+"""A subsystem's own configuration: only its blocks travel, and the filter and gain it builds from
+them are the ones the full plan gives."""
+
+import numpy as np
+import pytest
+
+from odfdist.filters.distributed import build_subsystem, plan_parts
+from odfdist.filters.gains import solve_or_explain
+from odfdist.runtime import wire
+from odfdist.runtime.runconfig import SubsystemSetup, subsystem_config
+from odfdist.runtime.spec import RunSpec
+from odfdist.runtime.subsystem import solve_gain
+
+
+def received(parts, config, index):
+    """Subsystem ``index``'s configuration as it arrives: encoded, tagged, decoded and checked."""
+    key = b"k" * 32
+    data = wire.encode(subsystem_config(parts, config, index), run="r", step=0, sender="coordinator", key=key)
+    msg = wire.decode(data, run="r", expect=wire.SubsystemConfig, key=key)
+    return msg, SubsystemSetup.from_message(msg)
+
+
+@pytest.mark.parametrize("mode", ["fixed", "time-varying"])
+def test_the_filter_from_its_own_configuration_is_the_full_plans(mode):
+    config = RunSpec(system="chain:n=40,k=4", mode=mode, duration_s=1.0).config()
+    parts = plan_parts(config.system.scaled(), config.subsystems, mode, config.rate_hz)
+    dec = parts["decomposition"]
+    largest = max(max(sub.n_states, len(sub.measurement_idx)) for sub in dec.subsystems)
+    assert largest < min(config.system.n_states, config.system.G.shape[1])
+    for index in range(1, config.n_subsystems + 1):
+        msg, setup = received(parts, config, index)
+        # no matrix of the full system's size travels (not its n x n, nor the noise's p x p or
+        # n_i x p): every matrix is a block of a subsystem's states and measurements
+        arrays = [v for v in vars(msg.body).values() if isinstance(v, np.ndarray)]
+        arrays += [wire.decode_array("model", v) for v in msg.body.model.values() if isinstance(v, dict)]
+        arrays += [wire.decode_array("outbound", e[k]) for e in msg.body.outbound for k in (2, 3)]
+        assert all(max(a.shape) <= largest for a in arrays if a.ndim == 2)
+        want = build_subsystem(parts, index - 1, config.P0)
+        got = setup.filter
+        for name in ("state_idx", "meas_idx", "C_local", "Phi_local", "B_local", "inv_multiplicity",
+                     "send_matrix", "advance_matrix"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+        assert got.inbound_from == want.inbound_from and got.send_slices == want.send_slices
+        if mode == "time-varying":
+            np.testing.assert_array_equal(got.kalman.P, want.kalman.P)
+            np.testing.assert_allclose(got.kalman.model.Qd, want.kalman.model.Qd, rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(got.kalman.gain(), want.kalman.gain(), rtol=1e-12, atol=1e-15)
+        else:
+            # its own ARE on the model with the noise in state space (W = G Q G^T) gives the gain the
+            # coordinator's solve of the full subsystem model does (the run checks it to 1e-9)
+            reply = solve_gain(setup.model, f"subsystem {index}")
+            own = solve_or_explain(parts["decomposition"].subsystem_model(index - 1), "x", method="auto").K
+            np.testing.assert_allclose(reply.K, own, rtol=1e-10, atol=1e-14)
+
+
+def test_a_configuration_whose_blocks_do_not_fit_is_rejected_naming_the_field():
+    config = RunSpec(system="chain:n=40,k=4", mode="fixed", duration_s=1.0).config()
+    parts = plan_parts(config.system.scaled(), config.subsystems, "fixed", config.rate_hz)
+    good = subsystem_config(parts, config, 2)
+    for change, field in (({"Phi_local": np.zeros((3, 3))}, "Phi_local"), ({"meas_idx": [999]}, "meas_idx"),
+                          ({"outbound": [[1, [0], wire.encode_array(np.zeros((2, 2))),
+                                          wire.encode_array(np.zeros((2, 2)))]]}, "outbound")):
+        bad = wire.SubsystemConfig(**{**vars(good), **change})
+        msg = wire.decode(wire.encode(bad, run="r", step=0, sender="coordinator"), run="r")
+        with pytest.raises(wire.WireError, match=field):
+            SubsystemSetup.from_message(msg)
