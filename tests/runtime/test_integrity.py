@@ -147,7 +147,9 @@ def test_a_query_refusal_is_acted_on_only_when_it_verifies():
 
     svc = Service("subsystem-5", "r", session=None, key=KEY)
     text = "--index: 5 is not a subsystem of run 'r' (it has 2: 1 .. 2)"
-    assert svc._refusal(refusal_payload(text, KEY)) == (text, True)
-    assert svc._refusal(refusal_payload(text, b"x" * 32))[1] is False
-    assert svc._refusal(text.encode())[1] is False
-    assert Service("subsystem-5", "r", session=None)._refusal(text.encode()) == (text, True)   # a run without a key
+    asked = "odf/r/config/5"
+    assert svc._refusal(refusal_payload(text, KEY, asked), asked) == (text, True)
+    assert svc._refusal(refusal_payload(text, b"x" * 32, asked), asked)[1] is False    # another key
+    assert svc._refusal(refusal_payload(text, KEY, "odf/r/config/9"), asked)[1] is False  # another query's
+    assert svc._refusal(text.encode(), asked)[1] is False                                # untagged
+    assert Service("subsystem-5", "r", session=None)._refusal(text.encode(), asked) == (text, True)  # no key

@@ -595,9 +595,10 @@ def serve_queries(queryable, reply, key: bytes | None) -> None:
         query = queryable.try_recv()
         if query is None:
             return
-        payload = reply(str(query.key_expr))
+        query_key = str(query.key_expr)
+        payload = reply(query_key)
         if payload is None or isinstance(payload, str):
-            query.reply_err(refusal_payload(payload or "no such checkpoint", key))
+            query.reply_err(refusal_payload(payload or "no such checkpoint", key, query_key))
         else:
             query.reply(query.key_expr, payload)
 

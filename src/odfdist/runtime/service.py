@@ -295,7 +295,7 @@ class Service:
                 warn_at = None
             for reply in self.session.get(key, timeout=2.0):
                 if reply.ok is None:
-                    text, genuine = self._refusal(reply.err.payload.to_bytes() if reply.err else b"error reply")
+                    text, genuine = self._refusal(reply.err.payload.to_bytes() if reply.err else b"error reply", key)
                     last_error = text if genuine else f"an error reply that does not verify ({text[:60]!r}; ignored)"
                     if refusal_is_final and genuine:
                         raise ServiceError(text)
@@ -312,24 +312,26 @@ class Service:
         raise ServiceError(f"no {what} for run {self.run!r} from the coordinator within {timeout_s:g} s "
                            f"(last: {last_error})")
 
-    def _refusal(self, data: bytes) -> tuple[str, bool]:
-        """An error reply's text, and whether it is genuine: tagged under the run's key by whoever
-        holds it (:func:`refusal_payload`), or any text in a run without a key."""
+    def _refusal(self, data: bytes, query_key: str) -> tuple[str, bool]:
+        """An error reply's text, and whether it is genuine: tagged under the run's key, for this
+        query's key, by whoever holds it (:func:`refusal_payload`), or any text in a run without a key."""
         if self.key is None:
             return data.decode(errors="replace"), True
         body = data[wire.MAC_BYTES:]
-        genuine = len(data) > wire.MAC_BYTES and hmac.compare_digest(data[:wire.MAC_BYTES], wire.mac(self.key, body))
+        genuine = len(data) > wire.MAC_BYTES and hmac.compare_digest(
+            data[:wire.MAC_BYTES], wire.mac(self.key, query_key.encode() + b"\0" + body))
         return (body if genuine else data).decode(errors="replace"), genuine
 
     def fetch_config(self, timeout_s: float) -> wire.Message:
         return self.query(self.keys.config, wire.Config, timeout_s, "configuration")
 
 
-def refusal_payload(text: str, key: bytes | None) -> bytes:
-    """An error reply to a query, tagged under the run's key so that the querier acts on it only
-    if it is genuine (:meth:`Service._refusal`)."""
+def refusal_payload(text: str, key: bytes | None, query_key: str) -> bytes:
+    """An error reply to the query on ``query_key``, tagged under the run's key and bound to that
+    key expression, so that the querier acts on it only if it is genuine and its own
+    (:meth:`Service._refusal`)."""
     data = text.encode()
-    return data if key is None else wire.mac(key, data) + data
+    return data if key is None else wire.mac(key, query_key.encode() + b"\0" + data) + data
 
 
 def install_stop_signals(stop_event: threading.Event) -> None:

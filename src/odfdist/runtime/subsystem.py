@@ -1,7 +1,8 @@
 """``odfdist subsystem --index I``: one overlapped subsystem filter.
 
-At start-up it fetches the run configuration, builds its own subsystem model and solves
-its own gain (fixed mode) or prepares its own covariance recursion (time-varying mode).
+At start-up it fetches its own configuration from the coordinator (its blocks, its own
+model and prior covariance: runconfig.SubsystemSetup, never the full system's matrices) and
+solves its own gain (fixed mode) or prepares its own covariance recursion (time-varying mode).
 Every step k it waits for z_k, computes its innovation and correction, publishes to each
 neighbour the contribution that one adds to its next states (compensation and correction,
 :mod:`odfdist.filters.distributed`), waits for theirs, advances its states and publishes
