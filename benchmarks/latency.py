@@ -123,10 +123,7 @@ def hop_loop(session, listen: str, answer: str, sender: str, rounds: int, start:
         times["decode"].append(t_decoded - t_callback)
         times["wake-up"].append(t_main - t_decoded)
         t0 = time.perf_counter()
-        xc = sub_filter.stacked(sub_filter.correction(sub_filter.innovation(z)))
-        sub_filter.messages(xc)
-        sub_filter.advance(xc, received)
-        sub_filter.after_send()
+        sub_filter.whole_step(z, received)
         times["step"].append(time.perf_counter() - t0)
         send(msg.step + 1)
     if start:

@@ -132,3 +132,25 @@ def test_a_subsystem_built_without_the_noise_discretization_is_the_same_filter()
         assert [o.to for o in a.outbound] == [o.to for o in b.outbound]
         for oa, ob in zip(a.outbound, b.outbound):
             assert np.allclose(oa.B_corr, ob.B_corr, rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_whole_step_is_the_staged_step(paper, mode):
+    """SubsystemFilter.whole_step (what the services time) does the staged step's arithmetic: given the
+    contributions the others send, the same next states and the same covariance afterwards."""
+    import copy
+
+    setup = prepare(paper, 2, 10)
+    Z = measurements(setup.model, setup.P0, 3)
+    plan = build_plan(setup.scaled, paper.decomposition_states("odf3"), mode, 10, setup.P0)
+    for z in Z:
+        copies = [copy.deepcopy(s) for s in plan.subsystems]
+        stacked = [s.stacked(s.correction(s.innovation(z))) for s in plan.subsystems]
+        outbox = [dict(s.messages(xc)) for s, xc in zip(plan.subsystems, stacked)]
+        for s, xc, alone in zip(plan.subsystems, stacked, copies):
+            received = [outbox[j][s.index] for j in s.inbound_from]
+            x = s.advance(xc, received)
+            s.after_send()
+            np.testing.assert_array_equal(alone.whole_step(z, received), x)
+            if mode == "time-varying":
+                np.testing.assert_array_equal(alone.kalman.P, s.kalman.P)

@@ -7,7 +7,7 @@ import pytest
 from odfdist.filters.distributed import build_subsystem, plan_parts
 from odfdist.filters.gains import solve_or_explain
 from odfdist.runtime import wire
-from odfdist.runtime.runconfig import SubsystemSetup, subsystem_config
+from odfdist.runtime.runconfig import SubsystemSetup, subsystem_configs
 from odfdist.runtime.spec import RunSpec
 from odfdist.runtime.subsystem import solve_gain
 
@@ -15,7 +15,7 @@ from odfdist.runtime.subsystem import solve_gain
 def received(parts, config, index):
     """Subsystem ``index``'s configuration as it arrives: encoded, tagged, decoded and checked."""
     key = b"k" * 32
-    data = wire.encode(subsystem_config(parts, config, index), run="r", step=0, sender="coordinator", key=key)
+    data = wire.encode(subsystem_configs(parts, config)[index - 1], run="r", step=0, sender="coordinator", key=key)
     msg = wire.decode(data, run="r", expect=wire.SubsystemConfig, key=key)
     return msg, SubsystemSetup.from_message(msg)
 
@@ -56,7 +56,7 @@ def test_the_filter_from_its_own_configuration_is_the_full_plans(mode):
 def test_a_configuration_whose_blocks_do_not_fit_is_rejected_naming_the_field():
     config = RunSpec(system="chain:n=40,k=4", mode="fixed", duration_s=1.0).config()
     parts = plan_parts(config.system.scaled(), config.subsystems, "fixed", config.rate_hz)
-    good = subsystem_config(parts, config, 2)
+    good = subsystem_configs(parts, config)[1]
     for change, field in (({"Phi_local": np.zeros((3, 3))}, "Phi_local"), ({"meas_idx": [999]}, "meas_idx"),
                           ({"outbound": [[1, [0], wire.encode_array(np.zeros((2, 2))),
                                           wire.encode_array(np.zeros((2, 2)))]]}, "outbound")):

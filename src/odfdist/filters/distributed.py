@@ -165,6 +165,16 @@ class SubsystemFilter:
         self.x = x
         return x
 
+    def whole_step(self, z_scaled: np.ndarray, received: Sequence[np.ndarray]) -> np.ndarray:
+        """One step's whole arithmetic with the inbound contributions given (what a service does
+        around its messages; for timing it): correction, contributions, advance and, in
+        time-varying mode, the covariance step.  Returns x^[S_i] at the next step."""
+        xc = self.stacked(self.correction(self.innovation(z_scaled)))
+        self.messages(xc)
+        x = self.advance(xc, received)
+        self.after_send()
+        return x
+
 
 @dataclass
 class DistributedPlan:

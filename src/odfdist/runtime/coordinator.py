@@ -128,7 +128,7 @@ class Coordinator:
         self.reference = CentralizedReference(parts, config.P0, track_covariance=track, K=self.K_fixed) \
             if self.check_every == 1 else None
         self.centralized = centralized
-        self._subsystem_configs: dict[int, bytes] = {}
+        self._subsystem_configs: list[bytes] | None = None   # encoded, subsystem i at [i - 1]
         self.full_are = None            # reference.AreTiming
         self.full_step = None           # reference.StepTiming
         self.suboptimality: dict | None = None   # the run's gain against the optimal filter (fixed mode)
@@ -534,18 +534,18 @@ class Coordinator:
         return True
 
     def subsystem_config_reply(self, key: str) -> bytes | str:
-        """The reply to a subsystem's query for its own configuration (encoded once per subsystem),
-        or the reason there is none."""
-        from .runconfig import subsystem_config
+        """The reply to a subsystem's query for its own configuration (every subsystem's encoded at
+        the first query), or the reason there is none."""
+        from .runconfig import subsystem_configs
 
         index = key.rsplit("/", 1)[1]
         if not (index.isascii() and index.isdigit() and 1 <= int(index) <= self.K):
             return f"--index: {index} is not a subsystem of run {self.svc.run!r} (it has {self.K}: 1 .. {self.K})"
-        i = int(index)
-        if i not in self._subsystem_configs:
-            self._subsystem_configs[i] = wire.encode(subsystem_config(self.parts, self.config, i), run=self.svc.run,
-                                                     step=0, sender="coordinator", key=getattr(self.svc, "key", None))
-        return self._subsystem_configs[i]
+        if self._subsystem_configs is None:
+            run_key = getattr(self.svc, "key", None)
+            self._subsystem_configs = [wire.encode(c, run=self.svc.run, step=0, sender="coordinator", key=run_key)
+                                       for c in subsystem_configs(self.parts, self.config)]
+        return self._subsystem_configs[int(index) - 1]
 
     def checkpoint_reply(self, key: str) -> bytes | None:
         """The checkpoint message for ``odf/<run>/checkpoint/<index>``, or None."""

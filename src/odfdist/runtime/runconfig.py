@@ -88,28 +88,32 @@ def state_space_noise(model: LinearStochasticSystem) -> LinearStochasticSystem:
                                   state_scale=model.state_scale)
 
 
-def subsystem_config(parts: dict, config: RunConfig, index: int) -> wire.SubsystemConfig:
-    """Subsystem ``index``'s (1-based) own configuration from the coordinator's plan parts
-    (filters.distributed.plan_parts): its blocks, its own model and its prior covariance; no gain
-    (it solves its own in the gain phase, or receives its design's)."""
+def subsystem_configs(parts: dict, config: RunConfig) -> list[wire.SubsystemConfig]:
+    """Every subsystem's own configuration (subsystem i at [i - 1]) from the coordinator's plan
+    parts (filters.distributed.plan_parts): its blocks, its own model and its prior covariance; no
+    gain (it solves its own in the gain phase, or receives its design's)."""
     from ..filters.distributed import build_subsystem
     from ..filters.structured import complete_holders
 
-    i = index - 1
     dec = parts["decomposition"]
-    f = build_subsystem(parts, i, config.P0)
-    S_i = f.state_idx
     names = config.system.state_names
-    return wire.SubsystemConfig(
-        index=index, n_subsystems=config.n_subsystems, mode=config.mode, rate_hz=float(config.rate_hz),
-        check_every=int(config.check_every), design=config.design, n_states=config.system.n_states,
-        state_names=[names[t] for t in S_i], state_idx=[int(t) for t in S_i], meas_idx=[int(r) for r in f.meas_idx],
-        measurement_scale=config.system.measurement_scale, model=wire.encode_system(state_space_noise(dec.subsystem_model(i))),
-        C_local=f.C_local, Phi_local=f.Phi_local, B_local=f.B_local, inv_multiplicity=f.inv_multiplicity,
-        complete=complete_holders(dec)[i].astype(float),
-        outbound=[[o.to, [int(a) for a in o.comp_src], wire.encode_array(o.Phi_comp), wire.encode_array(o.B_corr)]
-                  for o in f.outbound],
-        inbound_from=list(map(int, f.inbound_from)), P0=config.P0[np.ix_(S_i, S_i)])
+    complete = complete_holders(dec)
+    out = []
+    for i in range(config.n_subsystems):
+        f = build_subsystem(parts, i, config.P0)
+        S_i = f.state_idx
+        out.append(wire.SubsystemConfig(
+            index=i + 1, n_subsystems=config.n_subsystems, mode=config.mode, rate_hz=float(config.rate_hz),
+            check_every=int(config.check_every), design=config.design, n_states=config.system.n_states,
+            state_names=[names[t] for t in S_i], state_idx=[int(t) for t in S_i],
+            meas_idx=[int(r) for r in f.meas_idx], measurement_scale=config.system.measurement_scale,
+            model=wire.encode_system(state_space_noise(dec.subsystem_model(i))),
+            C_local=f.C_local, Phi_local=f.Phi_local, B_local=f.B_local, inv_multiplicity=f.inv_multiplicity,
+            complete=complete[i].astype(float),
+            outbound=[[o.to, [int(a) for a in o.comp_src], wire.encode_array(o.Phi_comp),
+                       wire.encode_array(o.B_corr)] for o in f.outbound],
+            inbound_from=list(map(int, f.inbound_from)), P0=config.P0[np.ix_(S_i, S_i)]))
+    return out
 
 
 @dataclass(frozen=True)

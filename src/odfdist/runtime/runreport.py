@@ -45,8 +45,6 @@ def alignment_report(coord) -> dict:
 
 def speedup(coord) -> dict:
     """The speedup report, side by side in this run (None where not measured)."""
-    from .keys import subsystem_name as name
-
     g = coord.gain_phase
     are = coord.full_are
     gain = None
@@ -63,7 +61,7 @@ def speedup(coord) -> dict:
                 "full_error": are.error if are is not None and are.error else None,
                 "suboptimality": coord.suboptimality}
     latency_ms = coord.records.latency_summary()["median"]
-    done = [coord.done.get(name(i), {}) for i in range(1, coord.K + 1)]
+    done = [coord.done.get(subsystem_name(i), {}) for i in range(1, coord.K + 1)]
     # the critical path: each subsystem's step arithmetic timed as the centralized step is (a loop
     # after the run), like for like; the in-run CPU time (cold caches, the encoding, the puts
     # apart) beside it

@@ -49,18 +49,18 @@ READY_REPEAT_S = 1.0
 
 
 class SubsystemService:
-    def __init__(self, svc: Service, config: SubsystemSetup, index: int) -> None:
+    def __init__(self, svc: Service, config: SubsystemSetup, index: int, setup_time_s: float = 0.0) -> None:
+        """setup_time_s : how long building the filter from its configuration took, s."""
         if config.index != index:
             raise ServiceError(f"--index: the coordinator's configuration is for subsystem {config.index}, not {index}")
         self.svc = svc
         self.config = config
         self.index = index
         self.N = config.measurement_scale
-        t0 = time.perf_counter()
         # the gain (fixed mode) is solved when the coordinator asks, all subsystems at once
         self.own_model = config.model
         self.filter = config.filter
-        self.setup_time_s = time.perf_counter() - t0
+        self.setup_time_s = setup_time_s
         self.gain_time_s: float | None = None
         self.step = 0
         self.measurements: dict[int, np.ndarray] = {}
@@ -275,10 +275,7 @@ class SubsystemService:
         times: list[float] = []
         while len(times) < TIMED_STEPS and (len(times) < 2 or time.perf_counter() < budget_end):
             t0 = time.thread_time()
-            xc = f.stacked(f.correction(f.innovation(zs[len(times) % len(zs)])))
-            f.messages(xc)
-            f.advance(xc, received)
-            f.after_send()
+            f.whole_step(zs[len(times) % len(zs)], received)
             times.append(time.thread_time() - t0)
         return 1e3 * float(np.median(times))
 
@@ -407,15 +404,15 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
         svc.subscribe(svc.keys.gain_request(index), wire.GainRequest)
         return serve_gains(svc, index, stop_event)
     svc.subscribe(svc.keys.gain_request(index), wire.GainRequest, max_bytes=4096)   # the run's: no model
-    config = SubsystemSetup.from_message(svc.query(svc.keys.subsystem_config(index), wire.SubsystemConfig,
-                                                   options.config_timeout_s, "configuration",
-                                                   refusal_is_final=True))
-    sub = SubsystemService(svc, config, index)
-    m = config.n_measurements
-    n_of = {index: sub.filter.n_states}
+    msg = svc.query(svc.keys.subsystem_config(index), wire.SubsystemConfig, options.config_timeout_s,
+                    "configuration", refusal_is_final=True)
+    t0 = time.perf_counter()
+    config = SubsystemSetup.from_message(msg)
+    sub = SubsystemService(svc, config, index, time.perf_counter() - t0)
+    m, n_i = config.n_measurements, sub.filter.n_states
     sub.restore(svc.query(svc.keys.checkpoint(index), wire.Checkpoint, options.config_timeout_s, "checkpoint"))
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
-    svc.subscribe(svc.keys.exchange(index), wire.Exchange, shapes=lambda: {"contribution": (n_of[index],)})
+    svc.subscribe(svc.keys.exchange(index), wire.Exchange, shapes=lambda: {"contribution": (n_i,)})
     token = svc.declare_alive()
 
     def ready() -> dict:

@@ -12,8 +12,13 @@ copy by ``numpy.frombuffer``)::
             4  u16  exchange: the receiving subsystem; estimate: the sending one; else 0
             6  u8   length of the run id;  7  u8  length of the sender's name
             8  u64  step;  16  i64  the sender's time.time_ns() at send
-           24  u32  first dimension;  28  u32  second dimension (FRAME_LAYOUT says which)
+           24  u32  first dimension;  28  u32  second dimension
            32  run id, sender name (ASCII), zero bytes to a multiple of 8, then the floats
+
+    measurement  dimensions m, 0;     floats t_s, z (m)
+    exchange     dimensions n_to, 0;  floats contribution (n_to)
+    estimate     dimensions n_i, m_i (0: no gain);  floats x (n_i), gain (n_i, m_i) row-major
+    control      dimensions 0, 0;     no floats
 
 The size of a frame follows from its header exactly, so a frame whose length differs is
 rejected before any array is made.  Every other message (configuration, status,
@@ -294,6 +299,15 @@ _KIND_CHECK = {
 }
 
 
+def _scalar(field: str, kind: str, value: Any):
+    """``value`` as the plain Python value of ``kind`` (a numpy scalar converted), or WireError naming the field."""
+    if kind in ("int", "float") and isinstance(value, (np.integer, np.floating)):
+        value = value.item()
+    if not _KIND_CHECK[kind](value):
+        raise WireError("field", f"{field}: {_short(value)} is not of kind {kind}")
+    return value
+
+
 def _check_step(step: Any) -> int:
     if type(step) is not int or not 0 <= step <= MAX_STEP:
         raise WireError("field", f"step: {_short(step)} is not an int in 0 .. 2^53")
@@ -328,11 +342,7 @@ def encode(body: Body, *, run: str, step: int, sender: str, key: bytes | None = 
                 raise WireError("field", f"{body.TYPE}.{name}: {_short(value)} not in "
                                          f"{[e.value for e in kind]}") from None
         else:
-            if kind in ("int", "float") and isinstance(value, (np.integer, np.floating)):
-                value = value.item()
-            if not _KIND_CHECK[kind](value):
-                raise WireError("field", f"{body.TYPE}.{name}: {_short(value)} is not of kind {kind}")
-            packed[name] = value
+            packed[name] = _scalar(f"{body.TYPE}.{name}", kind, value)
     data = msgpack.packb({"v": SCHEMA_VERSION, "type": body.TYPE, "run": run, "step": _check_step(int(step)),
                           "sender": sender, "t_ns": time.time_ns(), "body": packed}, use_bin_type=True)
     return data if key is None else mac(key, data) + data
@@ -441,13 +451,6 @@ FRAME_CODES: dict[type, int] = {Measurement: 1, Exchange: 2, Estimate: 3, Contro
 _FRAME_CLASSES = {code: cls for cls, code in FRAME_CODES.items()}
 COMMAND_CODES: dict[Command, int] = {Command.START: 1, Command.STOP: 2, Command.ACK: 3}
 _COMMANDS = {code: command for command, code in COMMAND_CODES.items()}
-#: what the two dimensions of each frame type count, and its floats in order
-FRAME_LAYOUT = {
-    "measurement": "dim_a = m; floats: t_s, z (m)",
-    "exchange": "dim_a = n_to; floats: contribution (n_to)",
-    "estimate": "dim_a = n_i, dim_b = m_i (0: no gain); floats: x (n_i), gain (n_i, m_i) row-major",
-    "control": "both 0; no floats",
-}
 _F8 = np.dtype("<f8")
 
 
@@ -459,10 +462,9 @@ def _floats(field: str, value, ndim: int) -> np.ndarray:
 
 
 def _small_int(field: str, value, limit: int) -> int:
-    if isinstance(value, np.integer):
-        value = int(value)
-    if type(value) is not int or not 0 <= value < limit:
-        raise WireError("field", f"{field}: {_short(value)} is not of kind int in 0 .. {limit - 1}")
+    value = _scalar(field, "int", value)
+    if not 0 <= value < limit:
+        raise WireError("field", f"{field}: {_short(value)} is not in 0 .. {limit - 1}")
     return value
 
 
@@ -476,9 +478,7 @@ def encode_frame(body: Body, *, run: str, step: int, sender: str, key: bytes | N
         dim_a = arrays[0].size
     elif type(body) is Measurement:
         z = _floats("measurement.z", body.z, 1)
-        if not isinstance(body.t_s, (int, float)) or isinstance(body.t_s, bool):
-            raise WireError("field", f"measurement.t_s: {_short(body.t_s)} is not of kind float")
-        arrays, dim_a = (np.array([body.t_s], dtype=_F8), z), z.size
+        arrays, dim_a = (np.array([_scalar("measurement.t_s", "float", body.t_s)], dtype=_F8), z), z.size
     elif type(body) is Estimate:
         target = _small_int("estimate.index", body.index, 1 << 16)
         x, gain = _floats("estimate.x", body.x, 1), _floats("estimate.gain", body.gain, 2)
