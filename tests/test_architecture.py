@@ -26,6 +26,12 @@ def test_numerics_import_nothing_from_the_runtime():
                 assert "runtime" not in module and not module.startswith(("zenoh", "msgpack")), (path, module)
 
 
+def test_the_ros2_format_opens_no_session():
+    """odfdist.ros2 is the format (CDR, keys, frames): it imports neither Zenoh nor the runtime."""
+    for module in imported_modules(SRC / "ros2.py"):
+        assert "runtime" not in module and not module.startswith(("zenoh", "msgpack")), module
+
+
 def test_every_package_is_listed_in_pyproject():
     listed = set(tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     found = {"odfdist." + str(p.parent.relative_to(SRC)).replace("/", ".") if p.parent != SRC else "odfdist"

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from ..imu.log import AXES, FORMATS, SENSOR_TYPES
+from ..imu.log import AXES, FORMATS, SENSOR_TYPES, WRITABLE_FORMATS
 from .common import Formatter, UsageError, emit, output_dir, progress_bar
 
 CONVENTIONS = """conventions: body axes forward-right-down, navigation frame north-east-down; roll, pitch,
@@ -23,6 +23,9 @@ Formats (--format auto tells them apart):
                 with ref_att_euler.csv and ref_pos.csv read as truth
   psins         the PSINS array [wm_x wm_y wm_z vm_x vm_y vm_z t]: increments (rad, m/s), body
                 right-front-up, navigation frame east-north-up; whitespace text, .npy or .mat
+  rosbag        a ROS 1 .bag, a rosbag2 folder, .mcap or .db3 (pip install 'odfdist[ros]'): one
+                sensor_msgs/msg/Imu topic (--topic), rates, body forward-left-up (REP-103) turned to
+                FRD, or FRD where the frame_id ends in _ned (REP-145); time from the header stamps
 A csv log in other body axes says so with --axes (flu: forward-left-up, ROS REP-103; rfu:
 right-front-up). A file FILE.truth.json beside a csv or PSINS log (odfdist imu-sim writes one)
 is read as truth. Warnings (the log's physics against what was given) go to stderr and to the
@@ -73,7 +76,7 @@ def read_args_log(args):
     """The log the options name, read, its axes turned to FRD, cropped to --start-s .. --end-s."""
     from ..imu.log import crop_log, read_log
 
-    log = read_log(args.imu_path, args.format, args.sensor_type, args.axes)
+    log = read_log(args.imu_path, args.format, args.sensor_type, args.axes, args.topic)
     return crop_log(log, getattr(args, "start_s", None), getattr(args, "end_s", None))
 
 
@@ -101,7 +104,7 @@ def cmd_align(args) -> int:
     grade = load_grade(args.grade)
     options = AlignmentOptions(None if lat == "auto" else lat, lon, height, grade, args.rate_hz, args.coarse_s,
                                args.zupt_sigma_m_s, args.noise, args.coarse, args.loop, args.heading_deg,
-                               args.heading_sigma_deg)
+                               args.heading_sigma_deg, args.model_window)
     inspection = inspect_log(log, options)
     if inspection.level_only:
         return level_only(args, log, options, inspection, place_note, t0)
@@ -175,7 +178,7 @@ def level_only(args, log, options, inspection, place_note: str, t0: float) -> in
     warn(payload["warnings"])
     bias, bias_sd = result.gyro_bias_body_deg_h, result.gyro_bias_sigma_deg_h
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
-             f"({log.duration_s:g} s), {log.sensor_type}s",
+             f"({log.duration_s:g} s), {log.sensor_type}s" + (f", frame {log.frame}" if log.frame else ""),
              f"place lat {inspection.lat_deg:g} deg, height {options.height_m:g} m; grade {options.grade.name}",
              f"levelled only: {result.heading_reason or 'the heading is given'}", "",
              f"roll (deg)     {roll:12.4f} +- {result.sigma_deg[0]:.4f} ({arcmin(result.sigma_deg[0])})",
@@ -217,7 +220,7 @@ def align_text(log, prep, fields: dict, payload) -> str:
     lat, lon, h = payload["place"]["lat_deg"], payload["place"]["lon_deg"], payload["place"]["height_m"]
     c, cs = payload["coarse"], payload["coarse"]["sigma_deg"]
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
-             f"({log.duration_s:g} s), {log.sensor_type}s",
+             f"({log.duration_s:g} s), {log.sensor_type}s" + (f", frame {log.frame}" if log.frame else ""),
              f"place lat {lat:.6g} deg, lon {lon:g} deg, height {h:g} m ({payload['place']['source']}); "
              f"grade {payload['grade']}",
              f"coarse alignment over the first {c['window_s']:g} s: roll {c['roll_deg']:.4f}, pitch {c['pitch_deg']:.4f}, "
@@ -404,6 +407,13 @@ def cmd_noise(args) -> int:
                          "vibration); the white noise is at most the figure above")
     lines.append(f"the filter would use: ARW {arw:.4g} deg/rt-h, VRW {vrw:.4g} ug/rt-Hz "
                  f"(the largest axis{'' if noise.resolved('gyro') and noise.resolved('accel') else '; upper bounds where not resolved'})")
+    declared = payload.get("declared_noise")
+    if declared:
+        said = [f"{label} {value:.4g} {unit}" for label, value, unit in
+                (("ARW", declared["gyro_arw_deg_rt_h"], "deg/rt-h"), ("VRW", declared["accel_vrw_ug_rt_hz"], "ug/rt-Hz"))
+                if value is not None]
+        lines.append(f"the messages' covariance says: {', '.join(said)} (sigma per sample x sqrt(interval); "
+                     "--noise message uses it)")
     if args.out:
         out = output_dir(args.out)
         png = write_allan_png(out / "allan.png", noise)
@@ -433,11 +443,35 @@ def numbers(text: str, count: int, option: str) -> tuple[float, ...]:
 
 
 def cmd_imu_sim(args) -> int:
-    from ..imu.grade import load_grade
-    from ..imu.simulate import Disturbance, StationaryTrajectory, simulate_stationary, write_log
+    from ..imu.simulate import write_log
 
+    if args.publish is not None:
+        return publish(args)
+    if args.out is None:
+        raise UsageError("imu-sim: give the file to write (OUT), or --publish STREAM")
     if args.format == "auto":
-        raise UsageError("--format: imu-sim needs one of csv, gnss-ins-sim, psins")
+        raise UsageError(f"--format: imu-sim needs one of {', '.join(WRITABLE_FORMATS)}")
+    log, grade, disturbance = simulated(args)
+    sensor_type = log.sensor_type
+    path = write_log(log, args.format, args.out, grade, args.seed, args.axes)
+    axes = args.axes or ("flu" if args.format == "rosbag" else "frd")
+    truth = log.truth_euler_deg
+    payload = {"path": str(path), "format": args.format, "sensor_type": sensor_type, "samples": len(log.time_s),
+               "duration_s": args.duration_s, "rate_hz": args.rate_hz, "grade": grade.name, "seed": args.seed,
+               "axes": axes, "disturbed": disturbance.active}
+    emit(args, payload, f"wrote {path}: {args.format}, {len(log.time_s)} {sensor_type} samples at {args.rate_hz:g} Hz, "
+                        f"grade {grade.name}, seed {args.seed}, body axes {axes}"
+                        f"{', disturbed base' if disturbance.active else ''}; truth: roll {truth[0]:.4f}, pitch "
+                        f"{truth[1]:.4f}, heading {truth[2]:.4f} deg{' (at the last sample)' if disturbance.active else ''}"
+                        f" at lat {args.lat_deg:g}, lon {args.lon_deg:g}, height {args.height_m:g} m")
+    return 0
+
+
+def simulated(args):
+    """The stationary log imu-sim's options describe (SimulatedLog), and its grade."""
+    from ..imu.grade import load_grade
+    from ..imu.simulate import Disturbance, StationaryTrajectory, simulate_stationary
+
     sensor_type = args.sensor_type or ("increment" if args.format == "psins" else "rate")
     trajectory = StationaryTrajectory(args.lat_deg, args.lon_deg, args.height_m, args.roll_deg, args.pitch_deg,
                                       args.heading_deg)
@@ -445,17 +479,44 @@ def cmd_imu_sim(args) -> int:
                               numbers(args.lever_arm_m, 3, "--lever-arm-m"), args.vibration_m_s2,
                               numbers(args.vibration_band_hz, 2, "--vibration-band-hz"))
     grade = load_grade(args.grade)
-    log = simulate_stationary(trajectory, grade, args.duration_s, args.rate_hz, args.seed, sensor_type, disturbance)
-    path = write_log(log, args.format, args.out, grade, args.seed, args.axes)
-    truth = log.truth_euler_deg
-    payload = {"path": str(path), "format": args.format, "sensor_type": sensor_type, "samples": len(log.time_s),
-               "duration_s": args.duration_s, "rate_hz": args.rate_hz, "grade": grade.name, "seed": args.seed,
-               "axes": args.axes, "disturbed": disturbance.active}
-    emit(args, payload, f"wrote {path}: {args.format}, {len(log.time_s)} {sensor_type} samples at {args.rate_hz:g} Hz, "
-                        f"grade {grade.name}, seed {args.seed}, body axes {args.axes}"
-                        f"{', disturbed base' if disturbance.active else ''}; truth: roll {truth[0]:.4f}, pitch "
-                        f"{truth[1]:.4f}, heading {truth[2]:.4f} deg{' (at the last sample)' if disturbance.active else ''}"
-                        f" at lat {args.lat_deg:g}, lon {args.lon_deg:g}, height {args.height_m:g} m")
+    return simulate_stationary(trajectory, grade, args.duration_s, args.rate_hz, args.seed, sensor_type,
+                               disturbance), grade, disturbance
+
+
+def publish(args) -> int:
+    """imu-sim --publish: the simulated (or --from) log as a live sensor_msgs/Imu stream."""
+    from ..imu.log import read_log
+    from ..model.checks import check_number
+    from ..ros2 import parse_stream
+    from ..runtime.rostopic import publish_log
+    from ..runtime.service import open_service
+    from ..runtime.spec import ServiceOptions
+    from ..runtime.zconfig import split_endpoints
+
+    stream = parse_stream(args.publish, "--publish", args.ros_keys, args.ros_domain)
+    check_number(args.speed, "--speed", minimum=0)
+    if args.out is not None:
+        raise UsageError(f"--publish {args.publish}: publishes instead of writing {args.out!r}; give one of them")
+    if args.from_log is not None:
+        log = read_log(args.from_log, "auto" if args.format == "csv" else args.format, args.sensor_type, args.axes)
+        time_s, (gyro, accel), what = log.time_s, log.rates(), f"the log {log.source}"
+    else:
+        if args.sensor_type == "increment":
+            raise UsageError("--sensor-type: a sensor_msgs/Imu stream carries rates")
+        log, grade, _ = simulated(args)
+        time_s, gyro, accel = log.time_s, log.gyro, log.accel
+        t = log.truth_euler_deg
+        what = (f"a simulated {grade.name} IMU (seed {args.seed}; truth roll {t[0]:.4f}, pitch {t[1]:.4f}, heading "
+                f"{t[2]:.4f} deg at lat {args.lat_deg:g}, lon {args.lon_deg:g}, height {args.height_m:g} m)")
+    frame_id = args.frame_id or ("imu_link_ned" if args.axes == "frd" else "imu_link")
+    options = ServiceOptions(connect=tuple(split_endpoints(args.connect)))
+    t0 = time.perf_counter()
+    with open_service("source", options, log_name="imu-sim") as (session, stop):
+        sys.stderr.write(f"publishing {what}: {len(time_s)} messages on {stream.data_key} at "
+                         f"{'full speed' if args.speed == 0 else f'{args.speed:g}x real time'}\n")
+        sent = publish_log(session, stream, time_s, gyro, accel, args.speed, stop, frame_id)
+    emit(args, {"published": sent, "key": stream.data_key, "stream": str(stream), "wall_s": time.perf_counter() - t0},
+         f"published {sent} sensor_msgs/Imu messages on {stream.data_key} in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -476,7 +537,10 @@ def add_log_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sensor-type", choices=SENSOR_TYPES, default=None,
                    help="rates or increments over the preceding interval (default: the format's own; csv: rate)")
     p.add_argument("--axes", choices=AXES, default=None,
-                   help="a csv log's body axes: frd, flu (ROS), rfu (default: frd)")
+                   help="a csv log's body axes: frd, flu (ROS), rfu (default: frd); a ROS bag's (default: flu, "
+                        "frd where the frame_id ends in _ned)")
+    p.add_argument("--topic", default=None,
+                   help="a ROS bag's sensor_msgs/msg/Imu topic (default: the bag's only one)")
     p.add_argument("--start-s", type=float, default=None, help="use the log from this time on (its own time, s)")
     p.add_argument("--end-s", type=float, default=None, help="use the log up to this time (its own time, s)")
 
@@ -491,8 +555,12 @@ def add_alignment_options(p: argparse.ArgumentParser, distributed: bool = False)
     p.add_argument("--zupt-sigma-m-s", type=float, default=None,
                    help=f"{prefix}1 sigma of the zero-velocity measurement per filter step, m/s (default: measured "
                         "from the mechanized velocity)")
-    p.add_argument("--noise", choices=["log", "grade"], default="log",
-                   help=f"{prefix}the filter's ARW and VRW: measured from the log (Allan) or the grade's")
+    p.add_argument("--model-window", choices=["log", "coarse"], default="log",
+                   help=f"{prefix}measure the model's noise and zero-velocity 1 sigma on the whole log, or on the "
+                        "coarse window only (as a live stream's run does)")
+    p.add_argument("--noise", choices=["log", "grade", "message"], default="log",
+                   help=f"{prefix}the filter's ARW and VRW: measured from the log (Allan), the grade's, or a ROS "
+                        "bag's messages' own angular_velocity / linear_acceleration covariance")
 
 
 def add_commands(sub) -> None:
@@ -548,11 +616,26 @@ def add_commands(sub) -> None:
                                    "disturbed base (sway about a centre at a lever arm, band-limited vibration); "
                                    "written as csv (in any body axes), a gnss-ins-sim folder or a PSINS array, with "
                                    "the truth.")
-    p.add_argument("out", help="the file to write (a folder for gnss-ins-sim)")
-    p.add_argument("--format", choices=FORMATS, default="csv", help="the log's format")
+    p.add_argument("out", nargs="?", default=None, help="the file to write (a folder for gnss-ins-sim)")
+    p.add_argument("--publish", default=None, metavar="STREAM",
+                   help="publish the log live instead, as sensor_msgs/Imu: ros2:/TOPIC (rmw_zenoh keys, attachment "
+                        "and liveliness, or --ros-keys bridge) or zenoh:KEY")
+    p.add_argument("--from", dest="from_log", default=None, metavar="LOG",
+                   help="with --publish: publish this recorded log (any --format align reads) instead of simulating")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="with --publish: pace in times real time (0: as fast as Zenoh takes them)")
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447",
+                   help="with --publish: the Zenoh router to publish through (rmw_zenoh's default endpoint)")
+    p.add_argument("--frame-id", default=None,
+                   help="with --publish: the messages' frame_id (default imu_link, FLU; *_ned: FRD)")
+    from .common import add_ros_options
+
+    add_ros_options(p)
+    p.add_argument("--format", choices=WRITABLE_FORMATS, default="csv", help="the log's format")
     p.add_argument("--sensor-type", choices=SENSOR_TYPES, default=None,
                    help="rates or increments (default: rate; psins: increment)")
-    p.add_argument("--axes", choices=AXES, default="frd", help="the csv log's body axes: frd, flu (ROS), rfu")
+    p.add_argument("--axes", choices=AXES, default=None,
+                   help="the body axes: a csv log's frd (default), flu (ROS) or rfu; a ROS bag's flu (default) or frd")
     p.add_argument("--lat-deg", type=float, default=45.0, help="latitude, deg")
     p.add_argument("--lon-deg", type=float, default=10.0, help="longitude, deg")
     p.add_argument("--height-m", type=float, default=100.0, help="height above the ellipsoid, m")

@@ -91,6 +91,14 @@ def add_system_option(p: argparse.ArgumentParser) -> None:
 ALIGNMENT_ONLY = ("lat_deg", "sensors", "q", "units")
 
 
+def add_ros_options(p: argparse.ArgumentParser) -> None:
+    """--ros-keys, --ros-domain: how a ros2:/TOPIC stream is named on Zenoh (odfdist.ros2)."""
+    p.add_argument("--ros-keys", choices=["rmw_zenoh", "bridge"], default="rmw_zenoh",
+                   help="ros2:/TOPIC keys: rmw_zenoh (<domain>/<topic>/<type>/<hash>, attachment, liveliness) or "
+                        "zenoh-bridge-ros2dds (<topic>)")
+    p.add_argument("--ros-domain", type=int, default=0, help="the ROS domain id (rmw_zenoh keys)")
+
+
 def scenario_from_args(args):
     """The problem the options name: a GeneralSystem for --system, else the alignment Scenario."""
     if getattr(args, "system", None):

@@ -22,6 +22,7 @@ from .common import (
     Formatter,
     UsageError,
     add_design_option,
+    add_ros_options,
     add_system_option,
     emit,
     fmt,
@@ -33,7 +34,8 @@ from .common import (
 RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
-               "zupt_sigma_m_s", "axes", "noise", "coarse", "start_s", "end_s")
+               "zupt_sigma_m_s", "axes", "topic", "noise", "coarse", "start_s", "end_s", "publish_attitude", "ros_keys",
+               "ros_domain", "model_window")
 
 
 # ---------------------------------------------------------------- options to specs
@@ -45,17 +47,37 @@ def service_options(args) -> ServiceOptions:
 
 
 def imu_spec(args) -> ImuSpec | None:
-    """--imu PATH and its options; the place from the options, else from the log's own truth."""
+    """--imu PATH (or a live STREAM) and its options; the place from the options, else from the log's own truth."""
     if args.imu is None:
         return None
     from ..imu.log import read_log
+    from ..ros2 import is_stream, parse_stream
     from .align import place_from
+
+    if is_stream(args.imu):
+        parse_stream(args.imu, "--imu", args.ros_keys, args.ros_domain)
+        missing = [o for o, v in (("--lat-deg", args.lat_deg), ("--lon-deg", args.lon_deg), ("--height-m", args.height_m))
+                   if v is None]
+        if missing:
+            raise UsageError(f"{', '.join(missing)}: a live stream carries no place; give the alignment's place")
+        if args.start_s is not None or args.end_s is not None or args.topic is not None:
+            raise UsageError(f"--imu {args.imu}: --start-s, --end-s and --topic are for a recorded log")
+        steps = int(round((args.duration_s - args.coarse_s) * args.rate_hz))
+        if steps < 10:
+            raise UsageError(f"--duration-s {args.duration_s:g}: a live run needs the coarse window (--coarse-s "
+                             f"{args.coarse_s:g}) and at least 10 filter steps after it")
+        lat = args.lat_deg
+        return ImuSpec("", None if lat == "auto" else lat, args.lon_deg, args.height_m, "csv", None, args.grade,
+                       args.coarse_s, args.zupt_sigma_m_s, None, args.noise, args.coarse, model_window="coarse",
+                       steps=steps, stream=args.imu)
 
     lat, lon, height = args.lat_deg, args.lon_deg, args.height_m
     if None in (lat, lon, height):   # the place from the log's own truth (it is read again to align)
-        lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type, args.axes))
+        lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type, args.axes,
+                                                                args.topic))
     return ImuSpec(args.imu, None if lat == "auto" else lat, lon, height, args.format, args.sensor_type, args.grade,
-                   args.coarse_s, args.zupt_sigma_m_s, args.axes, args.noise, args.coarse, args.start_s, args.end_s)
+                   args.coarse_s, args.zupt_sigma_m_s, args.axes, args.noise, args.coarse, args.start_s, args.end_s,
+                   args.topic, args.model_window)
 
 
 def run_spec(args, decomposition: str | None = None) -> RunSpec:
@@ -71,7 +93,8 @@ def run_spec(args, decomposition: str | None = None) -> RunSpec:
                    decomposition=decomposition or args.decomposition, seed=args.seed,
                    ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
                    recover_timeout_s=args.recover_timeout_s, dashboard=dashboard,
-                   report_path=getattr(args, "report", None), state_dir=getattr(args, "state_dir", None))
+                   report_path=getattr(args, "report", None), state_dir=getattr(args, "state_dir", None),
+                   attitude_out=args.publish_attitude, ros_keys=args.ros_keys, ros_domain=args.ros_domain)
 
 
 def decomposition_for(args) -> str:
@@ -104,7 +127,12 @@ def cmd_source(args) -> int:
     from ..runtime import source
 
     recorded = source.read_recorded(args.from_file) if args.from_file else None
-    return source.main(service_options(args), source.SourceSpec(recorded, args.speed, args.window))
+    live = None
+    if args.live is not None:
+        if args.spool is None:
+            raise UsageError(f"--live {args.live}: give --spool PATH, the file the stream's samples are written to")
+        live = source.LiveSpec(args.live, args.spool, args.ros_keys, args.ros_domain, args.axes, args.stream_timeout_s)
+    return source.main(service_options(args), source.SourceSpec(recorded, args.speed, args.window), live)
 
 
 def cmd_subsystem(args) -> int:
@@ -131,11 +159,14 @@ def cmd_coordinator(args, parser: argparse.ArgumentParser) -> int:
 
 # ---------------------------------------------------------------- launch
 def launch_spec(args) -> LaunchSpec:
+    from ..ros2 import is_stream
+
     return LaunchSpec(run=run_spec(args, decomposition_for(args)), run_id=args.run_id, router=args.router,
                       service_zenoh_config=args.service_zenoh_config, zenoh_mode=args.zenoh_mode,
                       log_dir=args.log_dir, log_level=args.log_level, timeout_s=args.timeout_s, speed=args.speed,
                       window=args.window,
-                      restart=args.restart, max_restarts=args.max_restarts)
+                      restart=args.restart, max_restarts=args.max_restarts, stream_timeout_s=args.stream_timeout_s,
+                      stream_axes=args.axes if args.imu and is_stream(args.imu) else None)
 
 
 def cmd_launch(args) -> int:
@@ -144,7 +175,7 @@ def cmd_launch(args) -> int:
     spec = launch_spec(args)
     report = launch(spec, on_step=progress_bar("run"), on_notice=lambda line: print(line, file=sys.stderr))
     emit(args, report, launch_summary(report))
-    return 0
+    return 130 if report.get("ended_early") else 0   # 128 + SIGINT: the run was cut short, its answer printed
 
 
 def launch_summary(report: dict) -> str:
@@ -168,8 +199,10 @@ def launch_summary(report: dict) -> str:
         f"traffic: {report['messages']} messages, {report['bytes']} bytes "
         f"({report['messages_per_step']:.1f} messages, {report['bytes_per_step']:.0f} bytes per step)",
     ]
+    if report.get("ended_early"):
+        lines.insert(0, f"{report['ended_early']}: the answer below is the alignment of what arrived")
     check = report["check"]
-    lines[1] = (f"contracted distributed estimate vs the centralized filter on the same measurements ({check['kind']}, "
+    lines[1 + bool(report.get("ended_early"))] = (f"contracted distributed estimate vs the centralized filter on the same measurements ({check['kind']}, "
                 f"{check['steps_checked']} steps checked): largest difference {fmt(report['max_rel_diff'], '.3g')} of "
                 f"the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in scaled units, each state divided by its "
                 "initial 1 sigma)") if check["steps_checked"] else \
@@ -237,10 +270,13 @@ def speedup_lines(sp: dict) -> list[str]:
                      f"{fmt(st['latency_ms'], '.4g')} ms: speedup {fmt(st['speedup_latency'], '.3g')}")
     else:
         lines.append(f"  latency: not compared ({st['latency_note']})")
-    lines.append(f"  throughput ({st['latency_window']} measurement{'s' if st['latency_window'] > 1 else ''} in "
-                 f"flight): {fmt(st['steps_per_s'], '.4g')} steps per second, {fmt(st['wall_per_step_ms'], '.4g')} ms "
-                 f"a step: speedup {fmt(st['speedup_throughput'], '.3g')}; the bound on this machine's "
-                 f"{cores['machine']} cores from the subsystems' own compute: {fmt(st['compute_bound'], '.3g')}")
+    if st.get("throughput_note"):
+        lines.append(f"  throughput: {fmt(st['steps_per_s'], '.4g')} steps per second, {st['throughput_note']}")
+    else:
+        lines.append(f"  throughput ({st['latency_window']} measurement{'s' if st['latency_window'] > 1 else ''} in "
+                     f"flight): {fmt(st['steps_per_s'], '.4g')} steps per second, {fmt(st['wall_per_step_ms'], '.4g')} "
+                     f"ms a step: speedup {fmt(st['speedup_throughput'], '.3g')}; the bound on this machine's "
+                     f"{cores['machine']} cores from the subsystems' own compute: {fmt(st['compute_bound'], '.3g')}")
     return lines
 
 
@@ -352,7 +388,12 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--imu", default=None, metavar="IMU_PATH",
                    help="align this IMU log instead of simulating the scenario (as odfdist align does; the run's "
-                        "length is the log's, --rate-hz the filter's rate, --duration-s is not used)")
+                        "length is the log's, --rate-hz the filter's rate, --duration-s is not used); or a live "
+                        "stream, ros2:/TOPIC or zenoh:KEY (sensor_msgs/Imu), aligned as it arrives for --duration-s")
+    p.add_argument("--publish-attitude", default=None, metavar="STREAM",
+                   help="an IMU run: publish the attitude while aligning and at the end as sensor_msgs/Imu "
+                        "(ros2:/TOPIC or zenoh:KEY; always as JSON on odf/<run>/attitude)")
+    add_ros_options(p)
     add_imu_options(p)
     add_alignment_options(p, distributed=True)
 
@@ -385,6 +426,8 @@ def add_commands(sub) -> None:
     p.add_argument("--window", type=int, default=8,
                    help="unpaced: measurements in flight ahead of the last completed step (1: lock-step, as the "
                         "per-step latency is measured)")
+    p.add_argument("--stream-timeout-s", type=float, default=5.0,
+                   help="--imu STREAM: a stream silent this long has stopped (the run fails, naming what arrived)")
     p.add_argument("--restart", action="store_true",
                    help="restart a crashed service; it resumes from the coordinator's checkpoint")
     p.add_argument("--max-restarts", type=int, default=5, help="restarts per service with --restart")
@@ -405,6 +448,14 @@ def add_commands(sub) -> None:
                    help="pace: times real time (1 = the measurement rate; 0: as fast as the filters go)")
     p.add_argument("--window", type=int, default=8,
                    help="unpaced: measurements published ahead of the last acknowledged step (1: lock-step)")
+    p.add_argument("--live", default=None, metavar="STREAM",
+                   help="record and mechanize a live IMU stream: ros2:/TOPIC or zenoh:KEY (sensor_msgs/Imu, CDR)")
+    p.add_argument("--spool", default=None, help="with --live: write the stream's samples to this csv log")
+    add_ros_options(p)
+    p.add_argument("--axes", choices=["frd", "flu", "rfu"], default=None,
+                   help="with --live: the messages' body axes (default: flu, frd where the frame_id ends in _ned)")
+    p.add_argument("--stream-timeout-s", type=float, default=5.0,
+                   help="with --live: a stream silent this long has stopped")
     p.set_defaults(func=cmd_source)
 
     p = sub.add_parser("subsystem", formatter_class=Formatter, help="one overlapped subsystem filter",

@@ -93,11 +93,15 @@ DEG_H = DEG / 3600.0
 UG = 9.80665e-6
 
 
-NOISE_SOURCES = ("log", "grade")
+NOISE_SOURCES = ("log", "grade", "message")
 COARSE_METHODS = ("auto", "inertial", "analytic")
 #: a coarse heading known worse than this (1 sigma) leaves the fine alignment's small-angle model
 SMALL_ANGLE_LIMIT_DEG = 15.0
 LOOPS = ("feed-forward", "closed")
+#: where the model's figures (noise, latitude and gravity checks, zero-velocity sigma) are measured:
+#: the whole log, or its coarse window only (as a live stream must: the model is fixed before the
+#: fine alignment's samples arrive)
+MODEL_WINDOWS = ("log", "coarse")
 #: --lat-deg auto needs the gyros to measure the latitude this well (1 sigma, deg): the down gyro
 #: drift goes into it, and an Earth rate off by Omega dL would pass for a north gyro drift
 AUTO_LATITUDE_SIGMA_DEG = 0.5
@@ -116,7 +120,8 @@ class AlignmentOptions:
     log sways (its gyro noise unresolved, or disturbed spans), else analytic (less noisy at rest); loop : ``feed-forward`` or
     ``closed`` (attitude and velocity reset into the mechanization every step); heading_deg,
     heading_sigma_deg : a heading from elsewhere (magnetometer, survey) for a sensor that can only
-    level."""
+    level; model_window : the model's figures from the whole ``log`` or the ``coarse`` window only
+    (:data:`MODEL_WINDOWS`; a live stream's run uses ``coarse``)."""
 
     lat_deg: float | None
     lon_deg: float
@@ -130,6 +135,7 @@ class AlignmentOptions:
     loop: str = "feed-forward"
     heading_deg: float | None = None
     heading_sigma_deg: float = 5.0
+    model_window: str = "log"
 
     def __post_init__(self) -> None:
         if self.lat_deg is not None:
@@ -141,7 +147,7 @@ class AlignmentOptions:
         if self.zupt_sigma_m_s is not None:
             check_number(self.zupt_sigma_m_s, "--zupt-sigma-m-s", minimum=0, strict=True)
         for value, name, allowed in ((self.noise, "--noise", NOISE_SOURCES), (self.coarse, "--coarse", COARSE_METHODS),
-                                     (self.loop, "--loop", LOOPS)):
+                                     (self.loop, "--loop", LOOPS), (self.model_window, "--model-window", MODEL_WINDOWS)):
             if value not in allowed:
                 raise InputError(f"{name}: {value!r} is not one of {list(allowed)}")
         if self.heading_deg is not None:
@@ -182,10 +188,13 @@ class Inspection:
         return requested if requested != "auto" else ("inertial" if self.disturbed else "analytic")
 
 
-def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list[LogWarning]) -> tuple[Grade, dict]:
+def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list[LogWarning],
+                   declared=None, part: str = "log") -> tuple[Grade, dict]:
     """The grade the filter uses: ARW and VRW from the log (``source`` "log") where the log resolves them
-    (:mod:`.allan`), else the grade's; the turn-on biases always from the grade (no single log shows
-    them).  figures: {key: {value, source}}."""
+    (:mod:`.allan`), from the messages' own covariance (``source`` "message": a ROS bag's
+    :class:`.rosbag.DeclaredNoise`, ``declared``), else the grade's; the turn-on biases always from the
+    grade (no single log shows them); ``part``: what the noise was measured on (the log, its coarse
+    window).  figures: {key: {value, source}}."""
     figures = {"gyro_bias_deg_h": {"value": grade.gyro_bias_deg_h, "source": f"grade {grade.name}"},
                "accel_bias_ug": {"value": grade.accel_bias_ug, "source": f"grade {grade.name}"}}
     used = {}
@@ -194,9 +203,19 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
         unit, factor = NOISE_UNITS["white"][sensor == "gyro"]
         given = getattr(grade, key)
         measured = noise.white(sensor) * factor
+        stated = None if declared is None or declared.white_sigma(sensor) is None else declared.white_sigma(sensor) * factor
+        beside = "" if stated is None else f"; the messages' covariance: {stated:.4g} {unit}"
+        if source == "message":
+            if stated is None:
+                field = "angular_velocity_covariance" if sensor == "gyro" else "linear_acceleration_covariance"
+                raise InputError(f"--noise message: the log's messages give no {field} (all zeros or -1)")
+            used[key] = stated
+            figures[key] = {"value": stated, "source": f"the messages' covariance (the log: {measured:.4g} {unit}"
+                                                       f"{'' if noise.resolved(sensor) else ' at most'})"}
+            continue
         if not noise.resolved(sensor):
             figures[key] = {"value": given, "source": f"grade {grade.name} (the log's motion masks its noise: at most "
-                                                      f"{measured:.4g} {unit})"}
+                                                      f"{measured:.4g} {unit}{beside})"}
             continue
         if measured > NOISIER_FACTOR * given:
             warnings.append(LogWarning("noise", f"the log's {label} is {measured:.4g} {unit}, {measured / given:.3g}x "
@@ -205,9 +224,10 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
                                                    "; --noise grade keeps the grade's: its 1 sigma is optimistic")))
         if source == "log":
             used[key] = measured
-            figures[key] = {"value": measured, "source": "log (Allan)"}
+            figures[key] = {"value": measured, "source": f"{part} (Allan{beside})"}
         else:
-            figures[key] = {"value": given, "source": f"grade {grade.name} (--noise grade; the log: {measured:.4g} {unit})"}
+            figures[key] = {"value": given, "source": f"grade {grade.name} (--noise grade; the log: {measured:.4g} {unit}"
+                                                      f"{beside})"}
     if used:
         grade = replace(grade, **used)
     return grade, figures
@@ -215,13 +235,16 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
 
 def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
     """Measure the log's noise and disturbance and check its physics against the options (module
-    :mod:`.physics`); refuses a log whose answer would be meaningless."""
-    gyro, accel = log.rates()
+    :mod:`.physics`); refuses a log whose answer would be meaningless.  With ``model_window``
+    coarse, all of it on the coarse window (:func:`model_part`)."""
     coarse_samples(log, options)
+    log = model_part(log, options)
+    gyro, accel = log.rates()
     noise = measure_noise(gyro, accel, log.dt_s)
     motion = find_motion(log.time_s, gyro, accel)
-    warnings: list[LogWarning] = []
-    grade, figures = measured_grade(options.grade, noise, options.noise, warnings)
+    warnings: list[LogWarning] = [LogWarning("log", note) for note in log.notes]
+    grade, figures = measured_grade(options.grade, noise, options.noise, warnings, log.declared_noise,
+                                    "coarse window" if options.model_window == "coarse" else "log")
     # the checks average the whole log (at rest, as find_motion made sure): noise and sway shrink with it
     window = log.duration_s
     w_mean, f_mean = gyro.mean(axis=0), accel.mean(axis=0)
@@ -376,8 +399,23 @@ def coarse_samples(log: ImuLog, options: AlignmentOptions) -> tuple[int, int]:
     return per, n_coarse
 
 
-def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection | None = None) -> Prepared:
-    """Inspection, coarse alignment over the first ``coarse_s``, mechanization over the rest, and the model."""
+def model_part(log: ImuLog, options: AlignmentOptions) -> ImuLog:
+    """The samples the model's figures are measured on: the whole log, or (``model_window`` coarse)
+    the coarse window's samples 0 .. n_coarse, which no later sample changes."""
+    if options.model_window == "log":
+        return log
+    n_coarse = int(round(options.coarse_s / log.dt_s))
+    return replace(log, time_s=log.time_s[:n_coarse + 1], gyro=log.gyro[:n_coarse + 1],
+                   accel=log.accel[:n_coarse + 1])
+
+
+def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection | None = None,
+                      planned_steps: int | None = None) -> Prepared:
+    """Inspection, coarse alignment over the first ``coarse_s``, mechanization over the rest, and the model.
+
+    planned_steps : the fine alignment's length in filter steps when the log is still arriving (a live
+    stream: the model says so; the mechanization covers what has arrived, at most this many steps);
+    None: as many as the log holds."""
     per, n_coarse = coarse_samples(log, options)
     period = per * log.dt_s
     theta, dv, dt = sample_increments(log)
@@ -398,12 +436,20 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
         coarse = coarse_align(f_mean, w_mean, window, n_coarse, lat, options.height_m)
     check_roll(float(coarse.euler_deg[0]), warnings)
     phi, dv_b0 = combine(theta[n_coarse:], dv[n_coarse:], per)
+    if planned_steps is not None:
+        phi, dv_b0 = phi[:planned_steps], dv_b0[:planned_steps]
     mech = mechanize(coarse.attitude, phi, dv_b0, period, lat, options.height_m)
     gravity = normal_gravity(lat, options.height_m)
-    steps = len(phi)
+    steps = len(phi) if planned_steps is None else planned_steps
     # measurement k: the mechanized velocity at step k, in the model's measurement order (vE, uN)
-    z = mech.velocity[:steps][:, [1, 0]]
-    if options.zupt_sigma_m_s is None:
+    z = mech.velocity[:len(phi)][:, [1, 0]]
+    if options.zupt_sigma_m_s is None and options.model_window == "coarse":
+        # the velocity's disturbance measured on the coarse window, mechanized from the coarse attitude
+        phi_w, dv_w = combine(theta[:n_coarse], dv[:n_coarse], per)
+        z_w = mechanize(coarse.attitude, phi_w, dv_w, period, lat, options.height_m).velocity[:len(phi_w)][:, [1, 0]]
+        zupt = zupt_noise(z_w, period, grade.vrw_m_s_rt_s * np.sqrt(period))
+        zupt_source = "coarse window (mechanized velocity)"
+    elif options.zupt_sigma_m_s is None:
         zupt, zupt_source = zupt_noise(z, period, grade.vrw_m_s_rt_s * np.sqrt(period)), "log (mechanized velocity)"
     else:
         zupt, zupt_source = options.zupt_sigma_m_s, "given"
@@ -546,6 +592,8 @@ class Attitude:
 
     euler_deg: np.ndarray
     sigma_deg: np.ndarray
+    rotation: Rotation | None = None      # C_nb, body FRD in NED
+    phi_covariance: np.ndarray | None = None   # (3, 3) rad^2: the attitude error about the NED axes
 
 
 @dataclass
@@ -577,10 +625,17 @@ def attitude_from_estimate(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: 
                            mechanization: Mechanization | None = None) -> Attitude:
     """The attitude at step k from an estimate x (10,) and covariance P (10, 10), natural units, of the
     prepared mechanization (or a closed-loop run's own)."""
-    rotation = corrected_attitude((mechanization or prepared.mechanization).attitude[k], x[ATTITUDE])
+    return attitude_at((mechanization or prepared.mechanization).attitude[k], x, P)
+
+
+def attitude_at(mechanized: Rotation, x: np.ndarray, P: np.ndarray) -> Attitude:
+    """The attitude from the mechanized one C_nb and an estimate x (10,) with covariance P (10, 10),
+    natural units: C = exp([phi x]) C_mechanized, its Euler angles and their 1 sigma."""
+    rotation = corrected_attitude(mechanized, x[ATTITUDE])
     E = euler_jacobian(rotation)
-    sigma = np.degrees(np.sqrt(np.clip(np.diag(E @ P[np.ix_(ATTITUDE, ATTITUDE)] @ E.T), 0, None)))
-    return Attitude(euler_deg(rotation), sigma)
+    P_phi = P[np.ix_(ATTITUDE, ATTITUDE)]
+    sigma = np.degrees(np.sqrt(np.clip(np.diag(E @ P_phi @ E.T), 0, None)))
+    return Attitude(euler_deg(rotation), sigma, rotation, P_phi.copy())
 
 
 def biases(x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -673,8 +728,18 @@ def context_fields(prepared: Prepared) -> dict:
 
 def log_fields(log: ImuLog) -> dict:
     """What was read: samples, length (s), rate (Hz), format, sensor type, where from."""
-    return {"samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
-            "sensor_type": log.sensor_type, "source": log.source}
+    fields = {"samples": log.samples, "duration_s": log.duration_s, "log_rate_hz": 1 / log.dt_s, "format": log.format,
+              "sensor_type": log.sensor_type, "source": log.source}
+    if log.frame is not None:
+        fields["frame"] = log.frame
+    declared = log.declared_noise
+    if declared is not None:
+        fields["declared_noise"] = {
+            "gyro_arw_deg_rt_h": None if declared.gyro is None else declared.white_sigma("gyro") * NOISE_UNITS["white"][1][1],
+            "accel_vrw_ug_rt_hz": None if declared.accel is None else declared.white_sigma("accel") * NOISE_UNITS["white"][0][1],
+            "gyro_covariance_rad2_s2": None if declared.gyro is None else declared.gyro.tolist(),
+            "accel_covariance_m2_s4": None if declared.accel is None else declared.accel.tolist()}
+    return fields
 
 
 def noise_fields(noise: NoiseReport) -> dict:

@@ -23,8 +23,14 @@ Formats (``--format``):
     right-front-up (RFU), navigation frame east-north-up; whitespace text, ``.npy`` or
     ``.mat`` (the one 7-column numeric array in it).  Converted to FRD here.
 
-``auto`` tells them apart: a folder is gnss-ins-sim, a ``.npy``/``.mat`` file or a text
-file of seven numbers a row is PSINS, a CSV with a header is csv.
+``rosbag``
+    A ROS bag (ROS 1 ``.bag``; rosbag2 folder, ``.mcap`` or ``.db3``): one
+    ``sensor_msgs/msg/Imu`` topic (``--topic``), rates, body forward-left-up (REP-103) unless
+    the frame_id ends in ``_ned``; read by :mod:`.rosbag` with the optional ``rosbags`` package.
+
+``auto`` tells them apart: a ``.bag``/``.mcap``/``.db3`` file or a folder with metadata.yaml is
+a ROS bag, another folder is gnss-ins-sim, a ``.npy``/``.mat`` file or a text file of seven
+numbers a row is PSINS, a CSV with a header is csv.
 
 Every check names the file, the row or column and the value: missing columns, NaN or
 Inf, time not increasing, gaps or uneven sampling beyond ``SAMPLING_TOLERANCE`` of the
@@ -39,12 +45,14 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
 
-FORMATS = ("auto", "csv", "gnss-ins-sim", "psins")
+FORMATS = ("auto", "csv", "gnss-ins-sim", "psins", "rosbag")
+WRITABLE_FORMATS = ("csv", "gnss-ins-sim", "psins", "rosbag")
 SENSOR_TYPES = ("rate", "increment")
 CSV_COLUMNS = ("time", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
 SAMPLING_TOLERANCE = 0.05     # an interval off the median by more than this fraction is an error
@@ -98,7 +106,10 @@ class Truth:
 @dataclass(frozen=True)
 class ImuLog:
     """time_s (N,) increasing; gyro, accel (N, 3) body FRD, rates (rad/s, m/s^2) or increments
-    over the preceding interval (rad, m/s) per ``sensor_type``; source: where it came from."""
+    over the preceding interval (rad, m/s) per ``sensor_type``; source: where it came from; notes:
+    what the reader had to assume (shown as warnings); frame: the axes it was read in, where the
+    format carries them; declared_noise: the log's own noise figures (a ROS bag's covariance
+    fields, :class:`.rosbag.DeclaredNoise`), None where it has none."""
 
     time_s: np.ndarray
     gyro: np.ndarray
@@ -107,6 +118,9 @@ class ImuLog:
     source: str
     format: str
     truth: Truth = Truth()
+    notes: tuple[str, ...] = ()
+    frame: str | None = None
+    declared_noise: Any = None
 
     @property
     def dt_s(self) -> float:
@@ -128,9 +142,11 @@ class ImuLog:
 
 
 # ---------------------------------------------------------------- reading
-def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None, axes: str | None = None) -> ImuLog:
+def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None, axes: str | None = None,
+             topic: str | None = None) -> ImuLog:
     """Read and check one IMU log; ``sensor_type`` None: the format's own (csv: rate); ``axes``: the
-    body axes of a csv log (frd, flu, rfu; None: frd), turned into FRD here."""
+    body axes of a csv log (frd, flu, rfu; None: frd) or of a bag's messages (None: from their
+    frame_id), turned into FRD here; ``topic``: a bag's Imu topic (None: its only one)."""
     if axes is not None and axes not in AXES:
         raise InputError(f"--axes: {axes!r} is not one of {list(AXES)}")
     if fmt not in FORMATS:
@@ -142,6 +158,16 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
         raise InputError(f"IMU log: {str(path)!r} does not exist")
     if fmt == "auto":
         fmt = detect_format(p)
+    if topic is not None and fmt != "rosbag":
+        raise InputError(f"--topic: {topic!r}: a {fmt} log has no topics; --topic is for a ROS bag")
+    if fmt == "rosbag":
+        if sensor_type == "increment":
+            raise InputError("--sensor-type: a sensor_msgs/Imu message holds rates (rad/s, m/s^2), not increments")
+        from .rosbag import read_rosbag
+
+        log = _with_sidecar_truth(read_rosbag(p, topic, axes), p)
+        check_log(log)
+        return log
     if fmt == "gnss-ins-sim":
         log = _read_gnss_ins_sim(p, sensor_type)
     elif fmt == "psins":
@@ -180,6 +206,10 @@ def _with_sidecar_truth(log: ImuLog, p: Path) -> ImuLog:
 
 
 def detect_format(p: Path) -> str:
+    from .rosbag import is_bag
+
+    if is_bag(p):
+        return "rosbag"
     if p.is_dir():
         if (p / "gyro-0.csv").is_file() and (p / "accel-0.csv").is_file():
             return "gnss-ins-sim"

@@ -37,7 +37,7 @@ from ..errors import InputError
 from ..model.checks import check_int, check_number, output_folder
 from ..model.earth import check_latitude, earth_rate_ned_vector, normal_gravity
 from .grade import Grade
-from .log import FORMATS, SENSOR_TYPES, TRUTH_SUFFIX, from_frd
+from .log import SENSOR_TYPES, TRUTH_SUFFIX, WRITABLE_FORMATS, ImuLog, from_frd
 
 DEG = np.pi / 180.0
 
@@ -271,12 +271,29 @@ def truth_record(log: SimulatedLog, grade: Grade, seed: int) -> dict:
             "attitude_at": "the last sample"}
 
 
-def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: int, axes: str = "frd") -> Path:
-    """Write ``log`` as ``fmt`` (csv, gnss-ins-sim, psins) at ``out`` (a file, or a folder for
-    gnss-ins-sim), a csv log in body ``axes`` (frd, flu, rfu); csv and psins get the truth beside
-    them in ``<out>.truth.json``."""
-    if fmt not in FORMATS[1:]:
-        raise InputError(f"--format: {fmt!r} is not one of {list(FORMATS[1:])}")
+def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: int, axes: str | None = None) -> Path:
+    """Write ``log`` as ``fmt`` (csv, gnss-ins-sim, psins, rosbag) at ``out`` (a file, or a folder
+    for gnss-ins-sim), a csv log in body ``axes`` (frd, flu, rfu; None: frd), a ROS bag's messages
+    in flu (frame_id imu_link, REP-103; None) or frd (imu_link_ned, REP-145); csv, psins and bags
+    get the truth beside them in ``<out>.truth.json``."""
+    if fmt not in WRITABLE_FORMATS:
+        raise InputError(f"--format: {fmt!r} is not one of {list(WRITABLE_FORMATS)}")
+    if fmt == "rosbag":
+        if axes not in (None, "flu", "frd"):
+            raise InputError(f"--axes: {axes}: a ROS bag's Imu messages are flu (REP-103) or frd (frame_id *_ned)")
+        if log.sensor_type != "rate":
+            raise InputError("--sensor-type: a sensor_msgs/Imu message holds rates; give --sensor-type rate")
+        from .rosbag import BAG_SUFFIXES, write_rosbag
+
+        out = Path(out)
+        if out.suffix.lower() not in BAG_SUFFIXES:
+            raise InputError(f"--out: {str(out)!r}: a ROS bag is written as .bag (ROS 1), .mcap or .db3 (rosbag2)")
+        output_folder(out.parent if str(out.parent) else Path("."), "--out")
+        as_log = ImuLog(log.time_s, log.gyro, log.accel, log.sensor_type, str(out), "rosbag")
+        write_rosbag(as_log, out, frame_id="imu_link_ned" if axes == "frd" else "imu_link")
+        Path(str(out) + TRUTH_SUFFIX).write_text(json.dumps(truth_record(log, grade, seed), indent=2))
+        return out
+    axes = axes or "frd"
     if axes != "frd" and fmt != "csv":
         raise InputError(f"--axes: {axes}: a {fmt} log has its own axes; --axes is for csv")
     out = Path(out)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import enum
 import json
 import logging
+import signal
 import threading
 import time
 from collections import Counter
@@ -53,6 +54,8 @@ NUDGE_S = 0.25   # no step completed for this long: repeat the last control mess
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
 STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
 PROGRESS_S = 0.5  # a progress line on stdout this often
+ATTITUDE_EVERY_S = 0.1   # an IMU run's attitude goes out at most this often while aligning (and at the end)
+LIVE_SETTLE_S = 15.0     # a live run waits this long for the stream's samples of its last step
 
 
 class Phase(enum.Enum):
@@ -99,15 +102,25 @@ class Coordinator:
     """The run's state machine: phase, steps, counters; the centralized reference beside it."""
 
     def __init__(self, svc: Transport, config: RunConfig, spec: RunSpec, dashboard=None,
-                 state_dir: Path | None = None, prepared=None, centralized=None) -> None:
+                 state_dir: Path | None = None, prepared=None, centralized=None, attitude_out=None) -> None:
         """prepared : for an IMU run, the log prepared as the source prepares it (imu.align.Prepared):
-        the attitude is reported from it and the contracted estimate; centralized : the
+        the attitude is reported from it and the contracted estimate (a live stream's: its first
+        samples, the mechanization continued from its spool as the run goes); centralized : the
         centralized filter's own process (runtime.reference.CentralizedProcess) the speedup is
-        measured against, or None (no speedup figures)."""
+        measured against, or None (no speedup figures); attitude_out : where an IMU run's attitude
+        goes while aligning (runtime.attitudeout.AttitudeOut), or None."""
         self.svc = svc
         self.config = config
         self.spec = spec
         self.prepared = prepared
+        self.attitude_out = attitude_out
+        self.next_attitude_s = 0.0
+        self.live = self.spool = None
+        if prepared is not None and spec.imu is not None and spec.imu.live:
+            from ..imu.live import LiveMechanization, SpoolReader
+
+            self.live = LiveMechanization(prepared)
+            self.spool = SpoolReader(spec.imu.path, skip_rows=len(prepared.log.time_s))
         check_record_size(config)
         self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
@@ -157,6 +170,8 @@ class Coordinator:
         self.integrity: list[str] = []   # conflicting messages seen: the run cannot be trusted
         self.t_begin = self.t_running = self.t_end = 0.0
         self.last_progress = self.last_nudge = 0.0
+        self.ended_early: str | None = None   # a live run told to end (Ctrl-C): why, and where
+        self.recent_P: dict[int, np.ndarray] = {}   # a live run: the actual covariance of the steps in flight
 
     # ---------------------------------------------------------------- phases
     @property
@@ -405,6 +420,21 @@ class Coordinator:
             self.reference_step += 1
             if self.reference_step == self.config.steps and self.reference is not None and self.reference.P is not None:
                 self.final_P = self.reference.P.copy()
+            if self.live is not None and self.reference is not None and self.reference.P is not None:
+                self.recent_P[self.reference_step] = self.reference.P.copy()
+                self.recent_P.pop(self.reference_step - 2 * wire.STEP_WINDOW - 2, None)
+
+    def end_now(self, now: float, why: str) -> None:
+        """A live run told to end (launch's Ctrl-C): complete at the last completed step, with the
+        report of what it had (at least 10 steps; else the run fails saying so)."""
+        if self.finished or self.ended_early:
+            return
+        if self.live is None or self.phase is not Phase.RUNNING or self.step < 10 or self.step not in self.recent_P:
+            self._fail(now, f"{why} at step {self.step} of {self.config.steps}: nothing to report")
+            return
+        self.ended_early = f"{why} after {self.step} of {self.config.steps} steps"
+        self.final_P = self.recent_P[self.step]
+        self._set_phase(Phase.COMPLETED, now)
 
     def complete_steps(self) -> list[int]:
         """Finish every step whose measurement and K estimates are in; returns the steps done."""
@@ -428,6 +458,8 @@ class Coordinator:
                 records.latency((time.time_ns() - rec.t_measurement_ns) / 1e6)
             if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
                 self._record(k, rec, x)
+            if self.attitude_out is not None and time.monotonic() >= self.next_attitude_s:
+                self._publish_attitude(k, x)
             del self.pending[k]
             self.step += 1
             done.append(k)
@@ -462,14 +494,84 @@ class Coordinator:
             else np.full(len(self.S), np.nan)
         values, sigmas = x * self.S, sigma
         if self.prepared is not None:
-            from ..imu.align import attitude_from_estimate
+            from ..imu.align import attitude_at
 
             P = self.reference.P * np.outer(self.S, self.S) if current else np.zeros((len(self.S),) * 2)
-            attitude = attitude_from_estimate(self.prepared, values, P, k + 1)
-            values = np.concatenate([attitude.euler_deg, values])
-            sigmas = np.concatenate([attitude.sigma_deg if current else np.full(3, np.nan), sigmas])
+            mechanized = self.mechanized_at(k + 1)
+            attitude = attitude_at(mechanized, values, P) if mechanized is not None else None
+            values = np.concatenate([attitude.euler_deg if attitude else np.full(3, np.nan), values])
+            sigmas = np.concatenate([attitude.sigma_deg if current and attitude else np.full(3, np.nan), sigmas])
         diff = float(np.abs(x - self.centralized_at(k + 1)).max()) if self.checks(k) else float("nan")
         self.dashboard.record_step(k + 1, values, sigmas, diff, nu)
+
+    def mechanized_at(self, k: int):
+        """The mechanized C_nb at step k (a Rotation) of an IMU run, or None while a live stream's
+        samples of step k are still to come."""
+        if self.live is None:
+            attitudes = self.prepared.mechanization.attitude
+            return attitudes[k] if k < len(attitudes) else None
+        rows = self.spool.read_new()
+        if len(rows):
+            self.live.extend(rows[:, 0], rows[:, 1:4], rows[:, 4:7])
+        return self.live.attitude(k)
+
+    def stamp_ns(self, t_s: float) -> int:
+        """A ROS stamp for the log time t_s: a live stream's own clock (its first stamp + t_s), else now."""
+        first = self.stream_first_ns()
+        return first + int(round(t_s * 1e9)) if first is not None else time.time_ns()
+
+    def stream_first_ns(self) -> int | None:
+        if self.live is None:
+            return None
+        from .source import read_stream_info
+
+        return read_stream_info(self.spec.imu.path).get("first_stamp_ns")
+
+    def _publish_attitude(self, k: int, x: np.ndarray) -> None:
+        """Step k + 1's attitude from the contracted estimate x (scaled) and the actual covariance."""
+        from ..imu.align import attitude_at
+
+        if self.reference is None or self.reference.P is None or self.reference_step != k + 1:
+            return
+        mechanized = self.mechanized_at(k + 1)
+        if mechanized is None:
+            return
+        attitude = attitude_at(mechanized, x * self.S, self.reference.P * np.outer(self.S, self.S))
+        t_s = self.prepared.start_s + (k + 1) * self.prepared.mechanization.period_s
+        self.attitude_out.put(k + 1, t_s, self.stamp_ns(t_s), attitude)
+        self.next_attitude_s = time.monotonic() + ATTITUDE_EVERY_S
+
+    def settle_live(self, timeout_s: float = LIVE_SETTLE_S) -> None:
+        """A live run's end: wait for the stream's samples of the last step, then prepare the whole spool
+        as align does (the same numbers as the run's own mechanization: tested), for the report."""
+        if self.live is None:
+            return
+        from dataclasses import replace
+
+        deadline = time.monotonic() + timeout_s
+        while self.mechanized_at(self.step) is None:
+            if time.monotonic() > deadline:
+                self._fail(time.monotonic(), f"the stream's samples of the last step {self.step} did not "
+                                             f"arrive within {timeout_s:g} s of the run's end")
+                return
+            time.sleep(0.05)
+        self.prepared = replace(self.spec.imu, steps=self.step).prepare(self.config.rate_hz)
+        sent = np.array(self.received_z[:self.step])
+        if not np.array_equal(self.prepared.z, sent):
+            self._fail(time.monotonic(), "the stream's spool does not give the measurements the source sent")
+
+    def publish_final_attitude(self) -> None:
+        """The report's attitude (the last step's, with the actual covariance) as the final one."""
+        from ..imu.align import attitude_at
+
+        if self.attitude_out is None or self.prepared is None or self.final_P is None or self.error:
+            return
+        n = self.step
+        S2 = np.outer(self.S, self.S)
+        attitude = attitude_at(self.prepared.mechanization.attitude[n], self.contracted_at(n) * self.S,
+                               self.final_P * S2)
+        t_s = self.prepared.start_s + n * self.prepared.mechanization.period_s
+        self.attitude_out.put(n, t_s, self.stamp_ns(t_s), attitude, final=True)
 
     def waiting_for(self) -> list[str]:
         """The services whose message the current step still lacks (launch restarts one that stalls)."""
@@ -627,8 +729,25 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
 
 
 def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prepared, centralized) -> int:
+    attitude_out = None
+    if spec.imu is not None:
+        from .attitudeout import AttitudeOut
+        from .source import read_stream_info
+
+        frame_id = read_stream_info(spec.imu.path).get("frame_id") or "imu_link" if spec.imu.live else "imu_link"
+        attitude_out = AttitudeOut(session, svc.keys.attitude, spec.attitude_stream(), frame_id)
+    try:
+        return _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, prepared, centralized,
+                               attitude_out)
+    finally:
+        if attitude_out is not None:
+            attitude_out.close()
+
+
+def _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, prepared, centralized,
+                    attitude_out) -> int:
     coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None, prepared,
-                        centralized)
+                        centralized, attitude_out)
     resumed = coord.resume()
     config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator", key=options.key)
     config_queries = session.declare_queryable(svc.keys.config)
@@ -646,7 +765,14 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
     token = svc.declare_alive()
     coord.begin(time.monotonic(), resumed)
     next_progress = next_queries = 0.0
+    end_requested = threading.Event()
+    if coord.live is not None and threading.current_thread() is threading.main_thread():
+        # launch's Ctrl-C on a live run: end at the last completed step and report what it had
+        signal.signal(signal.SIGUSR1, lambda signum, frame: end_requested.set())
     while not stop_event.is_set() and not coord.finished:
+        if end_requested.is_set():
+            coord.end_now(time.monotonic(), "interrupted (Ctrl-C)")
+            continue
         if time.monotonic() >= next_queries:   # not on every message: three polls of Zenoh a step otherwise
             serve_queries(config_queries, lambda key: config_bytes, options.key)
             serve_queries(subsystem_queries, coord.subsystem_config_reply, options.key)
@@ -669,6 +795,8 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
     if not coord.finished:
         coord._fail(time.monotonic(), f"stopped by a signal at step {coord.step}")
     if coord.phase is Phase.COMPLETED:
+        coord.settle_live()
+    if coord.phase is Phase.COMPLETED:
         log.info("timing the centralized filter's step on the run's first %d measurements", len(coord.timed_z))
         coord.time_centralized_steps()   # the run is over and the services idle: the machine is the reference's
         coord.dashboard.speedup(coord.speedup())
@@ -685,6 +813,7 @@ def _coordinate(session, svc, options, spec, stop_event, config, dashboard, prep
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
             coord.on_message(item, time.monotonic())
     report = coord.report((svc.sent_messages, svc.sent_bytes), dict(svc.faults.counts))
+    coord.publish_final_attitude()
     coord.dashboard.speedup(report["speedup"])
     text = json.dumps(report, indent=2)
     if spec.report_path:

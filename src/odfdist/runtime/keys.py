@@ -19,6 +19,8 @@ key                                what                                        p
 ``odf/<run>/gain/request/<index>`` solve your gain (a run's gain phase), or     coordinator,
                                    a model to solve (the bench)                bench
 ``odf/<run>/gain/reply/<index>``   the subsystem's gain and solve time         subsystem <index>
+``odf/<run>/attitude``             an IMU run's attitude while aligning and at  coordinator
+                                   the end (JSON, :mod:`.attitudeout`)
 =================================  ==========================================  ==========
 
 Service names: ``coordinator``, ``source``, ``subsystem-<i>`` (i = 1 .. K).  Putting the
@@ -100,6 +102,10 @@ class Keys:
     @property
     def ack(self) -> str:
         return f"{self.root}/control/ack"
+
+    @property
+    def attitude(self) -> str:
+        return f"{self.root}/attitude"
 
     def status(self, service: str = "*") -> str:
         return f"{self.root}/status/{service}"

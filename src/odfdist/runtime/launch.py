@@ -312,7 +312,11 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     kept (and named in the error) after a failed one.
     """
     run_id = spec.run_id or f"r{secrets.token_hex(6)}"
-    check_run_plan(spec)
+    live = spec.run.imu is not None and spec.run.imu.live
+    if live and spec.speed > 0:
+        raise LaunchError(f"--speed {spec.speed:g}: a live stream ({spec.run.imu.stream}) comes at its own pace")
+    if not live:
+        check_run_plan(spec)   # a live run's model needs the stream's coarse window: checked once it is in
     if spec.router:
         check_router(spec.router)
     log_dir, temporary = prepare_log_dir(spec.log_dir, run_id)
@@ -324,10 +328,18 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     t0 = time.perf_counter()
     signals = []
 
+    coordinator = None
+
     def interrupted(signum, frame):  # stop the services too: they run in sessions of their own
         signals.append(signum)
         if len(signals) > 1:   # a second Ctrl-C: no more waiting
             cluster.kill()
+        elif live and coordinator is not None and coordinator.popen.poll() is None:
+            # a live run's first Ctrl-C: the coordinator ends at the last completed step and reports
+            os.kill(coordinator.popen.pid, signal.SIGUSR1)
+            if on_notice is not None:
+                on_notice("interrupted: ending at the last completed step (Ctrl-C again to stop at once)")
+            return
         raise LaunchError(f"interrupted by {signal.Signals(signum).name}")
 
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGTERM, signal.SIGINT)}
@@ -355,12 +367,21 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
                       recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0,
                       window=1 if spec.speed > 0 else spec.window)
         spec_path = log_dir / "spec.json"
+        source_argv = ["source", *common, *zenoh_config("source"), "--speed", repr(spec.speed), "--window",
+                       str(spec.window)]
+        if live:
+            # the source records the stream from now on; the model comes from its spool's coarse window
+            run = replace(run, imu=replace(run.imu, path=str(log_dir / "stream.csv")))
+            source = cluster.start("source", [*source_argv, *live_source_options(spec, run)],
+                                   env={**key_env, **ONE_BLAS_THREAD})
+            wait_for_coarse_window(run, source, spec, on_notice)
+            check_run_plan(replace(spec, run=run))
         spec_path.write_text(run.to_json())
         coordinator = cluster.start("coordinator", ["coordinator", *common, *zenoh_config("coordinator"), "--spec",
                                                     str(spec_path)], env={**key_env, **ONE_BLAS_THREAD})
         progress = Progress(coordinator, on_step, on_notice)
-        cluster.start("source", ["source", *common, *zenoh_config("source"), "--speed", repr(spec.speed), "--window",
-                                 str(spec.window)], env={**key_env, **ONE_BLAS_THREAD})
+        if not live:
+            cluster.start("source", source_argv, env={**key_env, **ONE_BLAS_THREAD})
         k = len(run.subsystem_states())
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, *zenoh_config(f"subsystem-{i}"), "--index", str(i)],
@@ -399,7 +420,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         report = _read_report(report_path)
         if report is None:
             raise LaunchError(f"no report from the coordinator in {report_path}")
-        if report["steps"] != report["steps_planned"]:
+        if report["steps"] != report["steps_planned"] and not report.get("ended_early"):
             raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
         if report.get("integrity_errors"):
             raise LaunchError(f"integrity errors: {'; '.join(report['integrity_errors'][:3])}")
@@ -424,6 +445,70 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     report["restarts"] = {p.name: p.restarts for p in cluster.procs if p.restarts}
     report["window"] = 1 if spec.speed > 0 else spec.window
     return report
+
+
+def live_source_options(spec: LaunchSpec, run) -> list[str]:
+    """The source's options for a live stream: where from, the spool, and a configuration wait that
+    covers the coarse window (the coordinator starts once the window is in)."""
+    imu = run.imu
+    return ["--live", imu.stream, "--spool", imu.path, "--ros-keys", run.ros_keys, "--ros-domain", str(run.ros_domain),
+            *(["--axes", spec.stream_axes] if spec.stream_axes else []), "--stream-timeout-s", repr(spec.stream_timeout_s),
+            "--config-timeout-s", repr(imu.coarse_s + run.ready_timeout_s + 60.0)]
+
+
+def spool_span_s(path: Path) -> float | None:
+    """The time the spool's last whole row holds (s from the stream's first sample), None before any."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            size = f.tell()
+            f.seek(max(0, size - 4096))
+            tail = f.read().decode("ascii", errors="replace")
+    except OSError:
+        return None
+    rows = [line for line in tail.split("\n")[:-1] if line and not line.startswith("time")]
+    if not rows:
+        return None
+    try:
+        return float(rows[-1].split(",", 1)[0])
+    except ValueError:
+        return None
+
+
+def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> None:
+    """Until the spool holds the coarse window and 10 filter steps: the stream's first samples, from
+    which the run's model is built.  A stream that never comes, or stops, fails with one line."""
+    imu = run.imu
+    needed_s = imu.coarse_s + 10.0 / run.rate_hz + 0.5
+    start = time.monotonic()
+    last_span, last_change, next_notice = None, start, start + 5.0
+    while True:
+        if source.popen.poll() is not None:
+            raise LaunchError(f"source {how_it_ended(source.popen.returncode)} while recording {imu.stream}:\n"
+                              f"{source.tail()}")
+        span = spool_span_s(Path(imu.path))
+        now = time.monotonic()
+        if span is not None and span >= needed_s:
+            return
+        if span != last_span:
+            last_span, last_change = span, now
+        if span is None and now - start > run.ready_timeout_s:
+            from .source import ARRIVED_SUFFIX
+
+            try:
+                arrived = Path(imu.path + ARRIVED_SUFFIX).read_text(encoding="utf-8").strip()
+            except OSError:
+                arrived = "the source has not subscribed"
+            raise LaunchError(f"--imu {imu.stream}: no sensor_msgs/Imu arrived within --ready-timeout-s "
+                              f"{run.ready_timeout_s:g} s ({arrived}; is it published through this router? "
+                              f"imu-sim --publish {imu.stream} --connect ENDPOINT publishes one)")
+        if span is not None and now - last_change > spec.stream_timeout_s:
+            raise LaunchError(f"--imu {imu.stream}: the stream stopped after {span:.1f} s of the {needed_s:.1f} s the "
+                              "coarse window needs")
+        if on_notice is not None and now >= next_notice:
+            on_notice(f"recording {imu.stream}: {span or 0.0:.0f} of {needed_s:.0f} s for the coarse window")
+            next_notice = now + 5.0
+        time.sleep(0.1)
 
 
 def _service_failed(proc: Proc, progress: Progress, spec: LaunchSpec) -> str:

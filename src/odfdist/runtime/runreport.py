@@ -28,7 +28,7 @@ def alignment_report(coord) -> dict:
 
     prep = coord.prepared
     S2 = np.outer(coord.S, coord.S)
-    n = coord.config.steps
+    n = coord.step
     fields = {"filter": "odf", "gain": coord.config.mode,
               **estimate_fields(prep, coord.contracted_at(n) * coord.S, coord.final_P * S2, n)}
     x_kf, P_kf = kalman_on(prep, np.array(coord.received_z[:n]))
@@ -81,6 +81,7 @@ def speedup(coord) -> dict:
     # the best any schedule of the subsystems' own compute can do on this machine's cores
     bound_ms = max(critical_ms, sum(measured) / machine) if measured else None
     lock_step = coord.spec.window == 1
+    live = coord.live is not None
     step = {"full_ms": full_ms, "critical_ms": critical_ms, "speedup_critical": _ratio(full_ms, critical_ms),
             "latency_ms": latency_ms, "latency_window": coord.spec.window,
             "speedup_latency": _ratio(full_ms, latency_ms) if lock_step else None,
@@ -89,7 +90,8 @@ def speedup(coord) -> dict:
             "--window 1 measures one step's own",
             "wall_per_step_ms": per_step_ms,
             "steps_per_s": 1e3 / per_step_ms if per_step_ms else None,
-            "speedup_throughput": _ratio(full_ms, per_step_ms),
+            "speedup_throughput": None if live else _ratio(full_ms, per_step_ms),
+            "throughput_note": "paced by the live stream: its samples arrive at their own rate" if live else None,
             "compute_bound": _ratio(full_ms, bound_ms),
             "verdict": None if full_ms is None or critical_ms is None or full_ms >= critical_ms else
             f"no distribution of this system can beat its centralized step: the full filter's step "
@@ -164,9 +166,19 @@ def report(coord, sent: tuple[int, int], faults: dict[str, int]) -> dict:
                       **{s["index"]: s["max_rss_mb"] for s in subsystems}},
         "memory_now_mb": {"coordinator": rss_mb(), "source": coord.done.get("source", {}).get("rss_mb"),
                           **{s["index"]: s["rss_mb"] for s in subsystems}},
-        **(alignment_report(coord) if coord.prepared is not None and steps == coord.config.steps
-           and coord.final_P is not None else {}),
+        "ended_early": coord.ended_early,
+        **(alignment_report(coord) if coord.prepared is not None and coord.final_P is not None and not coord.error
+           and (steps == coord.config.steps or coord.ended_early) else {}),
+        **({"stream": stream_fields(coord)} if coord.live is not None else {}),
     }
+
+
+def stream_fields(coord) -> dict:
+    """A live run's stream: where from, its first stamp and frame, and what the source received."""
+    from .source import read_stream_info
+
+    return {**read_stream_info(coord.spec.imu.path), "spool": coord.spec.imu.path,
+            "received": coord.done.get("source", {}).get("stream")}
 
 
 def _ratio(a, b) -> float | None:

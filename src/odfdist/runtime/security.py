@@ -87,7 +87,7 @@ def publishes(run_id: str, service: str) -> list[str]:
     own = [f"{root}/status/{service}", f"{root}/alive/{service}"]
     if service == "coordinator":
         return own + [f"{root}/control", f"{root}/control/ack", f"{root}/config", f"{root}/config/*",
-                      f"{root}/checkpoint/*",
+                      f"{root}/checkpoint/*", f"{root}/attitude",
                       f"{root}/gain/request/*"]
     if service == "source":
         return own + [f"{root}/measurement"]

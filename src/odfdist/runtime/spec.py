@@ -123,10 +123,15 @@ class DashboardSpec:
 @dataclass(frozen=True)
 class ImuSpec:
     """An IMU log to align over the distributed runtime: the log (path, --format, --sensor-type,
-    --axes, the part --start-s to --end-s), the place (deg, m; lat_deg None: from the gyros), the
+    --axes, a bag's --topic, the part --start-s to --end-s), the place (deg, m; lat_deg None: from the gyros), the
     grade (preset or TOML path), where the noise comes from (log, grade), the coarse method and
     window (s) and the zero-velocity measurement's 1 sigma (m/s; None: from the log).  The filter
-    rate is the RunSpec's rate_hz; the distributed fine alignment is feed-forward."""
+    rate is the RunSpec's rate_hz; the distributed fine alignment is feed-forward.
+
+    A live stream's run: ``path`` is the stream's spool (a csv log the source writes as samples
+    arrive), ``steps`` the fine alignment's planned length in filter steps and ``model_window``
+    ``coarse`` (the model from the coarse window, :func:`odfdist.imu.align.model_part`); ``stream``
+    names where it comes from (``ros2:/imu/data``)."""
 
     path: str
     lat_deg: float | None
@@ -142,6 +147,20 @@ class ImuSpec:
     coarse: str = "auto"
     start_s: float | None = None
     end_s: float | None = None
+    topic: str | None = None
+    model_window: str = "log"
+    steps: int | None = None
+    stream: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.steps is not None:
+            check_int(self.steps, "steps", minimum=10)
+            if self.model_window != "coarse":
+                raise InputError("imu: a live stream's run takes its model from the coarse window (model_window coarse)")
+
+    @property
+    def live(self) -> bool:
+        return self.steps is not None
 
     def to_dict(self) -> dict:
         return {k: v for k, v in asdict(self).items() if v is not None}
@@ -159,10 +178,11 @@ class ImuSpec:
         from ..imu.grade import load_grade
         from ..imu.log import crop_log, read_log
 
-        log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes), self.start_s, self.end_s)
+        log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)
         options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade), rate_hz,
-                                   self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse)
-        return prepare_alignment(log, options)
+                                   self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse,
+                                   model_window=self.model_window)
+        return prepare_alignment(log, options, planned_steps=self.steps)
 
 
 @dataclass(frozen=True)
@@ -184,7 +204,10 @@ class RunSpec:
     (computed by the coordinator, each subsystem applies its rows), ``weighted`` (the paper's
     gains, overlap weights computed by each subsystem from its peers' variances); window : the
     measurements the source lets run ahead (launch's --window, 1 when paced or lock-step), which
-    says what the measured latency is: one step's own (1) or one step's with the queue (more).
+    says what the measured latency is: one step's own (1) or one step's with the queue (more);
+    attitude_out : an IMU run's attitude published while aligning and at the end as ROS 2
+    sensor_msgs/Imu (``ros2:/TOPIC`` or ``zenoh:KEY``; None: only the native JSON on
+    ``odf/<run>/attitude``), with ros_keys and ros_domain.
     """
 
     scenario: str = "paper"
@@ -204,10 +227,17 @@ class RunSpec:
     check_every: int = 1
     design: str = "paper"
     window: int = 1
+    attitude_out: str | None = None
+    ros_keys: str = "rmw_zenoh"
+    ros_domain: int = 0
 
     def __post_init__(self) -> None:
         from ..filters.structured import DESIGNS
 
+        if self.attitude_out is not None:
+            if self.imu is None:
+                raise InputError(f"--publish-attitude {self.attitude_out}: an IMU run's option (--imu)")
+            self.attitude_stream()
         check_int(self.window, "--window", minimum=1, maximum=wire.STEP_WINDOW)
         if self.design not in DESIGNS:
             raise InputError(f"--design: {self.design!r} is not one of {list(DESIGNS)}")
@@ -229,6 +259,14 @@ class RunSpec:
         check_number(self.ready_timeout_s, "--ready-timeout-s", minimum=0, strict=True)
         check_number(self.step_timeout_s, "--step-timeout-s", minimum=0, strict=True)
         check_number(self.recover_timeout_s, "--recover-timeout-s", minimum=0)
+
+    def attitude_stream(self):
+        """Where the attitude goes (odfdist.ros2.StreamName), or None."""
+        from ..ros2 import parse_stream
+
+        if self.attitude_out is None:
+            return None
+        return parse_stream(self.attitude_out, "--publish-attitude", self.ros_keys, self.ros_domain)
 
     # ------------------------------------------------------------ JSON, written once by launch
     def to_json(self) -> str:
@@ -302,7 +340,9 @@ class LaunchSpec:
     report here (None: a temporary folder, removed at the end); timeout_s : give up after this
     long; speed : the source's pace in times real time (0: as fast as the filters go); window :
     unpaced, the measurements in flight ahead of the last completed step (1: lock-step);
-    restart : restart a service that crashes, up to max_restarts times each.
+    restart : restart a service that crashes, up to max_restarts times each; stream_timeout_s :
+    a live stream (``run.imu.live``) silent this long has stopped; stream_axes : its messages' body
+    axes (None: from their frame_id).
     """
 
     run: RunSpec = field(default_factory=RunSpec)
@@ -317,6 +357,8 @@ class LaunchSpec:
     window: int = 8
     restart: bool = False
     max_restarts: int = 5
+    stream_timeout_s: float = 5.0
+    stream_axes: str | None = None
 
     def __post_init__(self) -> None:
         if self.run_id is not None:
@@ -331,6 +373,7 @@ class LaunchSpec:
         check_number(self.speed, "--speed", minimum=0)
         check_int(self.window, "--window", minimum=1, maximum=wire.STEP_WINDOW)  # receivers take no more
         check_int(self.max_restarts, "--max-restarts", minimum=0)
+        check_number(self.stream_timeout_s, "--stream-timeout-s", minimum=0, strict=True)
         if self.service_zenoh_config is not None:
             for service in ("coordinator", "source", "subsystem-1"):
                 path = self.service_zenoh_config.replace("{service}", service)
