@@ -128,8 +128,9 @@ def test_lost_duplicated_and_reordered_messages_leave_the_estimate_exact(tmp_pat
     assert report["rejected"].get("duplicate", 0) + report["rejected"].get("late", 0) > 0
 
 
-KEY = bytes(range(32))   # the run's secret, handed to the launch below, so that the malformed messages
-#                          get past authentication and each rejection reason is exercised
+KEY = bytes(range(32))   # the run's master secret, handed to the launch below, so that the malformed
+#                          messages get past authentication (sealed with the links' keys launch derives
+#                          from it) and each rejection reason is exercised
 VALID = wire.encode(wire.Exchange(1, np.zeros(7)), run="bad1", step=3, sender="subsystem-2")
 
 
@@ -204,13 +205,22 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
         while not all(t.pub.matching_status.matching for t in targets):  # the subscribers are known
             assert time.monotonic() < deadline, "the run's subscribers never matched the injecting publishers"
             time.sleep(0.05)
+        from odfdist.runtime.linkkeys import key_rings, run_links
+
+        rings = key_rings(KEY, "bad1", run_links(2, {1: {2}, 2: {1}}))
+        senders = {keys.exchange(1, 2): "subsystem-2", keys.measurement: "source", keys.exchange(2, 1): "subsystem-1"}
+
+        def sealed(target, payload):   # authenticated as the key's own sender, for its receivers
+            key = target.pub.key_expr
+            return rings[senders[str(key)]].seal(payload, keys.receivers(str(key)))
+
         for payload in mutations().values():
             for p in targets:
-                p.put(wire.mac(KEY, payload) + payload)   # authenticated, malformed
+                p.put(sealed(p, payload))                  # authenticated, malformed
                 p.put(payload)                             # not authenticated: "mac"
         for target in targets[:2]:  # subsystem 1's exchange key, then everyone's measurement key
             for payload in payloads:
-                target.put(wire.mac(KEY, payload) + payload)
+                target.put(sealed(target, payload))
                 target.sent += 1
         time.sleep(3.0)  # puts are queued: let them leave before the session closes
     report = finish(proc, timeout=180)

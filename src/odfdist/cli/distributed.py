@@ -14,7 +14,7 @@ from ..runtime.spec import (
     RunSpec,
     ServiceOptions,
     parse_check,
-    run_key,
+    service_key,
 )
 from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
@@ -35,15 +35,17 @@ RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
                "zupt_sigma_m_s", "axes", "topic", "noise", "coarse", "start_s", "end_s", "publish_attitude", "ros_keys",
-               "ros_domain", "model_window")
+               "ros_domain", "model_window", "latency_window")
 
 
 # ---------------------------------------------------------------- options to specs
-def service_options(args) -> ServiceOptions:
+def service_options(args, service: str | None = None) -> ServiceOptions:
+    """The service's options; its key: the ring launch handed ``service`` (its own links' keys), else
+    the run's one key (--key-file, ODFDIST_RUN_KEY), else none."""
     return ServiceOptions(run_id=getattr(args, "run_id", None), connect=tuple(split_endpoints(getattr(args, "connect", None))),
                           zenoh_config=args.zenoh_config, zenoh_mode=getattr(args, "zenoh_mode", None),
                           log_level=args.log_level, config_timeout_s=getattr(args, "config_timeout_s", 30.0),
-                          key=run_key(getattr(args, "key_file", None)))
+                          key=service_key(getattr(args, "key_file", None), service))
 
 
 def imu_spec(args) -> ImuSpec | None:
@@ -94,7 +96,8 @@ def run_spec(args, decomposition: str | None = None) -> RunSpec:
                    ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
                    recover_timeout_s=args.recover_timeout_s, dashboard=dashboard,
                    report_path=getattr(args, "report", None), state_dir=getattr(args, "state_dir", None),
-                   attitude_out=args.publish_attitude, ros_keys=args.ros_keys, ros_domain=args.ros_domain)
+                   attitude_out=args.publish_attitude, ros_keys=args.ros_keys, ros_domain=args.ros_domain,
+                   latency_window=args.latency_window)
 
 
 def decomposition_for(args) -> str:
@@ -120,7 +123,7 @@ def cmd_router(args) -> int:
 
     listen = split_endpoints(args.listen)
     check_endpoints("--listen", listen)
-    return router.main(service_options(args), listen)
+    return router.main(service_options(args, "router"), listen)
 
 
 def cmd_source(args) -> int:
@@ -132,20 +135,20 @@ def cmd_source(args) -> int:
         if args.spool is None:
             raise UsageError(f"--live {args.live}: give --spool PATH, the file the stream's samples are written to")
         live = source.LiveSpec(args.live, args.spool, args.ros_keys, args.ros_domain, args.axes, args.stream_timeout_s)
-    return source.main(service_options(args), source.SourceSpec(recorded, args.speed, args.window), live)
+    return source.main(service_options(args, "source"), source.SourceSpec(recorded, args.speed, args.window), live)
 
 
 def cmd_subsystem(args) -> int:
     from ..runtime import subsystem
 
-    return subsystem.main(service_options(args), subsystem.SubsystemSpec(args.index, args.gains_only,
+    return subsystem.main(service_options(args, f"subsystem-{args.index}"), subsystem.SubsystemSpec(args.index, args.gains_only,
                                                                           args.tuning == "on", args.cpu))
 
 
 def cmd_coordinator(args, parser: argparse.ArgumentParser) -> int:
     from ..runtime import coordinator
 
-    options = service_options(args)
+    options = service_options(args, "coordinator")
     if args.spec:
         given = [f"--{d.replace('_', '-')}" for d in RUN_OPTIONS + ("report", "state_dir")
                  if getattr(args, d) != parser.get_default(d)]
@@ -307,6 +310,20 @@ def alignment_lines(report: dict) -> list[str]:
 
 
 # ---------------------------------------------------------------- make-certs
+def write_key_rings(out, run_id: str, subsystems: int) -> None:
+    """keys-<service>.json: each service's own links' keys (linkkeys), derived from a fresh master
+    that is not kept; every pair of subsystems gets a link (make-certs does not know the
+    decomposition's neighbours)."""
+    import secrets
+
+    from ..runtime.linkkeys import key_rings, run_links
+
+    for name, ring in key_rings(secrets.token_bytes(32), run_id, run_links(subsystems)).items():
+        path = out / f"keys-{name}.json"
+        path.write_text(ring.to_json())
+        path.chmod(0o600)
+
+
 def cmd_make_certs(args) -> int:
     from pathlib import Path
 
@@ -326,11 +343,12 @@ def cmd_make_certs(args) -> int:
     check_int(args.subsystems, "--subsystems", minimum=1, maximum=64)
     make_test_pki(out, args.host or ["localhost", "127.0.0.1"])
     secure_configs(out, args.run_id, args.listen, args.connect, args.subsystems)
+    write_key_rings(out, args.run_id, args.subsystems)
     payload = {"dir": str(out), "files": sorted(p.name for p in out.iterdir())}
     emit(args, payload, f"wrote {', '.join(payload['files'])} to {out}\n"
          f"router:   odfdist router --zenoh-config {out / 'router.json5'}\n"
          f"services: odfdist SERVICE --zenoh-config {out / 'service-SERVICE.json5'} --zenoh-mode client "
-         f"--run-id {args.run_id}\n"
+         f"--run-id {args.run_id} --key-file {out / 'keys-SERVICE.json'}\n"
          f"launch:   odfdist launch --router {args.connect} --run-id {args.run_id} --zenoh-mode client "
          f"--service-zenoh-config '{out / 'service-{service}.json5'}'")
     return 0
@@ -382,6 +400,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dashboard-host", default="127.0.0.1", help="dashboard address (0.0.0.0 in a container)")
     p.add_argument("--dashboard-hold-s", type=float, default=0.0,
                    help="keep the dashboard up this long after the run ends, s")
+    p.add_argument("--latency-window", type=int, default=10_000,
+                   help="the coordinator logs the latency percentiles of every this many steps (0: never)")
     p.add_argument("--bench-json", default=None,
                    help="benchmark results to show (default: out/bench/bench.json, else docs/bench/bench.json)")
     from .align import add_alignment_options, add_imu_options

@@ -231,6 +231,14 @@ def own_kalman(model_i: LinearStochasticSystem, dt_s: float, P0_i: np.ndarray) -
     return SubsystemKalman(dm, np.array(P0_i, dtype=float))
 
 
+def exchange_pairs(plan_parts: dict) -> set[tuple[int, int]]:
+    """The (i, j) (0-based) where subsystem i sends subsystem j a contribution each step."""
+    dec: OverlappingDecomposition = plan_parts["decomposition"]
+    holder = canonical_holders(dec)
+    return {(a.index, b.index) for a in dec.subsystems for b in dec.subsystems if a.index != b.index and
+            _outbound(dec, holder, plan_parts["model"], plan_parts["B"], a.index, b.index) is not None}
+
+
 def build_subsystem(plan_parts: dict, i: int, P0: np.ndarray | None) -> SubsystemFilter:
     """Subsystem i's filter from the shared parts (decomposition, model, B, mode).
 

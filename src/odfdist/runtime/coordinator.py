@@ -33,7 +33,7 @@ import numpy as np
 from ..filters.distributed import CentralizedReference, plan_parts
 from . import runreport, wire
 from .gainphase import GainEvent, GainOutcome, GainPhase
-from .keys import Keys, sender_index, subsystem_name
+from .keys import Keys, receivers_of, sender_index, subsystem_name
 from .runconfig import RunConfig
 from .savedstate import NO_REFERENCE, SavedState, config_hash, read_state, write_state
 from .service import (
@@ -154,6 +154,7 @@ class Coordinator:
         self.pending: dict[int, StepRecord] = {}
         self.state_dir = state_dir
         self.records = StepRecords(config.system.n_states, config.system.n_measurements, wire.STEP_WINDOW + 16)
+        self.records.keep_window = bool(spec.latency_window)
         # an IMU run's measurements as received, for the Kalman filter beside it at the end
         self.received_z = [] if prepared is not None else None
         self.ready: dict[str, dict] = {}
@@ -460,6 +461,10 @@ class Coordinator:
                 self._record(k, rec, x)
             if self.attitude_out is not None and time.monotonic() >= self.next_attitude_s:
                 self._publish_attitude(k, x)
+            if self.spec.latency_window and (k + 1) % self.spec.latency_window == 0:
+                w = records.window_summary()   # one line per window: what a soak reads
+                print(f"latency: steps {k + 1 - self.spec.latency_window}-{k + 1} median {w['median']} p99 {w['p99']} "
+                      f"max {w['max']} ms", flush=True)
             del self.pending[k]
             self.step += 1
             done.append(k)
@@ -645,8 +650,10 @@ class Coordinator:
             return f"--index: {index} is not a subsystem of run {self.svc.run!r} (it has {self.K}: 1 .. {self.K})"
         if self._subsystem_configs is None:
             run_key = getattr(self.svc, "key", None)
-            self._subsystem_configs = [wire.encode(c, run=self.svc.run, step=0, sender="coordinator", key=run_key)
-                                       for c in subsystem_configs(self.parts, self.config)]
+            self._subsystem_configs = [
+                wire.encode(c, run=self.svc.run, step=0, sender="coordinator", key=run_key,
+                            receivers=receivers_of(self.svc.keys.subsystem_config(c.index)))
+                for c in subsystem_configs(self.parts, self.config)]
         return self._subsystem_configs[int(index) - 1]
 
     def checkpoint_reply(self, key: str) -> bytes | None:
@@ -665,7 +672,7 @@ class Coordinator:
         # without the centralized trajectory (--check N or off) a time-varying subsystem replays its
         # own covariance recursion to the step (it does not depend on the measurements)
         return wire.encode(wire.Checkpoint(index, x, P), run=self.svc.run, step=step, sender="coordinator",
-                           key=getattr(self.svc, "key", None))
+                           key=getattr(self.svc, "key", None), receivers=receivers_of(key))
 
     # ---------------------------------------------------------------- speedup, report
     def time_centralized_steps(self) -> None:
@@ -749,7 +756,8 @@ def _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, 
     coord = Coordinator(svc, config, spec, dashboard, Path(spec.state_dir) if spec.state_dir else None, prepared,
                         centralized, attitude_out)
     resumed = coord.resume()
-    config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator", key=options.key)
+    config_bytes = wire.encode(config.message(), run=svc.run, step=0, sender="coordinator", key=options.key,
+                               receivers=receivers_of(svc.keys.config))
     config_queries = session.declare_queryable(svc.keys.config)
     subsystem_queries = session.declare_queryable(svc.keys.subsystem_config())
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))

@@ -81,12 +81,43 @@ def sender_fits(msg, key: str) -> bool:
     return False
 
 
+def receivers_of(key: str):
+    """Who hears a message put (or a reply given) on ``key`` (a key expression of a run): a predicate
+    on service names, for the seal's tags (linkkeys: one per receiver the sender has a link to)."""
+    parts = key.split("/")[2:]
+    head = parts[0] if parts else ""
+    subsystem = lambda name: name.startswith("subsystem-")  # noqa: E731
+    if head == "measurement":
+        return lambda name: name == "coordinator" or subsystem(name)
+    if head == "control":
+        return (lambda name: name == "source") if parts[1:] == ["ack"] else (lambda name: name != "coordinator")
+    if head in ("status", "estimate"):
+        return lambda name: name == "coordinator"
+    if head == "exchange" and len(parts) > 1:
+        return lambda name, to=parts[1]: name == f"subsystem-{to}"
+    if head in ("config", "checkpoint") and len(parts) > 1 or head == "gain" and parts[1:2] == ["request"]:
+        return lambda name, index=parts[-1]: name == f"subsystem-{index}"
+    if head == "config":
+        return lambda name: name != "coordinator"
+    if head == "gain":   # a reply: the coordinator, and the peers weighing their overlap by it
+        return lambda name: name == "coordinator" or subsystem(name)
+    return lambda name: True
+
+
 class Keys:
     """The key expressions of one run."""
 
     def __init__(self, run: str) -> None:
         self.run = check_run_id(run)
         self.root = f"{PREFIX}/{run}"
+        self._receivers: dict[str, object] = {}
+
+    def receivers(self, key: str):
+        """:func:`receivers_of`, kept per key."""
+        found = self._receivers.get(key)
+        if found is None:
+            found = self._receivers[key] = receivers_of(key)
+        return found
 
     @property
     def config(self) -> str:

@@ -27,6 +27,7 @@ from typing import Callable
 from ..errors import OdfdistError
 from ..model.checks import output_folder
 from .service import PARENT_ENV
+from .linkkeys import LINK_KEYS_ENV
 from .spec import RUN_KEY_ENV, LaunchSpec
 
 
@@ -98,7 +99,9 @@ class Cluster:
         """Start ``python -m odfdist ARGV`` as service ``name``; ``prefix`` runs it through another
         command (``["ip", "netns", "exec", NS]`` puts it on a test host of its own)."""
         log_path = self.log_dir / f"{name}.log"
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(env or {})}
+        # the run's master secret stays with launch: a service holds its own links' keys only
+        inherited = {k: v for k, v in os.environ.items() if k not in (RUN_KEY_ENV, LINK_KEYS_ENV)}
+        env = {**inherited, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()), **(env or {})}
         prefix = list(prefix or [])
         proc = Proc(name, self._spawn(argv, env, log_path, "wb", prefix), log_path, list(argv), env, prefix=prefix)
         self.procs.append(proc)
@@ -292,15 +295,38 @@ class Watchdog:
 ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def check_run_plan(spec: LaunchSpec) -> None:
+def check_run_plan(spec: LaunchSpec) -> dict[int, set[int]]:
     """Build the run here first (scenario, decomposition, every subsystem's gain in fixed mode),
-    so that a run that cannot work fails with one line before any process starts."""
-    from ..filters.distributed import plan_parts
+    so that a run that cannot work fails with one line before any process starts; returns each
+    subsystem's neighbours (1-based: those it exchanges contributions with, either way)."""
+    from ..filters.distributed import exchange_pairs, plan_parts
     from .steprecords import check_record_size
 
     config = spec.run.config()
     check_record_size(config)
-    plan_parts(config.system.scaled(), config.subsystems, config.mode, config.rate_hz)
+    parts = plan_parts(config.system.scaled(), config.subsystems, config.mode, config.rate_hz)
+    neighbours: dict[int, set[int]] = {i: set() for i in range(1, config.n_subsystems + 1)}
+    for i, j in exchange_pairs(parts):
+        neighbours[i + 1].add(j + 1)
+        neighbours[j + 1].add(i + 1)
+    return neighbours
+
+
+class LinkKeys:
+    """The run's key rings, derived by launch from its master secret (linkkeys): each service's
+    environment gets its own ring only."""
+
+    def __init__(self, master: bytes, run_id: str, n_subsystems: int) -> None:
+        self.master, self.run_id, self.n = master, run_id, n_subsystems
+        self.neighbours: dict[int, set[int]] | None = None
+
+    def env(self, service: str) -> dict[str, str]:
+        from .linkkeys import LINK_KEYS_ENV, key_rings, run_links
+
+        if service.startswith("subsystem-") and self.neighbours is None:
+            raise LaunchError("the subsystems' links need the decomposition (check_run_plan) first")
+        ring = key_rings(self.master, self.run_id, run_links(self.n, self.neighbours or {}))[service]
+        return {LINK_KEYS_ENV: ring.to_json()}
 
 
 def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
@@ -315,15 +341,18 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     live = spec.run.imu is not None and spec.run.imu.live
     if live and spec.speed > 0:
         raise LaunchError(f"--speed {spec.speed:g}: a live stream ({spec.run.imu.stream}) comes at its own pace")
+    # the run's secret: the master of its link keys (linkkeys), in no service's hands; each service
+    # gets its own links' keys in its environment (never on a command line).  A deployment across
+    # hosts derives them the same way (make-certs), or shares one key (ODFDIST_RUN_KEY).
+    given = os.environ.get(RUN_KEY_ENV)
+    links = LinkKeys(bytes.fromhex(given) if given else secrets.token_bytes(32), run_id,
+                     len(spec.run.subsystem_states()))
     if not live:
-        check_run_plan(spec)   # a live run's model needs the stream's coarse window: checked once it is in
+        links.neighbours = check_run_plan(spec)   # a live run's model needs the stream's coarse window
     if spec.router:
         check_router(spec.router)
     log_dir, temporary = prepare_log_dir(spec.log_dir, run_id)
     cluster = Cluster(log_dir)
-    # the run's secret: in the environment of its services only (never on a command line); a
-    # deployment across hosts gives each service the same key (ODFDIST_RUN_KEY or --key-file)
-    key_env = {RUN_KEY_ENV: os.environ.get(RUN_KEY_ENV) or secrets.token_hex(32)}
     report_path = log_dir / "report.json"
     t0 = time.perf_counter()
     signals = []
@@ -373,19 +402,19 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
             # the source records the stream from now on; the model comes from its spool's coarse window
             run = replace(run, imu=replace(run.imu, path=str(log_dir / "stream.csv")))
             source = cluster.start("source", [*source_argv, *live_source_options(spec, run)],
-                                   env={**key_env, **ONE_BLAS_THREAD})
+                                   env={**links.env("source"), **ONE_BLAS_THREAD})
             wait_for_coarse_window(run, source, spec, on_notice)
-            check_run_plan(replace(spec, run=run))
+            links.neighbours = check_run_plan(replace(spec, run=run))
         spec_path.write_text(run.to_json())
         coordinator = cluster.start("coordinator", ["coordinator", *common, *zenoh_config("coordinator"), "--spec",
-                                                    str(spec_path)], env={**key_env, **ONE_BLAS_THREAD})
+                                                    str(spec_path)], env={**links.env("coordinator"), **ONE_BLAS_THREAD})
         progress = Progress(coordinator, on_step, on_notice)
         if not live:
-            cluster.start("source", source_argv, env={**key_env, **ONE_BLAS_THREAD})
+            cluster.start("source", source_argv, env={**links.env("source"), **ONE_BLAS_THREAD})
         k = len(run.subsystem_states())
         for i in range(1, k + 1):
             cluster.start(f"subsystem-{i}", ["subsystem", *common, *zenoh_config(f"subsystem-{i}"), "--index", str(i)],
-                          env={**key_env, **ONE_BLAS_THREAD})
+                          env={**links.env(f"subsystem-{i}"), **ONE_BLAS_THREAD})
         deadline = time.monotonic() + spec.timeout_s
         watchdog = Watchdog(cluster, progress, stall_s=spec.run.step_timeout_s / 2)
         while True:

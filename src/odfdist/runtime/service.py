@@ -9,7 +9,6 @@ service (logging, stop signals, the router reachable or a one-line error).
 
 from __future__ import annotations
 
-import hmac
 import logging
 import math
 import os
@@ -123,9 +122,11 @@ class Service:
     INBOX_MAX = 4096      # messages waiting for the main loop; beyond, new ones are dropped and counted
 
     def __init__(self, name: str, run: str, session, stop_event: threading.Event | None = None,
-                 key: bytes | None = None) -> None:
-        """key : the run's secret; with it every message sent is tagged and every message received
-        must verify (wire's reason "mac"), and its sender must be one that may send it ("sender")."""
+                 key=None) -> None:
+        """key : this service's key ring (linkkeys.KeyRing: its own links' keys) or the run's one
+        shared key (bytes); with it every message sent is sealed (a tag per receiver) and every
+        message received must verify (wire's reason "mac"), and its sender must be one that may
+        send it ("sender")."""
         self.name = name
         self.key = key
         self.keys = Keys(run)
@@ -246,7 +247,8 @@ class Service:
 
     def send(self, key: str, body: wire.Body, step: int) -> None:
         """Publish one message (body checked against its schema by :func:`wire.encode`)."""
-        payload = wire.encode(body, run=self.run, step=step, sender=self.name, key=self.key)
+        payload = wire.encode(body, run=self.run, step=step, sender=self.name, key=self.key,
+                              receivers=self.keys.receivers(key))
         if self.faults.active:
             action = self.faults.plan(body.TYPE)
             if action == "drop":
@@ -313,25 +315,27 @@ class Service:
                            f"(last: {last_error})")
 
     def _refusal(self, data: bytes, query_key: str) -> tuple[str, bool]:
-        """An error reply's text, and whether it is genuine: tagged under the run's key, for this
-        query's key, by whoever holds it (:func:`refusal_payload`), or any text in a run without a key."""
+        """An error reply's text, and whether it is genuine: sealed by the coordinator for this query's
+        key (:func:`refusal_payload`), or any text in a run without a key."""
         if self.key is None:
             return data.decode(errors="replace"), True
-        body = data[wire.MAC_BYTES:]
-        genuine = len(data) > wire.MAC_BYTES and hmac.compare_digest(
-            data[:wire.MAC_BYTES], wire.mac(self.key, query_key.encode() + b"\0" + body))
-        return (body if genuine else data).decode(errors="replace"), genuine
+        try:
+            sender, body = wire.opened(data, self.key, query_key.encode() + b"\0")
+        except wire.WireError:
+            return data.decode(errors="replace"), False
+        return bytes(body).decode(errors="replace"), sender == wire.service_id("coordinator")
 
     def fetch_config(self, timeout_s: float) -> wire.Message:
         return self.query(self.keys.config, wire.Config, timeout_s, "configuration")
 
 
-def refusal_payload(text: str, key: bytes | None, query_key: str) -> bytes:
-    """An error reply to the query on ``query_key``, tagged under the run's key and bound to that
-    key expression, so that the querier acts on it only if it is genuine and its own
-    (:meth:`Service._refusal`)."""
-    data = text.encode()
-    return data if key is None else wire.mac(key, query_key.encode() + b"\0" + data) + data
+def refusal_payload(text: str, key, query_key: str) -> bytes:
+    """The coordinator's error reply to the query on ``query_key``, sealed by its key (ring or shared)
+    and bound to that key expression, so that the querier acts on it only if it is genuine and its
+    own (:meth:`Service._refusal`)."""
+    from .keys import receivers_of
+
+    return wire.sealed(text.encode(), "coordinator", key, receivers_of(query_key), query_key.encode() + b"\0")
 
 
 def install_stop_signals(stop_event: threading.Event) -> None:

@@ -29,21 +29,48 @@ LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 RUN_KEY_ENV = "ODFDIST_RUN_KEY"   # the run's secret, hex, handed by launch to its services
 
 
+def service_key(key_file: str | None = None, service: str | None = None):
+    """A service's key: the key ring launch handed it (linkkeys.LINK_KEYS_ENV: its own links' keys),
+    else a --key-file holding its ring (JSON, as make-certs writes) or the run's one key (hex), else
+    ODFDIST_RUN_KEY, else None (messages are then not authenticated)."""
+    from .linkkeys import KeyRing, ring_from_environment
+
+    if key_file is None and service is not None:
+        ring = ring_from_environment(service)
+        if ring is not None:
+            return ring
+    if key_file is not None:
+        text = _secret_file(key_file)
+        if text.startswith("{"):
+            ring = KeyRing.from_json(text, f"--key-file {key_file}")
+            if service is not None and ring.own != service:
+                raise InputError(f"--key-file {key_file}: the key ring of {ring.own!r}, not of {service!r}")
+            return ring
+    return run_key(key_file)
+
+
+def _secret_file(key_file: str) -> str:
+    """The text of a key file that only its owner may read."""
+    import stat
+
+    path = Path(key_file)
+    try:
+        mode = path.stat().st_mode
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"--key-file: cannot read {key_file!r} ({exc})") from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise InputError(f"--key-file: {key_file!r} is readable by others (chmod 600 it)")
+    return text
+
+
 def run_key(key_file: str | None = None) -> bytes | None:
     """The run's secret: from ``key_file`` (--key-file; it must not be readable by others), else
     from the environment (ODFDIST_RUN_KEY), else None (messages are then not authenticated)."""
     import os
-    import stat
 
     if key_file is not None:
-        path = Path(key_file)
-        try:
-            mode = path.stat().st_mode
-            text = path.read_text(encoding="ascii").strip()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"--key-file: cannot read {key_file!r} ({exc})") from None
-        if mode & (stat.S_IRWXG | stat.S_IRWXO):
-            raise InputError(f"--key-file: {key_file!r} is readable by others (chmod 600 it)")
+        text = _secret_file(key_file)
     else:
         text = os.environ.get(RUN_KEY_ENV, "").strip()
         if not text:
@@ -207,7 +234,8 @@ class RunSpec:
     says what the measured latency is: one step's own (1) or one step's with the queue (more);
     attitude_out : an IMU run's attitude published while aligning and at the end as ROS 2
     sensor_msgs/Imu (``ros2:/TOPIC`` or ``zenoh:KEY``; None: only the native JSON on
-    ``odf/<run>/attitude``), with ros_keys and ros_domain.
+    ``odf/<run>/attitude``), with ros_keys and ros_domain; latency_window : every this many steps
+    the coordinator prints the window's latency percentiles (0: never).
     """
 
     scenario: str = "paper"
@@ -230,6 +258,7 @@ class RunSpec:
     attitude_out: str | None = None
     ros_keys: str = "rmw_zenoh"
     ros_domain: int = 0
+    latency_window: int = 10_000
 
     def __post_init__(self) -> None:
         from ..filters.structured import DESIGNS
@@ -239,6 +268,7 @@ class RunSpec:
                 raise InputError(f"--publish-attitude {self.attitude_out}: an IMU run's option (--imu)")
             self.attitude_stream()
         check_int(self.window, "--window", minimum=1, maximum=wire.STEP_WINDOW)
+        check_int(self.latency_window, "--latency-window", minimum=0)
         if self.design not in DESIGNS:
             raise InputError(f"--design: {self.design!r} is not one of {list(DESIGNS)}")
         if self.design != "paper" and self.mode != "fixed":

@@ -67,6 +67,8 @@ class StepRecords:
         self.max_abs_diff = 0.0
         self.max_rel_diff = 0.0
         self.latencies = Reservoir(self.LATENCY_KEEP)
+        self.window: list[float] = []     # the latencies since the last window_summary
+        self.keep_window = False          # whether they are kept (someone calls window_summary)
 
     def row(self, k: int) -> int:
         return k % self.capacity
@@ -80,6 +82,17 @@ class StepRecords:
 
     def latency(self, ms: float) -> None:
         self.latencies.add(ms)
+        if self.keep_window:
+            self.window.append(ms)
+
+    def window_summary(self) -> dict:
+        """{median, p99, max} of the latencies since the last call (ms), and forget them."""
+        lat = np.asarray(self.window, dtype=float)
+        self.window = []
+        if not lat.size:
+            return {"median": None, "p99": None, "max": None}
+        i = min(lat.size - 1, int(0.99 * lat.size))
+        return {"median": float(np.median(lat)), "p99": float(np.partition(lat, i)[i]), "max": float(lat.max())}
 
     def latency_summary(self) -> dict:
         """{median, p99} of the sampled latencies, ms (None before any)."""

@@ -36,10 +36,18 @@ endian float64) and must be finite; enums travel as their string values.
 (counted by the services) and a message naming the field and the value.  Shapes are
 checked against what the receiver expects.
 
-Authentication: with the run's secret key (``key``), a message is ``tag + envelope`` (or
-``tag + frame``), the tag keyed BLAKE2b(key, envelope) of MAC_BYTES; :func:`decode` with the key rejects a
-message whose tag does not verify (reason "mac") before it unpacks anything.  ``launch``
-hands its services the key in the environment (ODFDIST_RUN_KEY, never on a command line).
+Authentication: a message is sealed, ``seal + envelope`` (or ``seal + frame``):
+
+    sender id (u8) | count (u8) | count x (receiver id (u8), tag (MAC_BYTES)) | data
+
+each tag keyed BLAKE2b over the sender id and the data under the key of the link from the sender to that
+receiver (:mod:`.linkkeys`: one key per pair of services that talk, so that a service can
+forge only on its own links), or, with one run key shared by all (``key`` bytes: the bench's
+workers, a deployment given ODFDIST_RUN_KEY), one tag for receiver ANY_RECEIVER.
+:func:`decode` rejects a message whose tag for this receiver does not verify (reason "mac")
+before it unpacks anything, and one whose envelope names another sender than the seal's
+("sender").  ``launch`` hands each service its own keys in the environment, never on a
+command line.
 
 Message types (``TYPE`` of each body class)
 -------------------------------------------
@@ -92,10 +100,91 @@ MAC_BYTES = 16     # a 128-bit tag
 STEP_WINDOW = 256  # receivers reject messages for steps further ahead of their own (bounded buffers)
 
 
-def mac(key: bytes, data) -> bytes:
-    """The tag of ``data`` (bytes-like) under ``key`` (at most 64 bytes): keyed BLAKE2b with a
-    MAC_BYTES digest (RFC 7693 sec. 2.9, BLAKE2's own MAC mode; one call, half HMAC-SHA256's cost)."""
-    return hashlib.blake2b(data, key=key, digest_size=MAC_BYTES).digest()
+def mac(key: bytes, data, context: bytes = b"") -> bytes:
+    """The tag of ``context + data`` (bytes-like) under ``key`` (at most 64 bytes): keyed BLAKE2b
+    with a MAC_BYTES digest (RFC 7693 sec. 2.9, BLAKE2's own MAC mode; one call, half
+    HMAC-SHA256's cost).  ``context`` binds the tag to what is not sent (a query's key)."""
+    h = hashlib.blake2b(context, key=key, digest_size=MAC_BYTES)
+    h.update(data)
+    return h.digest()
+
+
+ANY_RECEIVER = 255     # a seal's receiver id for a tag under the run's one shared key
+OTHER_SENDER = 254     # the id of a sender that is none of a run's services
+_SEAL_ENTRY = 1 + MAC_BYTES
+
+
+def service_id(name: str) -> int:
+    """A service's id in a seal: coordinator 0, source 1, subsystem-i 1 + i (i = 1 .. 250),
+    bench 252; any other name OTHER_SENDER."""
+    if name == "coordinator":
+        return 0
+    if name == "source":
+        return 1
+    if name == "bench":
+        return 252
+    head, _, tail = name.rpartition("-")
+    if head == "subsystem" and tail.isascii() and tail.isdigit() and 1 <= int(tail) <= 250:
+        return 1 + int(tail)
+    return OTHER_SENDER
+
+
+def seal(data, sender: str, tags) -> bytes:
+    """``data`` behind its seal: ``tags`` is [(receiver id, tag)] (1 to 255 of them)."""
+    if not 1 <= len(tags) <= 255:
+        raise WireError("mac", f"seal: {len(tags)} tags (1 to 255)")
+    return b"".join((bytes((service_id(sender), len(tags))), *(bytes((r,)) + t for r, t in tags), data))
+
+
+def unseal(payload) -> tuple[int, dict[int, bytes], memoryview]:
+    """(sender id, {receiver id: tag}, data) of a sealed payload; WireError "mac" if it has no seal."""
+    view = memoryview(payload)
+    if len(view) < 2 or view[1] == 0 or len(view) <= 2 + view[1] * _SEAL_ENTRY:
+        raise WireError("mac", "payload: no seal (sender, tags) before the data: not authenticated")
+    count, end = view[1], 2 + view[1] * _SEAL_ENTRY
+    tags = {view[2 + i * _SEAL_ENTRY]: bytes(view[3 + i * _SEAL_ENTRY:2 + (i + 1) * _SEAL_ENTRY]) for i in range(count)}
+    return view[0], tags, view[end:]
+
+
+def tag_context(sender_id: int, context: bytes = b"") -> bytes:
+    """What a seal's tags cover besides the data: the sender's id (so that it is authenticated too)
+    and the caller's context."""
+    return bytes((sender_id,)) + context
+
+
+def seal_shared(key: bytes, sender: str, data, context: bytes = b"") -> bytes:
+    """Sealed under the run's one shared key: a single tag, for any receiver."""
+    return seal(data, sender, [(ANY_RECEIVER, mac(key, data, tag_context(service_id(sender), context)))])
+
+
+def open_shared(key: bytes, payload, context: bytes = b"") -> tuple[int, memoryview]:
+    """(sender id, data) of a payload sealed under the shared key; WireError "mac" if its tag fails."""
+    sender, tags, data = unseal(payload)
+    tag = tags.get(ANY_RECEIVER)
+    if tag is None or not hmac.compare_digest(tag, mac(key, data, tag_context(sender, context))):
+        raise WireError("mac", "payload: its tag does not verify under the run's key (forged, or another run's)")
+    return sender, data
+
+
+def sealed(data, sender: str, key, receivers=None, context: bytes = b"") -> bytes:
+    """``data`` sealed by ``key``: None (sent as it is), the shared run key (bytes), or a key ring
+    (linkkeys.KeyRing: a tag for each of its peers that ``receivers`` (a predicate on service
+    names) says hears it)."""
+    if key is None:
+        return bytes(data)
+    if isinstance(key, (bytes, bytearray)):
+        return seal_shared(key, sender, data, context)
+    return key.seal(data, receivers, context)
+
+
+def opened(payload, key, context: bytes = b"") -> tuple[int | None, memoryview]:
+    """(sender id, data) of a payload under ``key`` (None: not sealed; bytes: the shared run key; a
+    key ring: this receiver's tag under the claimed sender's link key)."""
+    if key is None:
+        return None, memoryview(payload)
+    if isinstance(key, (bytes, bytearray)):
+        return open_shared(key, payload, context)
+    return key.open(payload, context)
 
 
 class WireError(InputError):
@@ -315,15 +404,16 @@ def _check_step(step: Any) -> int:
 
 
 # ------------------------------------------------------------------ encoding
-def encode(body: Body, *, run: str, step: int, sender: str, key: bytes | None = None) -> bytes:
-    """Pack one message (tagged with ``key`` when given); every field of ``body`` is checked
+def encode(body: Body, *, run: str, step: int, sender: str, key=None, receivers=None) -> bytes:
+    """Pack one message (sealed by ``key`` when given: the shared run key, or a key ring with the
+    ``receivers`` the message's key reaches, :func:`sealed`); every field of ``body`` is checked
     against its type first.
 
     Raises WireError naming the field when a body does not fit its schema, so a bug shows
     at the sender rather than as a receiver's timeout.
     """
     if type(body) in FRAME_CODES:
-        return encode_frame(body, run=run, step=step, sender=sender, key=key)
+        return encode_frame(body, run=run, step=step, sender=sender, key=key, receivers=receivers)
     schema = SCHEMAS.get(getattr(body, "TYPE", None))
     if schema is None or type(body) is not BODY_TYPES[body.TYPE]:
         raise WireError("type", f"body: {type(body).__name__} is not a message body type")
@@ -345,7 +435,7 @@ def encode(body: Body, *, run: str, step: int, sender: str, key: bytes | None = 
             packed[name] = _scalar(f"{body.TYPE}.{name}", kind, value)
     data = msgpack.packb({"v": SCHEMA_VERSION, "type": body.TYPE, "run": run, "step": _check_step(int(step)),
                           "sender": sender, "t_ns": time.time_ns(), "body": packed}, use_bin_type=True)
-    return data if key is None else mac(key, data) + data
+    return sealed(data, sender, key, receivers)
 
 
 @dataclass(frozen=True)
@@ -367,10 +457,11 @@ class Message:
 # ------------------------------------------------------------------ decoding
 def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type, ...] | None = None,
            shapes: Mapping[str, tuple] | None = None, max_bytes: int = 64 * 1024 * 1024,
-           key: bytes | None = None) -> Message:
+           key=None) -> Message:
     """Unpack and validate one message.
 
-    key : the run's secret: the message's tag must verify (reason "mac"), checked first.
+    key : the shared run key (bytes) or this receiver's key ring: the message's seal must verify
+    (reason "mac"), checked first, and name the sender its envelope names (reason "sender").
     run : reject a message of another run (reason "run").
     expect : the body class(es) this receiver accepts (reason "type").
     shapes : expected shapes of array fields, by field name (reason "shape").
@@ -380,11 +471,14 @@ def decode(payload: bytes, *, run: str | None = None, expect: type | tuple[type,
     if len(payload) > max_bytes:
         raise WireError("size", f"payload: {len(payload)} bytes exceeds {max_bytes}")
     size = len(payload)
-    if key is not None:
-        data = memoryview(payload)[MAC_BYTES:]
-        if size <= MAC_BYTES or not hmac.compare_digest(payload[:MAC_BYTES], mac(key, data)):
-            raise WireError("mac", "payload: its tag does not verify under the run's key (forged, or another run's)")
-        payload = data
+    sender_id, payload = opened(payload, key)
+    msg = _decode_data(payload, size, run, expect, shapes, max_bytes)
+    if sender_id is not None and service_id(msg.sender) != sender_id:
+        raise WireError("sender", f"envelope: sender {msg.sender!r}, the seal's is service {sender_id}")
+    return msg
+
+
+def _decode_data(payload, size: int, run, expect, shapes, max_bytes: int) -> Message:
     if len(payload) and payload[0] == FRAME_MAGIC:
         return decode_frame(payload, size, run, (expect,) if isinstance(expect, type) else expect, shapes)
     try:
@@ -468,8 +562,8 @@ def _small_int(field: str, value, limit: int) -> int:
     return value
 
 
-def encode_frame(body: Body, *, run: str, step: int, sender: str, key: bytes | None = None) -> bytes:
-    """One step message as a frame (module docstring), tagged with ``key`` when given; its fields
+def encode_frame(body: Body, *, run: str, step: int, sender: str, key=None, receivers=None) -> bytes:
+    """One step message as a frame (module docstring), sealed by ``key`` when given; its fields
     are checked (kinds, dimensions, finite) so that a bug shows at the sender."""
     command = target = dim_b = 0
     if type(body) is Exchange:
@@ -502,7 +596,7 @@ def encode_frame(body: Body, *, run: str, step: int, sender: str, key: bytes | N
     head = _HEADER.pack(FRAME_MAGIC, FRAME_VERSION, FRAME_CODES[type(body)], command, target, len(run_b),
                         len(sender_b), _check_step(int(step)), time.time_ns(), dim_a, dim_b)
     data = b"".join((head, names, bytes(-len(names) % 8), *(a.tobytes() for a in arrays)))
-    return data if key is None else mac(key, data) + data
+    return sealed(data, sender, key, receivers)
 
 
 def _frame_floats(cls: type, dim_a: int, dim_b: int) -> int:

@@ -1,0 +1,230 @@
+"""Soak: a long unpaced distributed run, every service watched as it goes.
+
+    python benchmarks/soak.py [--steps 1000000] [--every 10000] [--chain-steps 100000] [--json] [--figure PNG]
+
+Runs ``launch`` (the paper's INS model, fixed gains, 8 measurements in flight, every step checked
+against the centralized filter), and then a chain (n = 100, K = 4, time-varying), and samples at
+every ``--every`` steps, for each service (router, coordinator, source, subsystems): its resident
+memory (VmRSS), its open file descriptors, its log's size, and the coordinator's latency
+percentiles of the window just ended (its ``latency:`` lines, ``--latency-window``).
+
+It passes when, for every service, memory and descriptors are flat (the mean of the last tenth
+of the samples within 10 % of the second tenth's: the first tenth is the warm-up), the logs grow
+by no more than ``LOG_BYTES_PER_WINDOW`` a window (the coordinator's progress lines, a couple a
+second, for launch; nothing per step), the windows' p99 latency stable (the last tenth's median
+within a factor ``P99_FACTOR`` of the second tenth's), and the run exact (the contracted estimate
+equal to the centralized one to 1e-9 at every checked step).  Exit status 1 when it does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from odfdist.runtime.launch import child_processes, launch
+from odfdist.runtime.spec import LaunchSpec, RunSpec
+
+FLAT = 0.10                     # last tenth within 10 % of the second tenth
+P99_FACTOR = 1.5                # the windows' p99 latency: last tenth's within this factor of the second tenth's
+LOG_BYTES_PER_WINDOW = 8192     # progress lines only: about 60 bytes, twice a second
+EXACT = 1e-9
+LATENCY_LINE = re.compile(r"^latency: steps (\d+)-(\d+) median (\S+) p99 (\S+) max (\S+) ms")
+
+
+def service_name(cmdline: str) -> str | None:
+    """The odfdist service a child process runs (router, coordinator, source, subsystem-i)."""
+    parts = cmdline.split()
+    if "odfdist" not in cmdline:
+        return None
+    for name in ("router", "coordinator", "source"):
+        if name in parts:
+            return name
+    if "subsystem" in parts and "--index" in parts:
+        return f"subsystem-{parts[parts.index('--index') + 1]}"
+    return None
+
+
+def proc_sample(pid: int) -> tuple[float | None, int | None]:
+    """(VmRSS MB, open descriptors) of a process, None where it is gone."""
+    try:
+        rss = next(int(line.split()[1]) / 1024 for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                   if line.startswith("VmRSS:"))
+        fds = len(os.listdir(f"/proc/{pid}/fd"))
+    except (OSError, StopIteration):
+        return None, None
+    return rss, fds
+
+
+class Watcher:
+    """launch's on_step: a sample of every service at the run's first progress line and each time the
+    run passes a multiple of ``every`` (the services are gone by its last step)."""
+
+    def __init__(self, log_dir: Path, every: int) -> None:
+        self.log_dir, self.every = log_dir, every
+        self.next = 0
+        self.samples: list[dict] = []
+
+    def __call__(self, step: int, steps: int) -> None:
+        if step < self.next:
+            return
+        self.next = (step // self.every + 1) * self.every
+        services = {}
+        for pid, cmd in child_processes(os.getpid()).items():
+            name = service_name(cmd)
+            if name is None:
+                continue
+            rss, fds = proc_sample(pid)
+            log = self.log_dir / f"{name}.log"
+            services[name] = {"rss_mb": rss, "fds": fds, "log_bytes": log.stat().st_size if log.exists() else 0}
+        self.samples.append({"step": step, "t": time.monotonic(), "services": services})
+
+
+def latency_windows(log_dir: Path) -> list[dict]:
+    out = []
+    for line in (log_dir / "coordinator.log").read_text(errors="replace").splitlines():
+        m = LATENCY_LINE.match(line)
+        if m and m.group(4) != "None":
+            out.append({"step": int(m.group(2)), "median_ms": float(m.group(3)), "p99_ms": float(m.group(4)),
+                        "max_ms": float(m.group(5))})
+    return out
+
+
+def tenths(values: list[float]) -> tuple[float, float]:
+    """(mean of the second tenth, mean of the last tenth) of a series of at least 10."""
+    n = len(values)
+    size = max(1, n // 10)
+    second, last = values[size:2 * size], values[n - size:]
+    return statistics.fmean(second), statistics.fmean(last)
+
+
+def verdict(samples: list[dict], windows: list[dict], report: dict) -> dict:
+    """What was held: per service memory, descriptors and log growth; p99 stability; exactness."""
+    checks = {}
+    names = sorted({name for s in samples for name in s["services"]})
+    for name in names:
+        series = [s["services"][name] for s in samples if name in s["services"] and s["services"][name]["rss_mb"]]
+        if len(series) < 10:
+            checks[name] = {"ok": False, "why": f"{len(series)} samples (at least 10 needed)"}
+            continue
+        rss2, rss10 = tenths([v["rss_mb"] for v in series])
+        fd2, fd10 = tenths([float(v["fds"]) for v in series])
+        logs = [v["log_bytes"] for v in series]
+        growth = max(b - a for a, b in zip(logs, logs[1:])) if len(logs) > 1 else 0
+        ok = abs(rss10 - rss2) <= FLAT * rss2 and abs(fd10 - fd2) <= FLAT * max(fd2, 1.0) and \
+            growth <= LOG_BYTES_PER_WINDOW
+        checks[name] = {"ok": ok, "rss_mb_second_tenth": rss2, "rss_mb_last_tenth": rss10, "fds_second_tenth": fd2,
+                        "fds_last_tenth": fd10, "log_bytes_end": logs[-1], "log_growth_max_per_window": growth}
+    p99 = [w["p99_ms"] for w in windows]
+    if len(p99) >= 10:
+        second, last = tenths(p99)
+        checks["p99_latency"] = {"ok": last <= P99_FACTOR * second, "second_tenth_ms": second, "last_tenth_ms": last,
+                                 "windows": len(p99)}
+    else:
+        checks["p99_latency"] = {"ok": False, "why": f"{len(p99)} latency windows (at least 10 needed)"}
+    rel = report.get("max_rel_diff")
+    checks["exact"] = {"ok": rel is not None and rel <= EXACT and report["check"]["steps_checked"] == report["steps"],
+                       "max_rel_diff": rel, "steps_checked": report["check"]["steps_checked"]}
+    checks["complete"] = {"ok": report["steps"] == report["steps_planned"], "steps": report["steps"]}
+    return {"ok": all(c["ok"] for c in checks.values()), "checks": checks}
+
+
+def soak(run: RunSpec, steps: int, every: int, label: str) -> dict:
+    """One watched run of ``steps`` steps; its samples, latency windows, verdict."""
+    with tempfile.TemporaryDirectory(prefix="odfdist-soak-") as tmp:
+        log_dir = Path(tmp) / "logs"
+        watcher = Watcher(log_dir, every)
+        t0 = time.perf_counter()
+        report = launch(LaunchSpec(run=run, log_dir=str(log_dir), window=8, timeout_s=7 * 24 * 3600.0),
+                        on_step=watcher)
+        wall = time.perf_counter() - t0
+        windows = latency_windows(log_dir)
+    return {"label": label, "steps": steps, "every": every, "wall_s": wall, "steps_per_s": steps / wall,
+            "samples": watcher.samples, "latency_windows": windows, "verdict": verdict(watcher.samples, windows, report),
+            "latency_ms": report["latency_ms"], "max_rel_diff": report["max_rel_diff"]}
+
+
+def table(result: dict) -> str:
+    lines = [f"{result['label']}: {result['steps']} steps in {result['wall_s']:.0f} s ({result['steps_per_s']:.0f} steps/s), "
+             f"sampled every {result['every']} steps: {'PASS' if result['verdict']['ok'] else 'FAIL'}"]
+    for name, c in result["verdict"]["checks"].items():
+        if "why" in c:
+            lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: {c['why']}")
+        elif name == "p99_latency":
+            lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: second tenth {c['second_tenth_ms']:.3f} ms, "
+                         f"last tenth {c['last_tenth_ms']:.3f} ms ({c['windows']} windows)")
+        elif name == "exact":
+            lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: max rel diff {c['max_rel_diff']:.3g} over "
+                         f"{c['steps_checked']} checked steps")
+        elif name == "complete":
+            lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: {c['steps']} steps")
+        else:
+            lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: resident {c['rss_mb_second_tenth']:.1f} -> "
+                         f"{c['rss_mb_last_tenth']:.1f} MB, descriptors {c['fds_second_tenth']:.0f} -> "
+                         f"{c['fds_last_tenth']:.0f}, log {c['log_bytes_end']} bytes (at most "
+                         f"{c['log_growth_max_per_window']} a window)")
+    return "\n".join(lines)
+
+
+def figure(results: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(results), 2, figsize=(11, 3.6 * len(results)), squeeze=False)
+    for row, result in zip(axes, results):
+        for name in sorted({n for s in result["samples"] for n in s["services"]}):
+            xs = [s["step"] for s in result["samples"] if name in s["services"] and s["services"][name]["rss_mb"]]
+            ys = [s["services"][name]["rss_mb"] for s in result["samples"]
+                  if name in s["services"] and s["services"][name]["rss_mb"]]
+            row[0].plot(xs, ys, label=name, lw=1)
+        row[0].set_ylabel("resident memory (MB)")
+        row[0].set_title(f"{result['label']}: every service's VmRSS", fontsize=9)
+        row[0].legend(fontsize=7, ncol=2)
+        w = result["latency_windows"]
+        row[1].plot([x["step"] for x in w], [x["p99_ms"] for x in w], label="p99", lw=1)
+        row[1].plot([x["step"] for x in w], [x["median_ms"] for x in w], label="median", lw=1)
+        row[1].set_ylabel("latency per window (ms)")
+        row[1].set_title(f"{result['label']}: step latency, each window of {result['every']} steps", fontsize=9)
+        row[1].legend(fontsize=7)
+        for ax in row:
+            ax.set_xlabel("step")
+            ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=1_000_000, help="the INS run's steps")
+    parser.add_argument("--chain-steps", type=int, default=100_000, help="the chain run's steps (0: none)")
+    parser.add_argument("--every", type=int, default=10_000, help="sample every this many steps")
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--figure", default=None, help="write the memory and p99 figure here (PNG)")
+    args = parser.parse_args()
+    rate = 10.0
+    runs = [(RunSpec(scenario="paper", duration_s=args.steps / rate, rate_hz=rate, mode="fixed",
+                     latency_window=args.every), args.steps, "INS model (paper), fixed gains, K = 2")]
+    if args.chain_steps:
+        runs.append((RunSpec(system="chain:n=100,k=4", duration_s=args.chain_steps / rate, rate_hz=rate,
+                             mode="time-varying", latency_window=args.every), args.chain_steps,
+                     "chain n = 100, K = 4, time-varying"))
+    results = [soak(run, steps, args.every, label) for run, steps, label in runs]
+    if args.figure:
+        figure(results, args.figure)
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        print("\n\n".join(table(r) for r in results))
+    return 0 if all(r["verdict"]["ok"] for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
