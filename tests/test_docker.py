@@ -24,7 +24,7 @@ def test_compose_has_router_source_two_subsystems_and_coordinator():
     assert (DOCKER / mount[0]).resolve().is_file() and mount[1] == "/etc/zenoh/router.json5"
     # nothing published unauthenticated: the dashboard on this host's loopback only, the router on the
     # compose network only, every service given the run's key (compose refuses to start without one)
-    assert services["coordinator"]["ports"] == ["127.0.0.1:8080:8080"]
+    assert services["coordinator"]["ports"] == ["127.0.0.1:${ODFDIST_DASHBOARD_PORT:-8080}:8080"]
     assert "ports" not in services["router"]
     assert all("ODFDIST_RUN_KEY:?" in str(s.get("environment")) for n, s in services.items() if n != "router")
     for name in ("coordinator", "source", "subsystem-1", "subsystem-2"):
@@ -39,7 +39,7 @@ def test_compose_commands_are_valid_odfdist_service_invocations():
     parser = build_parser()
     services = compose()["services"]
     for name in ("coordinator", "source", "subsystem-1", "subsystem-2"):
-        argv = [re.sub(r"\$\{ODFDIST_RUN_ID:-(\w+)\}", r"\1", a) for a in services[name]["command"]]
+        argv = [re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", a) for a in services[name]["command"]]
         args = parser.parse_args(argv)
         assert args.command == name.split("-")[0] and args.run_id == "docker"
     assert parser.parse_args([re.sub(r"\$\{.*\}", "docker", a) for a in services["subsystem-2"]["command"]]).index == 2
@@ -59,7 +59,7 @@ def test_router_config_listens_on_all_interfaces_with_multicast_off():
 def test_dockerfile_is_slim_non_root_and_runs_odfdist():
     lines = [l.strip() for l in (DOCKER / "Dockerfile").read_text().splitlines() if l.strip() and not l.startswith("#")]
     instructions = [l.split()[0] for l in lines if l.split()[0].isupper()]
-    assert lines[0].startswith("FROM python:3.11-slim")
+    assert lines[0] == "ARG BASE=python:3.11-slim" and lines[1] == "FROM ${BASE}"
     users = [l.split()[1] for l in lines if l.startswith("USER ")]
     assert users and users[-1] not in ("root", "0")
     assert instructions.index("USER") > instructions.index("RUN")

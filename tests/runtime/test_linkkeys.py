@@ -145,3 +145,18 @@ def test_a_live_run_rejects_a_compromised_subsystems_forgeries(router, tmp_path)
     assert report["steps"] == report["steps_planned"] == 400
     assert report["max_rel_diff"] < 1e-9
     assert report["rejected"].get("mac", 0) + report["rejected"].get("sender", 0) >= 20 * len(attacks)
+
+
+def test_make_certs_writes_each_service_its_own_ring(tmp_path):
+    """make-certs' keys-SERVICE.json: owner-only, each the ring of its service, the links' keys
+    agreeing at both ends (every subsystem pair linked: make-certs does not know the neighbours)."""
+    from odfdist.cli.distributed import write_key_rings
+
+    write_key_rings(tmp_path, "hosts", 3)
+    rings = {p.stem[len("keys-"):]: KeyRing.from_json(p.read_text(), str(p)) for p in tmp_path.glob("keys-*.json")}
+    assert set(rings) == {"coordinator", "source", "subsystem-1", "subsystem-2", "subsystem-3"}
+    assert all((tmp_path / f"keys-{n}.json").stat().st_mode & 0o077 == 0 for n in rings)
+    assert all(r.own == n for n, r in rings.items())
+    assert set(rings["subsystem-1"].peers) == {"coordinator", "source", "subsystem-2", "subsystem-3"}
+    assert rings["subsystem-1"].peers["subsystem-3"] == rings["subsystem-3"].peers["subsystem-1"]
+    assert rings["source"].peers["coordinator"] != rings["subsystem-1"].peers["coordinator"]

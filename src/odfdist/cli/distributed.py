@@ -314,14 +314,16 @@ def write_key_rings(out, run_id: str, subsystems: int) -> None:
     """keys-<service>.json: each service's own links' keys (linkkeys), derived from a fresh master
     that is not kept; every pair of subsystems gets a link (make-certs does not know the
     decomposition's neighbours)."""
+    import os
     import secrets
 
     from ..runtime.linkkeys import key_rings, run_links
 
     for name, ring in key_rings(secrets.token_bytes(32), run_id, run_links(subsystems)).items():
         path = out / f"keys-{name}.json"
-        path.write_text(ring.to_json())
-        path.chmod(0o600)
+        path.unlink(missing_ok=True)
+        with os.fdopen(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w") as f:   # never readable by others
+            f.write(ring.to_json())
 
 
 def cmd_make_certs(args) -> int:
