@@ -5,7 +5,7 @@ as samples arrive.
 ``planned_steps``) sample by sample: the same increments (:func:`.strapdown.sample_increments`,
 each interval's own), the same step grouping (:func:`.strapdown.combine`) and the same
 strapdown equations, so that a stream fed in any chunks gives the very numbers the whole log
-gives at once (tested).  :func:`read_spool` reads what a stream's spool file holds so far.
+gives at once (tested).  :class:`SpoolReader` reads the rows a stream's spool file has gained.
 """
 
 from __future__ import annotations

@@ -116,11 +116,14 @@ class Coordinator:
         self.attitude_out = attitude_out
         self.next_attitude_s = 0.0
         self.live = self.spool = None
+        self.stream_first_ns: int | None = None   # a live stream's first header stamp: its clock for ROS stamps
         if prepared is not None and spec.imu is not None and spec.imu.live:
             from ..imu.live import LiveMechanization, SpoolReader
+            from .source import read_stream_info
 
             self.live = LiveMechanization(prepared)
             self.spool = SpoolReader(spec.imu.path, skip_rows=len(prepared.log.time_s))
+            self.stream_first_ns = read_stream_info(spec.imu.path).get("first_stamp_ns")
         check_record_size(config)
         self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
@@ -522,15 +525,8 @@ class Coordinator:
 
     def stamp_ns(self, t_s: float) -> int:
         """A ROS stamp for the log time t_s: a live stream's own clock (its first stamp + t_s), else now."""
-        first = self.stream_first_ns()
+        first = self.stream_first_ns
         return first + int(round(t_s * 1e9)) if first is not None else time.time_ns()
-
-    def stream_first_ns(self) -> int | None:
-        if self.live is None:
-            return None
-        from .source import read_stream_info
-
-        return read_stream_info(self.spec.imu.path).get("first_stamp_ns")
 
     def _publish_attitude(self, k: int, x: np.ndarray) -> None:
         """Step k + 1's attitude from the contracted estimate x (scaled) and the actual covariance."""

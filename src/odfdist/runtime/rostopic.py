@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..imu.log import to_frd
+from ..imu.log import from_frd, to_frd
 from ..ros2 import Attachment, ImuMessage, StreamName, body_axes, decode_imu, encode_imu
 
 MAX_PAYLOAD = 4096            # bytes: a sensor_msgs/Imu with a long frame_id is < 600
@@ -43,7 +43,6 @@ class ImuStream:
     (after sequence, next sequence received) where messages went missing."""
 
     def __init__(self, session, stream: StreamName, axes: str | None = None) -> None:
-        self.stream = stream
         self.axes = axes
         self.key = stream.subscribe_key
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -52,7 +51,6 @@ class ImuStream:
         self.gaps: list[tuple[int, int]] = []
         self.received = 0
         self.last_sequence: dict[bytes, int] = {}
-        self.frame_id: str | None = None
         self.lock = threading.Lock()
         self.subscriber = session.declare_subscriber(self.key, self._on_sample)
 
@@ -65,6 +63,8 @@ class ImuStream:
     def _on_sample(self, sample) -> None:
         try:
             key = str(sample.key_expr)
+            if self.inbox.qsize() >= QUEUE_SAMPLES:
+                raise InputError(f"overflow: {QUEUE_SAMPLES} samples on {key} not yet taken by the reader")
             payload = sample.payload.to_bytes()
             if len(payload) > MAX_PAYLOAD:
                 raise InputError(f"{key}: {len(payload)} bytes, more than a sensor_msgs/Imu ({MAX_PAYLOAD})")
@@ -79,7 +79,6 @@ class ImuStream:
                         self.gaps.append((last, att.sequence))
                     self.last_sequence[att.gid] = att.sequence
             axes = body_axes(msg.frame_id, self.axes)
-            self.frame_id = self.frame_id or msg.frame_id
             w, f = np.asarray(msg.angular_velocity), np.asarray(msg.linear_acceleration)
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(f))):
                 raise InputError(f"{key}: angular_velocity {w.tolist()}, linear_acceleration {f.tolist()}: not finite")
@@ -120,17 +119,14 @@ class RosPublisher:
     that ROS 2 tools on the same router see the topic; on a bridge or plain key, the CDR only."""
 
     def __init__(self, session, stream: StreamName, node: str = "odfdist") -> None:
-        self.stream = stream
         self.publisher = session.declare_publisher(stream.data_key)
         self.tokens = []
         self.sequence = 0
-        self.gid = hashlib.blake2b(stream.data_key.encode(), digest_size=16).digest()
-        if stream.ros is not None and stream.ros.scheme == "rmw_zenoh":
-            zid = str(session.info.zid())
-            node_token, pub_token = stream.ros.tokens(zid, node)
-            self.gid = hashlib.blake2b(pub_token.encode(), digest_size=16).digest()
-            self.tokens = [session.liveliness().declare_token(k) for k in (node_token, pub_token)]
         self.with_attachment = stream.ros is not None and stream.ros.scheme == "rmw_zenoh"
+        if self.with_attachment:
+            node_token, pub_token = stream.ros.tokens(str(session.info.zid()), node)
+            self.gid = hashlib.blake2b(pub_token.encode(), digest_size=16).digest()   # unique per publisher
+            self.tokens = [session.liveliness().declare_token(k) for k in (node_token, pub_token)]
 
     def put(self, msg: ImuMessage) -> None:
         payload = encode_imu(msg)
@@ -148,15 +144,11 @@ class RosPublisher:
 
 
 def publish_log(session, stream: StreamName, time_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-                speed: float, stop_event: threading.Event, frame_id: str = "imu_link",
-                on_progress=None) -> int:
+                speed: float, stop_event: threading.Event, frame_id: str = "imu_link") -> int:
     """Publish an IMU log (body FRD rates: gyro rad/s, accel m/s^2, time s) as sensor_msgs/Imu messages,
     body FLU (REP-103; FRD where ``frame_id`` ends in _ned), stamped with the wall clock at the
     start plus the log's time, at ``speed`` times real time (0: as fast as Zenoh takes them).
     Returns the messages published."""
-    from ..imu.log import from_frd
-    from ..ros2 import body_axes
-
     axes = body_axes(frame_id)
     gyro_out, accel_out = from_frd(np.asarray(gyro, dtype=float), axes), from_frd(np.asarray(accel, dtype=float), axes)
     publisher = RosPublisher(session, stream, node="odfdist_imu_sim")
@@ -175,8 +167,6 @@ def publish_log(session, stream: StreamName, time_s: np.ndarray, gyro: np.ndarra
             publisher.put(ImuMessage(start_ns + int(round(offset_s * 1e9)), frame_id,
                                      angular_velocity=gyro_out[k], linear_acceleration=accel_out[k]))
             sent += 1
-            if on_progress is not None and sent % 1000 == 0:
-                on_progress(sent, len(time_s))
     finally:
         publisher.close()
     return sent

@@ -21,11 +21,12 @@ acknowledges step k, keeping every measurement until it is acknowledged.
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
-from pathlib import Path
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -143,8 +144,6 @@ ARRIVED_SUFFIX = ".arrived"            # beside the spool: one line, what the su
 
 def read_stream_info(spool: str) -> dict:
     """What the recorder wrote beside a spool: stream, key, first_stamp_ns, frame_id ({} if none)."""
-    import json
-
     try:
         data = json.loads(Path(spool + STREAM_INFO_SUFFIX).read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -241,8 +240,6 @@ class StreamRecorder:
                 self.arrived.notify_all()
 
     def _write_info(self, first) -> None:
-        import json
-
         info = {"stream": self.live.stream, "key": self.stream.key, "first_stamp_ns": first.stamp_ns,
                 "frame_id": first.frame_id}
         Path(self.live.spool + STREAM_INFO_SUFFIX).write_text(json.dumps(info), encoding="utf-8")
