@@ -133,6 +133,8 @@ def read_rosbag(path: Path, topic: str | None = None, axes: str | None = None) -
                 accel_cov[i] = msg.linear_acceleration_covariance
                 frames.add(msg.header.frame_id)
                 i += 1
+    except InputError:
+        raise   # the topic's own error (InputError is a ValueError): already one line naming it
     except (AnyReaderError, OSError, KeyError, ValueError) as exc:
         raise InputError(f"{source}: cannot read it as a ROS bag: {exc}") from None
     if i != n:
