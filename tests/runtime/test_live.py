@@ -159,28 +159,30 @@ def test_ctrl_c_ends_a_live_run_with_the_answer_so_far(router, tmp_path):
     import signal
 
     endpoint, _ = router
-    launch = odfdist("launch", "--router", endpoint, "--imu", "ros2:/imu/data", *PLACE, "--coarse-s", "10",
-                     "--duration-s", "600", "--log-dir", str(tmp_path / "run"), "--json", "--timeout-s", "120")
-    time.sleep(3.0)
-    publisher = odfdist("imu-sim", "--publish", "ros2:/imu/data", "--connect", endpoint, "--duration-s", "300",
-                        "--speed", "2", "--seed", "3")
-    try:
-        deadline = time.monotonic() + 60
-        spool = tmp_path / "run" / "stream.csv"
-        # the run under way: the coarse window and a few seconds more of the stream (20 filter steps)
-        while time.monotonic() < deadline and not (spool.is_file() and spool.stat().st_size > 170 * 1300):
-            time.sleep(0.2)
-        time.sleep(2.0)
-        launch.send_signal(signal.SIGINT)
-        out, err = launch.communicate(timeout=60)
-    finally:
-        publisher.kill()
-        publisher.communicate()
-        if launch.poll() is None:
-            launch.kill()
+    steps_seen = []
+    with zenoh.open(session_config("source", connect=[endpoint])) as session:
+        # the run is under way once the attitude it publishes has passed step 20
+        session.declare_subscriber("odf/*/attitude", lambda s: steps_seen.append(json.loads(s.payload.to_bytes())["step"]))
+        launch = odfdist("launch", "--router", endpoint, "--imu", "ros2:/imu/data", *PLACE, "--coarse-s", "10",
+                         "--duration-s", "600", "--log-dir", str(tmp_path / "run"), "--json", "--timeout-s", "120")
+        time.sleep(3.0)
+        publisher = odfdist("imu-sim", "--publish", "ros2:/imu/data", "--connect", endpoint, "--duration-s", "300",
+                            "--speed", "2", "--seed", "3")
+        try:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not (steps_seen and max(steps_seen) >= 20) and launch.poll() is None:
+                time.sleep(0.2)
+            launch.send_signal(signal.SIGINT)
+            out, err = launch.communicate(timeout=60)
+        finally:
+            publisher.kill()
+            publisher.communicate()
+            if launch.poll() is None:
+                launch.kill()
+    assert steps_seen and max(steps_seen) >= 20, err
     assert launch.returncode == 130, err
     report = json.loads(out)
     assert report["ended_early"].startswith("interrupted (Ctrl-C) after ")
-    assert 10 <= report["steps"] < report["steps_planned"] == 5900
+    assert 20 <= report["steps"] < report["steps_planned"] == 5900
     assert report["max_rel_diff"] < 1e-9 and report["check"]["steps_checked"] == report["steps"]
     assert abs(report["heading_deg"] - 135.0) < 3 * report["sigma_deg"]["heading"]
