@@ -19,8 +19,9 @@ through :class:`odfdist.runtime.service.Service` as every service receives (Zeno
 thread decodes the frame and checks its tag, then hands it to the main loop) and sends
 (encoded, tagged); and *hops*, that path taken apart with an INS subsystem step on each side:
 encode, tag, put, delivery (the far callback starting, after the put), decode, wake-up (the
-callback's hand-off to the main thread) and step, each hop's median.  A lock-step INS step
-is three one-way trips in a row (measurement, exchange, estimate) plus the acknowledgement,
+callback's hand-off to the main thread) and step, each hop's median.  A lock-step INS step's
+latency is two one-way trips in a row (the measurement, then the estimates, which leave each
+subsystem with its exchanges) and its period three (the acknowledgement back to the source),
 so its latency is reported as a multiple of the raw round trip.
 """
 

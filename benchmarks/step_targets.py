@@ -17,7 +17,7 @@ so that the machine's drift (tens of percent within minutes here) falls on both 
   throughput (``--window 8``);
 * **chain n = 800, K = 8, fixed**: the gain synthesis speedup end to end, and the peak resident
   memory of the subsystem services, read from /proc (VmHWM) while the run goes, the same way
-  for both codes.
+  for both codes; **time-varying**: the same memory (a subsystem that solves no ARE).
 
 Each ratio sits beside its two times: a change that speeds the centralized filter too (the
 covariance step is shared code) lowers a ratio while both sides got faster.
@@ -117,7 +117,10 @@ def rows_once(baseline: Path | None, imu_log: Path, tag: str) -> dict:
     out["chain800_gain_end_to_end_s"] = big["speedup"]["gain_synthesis"]["end_to_end_s"]
     out["chain800_centralized_are_s"] = big["speedup"]["gain_synthesis"]["full_s"]
     out["chain800_subsystem_peak_mb"] = max(memory.values()) if memory else None
-    out["chain800_max_rel_diff"] = big["max_rel_diff"]
+    tv, memory = launch(["--system", "chain:n=800,k=8", "--mode", "time-varying", "--check", "10", "--duration-s",
+                         "3", "--window", "1"], baseline, f"{tag}-c8t")
+    out["chain800_tv_subsystem_peak_mb"] = max(memory.values()) if memory else None
+    out["chain800_max_rel_diff"] = max(big["max_rel_diff"], tv["max_rel_diff"])
     return out
 
 
@@ -137,7 +140,8 @@ TARGETS = {   # row: (what, the target)
     "chain800_centralized_are_s": ("chain n=800 K=8 fixed, centralized ARE, s", ""),
     "chain800_gain_end_to_end_s": ("chain n=800 K=8 fixed, gain phase end to end, s", ""),
     "chain800_gain_speedup": ("chain n=800 K=8 fixed, gain synthesis speedup", ">= 25"),
-    "chain800_subsystem_peak_mb": ("chain n=800 K=8, peak resident per subsystem, MB", "<= 80"),
+    "chain800_subsystem_peak_mb": ("chain n=800 K=8 fixed, peak resident per subsystem, MB", "<= 80"),
+    "chain800_tv_subsystem_peak_mb": ("chain n=800 K=8 tv, peak resident per subsystem, MB", "<= 80"),
 }
 
 
@@ -179,8 +183,8 @@ def main() -> None:
     if n and o:
         print(f"IMU replay: {n / o:.2f}x the baseline's steps per second (medians)")
     print(f"largest difference from the centralized filter, this code, every run: {diffs:.2e} (relative)")
-    print("(*) this code: the subsystem's step arithmetic timed after the run as the centralized step is; the "
-          "baseline: its in-run thread CPU, encoding and puts included (what it reported)")
+    print("(*) the subsystem's step arithmetic timed after the run as the centralized step is (a baseline before "
+          "619ebf4 reported its in-run thread CPU, encoding and puts included, instead)")
 
 
 if __name__ == "__main__":

@@ -63,7 +63,7 @@ def test_a_rogue_session_cannot_forge_stall_or_fill_up_a_live_run(router, tmp_pa
         time.sleep(4.0)   # the run is under way
         pubs = {k: rogue.declare_publisher(k) for k in (keys.measurement, keys.control, keys.estimate(1),
                                                          keys.exchange(1, 2), keys.status("source"))}
-        huge = forged(wire.Estimate(1, np.zeros(7_000_000)), 50, "subsystem-1")   # 56 MB
+        huge = forged(wire.Estimate(1, np.zeros(7_000_000), np.zeros(0)), 50, "subsystem-1")   # 56 MB
         attacks = [
             (keys.measurement, forged(wire.Measurement(np.array([1e300, 1e300]), 0.0), 150, "source")),
             (keys.measurement, forged(wire.Measurement(np.array([5.0, 5.0]), 0.0), 3, "source")),

@@ -72,23 +72,25 @@ class Run:
         return self.coord.tick(self.now)
 
     def estimates(self, z_scaled):
-        """One step of every subsystem filter (the messages they would exchange, in process)."""
+        """What every subsystem filter publishes for one step, with its exchanges (its own advance and
+        the contributions it sent), as a subsystem service computes it, in process; each then
+        finishes its step with its neighbours' contributions."""
         subs = self.plan.subsystems
-        stacked = [s.stacked(s.correction(s.innovation(z_scaled))) for s in subs]
-        outbound = [dict(s.messages(xc)) for s, xc in zip(subs, stacked)]
-        for s in subs:
+        out = []
+        for i, s in enumerate(subs, start=1):
+            xc = s.stacked(s.correction(s.innovation(z_scaled)))
+            out.append(wire.Estimate(i, s.own_advance(xc), s.sent(xc)))
             s.after_send()
-        xs = []
         for i, s in enumerate(subs):
-            received_terms = [outbound[j][i] for j in sorted(s.inbound_from)]
-            xs.append(s.advance(stacked[i], received_terms))
-        return xs
+            received_terms = [dict(subs[j].contributions(out[j].sent))[i] for j in sorted(s.inbound_from)]
+            s.finish(out[i].own, received_terms)
+        return out
 
     def step(self, k):
         z = self.rng.normal(size=self.config.system.n_measurements)
         self.deliver(wire.Measurement(z * self.N, k / 10), k, "source")
-        for i, x in enumerate(self.estimates(z), start=1):
-            self.deliver(wire.Estimate(i, x), k + 1, subsystem_name(i))
+        for estimate in self.estimates(z):
+            self.deliver(estimate, k + 1, subsystem_name(estimate.index))
         return self.tick()
 
 
@@ -118,6 +120,10 @@ def test_a_complete_run_acknowledges_every_step_and_matches_the_centralized_filt
     run.tick()
     for k in range(20):
         assert run.step(k) == [k]
+        # the states it assembled from the estimates are each subsystem's own, bit for bit
+        for i, f in enumerate(run.plan.subsystems, start=1):
+            assert run.coord.checkpoints[i][0] == k + 1
+            np.testing.assert_array_equal(run.coord.checkpoints[i][1], f.x)
     assert run.coord.phase is Phase.COMPLETED
     acks = [step for command, step in run.transport.controls() if command is wire.Command.ACK]
     assert acks == list(range(20))
@@ -134,16 +140,17 @@ def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # duplicate for step 0
     xs = run.estimates(z)
-    run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")
-    run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")             # duplicate estimate
-    run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-1")             # index 2 from subsystem-1
-    run.deliver(wire.Estimate(2, xs[1][:-1]), 1, "subsystem-2")        # wrong shape
+    run.deliver(xs[0], 1, "subsystem-1")
+    run.deliver(xs[0], 1, "subsystem-1")                                     # duplicate estimate
+    run.deliver(xs[1], 1, "subsystem-1")                                     # index 2 from subsystem-1
+    run.deliver(wire.Estimate(2, xs[1].own[:-1], xs[1].sent), 1, "subsystem-2")   # wrong shape
+    run.deliver(wire.Estimate(2, xs[1].own, xs[1].sent[:-1]), 1, "subsystem-2")   # wrong shape
     run.deliver(wire.Measurement(z * run.N, 0.0), 10**6, "source")           # far beyond the run
     run.deliver(wire.Measurement(z * run.N, 0.0), 300, "source")             # beyond the step window
-    run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-2")
+    run.deliver(xs[1], 1, "subsystem-2")
     assert run.tick() == [0]
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # late: step 0 is done
-    assert run.transport.rejected == Counter({"duplicate": 2, "field": 2, "step": 1, "window": 1, "late": 1})
+    assert run.transport.rejected == Counter({"duplicate": 2, "field": 3, "step": 1, "window": 1, "late": 1})
     assert run.coord.phase is Phase.RUNNING and run.coord.integrity == []
     np.testing.assert_allclose(run.coord.contracted_at(1), run.coord.centralized_at(1), rtol=0, atol=1e-14)
 
@@ -241,13 +248,13 @@ def test_two_different_messages_for_the_same_step_fail_the_run_as_an_integrity_e
     z = run.rng.normal(size=2)
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")
     xs = run.estimates(z)
-    run.deliver(wire.Estimate(1, xs[0]), 1, "subsystem-1")
+    run.deliver(xs[0], 1, "subsystem-1")
     if forge == "measurement":
         run.deliver(wire.Measurement(z * run.N * 2, 0.0), 0, "source")
     elif forge == "estimate":
-        run.deliver(wire.Estimate(1, xs[0] * 2), 1, "subsystem-1")
+        run.deliver(wire.Estimate(1, xs[0].own, xs[0].sent * 2), 1, "subsystem-1")
     else:
-        run.deliver(wire.Estimate(2, xs[1]), 1, "subsystem-2")
+        run.deliver(xs[1], 1, "subsystem-2")
         run.tick()
         assert run.coord.step == 1
         run.deliver(wire.Measurement(z * run.N + 3.0, 0.0), 0, "source")

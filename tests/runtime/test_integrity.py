@@ -45,8 +45,8 @@ def test_a_message_whose_tag_does_not_verify_is_rejected_before_it_is_read():
     (wire.Exchange(1, np.zeros(2)), "subsystem-2", "odf/r/exchange/1/2", True),
     (wire.Exchange(1, np.zeros(2)), "subsystem-3", "odf/r/exchange/1/2", False),
     (wire.Exchange(2, np.zeros(2)), "subsystem-2", "odf/r/exchange/1/2", False),
-    (wire.Estimate(2, np.zeros(2)), "subsystem-2", "odf/r/estimate/2", True),
-    (wire.Estimate(2, np.zeros(2)), "subsystem-1", "odf/r/estimate/2", False),
+    (wire.Estimate(2, np.zeros(2), np.zeros(2)), "subsystem-2", "odf/r/estimate/2", True),
+    (wire.Estimate(2, np.zeros(2), np.zeros(2)), "subsystem-1", "odf/r/estimate/2", False),
     (wire.Status(wire.ServiceState.DONE, 1, {}), "source", "odf/r/status/source", True),
     (wire.Status(wire.ServiceState.DONE, 1, {}), "source", "odf/r/status/subsystem-1", False),
 ])

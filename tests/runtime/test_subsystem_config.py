@@ -64,3 +64,43 @@ def test_a_configuration_whose_blocks_do_not_fit_is_rejected_naming_the_field():
         msg = wire.decode(wire.encode(bad, run="r", step=0, sender="coordinator"), run="r")
         with pytest.raises(wire.WireError, match=field):
             SubsystemSetup.from_message(msg)
+
+
+SUBSYSTEM_LIFE = """
+import json, sys
+import numpy as np
+import odfdist.cli, odfdist.runtime.subsystem
+from odfdist.runtime import wire
+from odfdist.runtime.runconfig import SubsystemSetup
+from odfdist.runtime.subsystem import solve_gain
+
+setup = SubsystemSetup.from_message(wire.decode(open(sys.argv[1], "rb").read(), run="r"))
+f = setup.filter
+if setup.mode == "fixed":
+    f.set_gain(solve_gain(setup.model, "subsystem 2").K)
+for k in range(5):
+    f.whole_step(np.ones(setup.n_measurements), [np.zeros(f.n_states)] * len(f.inbound_from))
+print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == "scipy")))
+"""
+
+
+@pytest.mark.parametrize("mode", ["fixed", "time-varying"])
+def test_a_time_varying_subsystem_never_loads_scipy(mode, tmp_path):
+    """A subsystem service's imports, its configuration and its steps load no scipy in time-varying
+    mode (scipy.linalg is 27 MB of a service's resident memory: it receives its discretized model
+    and needs no matrix exponential); in fixed mode its own ARE loads LAPACK."""
+    import json
+    import subprocess
+    import sys
+
+    config = RunSpec(system="chain:n=40,k=4", mode=mode, duration_s=1.0).config()
+    parts = plan_parts(config.system.scaled(), config.subsystems, mode, config.rate_hz)
+    path = tmp_path / "config.bin"
+    path.write_bytes(wire.encode(subsystem_configs(parts, config)[1], run="r", step=0, sender="coordinator"))
+    out = subprocess.run([sys.executable, "-c", SUBSYSTEM_LIFE, str(path)], capture_output=True, text=True,
+                         check=True).stdout
+    loaded = json.loads(out)
+    if mode == "time-varying":
+        assert loaded == []
+    else:
+        assert "scipy.linalg" in loaded

@@ -34,24 +34,24 @@ def test_round_trip_keeps_arrays_and_envelope():
 def test_a_frame_is_its_documented_layout():
     """The header fields at the offsets the module docstring gives, the run id and sender after
     it, the floats little endian from the next multiple of 8: read here with struct, not wire."""
-    data = wire.encode(wire.Estimate(3, np.array([1.5, -2.0]), np.array([[1.0], [2.0]])), run="r1", step=9,
-                       sender="subsystem-3")
-    magic, version, code, command, target, run_len, sender_len, step, t_ns, dim_a, dim_b = \
-        struct.unpack_from("<BBBBHBBQqII", data)
+    data = wire.encode(wire.Estimate(3, np.array([1.5, -2.0]), np.array([0.25, 0.5, 0.75]), np.array([[1.0], [2.0]])),
+                       run="r1", step=9, sender="subsystem-3")
+    magic, version, code, command, target, run_len, sender_len, step, t_ns, dim_a, dim_b, dim_c, pad = \
+        struct.unpack_from("<BBBBHBBQqIIII", data)
     assert (magic, version, code, command, target) == (0xC1, wire.FRAME_VERSION, 3, 0, 3)
-    assert (run_len, sender_len, step, dim_a, dim_b) == (2, 11, 9, 2, 1) and t_ns > 0
-    assert data[32:45] == b"r1subsystem-3"
-    start = 32 + 13 + 3
-    assert len(data) == start + 8 * 4
-    assert struct.unpack_from("<4d", data, start) == (1.5, -2.0, 1.0, 2.0)
+    assert (run_len, sender_len, step, dim_a, dim_b, dim_c, pad) == (2, 11, 9, 2, 3, 1, 0) and t_ns > 0
+    assert data[40:53] == b"r1subsystem-3"
+    start = 40 + 13 + 3
+    assert len(data) == start + 8 * 7
+    assert struct.unpack_from("<7d", data, start) == (1.5, -2.0, 0.25, 0.5, 0.75, 1.0, 2.0)
     # msgpack never writes 0xC1, so the two encodings cannot be taken for each other
     assert status()[0] != 0xC1 and data[0] == 0xC1
 
 
 @pytest.mark.parametrize("body", [
     wire.Control(wire.Command.ACK), wire.Status(wire.ServiceState.READY, 12, {"step": 3}),
-    wire.Measurement(np.array([1.5, -2.0]), 0.25), wire.Estimate(1, np.zeros(3)),
-    wire.Estimate(2, np.arange(3.0), np.ones((3, 2))), wire.Exchange(5, np.array([0.5, 1e300])),
+    wire.Measurement(np.array([1.5, -2.0]), 0.25), wire.Estimate(1, np.zeros(3), np.zeros(0)),
+    wire.Estimate(2, np.arange(3.0), np.arange(4.0), np.ones((3, 2))), wire.Exchange(5, np.array([0.5, 1e300])),
     wire.Control(wire.Command.START), wire.Control(wire.Command.STOP),
     wire.Checkpoint(2, np.ones(2), np.zeros((0, 0))),
     wire.GainReply(4, np.eye(2), 0.1, 0.05, 1e-12, ""),
@@ -77,7 +77,7 @@ def test_a_body_that_does_not_fit_its_schema_fails_at_the_sender():
     with pytest.raises(wire.WireError, match="control.command"):  # not a command
         wire.encode(wire.Control("pause"), run="r", step=0, sender="s")
     with pytest.raises(wire.WireError, match="estimate.gain"):
-        wire.encode(wire.Estimate(1, np.zeros(3), np.zeros((2, 2))), run="r", step=0, sender="s")
+        wire.encode(wire.Estimate(1, np.zeros(3), np.zeros(2), np.zeros((2, 2))), run="r", step=0, sender="s")
     with pytest.raises(wire.WireError, match="measurement.z"):
         wire.encode(wire.Measurement(np.zeros((2, 2)), 0.0), run="r", step=0, sender="s")
 
@@ -132,7 +132,7 @@ def raw_frame(offset, fmt, value, data=None):
     (raw_body(x=np.array([np.inf] * 6)), {}, "nonfinite"),
     (raw_body(index="two"), {}, "field"),
     # frames: every header field and the floats
-    (raw_frame(1, "<B", 2), {}, "version"),
+    (raw_frame(1, "<B", 1), {}, "version"),
     (raw_frame(2, "<B", 9), {}, "type"),
     (raw_frame(8, "<Q", 2**64 - 1), {}, "field"),
     (raw_frame(24, "<I", 7), {}, "shape"),
@@ -140,11 +140,15 @@ def raw_frame(offset, fmt, value, data=None):
     (exchange()[:-8], {}, "shape"),
     (exchange() + bytes(8), {}, "shape"),
     (raw_frame(6, "<B", 200), {}, "shape"),
-    (raw_frame(48, "<d", np.nan), {}, "nonfinite"),
-    (raw_frame(88, "<d", -np.inf), {}, "nonfinite"),
-    (raw_frame(32, "<B", 0xFF), {}, "malformed"),
+    (raw_frame(56, "<d", np.nan), {}, "nonfinite"),
+    (raw_frame(96, "<d", -np.inf), {}, "nonfinite"),
+    (raw_frame(40, "<B", 0xFF), {}, "malformed"),
     (raw_frame(3, "<B", 7, wire.encode(wire.Control(wire.Command.ACK), run="run1", step=1, sender="c")), {},
      "field"),
+    (raw_frame(32, "<I", 1, wire.encode(wire.Control(wire.Command.ACK), run="run1", step=1, sender="c")), {},
+     "field"),
+    (raw_frame(32, "<I", 1, wire.encode(wire.Estimate(1, np.zeros(2), np.zeros(1)), run="run1", step=1,
+                                        sender="subsystem-1")), {}, "shape"),
     (exchange()[:20], {}, "malformed"),
 ])
 def test_each_malformation_is_rejected_with_its_reason(payload, kwargs, reason):
@@ -175,13 +179,13 @@ def test_arbitrary_bytes_only_ever_raise_wire_error(data):
         pass
 
 
-@given(st.integers(0, 95), st.integers(0, 255), st.integers(0, 3))
+@given(st.integers(0, 103), st.integers(0, 255), st.integers(0, 3))
 @settings(max_examples=2000, deadline=None)
 def test_a_frame_with_any_byte_changed_decodes_to_its_layout_or_is_rejected(position, value, cut):
     """Any one byte of an exchange frame changed (and 0 to 3 bytes cut): a WireError, or a message
     whose fields are the frame's bytes read by its layout, never anything else."""
     data = bytearray(exchange())
-    assert len(data) == 96   # 32 header, 15 names, 1 pad, 6 floats
+    assert len(data) == 104   # 40 header, 15 names, 1 pad, 6 floats
     data[position] = value
     data = bytes(data[:len(data) - cut])
     try:
@@ -189,7 +193,7 @@ def test_a_frame_with_any_byte_changed_decodes_to_its_layout_or_is_rejected(posi
     except wire.WireError:
         return
     assert cut == 0 and msg.body.to == struct.unpack_from("<H", data, 4)[0]
-    np.testing.assert_array_equal(msg.body.contribution, np.frombuffer(data, "<f8", 6, 48))
+    np.testing.assert_array_equal(msg.body.contribution, np.frombuffer(data, "<f8", 6, 56))
 
 
 @given(st.binary(min_size=1, max_size=200), st.integers(0, 200))

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg import block_diag
 
 from ..errors import InputError
 from ..model.system import LinearStochasticSystem
@@ -231,6 +230,8 @@ def decompose(system: LinearStochasticSystem, subsystem_states: Sequence[Sequenc
                     A_tilde[r, own[t]] += A[s, t]
                 else:
                     A_tilde[r, :] += A[s, t] * V[t, :]
+    from scipy.linalg import block_diag  # here: importing this module (a subsystem service does) loads no scipy
+
     C_blocks = [system.C[np.ix_(list(sub.measurement_idx), list(sub.state_idx))] for sub in subsystems]
     R_blocks = [system.R[np.ix_(list(sub.measurement_idx), list(sub.measurement_idx))] for sub in subsystems]
     for M in (T, V, U, A_tilde):

@@ -151,29 +151,78 @@ class SubsystemFilter:
         """[x^[S_i]; c_i], (2 n_i,): what both products of a step multiply."""
         return np.concatenate((self.x, c))
 
-    def messages(self, xc: np.ndarray) -> list[tuple[int, np.ndarray]]:
-        """[(j, contribution_ij)] for every subsystem j this one sends to; ``xc`` from :meth:`stacked`
-        (the contributions are views of one product)."""
-        out = self.send_matrix @ xc
-        return [(j, out[rows]) for j, rows in self.send_slices]
+    def sent(self, xc: np.ndarray) -> np.ndarray:
+        """Every contribution this subsystem sends, stacked in ``outbound`` order, (sum n_j,):
+        send_matrix [x; c], ``xc`` from :meth:`stacked`."""
+        return self.send_matrix @ xc
 
-    def advance(self, xc: np.ndarray, received: Sequence[np.ndarray]) -> np.ndarray:
-        """x^[S_i] at the next step from [x; c] (:meth:`stacked`) and every inbound contribution."""
-        x = self.advance_matrix @ xc
+    def contributions(self, sent: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """[(j, contribution_ij)] for every subsystem j this one sends to, views of :meth:`sent`."""
+        return [(j, sent[rows]) for j, rows in self.send_slices]
+
+    def messages(self, xc: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """[(j, contribution_ij)] for every subsystem j this one sends to; ``xc`` from :meth:`stacked`."""
+        return self.contributions(self.sent(xc))
+
+    def own_advance(self, xc: np.ndarray) -> np.ndarray:
+        """[Phi_local | B_local] [x; c], (n_i,): x^[S_i] at the next step before its neighbours'
+        contributions are added."""
+        return self.advance_matrix @ xc
+
+    def finish(self, own: np.ndarray, received: Sequence[np.ndarray]) -> np.ndarray:
+        """x^[S_i] at the next step: ``own`` (:meth:`own_advance`, left unchanged) plus every inbound
+        contribution, in the order given (NextStates.assemble adds them in the same order)."""
+        x = own.copy()
         for contribution in received:
             x += contribution
         self.x = x
         return x
+
+    def advance(self, xc: np.ndarray, received: Sequence[np.ndarray]) -> np.ndarray:
+        """x^[S_i] at the next step from [x; c] (:meth:`stacked`) and every inbound contribution."""
+        return self.finish(self.own_advance(xc), received)
 
     def whole_step(self, z_scaled: np.ndarray, received: Sequence[np.ndarray]) -> np.ndarray:
         """One step's whole arithmetic with the inbound contributions given (what a service does
         around its messages; for timing it): correction, contributions, advance and, in
         time-varying mode, the covariance step.  Returns x^[S_i] at the next step."""
         xc = self.stacked(self.correction(self.innovation(z_scaled)))
-        self.messages(xc)
-        x = self.advance(xc, received)
+        self.contributions(self.sent(xc))
+        own = self.own_advance(xc)
         self.after_send()
-        return x
+        return self.finish(own, received)
+
+
+@dataclass(frozen=True)
+class NextStates:
+    """Every subsystem's next states from what each publishes right after its correction: its own
+    advance (:meth:`SubsystemFilter.own_advance`) and the contributions it sent
+    (:meth:`SubsystemFilter.sent`).  x^[S_i]_(k+1) = own_i + the contributions sent to i, taken from
+    each sender's stacked vector in ascending sender order, the order a subsystem adds what it
+    receives: the coordinator's result is the subsystems' own, bit for bit, without waiting for
+    their exchange (which then leaves the latency's critical path)."""
+
+    inbound: tuple[tuple[tuple[int, slice], ...], ...]   # receiver i (0-based): (sender j, its rows of j's sent)
+    sent_sizes: tuple[int, ...]                           # sum n_j of each sender's sent vector
+
+    @classmethod
+    def of(cls, subsystems: Sequence[SubsystemFilter]) -> "NextStates":
+        rows: list[list[tuple[int, slice]]] = [[] for _ in subsystems]
+        for f in subsystems:
+            for j, where in f.send_slices:
+                rows[j].append((f.index, where))
+        return cls(tuple(tuple(sorted(r, key=lambda t: t[0])) for r in rows),
+                   tuple(f.send_matrix.shape[0] for f in subsystems))
+
+    def assemble(self, own: Sequence[np.ndarray], sent: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """[x^[S_i]_(k+1) for each i], each (n_i,), from every subsystem's own advance and sent vector."""
+        out = []
+        for i, senders in enumerate(self.inbound):
+            x = own[i].copy()
+            for j, where in senders:
+                x += sent[j][where]
+            out.append(x)
+        return out
 
 
 @dataclass

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import NumericalError
 
@@ -38,6 +37,8 @@ class ErrorCovariance:
 
 def fixed_gain_error_covariance(A, K, C, W, R, scale=None) -> ErrorCovariance:
     """A (n, n), K (n, m), C (m, n), W = G Q G^T (n, n), R (m, m), scale (n,) the states' 1 sigma."""
+    import scipy.linalg  # here: importing this module (a subsystem service does) loads no scipy
+
     A, K, C, W, R = (np.asarray(M, dtype=float) for M in (A, K, C, W, R))
     n = A.shape[0]
     S = np.ones(n) if scale is None else np.asarray(scale, dtype=float)

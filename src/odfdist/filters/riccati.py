@@ -22,12 +22,31 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-from scipy.linalg import lapack
 
 from ..errors import InputError, NumericalError
 
 RESIDUAL_TOL = 1e-8
+
+
+class _LapackOnFirstUse:
+    """scipy.linalg.lapack, imported at the first LAPACK call (which rebinds ``lapack`` to it):
+    a subsystem service that solves no ARE (time-varying mode) never loads scipy.linalg, 27 MB
+    resident of a subsystem's 80 (docs/benchmarks.md)."""
+
+    def __getattr__(self, name: str):
+        global lapack
+        from scipy.linalg import lapack
+
+        return getattr(lapack, name)
+
+
+lapack = _LapackOnFirstUse()
+
+
+def load_lapack() -> None:
+    """Import LAPACK now: a service that will solve an ARE (a fixed-mode subsystem, the bench's gain
+    workers) does so at set-up, so that its timed solve holds no import (0.3 to 0.6 s here)."""
+    lapack.dgetrf
 
 
 class RiccatiError(NumericalError):
@@ -280,6 +299,8 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
             return P
     M = np.vstack([Z[:n, n:], Z[n:, n:] + I])
     rhs = -np.vstack([Z[:n, :n] + I, Z[n:, :n]])
+    import scipy.linalg
+
     P = scipy.linalg.lstsq(M, rhs, lapack_driver="gelsy", check_finite=False)[0]
     return 0.5 * (P + P.T)
 
@@ -317,6 +338,8 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
     elif method == "sign":
         Ps = _sign_solve(As, Ws, CRC)
     elif method == "scipy":
+        import scipy.linalg
+
         try:
             Ps = scipy.linalg.solve_continuous_are(As.T, Cs.T, Ws, Rs)
             Ps = 0.5 * (Ps + Ps.T)

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from ..decomposition.overlapping import OverlappingDecomposition, decompose
 from ..errors import NumericalError
@@ -142,6 +141,8 @@ def information_weights(dec: OverlappingDecomposition, covariances: Sequence[np.
 
 def lyapunov_cost(system: LinearStochasticSystem, K: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """(J = tr P, P, L) of the fixed gain K on the (scaled) system; NumericalError if A - K C is unstable."""
+    import scipy.linalg  # here: importing this module (a subsystem service does) loads no scipy
+
     F = system.A - K @ system.C
     if np.linalg.eigvals(F).real.max() >= 0:
         raise NumericalError("gain: A - K C is not stable")
@@ -180,6 +181,8 @@ def preconditioned_direction(system: LinearStochasticSystem, K: np.ndarray, P: n
     diagonal R this splits by measurement j: L[F, F] K[F, j] R_jj = (L P C^T)[F, j] on the free
     rows F of column j.  The step is that K minus the current one: the gradient preconditioned
     by L^-1 (.) R^-1 on the pattern, a descent direction (L, R positive definite)."""
+    import scipy.linalg  # here: importing this module (a subsystem service does) loads no scipy
+
     R = system.R
     target = L @ P @ system.C.T
     K_new = np.zeros_like(K)

@@ -15,9 +15,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import InputError
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """scipy.linalg.expm, imported here at the first call: a subsystem service, which receives its
+    discretized model, then never loads scipy.linalg."""
+    import scipy.linalg
+
+    return scipy.linalg.expm(M)
 
 
 def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -31,9 +38,9 @@ def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.
     block[:n, :n] = -A
     block[:n, n:] = W
     block[n:, n:] = A.T
-    E = scipy.linalg.expm(block * dt_s)
+    E = expm(block * dt_s)
     # e^(A dt) on its own is more accurate than the transposed corner of the big exponential
-    Phi = scipy.linalg.expm(A * dt_s)
+    Phi = expm(A * dt_s)
     Qd = Phi @ E[:n, n:]
     return Phi, 0.5 * (Qd + Qd.T)
 
@@ -45,7 +52,7 @@ def zoh_integral(A: np.ndarray, dt_s: float) -> np.ndarray:
     block = np.zeros((2 * n, 2 * n))
     block[:n, :n] = A
     block[:n, n:] = np.eye(n)
-    return scipy.linalg.expm(block * dt_s)[:n, n:]
+    return expm(block * dt_s)[:n, n:]
 
 
 @dataclass(frozen=True)
@@ -75,5 +82,5 @@ def discretize_transition(A, C, R, dt_s: float, integral: bool) -> DiscreteModel
     2n x 2n exponential) is the dear part of :func:`discretize` at large n."""
     A = np.asarray(A, dtype=float)
     M = zoh_integral(A, dt_s) if integral else np.zeros((0, 0))
-    return DiscreteModel(Phi=scipy.linalg.expm(A * dt_s), Qd=np.zeros((0, 0)), M=M, C=np.asarray(C, dtype=float),
+    return DiscreteModel(Phi=expm(A * dt_s), Qd=np.zeros((0, 0)), M=M, C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))

@@ -30,7 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..filters.distributed import CentralizedReference, plan_parts
+from ..filters.distributed import CentralizedReference, NextStates, build_subsystem, plan_parts
 from . import runreport, wire
 from .gainphase import GainEvent, GainOutcome, GainPhase
 from .keys import Keys, receivers_of, sender_index, subsystem_name
@@ -132,6 +132,10 @@ class Coordinator:
         self.parts = parts
         self.dec = parts["decomposition"]
         self.model, self.B = parts["model"], parts["B"]
+        # every subsystem's filter as it will run (its configuration is served from them), and how
+        # the next states are assembled from the estimates each publishes with its exchanges
+        self.filters = [build_subsystem(parts, i, config.P0) for i in range(config.n_subsystems)]
+        self.next_states = NextStates.of(self.filters)
         self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
         self.K_fixed = self.gains.K_fixed if self.gains is not None else None
         self.C_scaled = scaled.C
@@ -263,10 +267,11 @@ class Coordinator:
         k = msg.step - 1  # an estimate of x^_(k+1) completes step k
         index = body.index
         n_i = len(self.config.subsystems[index - 1]) if 1 <= index <= self.K else -1
-        if n_i < 0 or sender_index(msg.sender) != index or body.x.shape != (n_i,):
+        if n_i < 0 or sender_index(msg.sender) != index or body.own.shape != (n_i,) or \
+                body.sent.shape != (self.next_states.sent_sizes[index - 1],):
             self.svc.rejected["field"] += 1
-            self.svc.log_rejection(Rejected(msg.sender, "field", f"estimate index {index!r} / shape "
-                                                                 f"{body.x.shape} do not fit"))
+            self.svc.log_rejection(Rejected(msg.sender, "field", f"estimate index {index!r} / shapes "
+                                                                 f"{body.own.shape}, {body.sent.shape} do not fit"))
             return
         if k < self.step:
             self.svc.rejected["late"] += 1
@@ -276,11 +281,12 @@ class Coordinator:
             return
         rec = self.pending.setdefault(k, StepRecord())
         if index in rec.estimates:
-            self._conflict(now, not np.array_equal(rec.estimates[index], body.x),
+            first = rec.estimates[index]
+            self._conflict(now, not (np.array_equal(first.own, body.own) and np.array_equal(first.sent, body.sent)),
                            f"two different estimates from {msg.sender} for step {k}")
             self.svc.rejected["duplicate"] += 1
             return
-        rec.estimates[index] = body.x
+        rec.estimates[index] = body
         if body.gain.size:
             rec.gains[index] = body.gain
         latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else None
@@ -448,9 +454,11 @@ class Coordinator:
             if rec is None or rec.z is None or len(rec.estimates) < self.K or self.reference_step <= self.step:
                 break
             k = self.step
-            x = self.dec.V @ np.concatenate([rec.estimates[i] for i in range(1, self.K + 1)])
-            for i in range(1, self.K + 1):
-                self.checkpoints[i] = (k + 1, rec.estimates[i])
+            estimates = [rec.estimates[i] for i in range(1, self.K + 1)]
+            local = self.next_states.assemble([e.own for e in estimates], [e.sent for e in estimates])
+            x = self.dec.V @ np.concatenate(local)   # x^ = V x~
+            for i, x_i in enumerate(local, start=1):
+                self.checkpoints[i] = (k + 1, x_i)
             records = self.records
             if self.check_every > 1 and self.checks(k):
                 self._check_one_step(k, rec)   # before x^_(k+1) takes a ring row
@@ -649,7 +657,7 @@ class Coordinator:
             self._subsystem_configs = [
                 wire.encode(c, run=self.svc.run, step=0, sender="coordinator", key=run_key,
                             receivers=receivers_of(self.svc.keys.subsystem_config(c.index)))
-                for c in subsystem_configs(self.parts, self.config)]
+                for c in subsystem_configs(self.parts, self.config, self.filters)]
         return self._subsystem_configs[int(index) - 1]
 
     def checkpoint_reply(self, key: str) -> bytes | None:
@@ -759,11 +767,12 @@ def _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, 
     checkpoint_queries = session.declare_queryable(svc.keys.checkpoint("*"))
     m = config.system.n_measurements
     # size limits from the schema's shapes: an estimate holds at most the largest subsystem's states,
-    # a status a few counters; anything larger is rejected before it is unpacked
+    # what it sends and its gain, a status a few counters; anything larger is rejected before it is unpacked
     svc.subscribe(svc.keys.status(), wire.Status, max_bytes=STATUS_MAX_BYTES)
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
     largest = max(sub.n_states * (1 + len(sub.measurement_idx)) for sub in coord.dec.subsystems)
-    svc.subscribe(svc.keys.estimate(), wire.Estimate, max_bytes=4096 + 8 * largest)
+    sent = max(coord.next_states.sent_sizes)
+    svc.subscribe(svc.keys.estimate(), wire.Estimate, max_bytes=4096 + 8 * (largest + sent))
     svc.subscribe(svc.keys.gain_reply(), wire.GainReply, max_bytes=4096 + 8 * largest)
     svc.watch_liveliness()
     token = svc.declare_alive()

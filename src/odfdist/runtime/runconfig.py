@@ -88,10 +88,11 @@ def state_space_noise(model: LinearStochasticSystem) -> LinearStochasticSystem:
                                   state_scale=model.state_scale)
 
 
-def subsystem_configs(parts: dict, config: RunConfig) -> list[wire.SubsystemConfig]:
+def subsystem_configs(parts: dict, config: RunConfig, filters: list | None = None) -> list[wire.SubsystemConfig]:
     """Every subsystem's own configuration (subsystem i at [i - 1]) from the coordinator's plan
     parts (filters.distributed.plan_parts): its blocks, its own model and its prior covariance; no
-    gain (it solves its own in the gain phase, or receives its design's)."""
+    gain (it solves its own in the gain phase, or receives its design's).  ``filters``: the
+    subsystem filters already built from these parts (filters.distributed.build_subsystem)."""
     from ..filters.distributed import build_subsystem
     from ..filters.structured import complete_holders
 
@@ -100,7 +101,7 @@ def subsystem_configs(parts: dict, config: RunConfig) -> list[wire.SubsystemConf
     complete = complete_holders(dec)
     out = []
     for i in range(config.n_subsystems):
-        f = build_subsystem(parts, i, config.P0)
+        f = filters[i] if filters is not None else build_subsystem(parts, i, config.P0)
         S_i = f.state_idx
         out.append(wire.SubsystemConfig(
             index=i + 1, n_subsystems=config.n_subsystems, mode=config.mode, rate_hz=float(config.rate_hz),
@@ -112,7 +113,9 @@ def subsystem_configs(parts: dict, config: RunConfig) -> list[wire.SubsystemConf
             complete=complete[i].astype(float),
             outbound=[[o.to, [int(a) for a in o.comp_src], wire.encode_array(o.Phi_comp),
                        wire.encode_array(o.B_corr)] for o in f.outbound],
-            inbound_from=list(map(int, f.inbound_from)), P0=config.P0[np.ix_(S_i, S_i)]))
+            inbound_from=list(map(int, f.inbound_from)), P0=config.P0[np.ix_(S_i, S_i)],
+            Phi_own=f.kalman.model.Phi if f.kalman is not None else np.zeros((0, 0)),
+            Qd_own=f.kalman.model.Qd if f.kalman is not None else np.zeros((0, 0))))
     return out
 
 
@@ -141,7 +144,9 @@ class SubsystemSetup:
 
     @classmethod
     def from_message(cls, msg: wire.Message) -> "SubsystemSetup":
-        from ..filters.distributed import Outbound, SubsystemFilter, own_kalman
+        from ..filters.discrete import SubsystemKalman
+        from ..filters.distributed import Outbound, SubsystemFilter
+        from ..model.discretize import DiscreteModel
 
         b = msg.body
 
@@ -184,13 +189,18 @@ class SubsystemSetup:
         inbound = ints("inbound_from", b.inbound_from, b.n_subsystems)
         P0 = shaped("P0", b.P0, (n_i, n_i))
         dt_s = 1.0 / b.rate_hz
+        kalman = None
+        if b.mode == "time-varying":   # its own discretized model, as filters.distributed.own_kalman builds it
+            own = DiscreteModel(Phi=shaped("Phi_own", b.Phi_own, (n_i, n_i)), Qd=shaped("Qd_own", b.Qd_own, (n_i, n_i)),
+                                M=np.zeros((0, 0)), C=model.C, Rd=model.R / dt_s, dt_s=dt_s)
+            kalman = SubsystemKalman(own, P0)
         f = SubsystemFilter(
             index=b.index - 1, mode=b.mode, state_idx=S_i, meas_idx=M_i,
             C_local=shaped("C_local", b.C_local, (M_i.size, n_i)), Phi_local=shaped("Phi_local", b.Phi_local, (n_i, n_i)),
             B_local=shaped("B_local", b.B_local, (n_i, n_i)),
             inv_multiplicity=shaped("inv_multiplicity", b.inv_multiplicity, (n_i,)), outbound=outbound,
             inbound_from=inbound.tolist(), K_fixed=None,
-            kalman=own_kalman(model, dt_s, P0) if b.mode == "time-varying" else None, x=np.zeros(n_i))
+            kalman=kalman, x=np.zeros(n_i))
         return cls(b.index, b.n_subsystems, b.mode, float(b.rate_hz), b.check_every, b.design, b.n_states,
                    tuple(b.state_names), np.array(b.measurement_scale), model,
                    shaped("complete", b.complete, (n_i,)) > 0.5, P0, f)

@@ -15,7 +15,7 @@ from .service import Reservoir
 
 @dataclass
 class StepRecord:
-    estimates: dict = field(default_factory=dict)   # index -> x^[S_i]
+    estimates: dict = field(default_factory=dict)   # index -> wire.Estimate (its own advance and sent contributions)
     gains: dict = field(default_factory=dict)       # index -> K~_i,k at a checked time-varying step
     z: np.ndarray | None = None
     t_measurement_ns: int | None = None

@@ -5,8 +5,9 @@ model and prior covariance: runconfig.SubsystemSetup, never the full system's ma
 solves its own gain (fixed mode) or prepares its own covariance recursion (time-varying mode).
 Every step k it waits for z_k, computes its innovation and correction, publishes to each
 neighbour the contribution that one adds to its next states (compensation and correction,
-:mod:`odfdist.filters.distributed`), waits for theirs, advances its states and publishes
-them to the coordinator.  Messages are buffered by step; a duplicate or a late message is
+:mod:`odfdist.filters.distributed`) and to the coordinator its estimate (its own advance and
+the contributions it sent, from which the coordinator assembles its next states), then waits
+for its neighbours' contributions and advances its states.  Messages are buffered by step; a duplicate or a late message is
 rejected and counted.  After the run it times its own step arithmetic as the coordinator
 times the centralized filter's (a loop of TIMED_STEPS), so the two compare like with like.
 """
@@ -23,6 +24,7 @@ import numpy as np
 
 from ..errors import InputError, OdfdistError
 from ..filters.gains import solve_or_explain
+from ..filters.riccati import load_lapack
 from ..model.checks import check_int
 from ..model.system import LinearStochasticSystem
 from . import wire
@@ -65,7 +67,7 @@ class SubsystemService:
         self.step = 0
         self.measurements: dict[int, np.ndarray] = {}
         self.exchanges: dict[int, dict[int, np.ndarray]] = {}   # step -> {sender: contribution}
-        self.xc: np.ndarray | None = None   # [x; c] of the current step once its correction is made
+        self.own: np.ndarray | None = None   # the current step's own advance, once its correction is made
         self.inbound = {j + 1 for j in self.filter.inbound_from}
         self.inbound_order = sorted(self.inbound)
         keys = svc.keys
@@ -75,7 +77,6 @@ class SubsystemService:
         self.resent: dict[int, float] = {}   # step -> monotonic time of its last re-send
         self.used: dict[int, np.ndarray] = {}  # the last HISTORY measurements used (scaled), to tell conflicts
         self.compute = ComputeTimes()
-        self.checked_gain: np.ndarray | None = None
         self.own_variances = np.zeros(0)
 
     @property
@@ -133,7 +134,7 @@ class SubsystemService:
         except ValueError as exc:
             raise ServiceError(f"checkpoint from the coordinator does not fit subsystem {self.index}: {exc}") from None
         self.step = msg.step
-        self.xc = None
+        self.own = None
         self.measurements = {k: v for k, v in self.measurements.items() if k >= self.step}
         self.sent = {k: v for k, v in self.sent.items() if k >= self.step - HISTORY}
         if self.step:
@@ -156,8 +157,12 @@ class SubsystemService:
         A repeated measurement for a step this filter has already used means some peer or the
         coordinator missed something (the coordinator repeats its last control message when a step
         makes no progress, and the source then repeats every unacknowledged measurement): the
-        filter re-sends what it sent for that step, and the receivers drop what they already have.
-        Only a repeated measurement triggers re-sending, so re-sent messages never trigger more.
+        filter re-sends what it sent for that step and the one before, and the receivers drop what
+        they already have.  The step before, because the estimates go out before the exchanges are
+        in: the coordinator may complete step k while a neighbour still waits for this filter's
+        step-k exchange, and the step it then nudges is k + 1 (no neighbour can be further behind:
+        its estimate of k + 1 needs its step k done).  Only a repeated measurement triggers
+        re-sending, so re-sent messages never trigger more.
         """
         body = msg.body
         k = msg.step
@@ -166,7 +171,7 @@ class SubsystemService:
             return
         if isinstance(body, wire.Measurement):
             z = body.z / self.N
-            consumed = k < self.step or (k == self.step and self.xc is not None)
+            consumed = k < self.step or (k == self.step and self.own is not None)
             known = self.measurements.get(k, self.used.get(k))
             if known is not None and not np.array_equal(known, z):
                 self._reject("conflict", f"two different measurements for step {k}")
@@ -176,6 +181,7 @@ class SubsystemService:
                              f"measurement for step {k}: {'already used' if consumed else 'duplicate'} "
                              f"(now at step {self.step})")
                 if consumed:
+                    self.resend(k - 1)
                     self.resend(k)
                 return
             self.measurements[k] = z
@@ -220,36 +226,39 @@ class SubsystemService:
         """Do whatever the buffered messages allow; True if a step was completed."""
         f = self.filter
         k = self.step
-        if self.xc is None and k in self.measurements:
+        if self.own is None and k in self.measurements:
             t0, put0 = time.thread_time(), self.svc.put_cpu_s
             z = self.measurements.pop(k)
             self.used[k] = z
             self.used.pop(k - HISTORY, None)
-            self.xc = f.stacked(f.correction(f.innovation(z)))
-            every = self.config.check_every
-            self.checked_gain = f.current_gain() if f.mode == "time-varying" and every > 1 and k % every == 0 \
-                else None
-            for j, contribution in f.messages(self.xc):
+            xc = f.stacked(f.correction(f.innovation(z)))
+            sent = f.sent(xc)
+            for j, contribution in f.contributions(sent):
                 self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
+            # the estimate goes out with the exchanges: the coordinator adds the contributions itself
+            # (filters.distributed.NextStates), so the exchange is not on the latency's path
+            self.own = f.own_advance(xc)
+            every = self.config.check_every
+            checked = f.mode == "time-varying" and every > 1 and k % every == 0   # the coordinator checks it
+            estimate = wire.Estimate(self.index, self.own, sent, f.current_gain()) if checked else \
+                wire.Estimate(self.index, self.own, sent)
+            self.publish(k, self.estimate_key, estimate, k + 1)
+            # time-varying mode: the covariance step and the next gain once the messages are out, while
+            # the neighbours' contributions travel (it does not depend on them)
+            f.after_send()
             self.compute.add_first(time.thread_time() - t0, self.svc.put_cpu_s - put0)
-        if self.xc is None:
+        if self.own is None:
             return False
         slot = self.exchanges.get(k)
         if slot is None or len(slot) != len(self.inbound):
             return False
-        t0, put0 = time.thread_time(), self.svc.put_cpu_s
-        x = f.advance(self.xc, [slot[j] for j in self.inbound_order])
+        t0 = time.thread_time()
+        f.finish(self.own, [slot[j] for j in self.inbound_order])
         del self.exchanges[k]
-        self.xc = None
-        estimate = wire.Estimate(self.index, x) if self.checked_gain is None else \
-            wire.Estimate(self.index, x, self.checked_gain)   # the coordinator checks this step's update
-        self.publish(k, self.estimate_key, estimate, k + 1)
-        # time-varying mode: the covariance step and the next gain once the estimate is out, off the
-        # step's critical path (it does not depend on the messages)
-        f.after_send()
+        self.own = None
         self.sent.pop(k - HISTORY, None)
         self.resent.pop(k - HISTORY, None)
-        self.compute.add_second(time.thread_time() - t0, self.svc.put_cpu_s - put0)
+        self.compute.add_second(time.thread_time() - t0, 0.0)
         self.step = k + 1
         return True
 
@@ -402,6 +411,7 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     svc.subscribe(svc.keys.control, wire.Control, max_bytes=1024)
     if spec.gains_only:
         svc.subscribe(svc.keys.gain_request(index), wire.GainRequest)
+        load_lapack()
         return serve_gains(svc, index, stop_event)
     svc.subscribe(svc.keys.gain_request(index), wire.GainRequest, max_bytes=4096)   # the run's: no model
     msg = svc.query(svc.keys.subsystem_config(index), wire.SubsystemConfig, options.config_timeout_s,
@@ -409,6 +419,8 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     t0 = time.perf_counter()
     config = SubsystemSetup.from_message(msg)
     sub = SubsystemService(svc, config, index, time.perf_counter() - t0)
+    if config.mode == "fixed":
+        load_lapack()   # before the gain phase; a time-varying subsystem never loads it (docs/benchmarks.md)
     m, n_i = config.n_measurements, sub.filter.n_states
     sub.restore(svc.query(svc.keys.checkpoint(index), wire.Checkpoint, options.config_timeout_s, "checkpoint"))
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})

@@ -1,7 +1,7 @@
 """The wire schema: every message odfdist services exchange, in one place.
 
 Two encodings carry the same typed messages.  The four sent every step (measurement,
-exchange, estimate, control) travel as a *frame*: a fixed 32-byte little-endian header,
+exchange, estimate, control) travel as a *frame*: a fixed 40-byte little-endian header,
 the run id and sender name, and the arrays as raw little-endian float64 (decoded without a
 copy by ``numpy.frombuffer``)::
 
@@ -12,13 +12,13 @@ copy by ``numpy.frombuffer``)::
             4  u16  exchange: the receiving subsystem; estimate: the sending one; else 0
             6  u8   length of the run id;  7  u8  length of the sender's name
             8  u64  step;  16  i64  the sender's time.time_ns() at send
-           24  u32  first dimension;  28  u32  second dimension
-           32  run id, sender name (ASCII), zero bytes to a multiple of 8, then the floats
+           24  u32  first dimension;  28  u32  second dimension;  32  u32  third dimension;  36  4 zero bytes
+           40  run id, sender name (ASCII), zero bytes to a multiple of 8, then the floats
 
-    measurement  dimensions m, 0;     floats t_s, z (m)
-    exchange     dimensions n_to, 0;  floats contribution (n_to)
-    estimate     dimensions n_i, m_i (0: no gain);  floats x (n_i), gain (n_i, m_i) row-major
-    control      dimensions 0, 0;     no floats
+    measurement  dimensions m, 0, 0;     floats t_s, z (m)
+    exchange     dimensions n_to, 0, 0;  floats contribution (n_to)
+    estimate     dimensions n_i, s_i, m_i (0: no gain);  floats own (n_i), sent (s_i), gain (n_i, m_i) row-major
+    control      dimensions 0, 0, 0;     no floats
 
 The size of a frame follows from its header exactly, so a frame whose length differs is
 rejected before any array is made.  Every other message (configuration, status,
@@ -59,8 +59,10 @@ Message types (``TYPE`` of each body class)
 ``measurement``  :class:`Measurement`  source -> subsystems, coordinator: z_k in the system's units, its time
 ``exchange``     :class:`Exchange`     subsystem i -> subsystem j: what j adds to its next states for step k
                                        (compensation + correction, scaled)
-``estimate``     :class:`Estimate`     subsystem -> coordinator: x^[S_i] at step k (scaled), and the gain of
-                                       step k at a step the coordinator checks (--check N, time-varying)
+``estimate``     :class:`Estimate`     subsystem -> coordinator, with its exchanges: its own advance and the
+                                       contributions it sent (scaled), from which the coordinator has
+                                       x^[S_i] at step k + 1; the gain of step k at a step it checks
+                                       (--check N, time-varying)
 ``checkpoint``   :class:`Checkpoint`   coordinator -> a (re)starting subsystem (reply to a query): its states
                                        x^[S_i] at the last completed step, and its prior covariance in
                                        time-varying mode (else an empty array)
@@ -252,6 +254,8 @@ class SubsystemConfig:
     outbound: list        # [[to (0-based), comp_src (list), Phi_comp (array), B_corr (array)], ...]
     inbound_from: list    # 0-based subsystems that send to this one
     P0: np.ndarray        # (n_i, n_i) its block of the initial covariance, scaled
+    Phi_own: np.ndarray   # (n_i, n_i) its own model discretized at the run's rate (time-varying; (0, 0) fixed)
+    Qd_own: np.ndarray    # (n_i, n_i) ... and its process noise: the service then needs no matrix exponential
 
 
 @dataclass(frozen=True)
@@ -286,9 +290,13 @@ class Exchange:
 
 @dataclass(frozen=True)
 class Estimate:
+    """Published with the step's exchanges, before the neighbours' contributions arrive; the
+    coordinator assembles x^[S_i]_(k+1) from every subsystem's (filters.distributed.NextStates)."""
+
     TYPE: ClassVar[str] = "estimate"
     index: int            # the sending subsystem, 1-based
-    x: np.ndarray         # (n_i,) x^[S_i], scaled
+    own: np.ndarray       # (n_i,) its own advance [Phi_local | B_local] [x; c] of step k, scaled
+    sent: np.ndarray      # (sum n_j,) the contributions it sent its neighbours for step k, in its outbound order
     # (n_i, m_i) the gain K~_i,k used at a checked step of a time-varying run, else (0, 0)
     gain: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
 
@@ -538,9 +546,9 @@ def _decode_data(payload, size: int, run, expect, shapes, max_bytes: int) -> Mes
 
 # ------------------------------------------------------------------ frames (the step's messages)
 FRAME_MAGIC = 0xC1
-FRAME_VERSION = 1
-_HEADER = struct.Struct("<BBBBHBBQqII")
-FRAME_HEADER_BYTES = _HEADER.size   # 32
+FRAME_VERSION = 2
+_HEADER = struct.Struct("<BBBBHBBQqIII4x")
+FRAME_HEADER_BYTES = _HEADER.size   # 40
 FRAME_CODES: dict[type, int] = {Measurement: 1, Exchange: 2, Estimate: 3, Control: 4}
 _FRAME_CLASSES = {code: cls for cls, code in FRAME_CODES.items()}
 COMMAND_CODES: dict[Command, int] = {Command.START: 1, Command.STOP: 2, Command.ACK: 3}
@@ -565,7 +573,7 @@ def _small_int(field: str, value, limit: int) -> int:
 def encode_frame(body: Body, *, run: str, step: int, sender: str, key=None, receivers=None) -> bytes:
     """One step message as a frame (module docstring), sealed by ``key`` when given; its fields
     are checked (kinds, dimensions, finite) so that a bug shows at the sender."""
-    command = target = dim_b = 0
+    command = target = dim_b = dim_c = 0
     if type(body) is Exchange:
         target = _small_int("exchange.to", body.to, 1 << 16)
         arrays = (_floats("exchange.contribution", body.contribution, 1),)
@@ -575,10 +583,12 @@ def encode_frame(body: Body, *, run: str, step: int, sender: str, key=None, rece
         arrays, dim_a = (np.array([_scalar("measurement.t_s", "float", body.t_s)], dtype=_F8), z), z.size
     elif type(body) is Estimate:
         target = _small_int("estimate.index", body.index, 1 << 16)
-        x, gain = _floats("estimate.x", body.x, 1), _floats("estimate.gain", body.gain, 2)
-        if gain.size and gain.shape[0] != x.size:
-            raise WireError("field", f"estimate.gain: shape {gain.shape} for {x.size} states")
-        arrays, dim_a, dim_b = (x, gain) if gain.size else (x,), x.size, gain.shape[1] if gain.size else 0
+        own, sent = _floats("estimate.own", body.own, 1), _floats("estimate.sent", body.sent, 1)
+        gain = _floats("estimate.gain", body.gain, 2)
+        if gain.size and gain.shape[0] != own.size:
+            raise WireError("field", f"estimate.gain: shape {gain.shape} for {own.size} states")
+        arrays = (own, sent, gain) if gain.size else (own, sent)
+        dim_a, dim_b, dim_c = own.size, sent.size, gain.shape[1] if gain.size else 0
     elif type(body) is Control:
         try:
             command = COMMAND_CODES[Command(body.command)]
@@ -594,16 +604,16 @@ def encode_frame(body: Body, *, run: str, step: int, sender: str, key=None, rece
     run_b, sender_b = run.encode("ascii"), sender.encode("ascii")
     names = run_b + sender_b
     head = _HEADER.pack(FRAME_MAGIC, FRAME_VERSION, FRAME_CODES[type(body)], command, target, len(run_b),
-                        len(sender_b), _check_step(int(step)), time.time_ns(), dim_a, dim_b)
+                        len(sender_b), _check_step(int(step)), time.time_ns(), dim_a, dim_b, dim_c)
     data = b"".join((head, names, bytes(-len(names) % 8), *(a.tobytes() for a in arrays)))
     return sealed(data, sender, key, receivers)
 
 
-def _frame_floats(cls: type, dim_a: int, dim_b: int) -> int:
+def _frame_floats(cls: type, dim_a: int, dim_b: int, dim_c: int) -> int:
     if cls is Measurement:
         return 1 + dim_a
     if cls is Estimate:
-        return dim_a + dim_a * dim_b
+        return dim_a + dim_b + dim_a * dim_c
     return dim_a if cls is Exchange else 0
 
 
@@ -614,7 +624,7 @@ def decode_frame(data, size: int, run: str | None, expect: tuple[type, ...] | No
     if len(data) < FRAME_HEADER_BYTES:
         raise WireError("malformed", f"payload: a frame of {len(data)} bytes, shorter than its "
                                      f"{FRAME_HEADER_BYTES}-byte header")
-    _, version, code, command, target, run_len, sender_len, step, t_ns, dim_a, dim_b = _HEADER.unpack_from(data)
+    _, version, code, command, target, run_len, sender_len, step, t_ns, dim_a, dim_b, dim_c = _HEADER.unpack_from(data)
     if version != FRAME_VERSION:
         raise WireError("version", f"frame version {version}, expected {FRAME_VERSION}")
     cls = _FRAME_CLASSES.get(code)
@@ -624,9 +634,9 @@ def decode_frame(data, size: int, run: str | None, expect: tuple[type, ...] | No
         raise WireError("type", f"type: {cls.TYPE!r} not accepted here (expected {[c.TYPE for c in expect]})")
     start = FRAME_HEADER_BYTES + run_len + sender_len
     start += -start % 8
-    count = _frame_floats(cls, dim_a, dim_b)
+    count = _frame_floats(cls, dim_a, dim_b, dim_c)
     if len(data) != start + 8 * count:
-        raise WireError("shape", f"{cls.TYPE}: {len(data)} bytes for dimensions {dim_a}, {dim_b} "
+        raise WireError("shape", f"{cls.TYPE}: {len(data)} bytes for dimensions {dim_a}, {dim_b}, {dim_c} "
                                  f"(expected {start + 8 * count})")
     try:
         run_text = bytes(data[FRAME_HEADER_BYTES:FRAME_HEADER_BYTES + run_len]).decode("ascii")
@@ -645,12 +655,12 @@ def decode_frame(data, size: int, run: str | None, expect: tuple[type, ...] | No
         z = values[1:]
         body, arrays = Measurement(z, float(values[0])), {"z": z}
     elif cls is Estimate:
-        x = values[:dim_a]
-        gain = values[dim_a:].reshape(dim_a, dim_b) if dim_b else np.zeros((0, 0))
-        body, arrays = Estimate(target, x, gain), {"x": x}
+        own, sent = values[:dim_a], values[dim_a:dim_a + dim_b]
+        gain = values[dim_a + dim_b:].reshape(dim_a, dim_c) if dim_c else np.zeros((0, 0))
+        body, arrays = Estimate(target, own, sent, gain), {"own": own, "sent": sent}
     else:
-        if dim_a or dim_b or command not in _COMMANDS:
-            raise WireError("field", f"control: command {command}, dimensions {dim_a}, {dim_b}")
+        if dim_a or dim_b or dim_c or command not in _COMMANDS:
+            raise WireError("field", f"control: command {command}, dimensions {dim_a}, {dim_b}, {dim_c}")
         body, arrays = Control(_COMMANDS[command]), {}
     if shapes:
         for name, want in shapes.items():
