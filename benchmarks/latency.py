@@ -99,7 +99,7 @@ def hop_loop(session, listen: str, answer: str, sender: str, rounds: int, start:
         t0 = payload[0] = time.perf_counter()   # the message carries when its sending began
         data = wire.encode(wire.Exchange(1, payload), run="floor", step=step, sender=sender)
         t1 = time.perf_counter()
-        tagged = wire.mac(FLOOR_KEY, data) + data
+        tagged = wire.seal_shared(FLOOR_KEY, sender, data)
         t2 = time.perf_counter()
         pub.put(tagged)
         t3 = time.perf_counter()
@@ -129,7 +129,7 @@ def hop_loop(session, listen: str, answer: str, sender: str, rounds: int, start:
         send(msg.step + 1)
     if start:
         data = wire.encode(wire.Exchange(1, payload), run="floor", step=STOP_STEP, sender=sender)
-        pub.put(wire.mac(FLOOR_KEY, data) + data)
+        pub.put(wire.seal_shared(FLOOR_KEY, sender, data))
     subscriber.undeclare()
     return times
 
