@@ -233,16 +233,17 @@ class SubsystemService:
             self.used.pop(k - HISTORY, None)
             xc = f.stacked(f.correction(f.innovation(z)))
             sent = f.sent(xc)
-            for j, contribution in f.contributions(sent):
-                self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
-            # the estimate goes out with the exchanges: the coordinator adds the contributions itself
-            # (filters.distributed.NextStates), so the exchange is not on the latency's path
+            # the estimate goes out first, the exchanges after it: the coordinator adds the contributions
+            # itself (filters.distributed.NextStates), so the latency waits for neither the exchanges'
+            # puts nor their trip; the neighbours need them only for step k + 1
             self.own = f.own_advance(xc)
             every = self.config.check_every
             checked = f.mode == "time-varying" and every > 1 and k % every == 0   # the coordinator checks it
             estimate = wire.Estimate(self.index, self.own, sent, f.current_gain()) if checked else \
                 wire.Estimate(self.index, self.own, sent)
             self.publish(k, self.estimate_key, estimate, k + 1)
+            for j, contribution in f.contributions(sent):
+                self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
             # time-varying mode: the covariance step and the next gain once the messages are out, while
             # the neighbours' contributions travel (it does not depend on them)
             f.after_send()
