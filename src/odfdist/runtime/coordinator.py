@@ -3,7 +3,9 @@
 * Serves the run configuration on ``odf/<run>/config`` (a queryable polled from the main
   loop, so no Zenoh call is made inside a callback).
 * Waits for the source and every subsystem to report ready, then publishes ``start``.
-* Every step: receives each subsystem's local estimate, contracts them (x^ = V x~), runs
+* Every step: receives each subsystem's estimate (its own advance and the contributions it
+  sent, published with its exchanges), assembles every subsystem's next states from them
+  (filters.distributed.NextStates) and contracts them (x^ = V x~), runs
   the centralized eq. (3-15) estimator in-process on the same measurement, records the
   difference, and acknowledges the step (the source then sends the next measurement).
 * Watches liveliness: a service that disappears pauses the run until it comes back (or
