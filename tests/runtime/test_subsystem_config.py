@@ -85,7 +85,7 @@ print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == "scipy")))
 
 
 @pytest.mark.parametrize("mode", ["fixed", "time-varying"])
-def test_a_time_varying_subsystem_never_loads_scipy(mode, tmp_path):
+def test_a_subsystem_loads_scipy_only_to_solve_its_own_are(mode, tmp_path):
     """A subsystem service's imports, its configuration and its steps load no scipy in time-varying
     mode (scipy.linalg is 27 MB of a service's resident memory: it receives its discretized model
     and needs no matrix exponential); in fixed mode its own ARE loads LAPACK."""
