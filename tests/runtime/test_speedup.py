@@ -75,6 +75,14 @@ def test_sixteen_subsystem_processes_run_a_chain_exactly():
     assert report["check"]["steps_checked"] == 20 and report["max_rel_diff"] <= 1e-9
 
 
+@pytest.mark.parametrize("mode", ["fixed", "time-varying"])
+def test_one_subsystem_process_runs_the_whole_system_exactly(mode):
+    """K = 1: no neighbour sends it anything, so it never waits for an exchange (it used to hang)."""
+    report = json.loads(launch("--system", "chain:n=20,k=1", "--mode", mode, "--duration-s", "2", "--json"))
+    assert report["steps"] == 20 and len(report["subsystems"]) == 1
+    assert report["check"]["steps_checked"] == 20 and report["max_rel_diff"] <= 1e-9
+
+
 def test_a_bad_check_value_is_one_line():
     out = subprocess.run([sys.executable, "-m", "odfdist", "launch", "--check", "sometimes"], capture_output=True,
                          text=True, timeout=60)

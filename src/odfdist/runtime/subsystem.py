@@ -250,12 +250,12 @@ class SubsystemService:
             self.compute.add_first(time.thread_time() - t0, self.svc.put_cpu_s - put0)
         if self.own is None:
             return False
-        slot = self.exchanges.get(k)
-        if slot is None or len(slot) != len(self.inbound):
+        slot = self.exchanges.get(k, {})   # none to wait for where no subsystem sends to this one
+        if len(slot) != len(self.inbound):
             return False
         t0 = time.thread_time()
         f.finish(self.own, [slot[j] for j in self.inbound_order])
-        del self.exchanges[k]
+        self.exchanges.pop(k, None)
         self.own = None
         self.sent.pop(k - HISTORY, None)
         self.resent.pop(k - HISTORY, None)
