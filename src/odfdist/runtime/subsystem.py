@@ -154,15 +154,16 @@ class SubsystemService:
     def accept(self, msg: wire.Message) -> None:
         """Buffer a measurement or exchange by step; reject (and count) duplicates and late ones.
 
-        A repeated measurement for a step this filter has already used means some peer or the
-        coordinator missed something (the coordinator repeats its last control message when a step
-        makes no progress, and the source then repeats every unacknowledged measurement): the
-        filter re-sends what it sent for that step and the one before, and the receivers drop what
-        they already have.  The step before, because the estimates go out before the exchanges are
-        in: the coordinator may complete step k while a neighbour still waits for this filter's
-        step-k exchange, and the step it then nudges is k + 1 (no neighbour can be further behind:
-        its estimate of k + 1 needs its step k done).  Only a repeated measurement triggers
-        re-sending, so re-sent messages never trigger more.
+        A repeated measurement means some peer or the coordinator missed something (the
+        coordinator repeats its last control message when a step makes no progress, and the source
+        then repeats every unacknowledged measurement): the filter re-sends what it sent for the
+        step it is at and the one before, and for the repeated step and the one before where it
+        has used that one already; the receivers drop what they already have.  Its own steps too,
+        because the estimates go out before the exchanges are in: the coordinator may complete
+        step k while this filter and its neighbours still wait for each other's lost step-k
+        exchanges, and the step it then nudges, k + 1, is one they have not reached (no filter can
+        be further behind: its estimate of k + 1 needs its step k done).  Only a repeated
+        measurement triggers re-sending, so re-sent messages never trigger more.
         """
         body = msg.body
         k = msg.step
@@ -180,9 +181,8 @@ class SubsystemService:
                 self._reject("duplicate" if not k < self.step else "late",
                              f"measurement for step {k}: {'already used' if consumed else 'duplicate'} "
                              f"(now at step {self.step})")
-                if consumed:
-                    self.resend(k - 1)
-                    self.resend(k)
+                for step in sorted({k - 1, k, self.step - 1, self.step} if consumed else {self.step - 1, self.step}):
+                    self.resend(step)
                 return
             self.measurements[k] = z
             return
