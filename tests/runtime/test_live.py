@@ -104,8 +104,12 @@ def test_a_live_stream_aligns_in_real_time_and_the_attitude_comes_back(router, t
     assert final.header.frame_id == "imu_link" and final.angular_velocity_covariance[0] == -1
     heading_var_enu = final.orientation_covariance.reshape(3, 3)[2, 2]    # about up: heading's (at small tilt)
     assert heading_var_enu == pytest.approx(np.radians(report["sigma_deg"]["heading"]) ** 2, rel=0.01)
-    json_final = [json.loads(p) for kind, p in tokens if kind == "json"][-1]
+    published = [json.loads(p) for kind, p in tokens if kind == "json"]
+    json_final = published[-1]
     assert json_final["final"] and json_final["heading_deg"] == pytest.approx(report["heading_deg"], abs=1e-12)
+    # while aligning: about every 0.1 s of the run, each a step whose samples had arrived, in order
+    while_aligning = [p["step"] for p in published[:-1]]
+    assert len(while_aligning) >= 0.3 * report["wall_s"] / 0.1 and while_aligning == sorted(set(while_aligning))
     live_tokens = [t for kind, t in tokens if kind == "token"]
     assert any("/MP/%/%/odfdist_alignment/%odfdist%attitude/sensor_msgs::msg::dds_::Imu_/RIHS01_" in t
                for t in live_tokens)

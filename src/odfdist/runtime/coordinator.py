@@ -117,6 +117,7 @@ class Coordinator:
         self.prepared = prepared
         self.attitude_out = attitude_out
         self.next_attitude_s = 0.0
+        self.attitude_due: tuple[int, np.ndarray] | None = None   # (k, x^_(k+1)) not yet published
         self.live = self.spool = None
         self.stream_first_ns: int | None = None   # a live stream's first header stamp: its clock for ROS stamps
         if prepared is not None and spec.imu is not None and spec.imu.live:
@@ -378,6 +379,8 @@ class Coordinator:
             self.last_progress = now
         for k in completed:
             self._send_control(wire.Command.ACK, k)
+        if self.attitude_out is not None:
+            self.publish_attitude_due()   # after the acks, off the step's path
         if self.reference is not None:
             self.reference.prepare()  # while the source sends the next measurement
         if self.step >= self.config.steps:
@@ -432,7 +435,8 @@ class Coordinator:
             self.reference_step += 1
             if self.reference_step == self.config.steps and self.reference is not None and self.reference.P is not None:
                 self.final_P = self.reference.P.copy()
-            if self.live is not None and self.reference is not None and self.reference.P is not None:
+            if (self.live is not None or self.attitude_out is not None) and self.reference is not None \
+                    and self.reference.P is not None:
                 self.recent_P[self.reference_step] = self.reference.P.copy()
                 self.recent_P.pop(self.reference_step - 2 * wire.STEP_WINDOW - 2, None)
 
@@ -472,8 +476,8 @@ class Coordinator:
                 records.latency((time.time_ns() - rec.t_measurement_ns) / 1e6)
             if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
                 self._record(k, rec, x)
-            if self.attitude_out is not None and time.monotonic() >= self.next_attitude_s:
-                self._publish_attitude(k, x)
+            if self.attitude_out is not None:
+                self.attitude_due = (k, x)   # published once its samples and covariance are at hand
             if self.spec.latency_window and (k + 1) % self.spec.latency_window == 0:
                 w = records.window_summary()   # one line per window: what a soak reads
                 print(f"latency: steps {k + 1 - self.spec.latency_window}-{k + 1} median {w['median']} p99 {w['p99']} "
@@ -538,18 +542,24 @@ class Coordinator:
         first = self.stream_first_ns
         return first + int(round(t_s * 1e9)) if first is not None else time.time_ns()
 
-    def _publish_attitude(self, k: int, x: np.ndarray) -> None:
-        """Step k + 1's attitude from the contracted estimate x (scaled) and the actual covariance."""
+    def publish_attitude_due(self) -> None:
+        """The attitude of the last completed step k + 1 (its contracted estimate and the actual
+        covariance of that step), at most every ATTITUDE_EVERY_S: once a live stream's samples of
+        the step are in (they arrive after its measurement), tried again at every completion and
+        tick until then."""
         from ..imu.align import attitude_at
 
-        if self.reference is None or self.reference.P is None or self.reference_step != k + 1:
+        if self.attitude_due is None or time.monotonic() < self.next_attitude_s:
             return
-        mechanized = self.mechanized_at(k + 1)
+        k, x = self.attitude_due
+        P = self.recent_P.get(k + 1)
+        mechanized = self.mechanized_at(k + 1) if P is not None else None
         if mechanized is None:
             return
-        attitude = attitude_at(mechanized, x * self.S, self.reference.P * np.outer(self.S, self.S))
+        attitude = attitude_at(mechanized, x * self.S, P * np.outer(self.S, self.S))
         t_s = self.prepared.start_s + (k + 1) * self.prepared.mechanization.period_s
         self.attitude_out.put(k + 1, t_s, self.stamp_ns(t_s), attitude)
+        self.attitude_due = None
         self.next_attitude_s = time.monotonic() + ATTITUDE_EVERY_S
 
     def settle_live(self, timeout_s: float = LIVE_SETTLE_S) -> None:
