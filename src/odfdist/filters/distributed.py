@@ -187,7 +187,7 @@ class SubsystemFilter:
         around its messages; for timing it): correction, contributions, advance and, in
         time-varying mode, the covariance step.  Returns x^[S_i] at the next step."""
         xc = self.stacked(self.correction(self.innovation(z_scaled)))
-        self.contributions(self.sent(xc))
+        self.messages(xc)
         own = self.own_advance(xc)
         self.after_send()
         return self.finish(own, received)

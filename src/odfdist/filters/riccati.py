@@ -28,25 +28,25 @@ from ..errors import InputError, NumericalError
 RESIDUAL_TOL = 1e-8
 
 
+def load_lapack() -> None:
+    """Import scipy.linalg.lapack and bind it as this module's ``lapack``.  A service that will solve
+    an ARE (a fixed-mode subsystem, the bench's gain workers) calls it at set-up, so that its timed
+    solve holds no import (0.3 to 0.6 s here); otherwise the first LAPACK call does."""
+    global lapack
+    from scipy.linalg import lapack
+
+
 class _LapackOnFirstUse:
-    """scipy.linalg.lapack, imported at the first LAPACK call (which rebinds ``lapack`` to it):
+    """Stands for scipy.linalg.lapack until the first LAPACK call loads it (:func:`load_lapack`):
     a subsystem service that solves no ARE (time-varying mode) never loads scipy.linalg, 27 MB
     resident of a subsystem's 80 (docs/benchmarks.md)."""
 
     def __getattr__(self, name: str):
-        global lapack
-        from scipy.linalg import lapack
-
+        load_lapack()
         return getattr(lapack, name)
 
 
 lapack = _LapackOnFirstUse()
-
-
-def load_lapack() -> None:
-    """Import LAPACK now: a service that will solve an ARE (a fixed-mode subsystem, the bench's gain
-    workers) does so at set-up, so that its timed solve holds no import (0.3 to 0.6 s here)."""
-    lapack.dgetrf
 
 
 class RiccatiError(NumericalError):

@@ -7,8 +7,8 @@ Every step k it waits for z_k, computes its innovation and correction, publishes
 neighbour the contribution that one adds to its next states (compensation and correction,
 :mod:`odfdist.filters.distributed`) and to the coordinator its estimate (its own advance and
 the contributions it sent, from which the coordinator assembles its next states), then waits
-for its neighbours' contributions and advances its states.  Messages are buffered by step; a duplicate or a late message is
-rejected and counted.  After the run it times its own step arithmetic as the coordinator
+for its neighbours' contributions and advances its states.  Messages are buffered by step; a
+duplicate or a late message is rejected and counted.  After the run it times its own step arithmetic as the coordinator
 times the centralized filter's (a loop of TIMED_STEPS), so the two compare like with like.
 """
 
@@ -239,9 +239,8 @@ class SubsystemService:
             self.own = f.own_advance(xc)
             every = self.config.check_every
             checked = f.mode == "time-varying" and every > 1 and k % every == 0   # the coordinator checks it
-            estimate = wire.Estimate(self.index, self.own, sent, f.current_gain()) if checked else \
-                wire.Estimate(self.index, self.own, sent)
-            self.publish(k, self.estimate_key, estimate, k + 1)
+            gain = f.current_gain() if checked else np.zeros((0, 0))
+            self.publish(k, self.estimate_key, wire.Estimate(self.index, self.own, sent, gain), k + 1)
             for j, contribution in f.contributions(sent):
                 self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
             # time-varying mode: the covariance step and the next gain once the messages are out, while
@@ -259,7 +258,7 @@ class SubsystemService:
         self.own = None
         self.sent.pop(k - HISTORY, None)
         self.resent.pop(k - HISTORY, None)
-        self.compute.add_second(time.thread_time() - t0, 0.0)
+        self.compute.add_second(time.thread_time() - t0)
         self.step = k + 1
         return True
 
@@ -292,10 +291,11 @@ class SubsystemService:
 
 class ComputeTimes:
     """This service's own compute time per step, s of this thread's CPU time (what a core of its
-    own would take): from taking z_k to the exchanges sent (correction, contributions), plus from
-    the last inbound exchange to the estimate sent and, in time-varying mode, the covariance step
-    after it; waiting for messages excluded, and the Zenoh puts counted apart (``puts``: the
-    transport's share, in this thread).  Bounded reservoirs."""
+    own would take): from taking z_k to the estimate and exchanges sent (correction,
+    contributions, own advance) and, in time-varying mode, the covariance step after them, plus
+    from the last inbound exchange to its next states; waiting for messages excluded, and the
+    Zenoh puts (all in the first part) counted apart (``puts``: the transport's share, in this
+    thread).  Bounded reservoirs."""
 
     CAPACITY = 4096
 
@@ -307,9 +307,9 @@ class ComputeTimes:
     def add_first(self, seconds: float, put_s: float) -> None:
         self.first, self.first_put = seconds - put_s, put_s
 
-    def add_second(self, seconds: float, put_s: float) -> None:
-        self.steps.add(self.first + seconds - put_s)
-        self.puts.add(self.first_put + put_s)
+    def add_second(self, seconds: float) -> None:
+        self.steps.add(self.first + seconds)
+        self.puts.add(self.first_put)
 
     def median_ms(self) -> float | None:
         return 1e3 * float(np.median(self.steps.samples)) if self.steps.samples else None
