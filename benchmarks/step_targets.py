@@ -1,7 +1,7 @@
 """Benchmark: the distributed step's targets, this code against a baseline commit, in alternating runs.
 
     git worktree add /tmp/baseline <commit>
-    python benchmarks/step_targets.py --baseline /tmp/baseline [--repeats 3] [--json]
+    python benchmarks/step_targets.py --baseline /tmp/baseline [--repeats 3] [--only GROUP ...] [--json]
 
 The baseline runs with the same interpreter and libraries, its own source first on the path
 (``PYTHONPATH=BASELINE/src``; launch hands the environment to its services).  Each repeat
@@ -85,8 +85,27 @@ def raw_round_trip_ms() -> float:
     return json.loads(proc.stdout)["raw"]["median"]
 
 
-def rows_once(baseline: Path | None, imu_log: Path, tag: str) -> dict:
-    """Every row once with one code (baseline None: this code)."""
+GROUPS = ("ins", "imu", "chain400", "chain800")   # the rows' groups, in the order they run
+
+
+def rows_once(baseline: Path | None, imu_log: Path, tag: str, groups: set[str]) -> dict:
+    """Every row of ``groups`` once with one code (baseline None: this code); the others None."""
+    out = dict.fromkeys(TARGETS)
+    if "ins" in groups:
+        out.update(ins_rows(baseline, tag))
+    if "imu" in groups:
+        imu, _ = launch(["--imu", str(imu_log), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"], baseline,
+                        f"{tag}-imu")
+        out["imu_steps_per_s"] = imu["steps"] / imu["wall_s"]
+        out["imu_max_rel_diff"] = imu["max_rel_diff"]
+    if "chain400" in groups:
+        out.update(chain400_rows(baseline, tag))
+    if "chain800" in groups:
+        out.update(chain800_rows(baseline, tag))
+    return out
+
+
+def ins_rows(baseline: Path | None, tag: str) -> dict:
     out = {}
     raw = raw_round_trip_ms()
     ins, _ = launch(["--duration-s", "60", "--mode", "time-varying", "--window", "1"], baseline, f"{tag}-ins")
@@ -98,10 +117,11 @@ def rows_once(baseline: Path | None, imu_log: Path, tag: str) -> dict:
     out["ins_centralized_ms"] = st["full_ms"]
     out["ins_subsystem_ms"] = st["critical_ms"]
     out["ins_max_rel_diff"] = ins["max_rel_diff"]
-    imu, _ = launch(["--imu", str(imu_log), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"], baseline,
-                    f"{tag}-imu")
-    out["imu_steps_per_s"] = imu["steps"] / imu["wall_s"]
-    out["imu_max_rel_diff"] = imu["max_rel_diff"]
+    return out
+
+
+def chain400_rows(baseline: Path | None, tag: str) -> dict:
+    out = {}
     chain = ["--system", "chain:n=400,k=8", "--mode", "time-varying", "--check", "10", "--duration-s", "30"]
     lock, _ = launch([*chain, "--window", "1"], baseline, f"{tag}-c4l")
     flow, _ = launch([*chain, "--window", "8"], baseline, f"{tag}-c4t")
@@ -111,6 +131,11 @@ def rows_once(baseline: Path | None, imu_log: Path, tag: str) -> dict:
     out["chain400_steps_per_s"] = flow["steps"] / flow["wall_s"]
     out["chain400_centralized_ms"] = lock["speedup"]["step"]["full_ms"]
     out["chain400_max_rel_diff"] = max(lock["max_rel_diff"], flow["max_rel_diff"])
+    return out
+
+
+def chain800_rows(baseline: Path | None, tag: str) -> dict:
+    out = {}
     big, memory = launch(["--system", "chain:n=800,k=8", "--mode", "fixed", "--check", "10", "--duration-s", "5",
                           "--window", "1"], baseline, f"{tag}-c8f")
     out["chain800_gain_speedup"] = big["speedup"]["gain_synthesis"]["speedup_end_to_end"]
@@ -149,6 +174,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", type=Path, required=True, help="a checkout of the baseline commit")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--only", nargs="+", choices=GROUPS, default=list(GROUPS), metavar="GROUP",
+                    help=f"run these rows only: {', '.join(GROUPS)} (default all)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (args.baseline / "src" / "odfdist").is_dir():
@@ -161,7 +188,8 @@ def main() -> None:
         for r in range(args.repeats):
             order = ("new", "baseline") if r % 2 == 0 else ("baseline", "new")
             for which in order:
-                runs[which].append(rows_once(args.baseline if which == "baseline" else None, imu_log, f"{which}{r}"))
+                runs[which].append(rows_once(args.baseline if which == "baseline" else None, imu_log, f"{which}{r}",
+                                             set(args.only)))
                 print(f"repeat {r + 1}/{args.repeats} {which}: done", file=sys.stderr, flush=True)
     table = {}
     for row in TARGETS:
@@ -170,7 +198,7 @@ def main() -> None:
         table[row] = {"new": new, "baseline": old,
                       "new_median": statistics.median(new) if new else None,
                       "baseline_median": statistics.median(old) if old else None}
-    diffs = max(max(x[k] for k in x if k.endswith("max_rel_diff")) for x in runs["new"])
+    diffs = max(max(x[k] for k in x if k.endswith("max_rel_diff") and x[k] is not None) for x in runs["new"])
     if args.json:
         print(json.dumps({"repeats": args.repeats, "table": table, "runs": runs, "max_rel_diff": diffs}, indent=2))
         return

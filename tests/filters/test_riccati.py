@@ -49,7 +49,7 @@ def test_random_systems_match_scipy(n, m, correlated, seed):
     else:
         R = np.diag(rng.uniform(0.5, 2.0, m))
     ref = scipy.linalg.solve_continuous_are(A.T, C.T, W, R)
-    for method in ("hamiltonian", "sign"):
+    for method in ("hamiltonian", "doubling", "sign"):
         sol = solve_filter_are(A, W, C, R, method=method)
         np.testing.assert_allclose(sol.P, ref, rtol=1e-6, atol=1e-8 * np.abs(ref).max())
         np.testing.assert_allclose(sol.K, ref @ C.T @ np.linalg.inv(R), rtol=1e-6, atol=1e-8 * np.abs(sol.K).max())
@@ -86,7 +86,7 @@ def test_sign_and_schur_agree_on_the_chain(n, monkeypatch):
 def test_random_constant_without_noise_has_no_stabilizing_solution(paper):
     # a random constant (alpha = 0, q = 0) leaves an uncontrollable mode at 0 on the imaginary axis
     system = paper.with_noise(epsD=0.0).system()
-    for method in ("hamiltonian", "sign", "auto"):
+    for method in ("hamiltonian", "doubling", "sign", "auto"):
         with pytest.raises(RiccatiError):
             solve_filter_are(system.A, system.W, system.C, system.R, system.state_scale, method=method)
 
@@ -96,3 +96,61 @@ def test_undetectable_unstable_mode_is_reported():
     C = np.array([[0.0, 1.0]])
     with pytest.raises(RiccatiError):
         solve_filter_are(A, np.eye(2), C, np.eye(1))
+
+
+@pytest.mark.parametrize("n", [60, 204])
+def test_doubling_agrees_with_schur_on_the_chain(n):
+    from odfdist.model.chain import oscillator_chain
+    s = oscillator_chain(n, kappa=1.0, r=1.0)
+    a = solve_filter_are(s.A, s.W, s.C, s.R, method="doubling")
+    b = solve_filter_are(s.A, s.W, s.C, s.R, method="hamiltonian")
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-8, atol=1e-10 * np.abs(b.P).max())
+    assert a.closed_loop_max_real < 0 and np.isclose(a.closed_loop_max_real, b.closed_loop_max_real, rtol=1e-6)
+
+
+def test_auto_solves_from_doubling_from_n_states_with_numpy_alone():
+    """The memory claim of a fixed-mode subsystem: "auto" on a chain of DOUBLING_FROM_N states loads
+    no scipy in a fresh interpreter, and gives the Schur method's P (computed here)."""
+    import json
+    import subprocess
+    import sys
+
+    from odfdist.filters import riccati
+    from odfdist.model.chain import oscillator_chain
+    n = riccati.DOUBLING_FROM_N
+    program = (f"import json, sys\nfrom odfdist.filters.riccati import solve_filter_are\n"
+               f"from odfdist.model.chain import oscillator_chain\ns = oscillator_chain({n}, kappa=1.0, r=1.0)\n"
+               "P = solve_filter_are(s.A, s.W, s.C, s.R, s.state_scale, method='auto').P\n"
+               "print(json.dumps([P.tolist(), sorted(m for m in sys.modules if m.startswith('scipy'))]))")
+    P, loaded = json.loads(subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                                          check=True).stdout)
+    assert loaded == []
+    s = oscillator_chain(n, kappa=1.0, r=1.0)
+    ref = solve_filter_are(s.A, s.W, s.C, s.R, s.state_scale, method="hamiltonian").P
+    np.testing.assert_allclose(np.array(P), ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("failure", ["raises", "wrong"])
+def test_auto_falls_back_where_doubling_fails(failure, monkeypatch):
+    """A doubling that gives up, or returns a P that fails the residual check, leaves "auto" to the
+    sign function; both failing, to the Schur method: the answer is the Schur method's."""
+    from odfdist.filters import riccati
+    from odfdist.model.chain import oscillator_chain
+    s = oscillator_chain(riccati.DOUBLING_FROM_N, kappa=1.0, r=1.0)
+    ref = solve_filter_are(s.A, s.W, s.C, s.R, s.state_scale, method="hamiltonian").P
+    tried = []
+
+    def failing(name):
+        def solve(As, Ws, CRC, **kwargs):
+            tried.append(name)
+            if failure == "raises":
+                raise RiccatiError(f"{name} gave up")
+            return np.eye(As.shape[0])
+        return solve
+
+    for name in ("_doubling_solve", "_sign_solve"):
+        monkeypatch.setattr(riccati, name, failing(name))
+    sol = solve_filter_are(s.A, s.W, s.C, s.R, s.state_scale, method="auto")
+    assert tried == ["_doubling_solve", "_sign_solve"]
+    np.testing.assert_allclose(sol.P, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+    assert sol.residual < riccati.RESIDUAL_TOL

@@ -72,10 +72,11 @@ import numpy as np
 import odfdist.cli, odfdist.runtime.subsystem
 from odfdist.runtime import wire
 from odfdist.runtime.runconfig import SubsystemSetup
-from odfdist.runtime.subsystem import solve_gain
+from odfdist.runtime.subsystem import prepare_own_gain, solve_gain
 
 setup = SubsystemSetup.from_message(wire.decode(open(sys.argv[1], "rb").read(), run="r"))
 f = setup.filter
+prepare_own_gain(setup.mode, f.n_states)
 if setup.mode == "fixed":
     f.set_gain(solve_gain(setup.model, "subsystem 2").K)
 for k in range(5):
@@ -84,23 +85,31 @@ print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == "scipy")))
 """
 
 
-@pytest.mark.parametrize("mode", ["fixed", "time-varying"])
-def test_a_subsystem_loads_scipy_only_to_solve_its_own_are(mode, tmp_path):
-    """A subsystem service's imports, its configuration and its steps load no scipy in time-varying
-    mode (scipy.linalg is 27 MB of a service's resident memory: it receives its discretized model
-    and needs no matrix exponential); in fixed mode its own ARE loads LAPACK."""
+@pytest.mark.parametrize("system, mode, lapack", [("chain:n=40,k=4", "fixed", True),
+                                                   ("chain:n=240,k=4", "fixed", False),
+                                                   ("chain:n=40,k=4", "time-varying", False)])
+def test_a_subsystem_loads_scipy_only_to_solve_a_small_are(system, mode, lapack, tmp_path):
+    """A subsystem service's imports, its configuration, its gain and its steps load no scipy
+    (scipy.linalg is 27 MB of a service's resident memory) in time-varying mode (it receives its
+    discretized model and needs no matrix exponential) nor in fixed mode from DOUBLING_FROM_N
+    states (the doubling algorithm is numpy alone); below, its own ARE loads LAPACK (Schur)."""
     import json
     import subprocess
     import sys
 
-    config = RunSpec(system="chain:n=40,k=4", mode=mode, duration_s=1.0).config()
+    from odfdist.filters.riccati import DOUBLING_FROM_N
+
+    config = RunSpec(system=system, mode=mode, duration_s=1.0).config()
     parts = plan_parts(config.system.scaled(), config.subsystems, mode, config.rate_hz)
+    message = subsystem_configs(parts, config)[1]
+    if mode == "fixed":
+        assert (len(message.state_idx) < DOUBLING_FROM_N) == lapack
     path = tmp_path / "config.bin"
-    path.write_bytes(wire.encode(subsystem_configs(parts, config)[1], run="r", step=0, sender="coordinator"))
+    path.write_bytes(wire.encode(message, run="r", step=0, sender="coordinator"))
     out = subprocess.run([sys.executable, "-c", SUBSYSTEM_LIFE, str(path)], capture_output=True, text=True,
                          check=True).stdout
     loaded = json.loads(out)
-    if mode == "time-varying":
-        assert loaded == []
-    else:
+    if lapack:
         assert "scipy.linalg" in loaded
+    else:
+        assert loaded == []

@@ -121,10 +121,12 @@ def why_no_stabilizing_solution(system: LinearStochasticSystem) -> str:
     return "no mode found to blame"
 
 
-def solve_or_explain(system: LinearStochasticSystem, what: str, method: str = "hamiltonian") -> RiccatiSolution:
+def solve_or_explain(system: LinearStochasticSystem, what: str, method: str = "hamiltonian",
+                     check_stability: bool = True) -> RiccatiSolution:
     """solve_filter_are, or a RiccatiError that names ``what`` (the system) and the modes to blame."""
     try:
-        return solve_filter_are(system.A, system.W, system.C, system.R, system.state_scale, method=method)
+        return solve_filter_are(system.A, system.W, system.C, system.R, system.state_scale, method=method,
+                                check_stability=check_stability)
     except RiccatiError as exc:
         raise RiccatiError(f"{what}: no stabilizing solution of its ARE (eq. 3-12): "
                            f"{why_no_stabilizing_solution(system)} [{str(exc).split(':', 1)[-1].split('(')[0].strip()}]"

@@ -10,10 +10,12 @@ The solver is lean: one real Schur decomposition of the 2n x 2n Hamiltonian by L
 directly (dgees, then dtrsen to put the stable eigenvalues first), the solution from one
 LU solve, and the closed-loop eigenvalues read off the Schur form; none of the
 general-purpose wrapper's balancing, extended pencil and argument handling, which
-dominate at n = 10.  From SIGN_FROM_N states on, ``method="auto"`` uses the matrix sign
-function instead (Newton's iteration: on the symmetric J H below a Hamiltonian of
-SYMMETRIC_SIGN_BELOW, by LU and triangular solves from there).  ``method="scipy"`` uses
-scipy.linalg.solve_continuous_are, as an independent reference.
+dominate at n = 10.  From DOUBLING_FROM_N states on, ``method="auto"`` uses the
+structure-preserving doubling algorithm (numpy alone, n x n products and solves), then,
+should it fail, the matrix sign function (Newton's iteration: on the symmetric J H below a
+Hamiltonian of SYMMETRIC_SIGN_BELOW, by LU and triangular solves from there), then the
+Schur method.  ``method="scipy"`` uses scipy.linalg.solve_continuous_are, as an
+independent reference.
 """
 
 from __future__ import annotations
@@ -82,10 +84,11 @@ def _solve_rs(Rs: np.ndarray, Cs: np.ndarray) -> np.ndarray:
     """R_s^-1 C_s (m, n): R_s has a unit diagonal, so a diagonal R needs no solve at all."""
     if np.count_nonzero(Rs) == Rs.shape[0]:
         return Cs
-    c, x, info = lapack.dposv(Rs, Cs)
-    if info != 0:
-        raise InputError(f"R: not positive definite (Cholesky failed at column {info})")
-    return x
+    try:
+        np.linalg.cholesky(Rs)
+    except np.linalg.LinAlgError:
+        raise InputError("R: not positive definite (its Cholesky factorization fails)") from None
+    return np.linalg.solve(Rs, Cs)
 
 
 def _frobenius(M: np.ndarray) -> float:
@@ -182,6 +185,7 @@ def _log_abs_det_ldl(ldl: np.ndarray, ipiv: np.ndarray) -> float:
 
 _SINGULAR_HAMILTONIAN = "no stabilizing solution: the Hamiltonian is singular (an eigenvalue at 0)"
 _SINGULAR_STEP = "no stabilizing solution: sign iteration hit a singular matrix"
+_SINGULAR_DOUBLING = "doubling hit a singular matrix (gamma an eigenvalue, or no stabilizing solution)"
 
 
 def _newton_until_converged(newton_step, tol: float, max_iterations: int) -> None:
@@ -305,20 +309,106 @@ def _sign_solve(As, Ws, CRC, tol: float = 1e-12, max_iterations: int = 60) -> np
     return 0.5 * (P + P.T)
 
 
-#: from this many states on, ``method="auto"`` uses the sign function (faster there, see docs/benchmarks.md)
-SIGN_FROM_N = 48
-METHODS = ("auto", "hamiltonian", "sign", "scipy")
+def _doubling_solve(As, Ws, CRC, tol: float = 1e-13, max_iterations: int = 40) -> np.ndarray:
+    """P by the structure-preserving doubling algorithm, SDA (E. K.-W. Chu, H.-Y. Fan, W.-W. Lin,
+    Linear Algebra Appl. 396, 2005, algorithm SDA-1), numpy alone.
+
+    Eq. (3-12) in scaled coordinates is the CARE F^T P + P F - P G P + H = 0 with F = A_s^T,
+    G = C_s^T R_s^-1 C_s, H = W_s.  The Cayley transform with gamma > 0 maps the closed-loop
+    eigenvalues inside the unit circle; with F_g = F - gamma I and V = F_g^T + H F_g^-1 G,
+
+        E_0 = I + 2 gamma (F_g + G F_g^-T H)^-1,  G_0 = 2 gamma F_g^-1 G V^-1,  H_0 = 2 gamma V^-1 H F_g^-1
+        ((F_g + G F_g^-T H)^-1 = F_g^-1 - F_g^-1 G V^-1 H F_g^-1 by Woodbury: two n x n solves in all),
+
+    then each doubling step (all n x n: one LU solve with 2n right-hand sides, six products)
+
+        E <- E (I + G H)^-1 E,   G <- G + E (I + G H)^-1 G E^T,   H <- H + E^T H (I + G H)^-1 E
+
+    squares the transformed closed-loop spectrum, so H -> P and E -> 0 quadratically.  Raises
+    RiccatiError where a solve is singular, the iteration does not converge, or E does not
+    vanish (an eigenvalue on the imaginary axis: no stabilizing solution).
+    """
+    n = As.shape[0]
+    F, G, H = As.T, CRC, Ws
+    I = np.eye(n)
+    # gamma of the order of the closed-loop eigenvalues (the fewest steps there): the model's
+    # own rates (||F||_F / sqrt(n), their root mean square for a normal F), or sqrt(w g), a
+    # scalar integrator's closed loop, where the model has none; 1.1 x, so that gamma is not
+    # itself an eigenvalue of F where F is a positive scalar or diagonal (F_g singular)
+    gamma = 1.1 * max(_frobenius(F) / math.sqrt(n), float(np.abs(np.diag(F)).max()),
+                      math.sqrt(_frobenius(H) * _frobenius(G)) / n, 1e-300)
+    F_g = F - gamma * I
+    try:
+        inv_Fg_G = np.linalg.solve(F_g, np.hstack([I, G]))
+        inv_Fg, Fg_G = inv_Fg_G[:, :n], inv_Fg_G[:, n:]                    # F_g^-1, F_g^-1 G
+        H_inv_Fg = H @ inv_Fg
+        V_solved = np.linalg.solve(F_g.T + H @ Fg_G, np.hstack([H_inv_Fg, I]))
+    except np.linalg.LinAlgError:
+        raise RiccatiError(_SINGULAR_DOUBLING) from None
+    V_H, inv_V = V_solved[:, :n], V_solved[:, n:]                          # V^-1 H F_g^-1, V^-1
+    E = I + 2.0 * gamma * (inv_Fg - Fg_G @ V_H)
+    G = 2.0 * gamma * (Fg_G @ inv_V)
+    H = 2.0 * gamma * V_H
+    G, H = 0.5 * (G + G.T), 0.5 * (H + H.T)
+    EG = np.empty((n, 2 * n))
+    for _ in range(max_iterations):
+        EG[:, :n], EG[:, n:] = E, G
+        try:
+            Z = np.linalg.solve(I + G @ H, EG)                              # (I + G H)^-1 [E, G]
+        except np.linalg.LinAlgError:
+            raise RiccatiError(_SINGULAR_DOUBLING) from None
+        step = E.T @ (H @ Z[:, :n])
+        G = G + E @ Z[:, n:] @ E.T
+        E = E @ Z[:, :n]
+        H = H + 0.5 * (step + step.T)
+        G = 0.5 * (G + G.T)
+        change, size = _frobenius(step), _frobenius(H)
+        if not math.isfinite(change + size):
+            raise RiccatiError("doubling diverged (eigenvalues of the Hamiltonian near the imaginary axis)")
+        if change <= tol * size:
+            if _frobenius(E) > 1e-6 * math.sqrt(n):
+                raise RiccatiError("no stabilizing solution: doubling converged with E not vanishing "
+                                   "(an eigenvalue on the imaginary axis)")
+            return H
+    raise RiccatiError(f"doubling did not converge in {max_iterations} steps "
+                       "(eigenvalues of the Hamiltonian near the imaginary axis)")
+
+
+def _residual(As, Ws, CRC, Ps) -> float:
+    """||ARE(P_s)||_F relative to its terms (RiccatiSolution.residual)."""
+    AP = As @ Ps
+    PCRC = Ps @ CRC @ Ps
+    res = AP + AP.T + Ws - PCRC  # Ps is symmetric, so P A^T = (A P)^T
+    denom = 2 * _frobenius(AP) + _frobenius(Ws) + _frobenius(PCRC)
+    return _frobenius(res) / denom if denom > 0 else _frobenius(res)
+
+
+#: from this many states on, ``method="auto"`` uses the doubling algorithm, then the sign function
+#: (both faster than the Schur method there, see docs/benchmarks.md); below, the Schur method
+DOUBLING_FROM_N = 48
+METHODS = ("auto", "hamiltonian", "doubling", "sign", "scipy")
+
+
+def auto_needs_lapack(n_states: int) -> bool:
+    """Whether ``method="auto"`` on n_states states starts with LAPACK (the Schur method): a service
+    that will solve such an ARE loads it at set-up (:func:`load_lapack`); from DOUBLING_FROM_N
+    states on it needs numpy alone unless the doubling algorithm fails."""
+    return n_states < DOUBLING_FROM_N
 
 
 def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stability: bool = True) -> RiccatiSolution:
     """Solve eq. (3-12) for P and K = P C^T R^-1.
 
     A (n, n), W = G Q G^T (n, n), C (m, n), R (m, m), scale (n,) the states' 1 sigma.
-    method: "hamiltonian" (ordered Schur), "sign" (matrix sign function), "scipy"
-    (scipy.linalg.solve_continuous_are), or "auto": Schur below SIGN_FROM_N states, the sign
-    function from there (falling back to Schur if it does not converge).
+    method: "hamiltonian" (ordered Schur), "doubling" (SDA), "sign" (matrix sign function), "scipy"
+    (scipy.linalg.solve_continuous_are), or "auto": Schur below DOUBLING_FROM_N states, from
+    there doubling, then the sign function, then Schur, each tried where the one before fails
+    (no convergence, or a residual above RESIDUAL_TOL).
     check_stability: the Schur method reads the closed-loop eigenvalues off the Schur form; the
-    others compute eig(A - K C) unless this is False (then closed_loop_max_real is NaN).
+    others compute eig(A - K C) unless this is False (then closed_loop_max_real is NaN).  The
+    doubling and sign iterations converge to the stabilizing solution only (doubling checks that
+    E vanishes, which it does as the Cayley-transformed closed loop's powers), so False skips an
+    O(n^3) eigenvalue computation (a quarter of a 104-state solve), not the stability itself.
     Raises RiccatiError if no stabilizing solution exists or the residual check fails.
     """
     if method not in METHODS:
@@ -328,13 +418,20 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
     S, N, As, Ws, Cs, Rs = scaled_problem(A, W, C, R, scale)
     Rinv_Cs = _solve_rs(Rs, Cs)
     CRC = Cs.T @ Rinv_Cs
-    max_real = None
+    max_real = residual = None
     Ps = None
-    if method == "auto" and n >= SIGN_FROM_N:
-        try:
-            Ps = _sign_solve(As, Ws, CRC)
-        except RiccatiError:
-            pass  # e.g. eigenvalues too near the imaginary axis: the Schur method decides
+    if method == "auto" and n >= DOUBLING_FROM_N:
+        for iterative in (_doubling_solve, _sign_solve):
+            try:
+                Ps = iterative(As, Ws, CRC)
+            except RiccatiError:
+                continue  # e.g. eigenvalues too near the imaginary axis: the next method decides
+            residual = _residual(As, Ws, CRC, Ps)
+            if residual < RESIDUAL_TOL:
+                break
+            Ps = residual = None
+    elif method == "doubling":
+        Ps = _doubling_solve(As, Ws, CRC)
     elif method == "sign":
         Ps = _sign_solve(As, Ws, CRC)
     elif method == "scipy":
@@ -345,14 +442,11 @@ def solve_filter_are(A, W, C, R, scale=None, method: str = "auto", check_stabili
             Ps = 0.5 * (Ps + Ps.T)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise RiccatiError(f"no stabilizing solution: {exc}") from None
-    if Ps is None:  # "hamiltonian", or "auto" below SIGN_FROM_N states or after the sign method gave up
+    if Ps is None:  # "hamiltonian", or "auto" below DOUBLING_FROM_N states or after both iterations gave up
         # the closed-loop eigenvalues are the stable eigenvalues of the Hamiltonian
         Ps, max_real = _hamiltonian_solve(As, Ws, CRC)
-    AP = As @ Ps
-    PCRC = Ps @ CRC @ Ps
-    res = AP + AP.T + Ws - PCRC  # Ps is symmetric, so P A^T = (A P)^T
-    denom = 2 * _frobenius(AP) + _frobenius(Ws) + _frobenius(PCRC)
-    residual = _frobenius(res) / denom if denom > 0 else _frobenius(res)
+    if residual is None:
+        residual = _residual(As, Ws, CRC, Ps)
     if not residual < RESIDUAL_TOL:
         raise RiccatiError(f"ARE residual {residual:.3g} (scaled, relative) exceeds {RESIDUAL_TOL:g}")
     Ks = Ps @ Rinv_Cs.T

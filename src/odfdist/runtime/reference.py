@@ -69,7 +69,8 @@ def _serve(conn, system, P0, mode: str, rate_hz: float) -> None:
         if request[0] == "are":
             t0, c0 = time.perf_counter(), time.process_time()
             try:
-                solution = solve_filter_are(scaled.A, scaled.W, scaled.C, scaled.R)
+                # timed as the subsystems' solves are: without the closed loop's eigenvalues
+                solution = solve_filter_are(scaled.A, scaled.W, scaled.C, scaled.R, check_stability=False)
                 K, P_opt, error = solution.K, solution.P, ""
             except Exception as exc:   # reported, never fatal: the distributed run goes on
                 K, error = None, f"{type(exc).__name__}: {exc}"

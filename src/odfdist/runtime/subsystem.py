@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InputError, OdfdistError
 from ..filters.gains import solve_or_explain
-from ..filters.riccati import load_lapack
+from ..filters.riccati import auto_needs_lapack, load_lapack
 from ..model.checks import check_int
 from ..model.system import LinearStochasticSystem
 from . import wire
@@ -325,11 +325,22 @@ def solve_gain(model, what: str, job: int = 0) -> wire.GainReply:
     t0, c0 = time.perf_counter(), time.thread_time()
     K, residual, error, variances = np.zeros((0, 0)), 0.0, "", np.zeros(0)
     try:
-        sol = solve_or_explain(model, what, method="auto")   # the sign function for large subsystems
+        # doubling from DOUBLING_FROM_N states certifies the closed loop's stability; the coordinator's
+        # own solve of the same ARE, which this gain must equal, computed its eigenvalues before the run
+        sol = solve_or_explain(model, what, method="auto", check_stability=False)
         K, residual, variances = sol.K, sol.residual, np.diag(sol.P).copy()
     except (OdfdistError, np.linalg.LinAlgError) as exc:
         error = str(exc)
     return wire.GainReply(job, K, time.perf_counter() - t0, time.thread_time() - c0, residual, error, variances)
+
+
+def prepare_own_gain(mode: str, n_states: int) -> None:
+    """Load LAPACK before the gain phase where this subsystem's ARE needs it (fixed mode, fewer than
+    DOUBLING_FROM_N states: the Schur method), so that the timed solve holds no import; a
+    time-varying subsystem, or a fixed one solved by doubling, never loads scipy.linalg, 27 MB of a
+    service's resident memory (docs/benchmarks.md)."""
+    if mode == "fixed" and auto_needs_lapack(n_states):
+        load_lapack()
 
 
 def answer_gain_request(svc: Service, index: int, msg: wire.Message, sub: "SubsystemService | None") -> None:
@@ -420,8 +431,7 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     t0 = time.perf_counter()
     config = SubsystemSetup.from_message(msg)
     sub = SubsystemService(svc, config, index, time.perf_counter() - t0)
-    if config.mode == "fixed":
-        load_lapack()   # before the gain phase; a time-varying subsystem never loads it (docs/benchmarks.md)
+    prepare_own_gain(config.mode, sub.filter.n_states)
     m, n_i = config.n_measurements, sub.filter.n_states
     sub.restore(svc.query(svc.keys.checkpoint(index), wire.Checkpoint, options.config_timeout_s, "checkpoint"))
     svc.subscribe(svc.keys.measurement, wire.Measurement, shapes=lambda: {"z": (m,)})
