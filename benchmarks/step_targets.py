@@ -205,6 +205,8 @@ def main() -> None:
     print(f"{'target':<62}{'goal':>20}{'this code (runs)':>34}{'baseline (runs)':>34}")
     for row, (what, goal) in TARGETS.items():
         t = table[row]
+        if not t["new"] and not t["baseline"]:
+            continue   # a group --only left out
         print(f"{what:<62}{goal:>20}{' / '.join(f'{v:.3g}' for v in t['new']):>34}"
               f"{' / '.join(f'{v:.3g}' for v in t['baseline']):>34}")
     n, o = table["imu_steps_per_s"]["new_median"], table["imu_steps_per_s"]["baseline_median"]
