@@ -118,6 +118,37 @@ def test_json_never_holds_nan_and_says_what_is_undefined(capsys):
     assert "ratio undefined for nablaN" in out
 
 
+UNDRIVEN_SUBSYSTEM = """
+name = "two-carts"
+states = ["p1", "v1", "p2", "v2"]
+measurements = ["z1", "z2"]
+A = [[0, 1, 0, 0], [-2, -0.1, 1, 0], [0, 0, 0, 1], [1, 0, -2, -0.1]]
+G = [[0, 0], [1, 0], [0, 0], [0, 1]]
+Q = [1.0, 1.0]
+C = [[1, 0, 0, 0], [0, 0, 1, 0]]
+R = [[0.05, 0], [0, 0.05]]
+initial_sigma = [1, 1, 1, 1]
+[decompositions]
+odf = [["p1", "v1"], ["p1", "v1", "p2", "v2"]]
+lone = [["p1"], ["p1", "v1", "p2", "v2"]]
+"""
+
+
+def test_a_decomposition_without_a_stabilizing_subsystem_are_is_named_and_left_out(capsys, tmp_path):
+    """gains answers for the full filter and the other decompositions where one named decomposition
+    has a subsystem whose ARE has no stabilizing solution: 'lone''s first subsystem is p1 alone, an
+    integrator (A = 0) with no noise input, whose Hamiltonian eigenvalues are exactly 0."""
+    path = tmp_path / "carts.toml"
+    path.write_text(UNDRIVEN_SUBSYSTEM)
+    code, out, _ = run_cli(capsys, "gains", "--system", str(path), "--json")
+    report = json.loads(out)
+    assert code == 0 and set(report["filters"]) == {"full", "odf"}
+    assert "subsystem 1 of 2 (states p1" in report["unsolvable"]["lone"]
+    assert "no stabilizing solution" in report["unsolvable"]["lone"]
+    code, out, _ = run_cli(capsys, "gains", "--system", str(path))
+    assert code == 0 and "lone      left out: decomposition 'lone', subsystem 1 of 2" in out
+
+
 def test_a_closed_pipe_ends_quietly():
     proc = subprocess.run(f"{sys.executable} -m odfdist gains --json | head -c 10", shell=True, capture_output=True,
                           text=True, timeout=120)

@@ -334,5 +334,18 @@ def test_the_coordinator_checks_against_the_designs_own_gain(design):
     system = sc.system()
     K = odf_designs(system, sc.decomposition_states("odf"), (design,))[design].filter.K
     S, N = system.state_scale, system.measurement_scale
-    assert np.allclose(run.coord.K_fixed, K * N[None, :] / S[:, None], rtol=1e-6, atol=1e-12)
+    if design == "structured":
+        # two descents (the coordinator's in scaled coordinates, this one on the natural system)
+        # that each stop where an iteration lowers tr P by under 1e-12 relative: near the optimum the
+        # cost is quadratic in the gain, so the gains agree to about sqrt(1e-12) of their scale and
+        # their costs to about 1e-12 (an element a millionth of the largest may differ more)
+        from odfdist.filters.lyapunov import fixed_gain_error_covariance
+
+        K_run = run.coord.K_fixed * S[:, None] / N[None, :]
+        assert np.abs(K_run - K).max() <= 1e-6 * np.abs(K).max()
+        cost = [np.trace(fixed_gain_error_covariance(system.A, k, system.C, system.W, system.R).P / np.outer(S, S))
+                for k in (K_run, K)]
+        assert abs(cost[0] - cost[1]) <= 1e-10 * cost[1]
+    else:
+        assert np.allclose(run.coord.K_fixed, K * N[None, :] / S[:, None], rtol=1e-6, atol=1e-12)
     assert run.coord.reference.K is run.coord.K_fixed

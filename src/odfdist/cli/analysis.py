@@ -143,14 +143,24 @@ GAINS_TABLE_ROWS = 40   # larger systems list the worst states only
 def gains_report(scenario: Scenario | GeneralSystem, design: str = "paper") -> dict:
     """The optimal filter and one decomposed filter per named decomposition of the scenario; the
     ``odf`` decomposition's filter has the chosen gain ``design`` (paper, structured, weighted),
-    and every design of it is judged side by side under ``designs``."""
-    from ..filters.gains import design_filters
+    and every design of it is judged side by side under ``designs``.  Another decomposition one of
+    whose subsystem AREs has no stabilizing solution is left out, saying why, under ``unsolvable``
+    (``odf`` itself, or the full system, unsolvable: the RiccatiError names it)."""
+    from ..filters import RiccatiError
+    from ..filters.gains import decomposed_filter, full_filter
     from ..filters.structured import DESIGNS, odf_designs
 
     if design not in DESIGNS:
         raise UsageError(f"--design: {design!r} is not one of {list(DESIGNS)}")
     system = scenario.system()
-    designs = design_filters(system, dict(scenario.decompositions))
+    designs, unsolvable = {"full": full_filter(system)}, {}
+    for name, states in scenario.decompositions.items():
+        try:
+            designs[name] = decomposed_filter(system, states, name)
+        except RiccatiError as exc:
+            if name == "odf":
+                raise
+            unsolvable[name] = str(exc)
     optimal = designs["full"]
     odf = odf_designs(system, scenario.decomposition_states("odf"), paper=designs["odf"]) \
         if "odf" in scenario.decompositions else {}
@@ -190,7 +200,7 @@ def gains_report(scenario: Scenario | GeneralSystem, design: str = "paper") -> d
     undefined = [s for s in system.state_names if optimal.rms[system.state_names.index(s)] == 0]
     return {"scenario": scenario.name, "units": scenario.units, "states": list(system.state_names),
             "measurements": list(system.measurement_names), "filters": filters, "design": design,
-            "designs": comparison,
+            "designs": comparison, "unsolvable": unsolvable,
             "undefined": {"rms_ratio": undefined,
                           "why": "the optimal steady-state 1 sigma of these states is 0 (a noiseless random "
                                  "constant is estimated exactly in the limit), so the ratio is 0/0"
@@ -221,6 +231,8 @@ def cmd_gains(args) -> int:
     for name in names:
         lines.append(f"{name:<9} max Re eig(A - K C) = {f[name]['closed_loop_max_real']:.4g} 1/s"
                      f"  ({'stable' if f[name]['stable'] else 'UNSTABLE'})")
+    for name, why in report["unsolvable"].items():
+        lines.append(f"{name:<9} left out: {why}")
     if report["undefined"]["rms_ratio"]:
         lines += ["", f"ratio undefined for {', '.join(report['undefined']['rms_ratio'])}: {report['undefined']['why']}"]
     lines += design_lines(report, shown)
