@@ -14,6 +14,8 @@ import pytest
 from odfdist.cli import main
 from odfdist.cli.distributed import launch_summary
 
+from .model.test_general import TOML as CARTS
+
 
 def run_cli(capsys, *argv):
     code = main(list(argv))
@@ -118,20 +120,9 @@ def test_json_never_holds_nan_and_says_what_is_undefined(capsys):
     assert "ratio undefined for nablaN" in out
 
 
-UNDRIVEN_SUBSYSTEM = """
-name = "two-carts"
-states = ["p1", "v1", "p2", "v2"]
-measurements = ["z1", "z2"]
-A = [[0, 1, 0, 0], [-2, -0.1, 1, 0], [0, 0, 0, 1], [1, 0, -2, -0.1]]
-G = [[0, 0], [1, 0], [0, 0], [0, 1]]
-Q = [1.0, 1.0]
-C = [[1, 0, 0, 0], [0, 0, 1, 0]]
-R = [[0.05, 0], [0, 0.05]]
-initial_sigma = [1, 1, 1, 1]
-[decompositions]
-odf = [["p1", "v1"], ["p1", "v1", "p2", "v2"]]
-lone = [["p1"], ["p1", "v1", "p2", "v2"]]
-"""
+# the two-carts system of tests/model/test_general.py, with a decomposition whose first subsystem
+# is p1 alone
+UNDRIVEN_SUBSYSTEM = CARTS + 'lone = [["p1"], ["p1", "v1", "p2", "v2"]]\n'
 
 
 def test_a_decomposition_without_a_stabilizing_subsystem_are_is_named_and_left_out(capsys, tmp_path):
