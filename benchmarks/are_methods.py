@@ -26,14 +26,32 @@ from odfdist.model.general import chain_system
 SCHUR_UP_TO_N = 400
 
 
+def sizes(text: str) -> list[int]:
+    """--sizes: positive integers, comma-separated."""
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
+    if not values or min(values) < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: every size must be at least 2 (a chain of oscillators)")
+    return values
+
+
+def rounds(text: str) -> int:
+    """--rounds: 1 to 100."""
+    if not text.isdigit() or not 1 <= int(text) <= 100:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number from 1 to 100")
+    return int(text)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="48,104,200,400,800", help="chain sizes, comma-separated")
-    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--sizes", type=sizes, default=[48, 104, 200, 400, 800], help="chain sizes, comma-separated")
+    ap.add_argument("--rounds", type=rounds, default=5, help="rounds of every method (1 to 100)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = []
-    for n in (int(v) for v in args.sizes.split(",")):
+    for n in args.sizes:
         s = chain_system(f"chain:n={n},k=8").system().scaled()
         methods = ["doubling", "sign"] + (["hamiltonian"] if n <= SCHUR_UP_TO_N else [])
         times: dict[str, list[float]] = {m: [] for m in methods}
