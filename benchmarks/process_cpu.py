@@ -32,14 +32,12 @@ def service_name(cmdline: str) -> str | None:
     words = cmdline.split()
     if "odfdist" not in cmdline or "process_cpu" in cmdline:
         return None
-    for i, w in enumerate(words):
+    for w in words:
         if w in ("coordinator", "source", "router", "launch"):
             return w
         if w == "subsystem":
             index = words[words.index("--index") + 1] if "--index" in words else "?"
             return f"subsystem-{index}"
-        if w.endswith("odfdist-centralized"):
-            return "centralized"
     return None
 
 

@@ -147,20 +147,16 @@ def gains_report(scenario: Scenario | GeneralSystem, design: str = "paper") -> d
     whose subsystem AREs has no stabilizing solution is left out, saying why, under ``unsolvable``
     (``odf`` itself, or the full system, unsolvable: the RiccatiError names it)."""
     from ..filters import RiccatiError
-    from ..filters.gains import decomposed_filter, full_filter
+    from ..filters.gains import design_filters
     from ..filters.structured import DESIGNS, odf_designs
 
     if design not in DESIGNS:
         raise UsageError(f"--design: {design!r} is not one of {list(DESIGNS)}")
     system = scenario.system()
-    designs, unsolvable = {"full": full_filter(system)}, {}
-    for name, states in scenario.decompositions.items():
-        try:
-            designs[name] = decomposed_filter(system, states, name)
-        except RiccatiError as exc:
-            if name == "odf":
-                raise
-            unsolvable[name] = str(exc)
+    unsolvable: dict[str, str] = {}
+    designs = design_filters(system, dict(scenario.decompositions), left_out=unsolvable)
+    if "odf" in unsolvable:   # the question this command answers
+        raise RiccatiError(unsolvable["odf"])
     optimal = designs["full"]
     odf = odf_designs(system, scenario.decomposition_states("odf"), paper=designs["odf"]) \
         if "odf" in scenario.decompositions else {}

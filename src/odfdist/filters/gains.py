@@ -168,11 +168,20 @@ def decomposed_filter(system: LinearStochasticSystem, subsystem_states: Sequence
     return FilterDesign(name, system, K, max_real, error, tuple(subs), dec)
 
 
-def design_filters(system: LinearStochasticSystem, decompositions: Mapping[str, Sequence[Sequence[str]]]) -> dict[str, FilterDesign]:
-    """{'full': optimal, name: decomposed filter for each named decomposition}."""
+def design_filters(system: LinearStochasticSystem, decompositions: Mapping[str, Sequence[Sequence[str]]],
+                   left_out: dict[str, str] | None = None) -> dict[str, FilterDesign]:
+    """{'full': optimal, name: decomposed filter for each named decomposition}.
+
+    left_out : where given, a decomposition one of whose subsystem AREs has no stabilizing solution
+    is recorded there (name: the RiccatiError's text) instead of raising; the full filter's raises."""
     designs = {"full": full_filter(system)}
     for name, states in decompositions.items():
-        designs[name] = decomposed_filter(system, states, name)
+        try:
+            designs[name] = decomposed_filter(system, states, name)
+        except RiccatiError as exc:
+            if left_out is None:
+                raise
+            left_out[name] = str(exc)
     return designs
 
 
