@@ -175,7 +175,7 @@ def test_a_restart_shows_in_the_text_summary():
     report = {"run_id": "r", "steps": 10, "rate_hz": 10.0, "mode": "fixed", "subsystems": [], "wall_s": 1.0,
               "window": 8,
               "max_rel_diff": None, "max_abs_diff": None, "latency_ms": {"median": None, "p99": None},
-              "messages": 0, "bytes": 0, "messages_per_step": 0, "bytes_per_step": 0, "rejected": {},
+              "messages": 0, "puts": 0, "bytes": 0, "messages_per_step": 0, "puts_per_step": 0, "bytes_per_step": 0, "rejected": {},
               "restarts": {"subsystem-2": 1},
               "recoveries": [{"service": "subsystem-2", "paused_s": 0.8, "step": 4}], "log_dir": None,
               "check": {"every": "every", "steps_checked": 10, "kind": "the centralized filter's whole trajectory"},

@@ -73,6 +73,12 @@ def test_a_rogue_session_cannot_forge_stall_or_fill_up_a_live_run(router, tmp_pa
             (keys.status("source"), msgpack.packb({"v": 1, "type": "status", "run": run, "step": 0, "sender": "source",
                                                     "t_ns": 0, "body": {"state": "done", "pid": "x", "detail": {}}})),
             (keys.exchange(1, 2), forged(wire.Exchange(1, np.full(7, 1e9)), 100, "subsystem-2")),
+            # bundles: of forgeries (each checked as if it had come alone), one announcing a part of 1 GB,
+            # and one whose count runs past its bytes
+            (keys.measurement, wire.bundle([forged(wire.Measurement(np.full(2, 7.0), 0.0), k, "source")
+                                            for k in range(140, 150)])),
+            (keys.estimate(1), bytes((wire.BUNDLE_MARK, 1)) + (10**9).to_bytes(4, "little") + bytes(64)),
+            (keys.exchange(1, 2), bytes((wire.BUNDLE_MARK, 3)) + (8).to_bytes(4, "little") + bytes(8)),
         ]
         peak = 0.0
         for key, payload in attacks:
@@ -98,6 +104,7 @@ def test_a_rogue_session_cannot_forge_stall_or_fill_up_a_live_run(router, tmp_pa
     # the flood reached the run (Zenoh drops what a congested link cannot take) and was refused
     assert rejected["mac"] > 10_000 and sent > 10_000, (rejected, sent)
     assert rejected.get("size", 0) + rejected.get("mac", 0) > 20
+    assert rejected.get("malformed", 0) >= 1   # the bundle whose count runs past its bytes
     assert peak < 400, f"coordinator RSS peaked at {peak:.0f} MB"
     sizes = {p.name: p.stat().st_size for p in logs.glob("*.log")}
     assert max(sizes.values()) < 1_000_000, sizes             # rejections logged at a bounded rate

@@ -127,7 +127,7 @@ def test_a_complete_run_acknowledges_every_step_and_matches_the_centralized_filt
     assert run.coord.phase is Phase.COMPLETED
     acks = [step for command, step in run.transport.controls() if command is wire.Command.ACK]
     assert acks == list(range(20))
-    report = run.coord.report((0, 0), {})
+    report = run.coord.report((0, 0, 0), {})
     assert report["steps"] == 20 and report["error"] is None and report["phase"] == "completed"
     assert report["max_rel_diff"] < 1e-12
 
@@ -216,7 +216,7 @@ def test_without_recovery_a_lost_service_fails_the_run_at_once():
 def test_a_report_without_completed_steps_compares_nothing():
     run = Run(steps=5, ready_timeout_s=1.0)
     run.tick(2.0)
-    report = run.coord.report((0, 0), {})
+    report = run.coord.report((0, 0, 0), {})
     assert report["phase"] == "failed" and report["steps"] == 0
     assert report["max_rel_diff"] is None and report["max_abs_diff"] is None
 
@@ -225,7 +225,7 @@ def test_service_counters_that_are_not_counts_do_not_break_the_report():
     run = Run(steps=5)
     run.deliver(wire.Status(wire.ServiceState.DONE, 1, {"sent_messages": "many", "rejected": {"x": "y"},
                                                         "sent_bytes": -5}), 0, "source")
-    report = run.coord.report((3, 30), {})
+    report = run.coord.report((3, 3, 30), {})
     assert report["messages"] == 3 and report["bytes"] == 30 and report["rejected"] == {"x": 0}
 
 
@@ -259,7 +259,7 @@ def test_two_different_messages_for_the_same_step_fail_the_run_as_an_integrity_e
         assert run.coord.step == 1
         run.deliver(wire.Measurement(z * run.N + 3.0, 0.0), 0, "source")
     assert run.coord.phase is Phase.FAILED and "integrity error" in run.coord.error
-    report = run.coord.report((0, 0), {})
+    report = run.coord.report((0, 0, 0), {})
     assert report["integrity_errors"] and report["rejected"]["conflict"] == 1
 
 
@@ -269,7 +269,7 @@ def test_the_report_holds_the_final_estimate_by_state_name():
     run.tick()
     for k in range(3):
         run.step(k)
-    report = run.coord.report((0, 0), {})
+    report = run.coord.report((0, 0, 0), {})
     names = run.config.system.state_names
     assert list(report["final_estimate"]) == list(names)
     np.testing.assert_allclose(list(report["final_estimate"].values()),
@@ -349,3 +349,20 @@ def test_the_coordinator_checks_against_the_designs_own_gain(design):
     else:
         assert np.allclose(run.coord.K_fixed, K * N[None, :] / S[:, None], rtol=1e-6, atol=1e-12)
     assert run.coord.reference.K is run.coord.K_fixed
+
+
+def test_a_subsystem_restarted_during_the_gain_phase_is_asked_again():
+    """A subsystem that restarts (a new pid) before its gain reply came is sent the phase's request
+    again; one that repeats its ready status (the same pid) while it solves is not."""
+    run = Run(steps=5)
+    for name in run.coord.expected:
+        run.deliver(wire.Status(wire.ServiceState.READY, 1, {"gain_pending": True}), 0, name)
+    run.tick()
+    assert run.coord.phase is Phase.GAINS
+    requests = lambda: [key for key, body, _ in run.transport.sent if isinstance(body, wire.GainRequest)]  # noqa: E731
+    keys = run.coord.svc.keys
+    assert requests() == [keys.gain_request(1), keys.gain_request(2)]
+    run.deliver(wire.Status(wire.ServiceState.READY, 1, {"gain_pending": True}), 0, "subsystem-1")
+    assert len(requests()) == 2
+    run.deliver(wire.Status(wire.ServiceState.READY, 7, {"gain_pending": True}), 0, "subsystem-2")
+    assert requests()[2:] == [keys.gain_request(2)]

@@ -56,7 +56,10 @@ def test_distributed_estimate_equals_centralized_and_shuts_down_cleanly(capsys, 
     assert len(set(report["processes"].values())) == 5
     assert [s["states"] for s in report["subsystems"]] == [
         ["vE", "phiN", "epsN", "nablaE", "uN", "phiE", "phiD"], ["uN", "phiE", "phiD", "epsD", "epsE", "nablaN"]]
-    assert report["messages_per_step"] >= 6 and report["bytes_per_step"] > 0
+    # a measurement, two exchanges and two estimates a step, and the acks (one for the steps a tick completed);
+    # launch's default window queues measurements, whose estimates and measurements travel bundled
+    assert 5 < report["messages_per_step"] <= 6 + 1e-9 and report["bytes_per_step"] > 0
+    assert 2 <= report["puts_per_step"] < report["messages_per_step"]
     assert processes_with(run_id) == []
 
 

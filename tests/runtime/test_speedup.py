@@ -45,12 +45,15 @@ def test_a_fixed_chain_run_times_gain_synthesis_and_steps_side_by_side():
     assert report["max_rel_diff"] <= 1e-9
     assert all(report["memory_mb"][str(i)] > 10 for i in range(1, 5))   # MB per service, JSON keys
     # subsystems exchange with those whose Phi blocks matter only (neighbours at least), both ways;
-    # per step: those exchanges, K estimates, one measurement, one ack
+    # per step: those exchanges, K estimates and one measurement, and an ack of the steps a tick completed
+    # (at most one a step); the estimates and measurements of queued steps travel bundled, the exchanges
+    # (which the neighbours wait for) alone
     peers = {s["index"]: set(s["peers"]) for s in report["subsystems"]}
     assert all((i in peers[j]) == (j in peers[i]) for i in peers for j in peers if i != j)
     assert all({i - 1, i + 1} & set(peers) <= peers[i] for i in peers)
     exchanges = sum(len(p) for p in peers.values())
-    assert exchanges + 4 + 2 <= report["messages_per_step"] < exchanges + 4 + 2 + 1
+    assert exchanges + 4 + 1 < report["messages_per_step"] < exchanges + 4 + 2 + 1
+    assert exchanges <= report["puts_per_step"] < report["messages_per_step"]
 
 
 def test_a_time_varying_chain_run_checks_every_nth_step_with_the_subsystems_gains():

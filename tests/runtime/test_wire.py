@@ -227,3 +227,79 @@ def test_mutated_body_fields_only_ever_raise_wire_error(field, value):
                     shapes={"x": (6,)})
     except wire.WireError:
         pass
+
+
+# ------------------------------------------------------------------ bundles
+def measurements(count, key=None):
+    return [wire.encode(wire.Measurement(np.array([k, -k], dtype=float), 0.1 * k), run="run1", step=k,
+                        sender="source", key=key) for k in range(count)]
+
+
+def test_a_bundle_is_its_documented_layout_and_gives_back_each_message():
+    """mark, count, then each message behind its u32 length (read here with struct, not wire);
+    unbundled, each is the message as it was encoded, and decodes to it."""
+    parts = measurements(3, key=b"k" * 32)
+    data = wire.bundle(parts)
+    assert data[0] == wire.BUNDLE_MARK and data[1] == 3
+    at, read = 2, []
+    for _ in range(3):
+        (length,) = struct.unpack_from("<I", data, at)
+        read.append(data[at + 4:at + 4 + length])
+        at += 4 + length
+    assert at == len(data) and read == parts
+    assert wire.unbundle(data, max(map(len, parts))) == parts
+    steps = [wire.decode(p, run="run1", key=b"k" * 32).step for p in wire.unbundle(data, 4096)]
+    assert steps == [0, 1, 2]
+
+
+@pytest.mark.parametrize("body", [
+    wire.Control(wire.Command.ACK), wire.Status(wire.ServiceState.READY, 12, {"step": 3}),
+    wire.Measurement(np.array([1.5, -2.0]), 0.25), wire.Exchange(5, np.array([0.5, 1e300])),
+    wire.Checkpoint(2, np.ones(2), np.zeros((0, 0))),
+])
+@pytest.mark.parametrize("key", [None, b"k" * 32, "ring"])
+def test_no_message_is_taken_for_a_bundle(body, key):
+    """Whatever the seal (none, the shared key, a key ring), a message's first byte is never the
+    bundle's mark: the receiver cannot mistake one for the other."""
+    from odfdist.runtime.linkkeys import key_rings, run_links
+
+    if key == "ring":
+        key = key_rings(bytes(range(32)), "run1", run_links(2, {1: {2}, 2: {1}}))["source"]
+    payload = wire.encode(body, run="run1", step=1, sender="source", key=key, receivers=lambda name: True)
+    assert not wire.is_bundle(payload)
+    assert wire.BUNDLE_MARK not in {wire.service_id(n) for n in ("coordinator", "source", "bench", "subsystem-250")}
+
+
+def test_each_malformed_bundle_is_rejected_with_its_reason():
+    parts = measurements(2)
+    good = wire.bundle(parts)
+    length = struct.pack("<I", len(parts[0]))
+    cases = [
+        (bytes((wire.BUNDLE_MARK,)), "malformed"),                                   # no count
+        (bytes((wire.BUNDLE_MARK, 0)), "malformed"),                                 # no messages
+        (bytes((wire.BUNDLE_MARK, wire.BUNDLE_MAX + 1)) + length + parts[0], "malformed"),
+        (good[:-1], "malformed"),                                                    # the last message cut
+        (good[:2 + 4 + len(parts[0]) + 2], "malformed"),                             # a length cut
+        (good + b"\0", "malformed"),                                                 # bytes after them
+        (bytes((wire.BUNDLE_MARK, 1)) + struct.pack("<I", 10**9) + parts[0], "size"),   # a huge length
+        (bytes((wire.BUNDLE_MARK, 1)) + struct.pack("<I", 5000) + bytes(5000), "size"),  # over the bound
+        (bytes((wire.BUNDLE_MARK, 1)) + bytes(wire.BUNDLE_MAX * (4 + 4096) + 1), "size"),   # the whole over it
+    ]
+    for data, reason in cases:
+        with pytest.raises(wire.WireError) as info:
+            wire.unbundle(data, 4096)
+        assert info.value.reason == reason, data[:12]
+    with pytest.raises(wire.WireError):
+        wire.bundle([])
+    with pytest.raises(wire.WireError):
+        wire.bundle([b"x"] * (wire.BUNDLE_MAX + 1))
+
+
+@given(st.binary(max_size=600))
+@settings(max_examples=2000, deadline=None)
+def test_arbitrary_bytes_behind_the_mark_only_ever_raise_wire_error(data):
+    try:
+        parts = wire.unbundle(bytes((wire.BUNDLE_MARK,)) + data, 256)
+    except wire.WireError:
+        return
+    assert 1 <= len(parts) <= wire.BUNDLE_MAX and all(len(p) <= 256 for p in parts)

@@ -199,8 +199,10 @@ def launch_summary(report: dict) -> str:
                                               "is included; --window 1 for one step's own)"
                                               if report.get("window", 1) > 1 else "")
         + f"; {report['steps'] / max(report['wall_s'], 1e-9):.0f} steps per second",
-        f"traffic: {report['messages']} messages, {report['bytes']} bytes "
-        f"({report['messages_per_step']:.1f} messages, {report['bytes_per_step']:.0f} bytes per step)",
+        f"traffic: {report['messages']} messages in {report['puts']} puts, "
+        f"{report['bytes']} bytes ({report['messages_per_step']:.1f} messages, "
+        f"{report['puts_per_step']:.1f} puts, {report['bytes_per_step']:.0f} bytes "
+        "per step)",
     ]
     if report.get("ended_early"):
         lines.insert(0, f"{report['ended_early']}: the answer below is the alignment of what arrived")

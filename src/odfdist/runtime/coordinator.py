@@ -56,6 +56,7 @@ NUDGE_S = 0.25   # no step completed for this long: repeat the last control mess
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
 STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
 PROGRESS_S = 0.5  # a progress line on stdout this often
+DRAIN_MAX = 64    # messages taken from the inbox at most before the steps they allow are completed
 ATTITUDE_EVERY_S = 0.1   # an IMU run's attitude goes out at most this often while aligning (and at the end)
 LIVE_SETTLE_S = 15.0     # a live run waits this long for the stream's samples of its last step
 
@@ -229,8 +230,16 @@ class Coordinator:
         body = msg.body
         if isinstance(body, wire.Status):
             entry = {"pid": body.pid, **body.detail}
+            before = self.ready.get(msg.sender)
             (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
             index = sender_index(msg.sender)
+            if body.state is wire.ServiceState.READY and self.phase is Phase.GAINS and before is not None \
+                    and before.get("pid") != body.pid and entry.get("gain_pending"):
+                # restarted during the gain phase: the request its predecessor took, again
+                request = self.gains.request_again(index)
+                if request is not None:
+                    log.info("%s restarted during the gain phase; asking it again", msg.sender)
+                    self.svc.send(self.svc.keys.gain_request(index), request, 0)
             if body.state is wire.ServiceState.READY and entry.get("gain_pending") and 1 <= index <= self.K \
                     and self.config.design != "paper" and self.phase in (Phase.RUNNING, Phase.PAUSED):
                 # a restarted subsystem: its design's gain again (it waits for it before joining)
@@ -377,8 +386,8 @@ class Coordinator:
         if completed:
             self.persist()  # before the ack: a successor never resumes behind what was acknowledged
             self.last_progress = now
-        for k in completed:
-            self._send_control(wire.Command.ACK, k)
+        if completed:   # the source takes an ack of step k as one of every step up to k
+            self._send_control(wire.Command.ACK, completed[-1])
         if self.attitude_out is not None:
             self.publish_attitude_due()   # after the acks, off the step's path
         if self.reference is not None:
@@ -703,8 +712,8 @@ class Coordinator:
         """The speedup report, side by side in this run (runtime.runreport.speedup)."""
         return runreport.speedup(self)
 
-    def report(self, sent: tuple[int, int], faults: dict[str, int]) -> dict:
-        """The run's JSON report; ``sent``: this coordinator's (messages, bytes) (runtime.runreport.report)."""
+    def report(self, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
+        """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes) (runtime.runreport.report)."""
         return runreport.report(self, sent, faults)
 
 
@@ -790,6 +799,7 @@ def _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, 
     token = svc.declare_alive()
     coord.begin(time.monotonic(), resumed)
     next_progress = next_queries = 0.0
+    drained = 0
     end_requested = threading.Event()
     if coord.live is not None and threading.current_thread() is threading.main_thread():
         # launch's Ctrl-C on a live run: end at the last completed step and report what it had
@@ -809,6 +819,10 @@ def _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, 
             coord.on_message(item, now)
         elif isinstance(item, LivelinessChange):
             coord.on_liveliness(item, now)
+        if item is not None and not svc.inbox.empty() and drained < DRAIN_MAX:
+            drained += 1   # what has arrived first (a bundle's steps), then the steps it completes, one ack
+            continue
+        drained = 0
         coord.tick(now)
         if now > next_progress and coord.phase is not Phase.WAITING:
             # launch reads these lines from the log for its progress bar
@@ -837,7 +851,7 @@ def _coordinate_run(session, svc, options, spec, stop_event, config, dashboard, 
         item = svc.next_message(0.2)
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
             coord.on_message(item, time.monotonic())
-    report = coord.report((svc.sent_messages, svc.sent_bytes), dict(svc.faults.counts))
+    report = coord.report((svc.sent_messages, svc.sent_puts, svc.sent_bytes), dict(svc.faults.counts))
     coord.publish_final_attitude()
     coord.dashboard.speedup(report["speedup"])
     text = json.dumps(report, indent=2)

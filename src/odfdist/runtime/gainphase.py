@@ -97,6 +97,14 @@ class GainPhase:
         """A restarted subsystem's request (it waits for its design's gain before joining)."""
         return self.request(index, 2 if self.config.design == "weighted" else 1)
 
+    def request_again(self, index: int) -> wire.GainRequest | None:
+        """The current job's request for subsystem ``index`` if its reply is still missing (it
+        restarted during the phase and lost the first), else None."""
+        g = self.figures
+        if not g or not 1 <= index <= self.K or index in g["replies"]:
+            return None
+        return self.request(index, g["job"])
+
     def begin(self) -> list[tuple[int, wire.GainRequest]]:
         """Start the phase: the requests to send, every subsystem at once."""
         self.figures = {"job": 1, "t0": time.perf_counter(), "replies": {}}

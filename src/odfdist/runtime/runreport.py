@@ -111,11 +111,12 @@ def speedup(coord) -> dict:
             "no steady-state gain in time-varying mode: each subsystem runs its own Riccati recursion every "
             "step, and the step figures compare them"}
 
-def report(coord, sent: tuple[int, int], faults: dict[str, int]) -> dict:
-    """The run's JSON report; ``sent``: this coordinator's (messages, bytes)."""
+def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
+    """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes)."""
     services = {**coord.done}
     messages = sent[0] + sum(_count(d.get("sent_messages")) for d in services.values())
-    nbytes = sent[1] + sum(_count(d.get("sent_bytes")) for d in services.values())
+    puts = sent[1] + sum(_count(d.get("sent_puts")) for d in services.values())
+    nbytes = sent[2] + sum(_count(d.get("sent_bytes")) for d in services.values())
     rejected = Counter(coord.svc.rejected)
     faults = Counter(faults)
     for d in services.values():
@@ -149,8 +150,10 @@ def report(coord, sent: tuple[int, int], faults: dict[str, int]) -> dict:
         "max_abs_diff": coord.records.max_abs_diff if steps and coord.checked else None,
         "max_rel_diff": coord.records.max_rel_diff if steps and coord.checked else None,
         "latency_ms": coord.records.latency_summary(),
-        "messages": messages, "bytes": nbytes,
-        "messages_per_step": messages / max(steps, 1), "bytes_per_step": nbytes / max(steps, 1),
+        "messages": messages, "puts": puts, "bytes": nbytes,
+        # puts: what the transport carried, several messages of a key in one bundle (wire.bundle)
+        "messages_per_step": messages / max(steps, 1), "puts_per_step": puts / max(steps, 1),
+        "bytes_per_step": nbytes / max(steps, 1),
         "rejected": dict(rejected), "nudges": coord.nudges, "recoveries": coord.recoveries,
         "faults_injected": dict(faults),
         "subsystems": subsystems,

@@ -133,13 +133,16 @@ class Service:
         self.run = run
         self.session = session
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self.sent_messages = 0
+        self.sent_messages = 0   # messages sent (a bundle's each counted)
+        self.sent_puts = 0       # Zenoh puts (a bundle is one)
         self.sent_bytes = 0
         self.put_cpu_s = 0.0     # this service's thread CPU time in Zenoh puts, s (the transport's share)
         self.received = Counter()
         self.rejected = Counter()
         self.stop_event = stop_event or threading.Event()
         self._publishers: dict[str, Any] = {}
+        self._deferred: dict[str, list[bytes]] = {}   # key -> payloads held by send(defer=True)
+        self._deferred_count = 0
         self._subscribers: list[Any] = []
         self.faults = FaultInjector(name)
         self._log_windows: dict[str, list] = {}
@@ -167,20 +170,31 @@ class Service:
                 want = shapes() if shapes else None
                 expected.extend((want, max_bytes if max_bytes is not None else (
                     64 * 1024 * 1024 if want is None else 4096 + 8 * sum(math.prod(s) for s in want.values()))))
-            try:
-                msg = wire.decode(sample.payload.to_bytes(), run=run, expect=kinds, shapes=expected[0],
-                                  max_bytes=expected[1], key=run_key)
-                if run_key is not None and not sender_fits(msg, key_text):
-                    raise wire.WireError("sender", f"{msg.sender!r} may not send {msg.type} on {key_text}")
-            except wire.WireError as exc:
-                rejected[exc.reason] += 1  # counted here, logged by the main loop
-                inbox.put(Rejected(key_text, exc.reason, str(exc)))
-                return
-            except Exception as exc:  # never let a bad sample kill the callback thread
-                rejected["malformed"] += 1
-                inbox.put(Rejected(key_text, "malformed", f"{type(exc).__name__}: {exc}"))
-                return
-            inbox.put(Received(key_text, msg))
+            data = sample.payload.to_bytes()
+            if wire.is_bundle(data):
+                try:
+                    parts = wire.unbundle(data, expected[1])
+                except wire.WireError as exc:
+                    rejected[exc.reason] += 1
+                    inbox.put(Rejected(key_text, exc.reason, str(exc)))
+                    return
+            else:
+                parts = (data,)
+            for part in parts:   # each message of a bundle checked as if it had come alone
+                try:
+                    msg = wire.decode(part, run=run, expect=kinds, shapes=expected[0], max_bytes=expected[1],
+                                      key=run_key)
+                    if run_key is not None and not sender_fits(msg, key_text):
+                        raise wire.WireError("sender", f"{msg.sender!r} may not send {msg.type} on {key_text}")
+                except wire.WireError as exc:
+                    rejected[exc.reason] += 1  # counted here, logged by the main loop
+                    inbox.put(Rejected(key_text, exc.reason, str(exc)))
+                    continue
+                except Exception as exc:  # never let a bad sample kill the callback thread
+                    rejected["malformed"] += 1
+                    inbox.put(Rejected(key_text, "malformed", f"{type(exc).__name__}: {exc}"))
+                    continue
+                inbox.put(Received(key_text, msg))
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
 
@@ -245,10 +259,14 @@ class Service:
                 key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         return self._publishers[key]
 
-    def send(self, key: str, body: wire.Body, step: int) -> None:
-        """Publish one message (body checked against its schema by :func:`wire.encode`)."""
+    def send(self, key: str, body: wire.Body, step: int, defer: bool = False) -> None:
+        """Publish one message (body checked against its schema by :func:`wire.encode`).
+
+        defer : hold it until :meth:`flush`, which puts everything held for a key as one bundle
+        (:func:`wire.bundle`: one put, one delivery and one wake-up of each receiver for them all)."""
         payload = wire.encode(body, run=self.run, step=step, sender=self.name, key=self.key,
                               receivers=self.keys.receivers(key))
+        put = self._hold if defer else self._put
         if self.faults.active:
             action = self.faults.plan(body.TYPE)
             if action == "drop":
@@ -257,26 +275,46 @@ class Service:
                 self.faults.held.append((key, payload))
                 return
             held, self.faults.held = self.faults.held, []
-            self._put(key, payload)
+            put(key, payload)
             if action == "duplicate":
-                self._put(key, payload)
+                put(key, payload)
             for k, p in held:  # the delayed ones now arrive after a later message
-                self._put(k, p)
+                put(k, p)
             return
-        self._put(key, payload)
+        put(key, payload)
 
-    def _put(self, key: str, payload: bytes) -> None:
+    @property
+    def deferred(self) -> int:
+        """How many messages :meth:`send` holds for the next :meth:`flush`."""
+        return self._deferred_count
+
+    def _hold(self, key: str, payload: bytes) -> None:
+        held = self._deferred.setdefault(key, [])
+        held.append(payload)
+        self._deferred_count += 1
+        if len(held) == wire.BUNDLE_MAX:
+            self._put(key, wire.bundle(self._deferred.pop(key)), wire.BUNDLE_MAX)
+            self._deferred_count -= wire.BUNDLE_MAX
+
+    def flush(self) -> None:
+        """Put what :meth:`send` held: one message as it is, several on one key as one bundle."""
+        deferred, self._deferred, self._deferred_count = self._deferred, {}, 0
+        for key, payloads in deferred.items():
+            self._put(key, payloads[0] if len(payloads) == 1 else wire.bundle(payloads), len(payloads))
+
+    def _put(self, key: str, payload: bytes, messages: int = 1) -> None:
         t0 = time.thread_time()
         self.publisher(key).put(payload)
         self.put_cpu_s += time.thread_time() - t0
-        self.sent_messages += 1
+        self.sent_messages += messages
+        self.sent_puts += 1
         self.sent_bytes += len(payload)
 
     def send_status(self, state: wire.ServiceState, detail: Mapping[str, Any] | None = None, step: int = 0) -> None:
         self.send(self.keys.status(self.name), wire.Status(state, os.getpid(), dict(detail or {})), step)
 
     def counters(self) -> dict:
-        return {"sent_messages": self.sent_messages, "sent_bytes": self.sent_bytes,
+        return {"sent_messages": self.sent_messages, "sent_puts": self.sent_puts, "sent_bytes": self.sent_bytes,
                 "received": dict(self.received), "rejected": dict(self.rejected),
                 "faults_injected": dict(self.faults.counts)}
 

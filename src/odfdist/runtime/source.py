@@ -384,8 +384,10 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
                 if delay > 0:
                     stop_event.wait(delay)
             t_s, z = store.get(k)
-            svc.send(svc.keys.measurement, wire.Measurement(z, t_s), k)
+            # unpaced, what the window lets go goes as one bundle (one delivery to each receiver)
+            svc.send(svc.keys.measurement, wire.Measurement(z, t_s), k, defer=speed == 0)
             sent_upto = max(sent_upto, k)
+        svc.flush()
     extra = {"stream": recorder.what_arrived()} if recorder is not None else {}
     svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb(), **extra})
     token.undeclare()

@@ -48,6 +48,8 @@ TIMED_STEPS = 200    # steps of the own arithmetic timed after the run (as the c
 TIMED_BUDGET_S = 1.0  # ... or fewer, where they would take longer (the coordinator waits for the final counters)
 RESEND_S = 0.1       # a step's messages are re-sent at most this often
 READY_REPEAT_S = 1.0
+BUNDLE_STEPS = 4     # estimates held at most while measurements are queued (one delivery for them)
+HOLD_S = 0.005       # ... and at most this long, should the neighbours' exchanges be slow to come
 
 
 class SubsystemService:
@@ -214,12 +216,14 @@ class SubsystemService:
         if now - self.resent.get(k, -1e9) < RESEND_S:
             return
         self.resent[k] = now
+        self.svc.flush()   # what is held goes out before the repeats
         for key, body, step in self.sent.get(k, []):
             self.svc.send(key, body, step)
 
-    def publish(self, k: int, key: str, body: wire.Body, step: int) -> None:
-        """Send, and keep what was sent for step k for re-sending (the last HISTORY steps)."""
-        self.svc.send(key, body, step)
+    def publish(self, k: int, key: str, body: wire.Body, step: int, defer: bool = False) -> None:
+        """Send (or hold, ``defer``: Service.send), and keep what was sent for step k for re-sending
+        (the last HISTORY steps)."""
+        self.svc.send(key, body, step, defer)
         self.sent.setdefault(k, []).append((key, body, step))
 
     def progress(self) -> bool:
@@ -240,7 +244,9 @@ class SubsystemService:
             every = self.config.check_every
             checked = f.mode == "time-varying" and every > 1 and k % every == 0   # the coordinator checks it
             gain = f.current_gain() if checked else np.zeros((0, 0))
-            self.publish(k, self.estimate_key, wire.Estimate(self.index, self.own, sent, gain), k + 1)
+            # held while further measurements are queued (should_flush): the coordinator takes a few
+            # steps' estimates in one delivery; the neighbours' exchanges cannot wait and go at once
+            self.publish(k, self.estimate_key, wire.Estimate(self.index, self.own, sent, gain), k + 1, defer=True)
             for j, contribution in f.contributions(sent):
                 self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
             # time-varying mode: the covariance step and the next gain once the messages are out, while
@@ -261,6 +267,11 @@ class SubsystemService:
         self.compute.add_second(time.thread_time() - t0)
         self.step = k + 1
         return True
+
+    def should_flush(self) -> bool:
+        """Whether the estimates held go out now: when this filter would next wait for the source (no
+        measurement for its step: lock-step, or the queue drained), or BUNDLE_STEPS are held."""
+        return self.svc.deferred >= BUNDLE_STEPS or (self.own is None and self.step not in self.measurements)
 
     def time_own_steps(self) -> float | None:
         """Median time, ms, of this subsystem's whole step arithmetic (innovation, correction,
@@ -449,7 +460,9 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     started = False
     hang = hang_step()
     while not stop_event.is_set():
-        item = svc.next_message(0.5)
+        item = svc.next_message(HOLD_S if svc.deferred else 0.5)
+        if item is None:
+            svc.flush()
         if not started and time.monotonic() - last_ready > READY_REPEAT_S:
             svc.send_status(wire.ServiceState.READY, ready())  # until the coordinator starts the run
             last_ready = time.monotonic()
@@ -474,7 +487,11 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
         if started:
             while sub.progress():
                 if hang is not None and sub.step >= hang:
+                    svc.flush()
                     hang_here(stop_event)
+            if svc.deferred and sub.should_flush():
+                svc.flush()
+    svc.flush()
     svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step, "gain_time_s": sub.gain_time_s,
                                              "step_compute_ms": sub.compute.median_ms(),
                                              "step_put_ms": sub.compute.put_median_ms(),
