@@ -113,3 +113,79 @@ def test_a_subsystem_loads_scipy_only_to_solve_a_small_are(system, mode, lapack,
         assert "scipy.linalg" in loaded
     else:
         assert loaded == []
+
+
+class _Puts:
+    """Stands for a Zenoh session: records every put per key (no network)."""
+
+    def __init__(self) -> None:
+        self.puts: list[tuple[str, bytes]] = []
+
+    def declare_publisher(self, key, **_):
+        puts = self.puts
+
+        class Publisher:
+            def put(self, payload):
+                puts.append((key, bytes(payload)))
+
+        return Publisher()
+
+
+def two_subsystems():
+    """The paper scenario's two time-varying subsystem services, each on a Service whose puts are
+    recorded, and a source's Service to encode measurements."""
+    from odfdist.runtime.service import Service
+    from odfdist.runtime.subsystem import SubsystemService
+
+    config = RunSpec(mode="time-varying", duration_s=10.0).config()
+    parts = plan_parts(config.system.scaled(), config.subsystems, "time-varying", config.rate_hz)
+    subs = []
+    for index in (1, 2):
+        _, setup = received(parts, config, index)
+        subs.append(SubsystemService(Service(f"subsystem-{index}", "r", _Puts()), setup, index))
+    return config, subs
+
+
+def deliver(sub, payload, expect):
+    sub.accept(wire.decode(payload, run="r", expect=expect))
+
+
+def exchange_round(subs):
+    """Each subsystem's exchanges put so far, handed to its neighbour."""
+    for sub in subs:
+        for key, payload in sub.svc.session.puts:
+            if "/exchange/" in key:
+                deliver(subs[int(key.split("/")[3]) - 1], payload, wire.Exchange)
+        sub.svc.session.puts[:] = [(k, p) for k, p in sub.svc.session.puts if "/exchange/" not in k]
+
+
+def test_estimates_wait_for_a_bundle_only_while_measurements_are_queued():
+    """Lock-step (no next measurement here): the estimate goes out at once, before the exchanges.
+    Queued measurements: the estimates of BUNDLE_STEPS steps go out as one bundle, whose messages
+    are each step's estimate; the exchanges go out every step, alone."""
+    from odfdist.runtime.subsystem import BUNDLE_STEPS
+
+    config, subs = two_subsystems()
+    rng = np.random.default_rng(1)
+    z = [wire.encode(wire.Measurement(rng.normal(size=config.system.n_measurements), 0.1 * k), run="r", step=k,
+                     sender="source") for k in range(2 + BUNDLE_STEPS)]
+    for sub in subs:
+        deliver(sub, z[0], wire.Measurement)
+        assert not sub.progress()                 # its exchanges out, its neighbour's not yet in
+        keys = [key for key, _ in sub.svc.session.puts]
+        assert keys[0] == sub.estimate_key and all("/exchange/" in key for key in keys[1:]) and len(keys) > 1
+        assert not wire.is_bundle(sub.svc.session.puts[0][1]) and sub.svc.deferred == 0
+        del sub.svc.session.puts[0]
+        for k in range(1, 2 + BUNDLE_STEPS):      # now a queue of measurements
+            deliver(sub, z[k], wire.Measurement)
+    for held in range(1, BUNDLE_STEPS + 1):
+        exchange_round(subs)
+        for sub in subs:
+            assert sub.progress() and not sub.progress()
+            assert sub.svc.deferred == held % BUNDLE_STEPS
+            assert all("/exchange/" in key for key, _ in sub.svc.session.puts) == (held < BUNDLE_STEPS)
+    for sub in subs:
+        (key, payload), = [(k, p) for k, p in sub.svc.session.puts if "/exchange/" not in k]
+        assert key == sub.estimate_key and wire.is_bundle(payload)
+        steps = [wire.decode(p, run="r", expect=wire.Estimate).step for p in wire.unbundle(payload, 4096)]
+        assert steps == list(range(2, BUNDLE_STEPS + 2))   # x^_(k+1) of steps 1 .. BUNDLE_STEPS

@@ -247,6 +247,8 @@ class SubsystemService:
             # held while further measurements are queued (should_flush): the coordinator takes a few
             # steps' estimates in one delivery; the neighbours' exchanges cannot wait and go at once
             self.publish(k, self.estimate_key, wire.Estimate(self.index, self.own, sent, gain), k + 1, defer=True)
+            if self.should_flush():
+                self.svc.flush()
             for j, contribution in f.contributions(sent):
                 self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
             # time-varying mode: the covariance step and the next gain once the messages are out, while
@@ -269,9 +271,11 @@ class SubsystemService:
         return True
 
     def should_flush(self) -> bool:
-        """Whether the estimates held go out now: when this filter would next wait for the source (no
-        measurement for its step: lock-step, or the queue drained), or BUNDLE_STEPS are held."""
-        return self.svc.deferred >= BUNDLE_STEPS or (self.own is None and self.step not in self.measurements)
+        """Whether the estimates held go out now: BUNDLE_STEPS are held, or the measurement of the next
+        step to begin is not here (lock-step, or the queue drained: this filter's next wait is for the
+        source, and the coordinator must not wait for its neighbours' exchanges as well)."""
+        upcoming = self.step + 1 if self.own is not None else self.step
+        return self.svc.deferred >= BUNDLE_STEPS or upcoming not in self.measurements
 
     def time_own_steps(self) -> float | None:
         """Median time, ms, of this subsystem's whole step arithmetic (innovation, correction,

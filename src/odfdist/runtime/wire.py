@@ -79,6 +79,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import hashlib
 import hmac
 import math
@@ -116,6 +117,7 @@ OTHER_SENDER = 254     # the id of a sender that is none of a run's services
 _SEAL_ENTRY = 1 + MAC_BYTES
 
 
+@functools.lru_cache(maxsize=1024)   # a run has a few names; every seal and open asks for them
 def service_id(name: str) -> int:
     """A service's id in a seal: coordinator 0, source 1, subsystem-i 1 + i (i = 1 .. 250),
     bench 252; any other name OTHER_SENDER."""
@@ -554,6 +556,7 @@ _FRAME_CLASSES = {code: cls for cls, code in FRAME_CODES.items()}
 COMMAND_CODES: dict[Command, int] = {Command.START: 1, Command.STOP: 2, Command.ACK: 3}
 _COMMANDS = {code: command for command, code in COMMAND_CODES.items()}
 _F8 = np.dtype("<f8")
+_NO_FLOATS = np.zeros(0, dtype=_F8)
 
 
 def _floats(field: str, value, ndim: int) -> np.ndarray:
@@ -576,18 +579,18 @@ def encode_frame(body: Body, *, run: str, step: int, sender: str, key=None, rece
     command = target = dim_b = dim_c = 0
     if type(body) is Exchange:
         target = _small_int("exchange.to", body.to, 1 << 16)
-        arrays = (_floats("exchange.contribution", body.contribution, 1),)
-        dim_a = arrays[0].size
+        floats = _floats("exchange.contribution", body.contribution, 1)
+        dim_a = floats.size
     elif type(body) is Measurement:
         z = _floats("measurement.z", body.z, 1)
-        arrays, dim_a = (np.array([_scalar("measurement.t_s", "float", body.t_s)], dtype=_F8), z), z.size
+        floats, dim_a = np.concatenate(((_scalar("measurement.t_s", "float", body.t_s),), z)), z.size
     elif type(body) is Estimate:
         target = _small_int("estimate.index", body.index, 1 << 16)
         own, sent = _floats("estimate.own", body.own, 1), _floats("estimate.sent", body.sent, 1)
         gain = _floats("estimate.gain", body.gain, 2)
         if gain.size and gain.shape[0] != own.size:
             raise WireError("field", f"estimate.gain: shape {gain.shape} for {own.size} states")
-        arrays = (own, sent, gain) if gain.size else (own, sent)
+        floats = np.concatenate((own, sent, gain.ravel()) if gain.size else (own, sent))
         dim_a, dim_b, dim_c = own.size, sent.size, gain.shape[1] if gain.size else 0
     elif type(body) is Control:
         try:
@@ -595,18 +598,23 @@ def encode_frame(body: Body, *, run: str, step: int, sender: str, key=None, rece
         except ValueError:
             raise WireError("field", f"control.command: {_short(body.command)} not in "
                                      f"{[c.value for c in Command]}") from None
-        arrays, dim_a = (), 0
+        floats, dim_a = _NO_FLOATS, 0
     else:
         raise WireError("type", f"body: {type(body).__name__} does not travel as a frame")
-    for arr in arrays:
-        if not np.isfinite(arr).all():
-            raise WireError("nonfinite", f"{body.TYPE}: contains NaN or Inf")
+    if floats.size and not np.isfinite(floats).all():   # one check over the frame's floats
+        raise WireError("nonfinite", f"{body.TYPE}: contains NaN or Inf")
+    names = _names(run, sender)
+    head = _HEADER.pack(FRAME_MAGIC, FRAME_VERSION, FRAME_CODES[type(body)], command, target, names[1],
+                        names[2], _check_step(int(step)), time.time_ns(), dim_a, dim_b, dim_c)
+    return sealed(b"".join((head, names[0], floats.tobytes())), sender, key, receivers)
+
+
+@functools.lru_cache(maxsize=256)
+def _names(run: str, sender: str) -> tuple[bytes, int, int]:
+    """A frame's names (run id, sender, zero bytes to a multiple of 8) and their two lengths."""
     run_b, sender_b = run.encode("ascii"), sender.encode("ascii")
     names = run_b + sender_b
-    head = _HEADER.pack(FRAME_MAGIC, FRAME_VERSION, FRAME_CODES[type(body)], command, target, len(run_b),
-                        len(sender_b), _check_step(int(step)), time.time_ns(), dim_a, dim_b, dim_c)
-    data = b"".join((head, names, bytes(-len(names) % 8), *(a.tobytes() for a in arrays)))
-    return sealed(data, sender, key, receivers)
+    return names + bytes(-len(names) % 8), len(run_b), len(sender_b)
 
 
 def _frame_floats(cls: type, dim_a: int, dim_b: int, dim_c: int) -> int:
