@@ -156,7 +156,8 @@ class Service:
 
         Zenoh's thread runs the callback: it checks the tag and the sender, decodes, and hands the
         typed message to the service's thread through a C-level queue (one wake-up of that thread
-        per message; nothing else is done there)."""
+        per put; nothing else is done there).  A bundle (:func:`wire.bundle`) is split first, each
+        of its messages at most ``max_bytes`` and checked as if it had come alone."""
         run, run_key, inbox, rejected = self.run, self.key, self.inbox, self.rejected
         expected: list = []     # [shapes, limit] once known
         kinds = (expect,) if isinstance(expect, type) else tuple(expect)

@@ -21,7 +21,10 @@ copy by ``numpy.frombuffer``)::
     control      dimensions 0, 0, 0;     no floats
 
 The size of a frame follows from its header exactly, so a frame whose length differs is
-rejected before any array is made.  Every other message (configuration, status,
+rejected before any array is made.  Several messages put on one key at once (the estimates and
+measurements of queued steps) travel as one *bundle*, ``BUNDLE_MARK | count (u8) | count x
+(length (u32 LE) | message)`` (:func:`bundle`): one put, one delivery; each message in it
+is sealed by itself and checked by the receiver as if it had come alone.  Every other message (configuration, status,
 checkpoint, gain request and reply: once a run, not once a step) is a msgpack map, the
 *envelope*::
 
