@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -41,7 +42,30 @@ def service_name(cmdline: str) -> str | None:
     return None
 
 
-def sample(stop: threading.Event, series: dict, names: dict) -> None:
+ZENOH_THREAD = re.compile(r"^(rx|tx|app|net|acc)-\d+$")   # Zenoh's runtimes' threads (they run the callbacks)
+
+
+def cpu_s(stat: Path, ticks: int) -> float:
+    """user + system CPU, s, of a /proc stat file (a process's or a thread's)."""
+    fields = stat.read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / ticks
+
+
+def thread_groups(entry: Path, ticks: int) -> dict[str, float]:
+    """A process's CPU, s, by thread: ``main`` (the service's own loop), ``zenoh`` (Zenoh's threads,
+    where the subscriber callbacks decode), ``other``."""
+    out = {"main": 0.0, "zenoh": 0.0, "other": 0.0}
+    for task in (entry / "task").iterdir():
+        try:
+            comm = (task / "comm").read_text().strip()
+            group = "main" if task.name == entry.name else "zenoh" if ZENOH_THREAD.match(comm) else "other"
+            out[group] += cpu_s(task / "stat", ticks)
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def sample(stop: threading.Event, series: dict, names: dict, threads: dict) -> None:
     ticks = os.sysconf("SC_CLK_TCK")
     while not stop.wait(INTERVAL_S):
         now = time.monotonic()
@@ -53,11 +77,14 @@ def sample(stop: threading.Event, series: dict, names: dict) -> None:
                     (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"))
                 if name is None:
                     continue
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                total = cpu_s(entry / "stat", ticks)
+                groups = thread_groups(entry, ticks)
             except (OSError, IndexError, ValueError):
                 continue
             names[entry.name] = name
-            series[entry.name].append((now, (int(fields[11]) + int(fields[12])) / ticks))
+            series[entry.name].append((now, total))
+            for group, value in groups.items():
+                threads[entry.name, group].append((now, value))
 
 
 def cores_used(points: list, t0: float, t1: float) -> float:
@@ -74,9 +101,10 @@ def main() -> None:
     args = ap.parse_args()
     options = args.launch[1:] if args.launch[:1] == ["--"] else args.launch
     series: dict[str, list] = defaultdict(list)
+    threads: dict[tuple[str, str], list] = defaultdict(list)
     names: dict[str, str] = {}
     stop = threading.Event()
-    sampler = threading.Thread(target=sample, args=(stop, series, names), daemon=True)
+    sampler = threading.Thread(target=sample, args=(stop, series, names, threads), daemon=True)
     sampler.start()
     try:
         proc = subprocess.run([sys.executable, "-m", "odfdist", "launch", "--json", *options], capture_output=True,
@@ -104,17 +132,22 @@ def main() -> None:
     if length < 3:
         raise SystemExit("the run stepped for under 3 s: too short to measure (a longer log or --duration-s)")
     t0, t1 = start + first + 1.0, start + first + length - 1.0
-    rows = sorted(((names[p], cores_used(series[p], t0, t1)) for p in series), key=lambda r: r[0])
+    rows = sorted(((names[p], cores_used(series[p], t0, t1),
+                    {g: 1e3 * cores_used(threads[p, g], t0, t1) / steps_per_s for g in ("main", "zenoh", "other")})
+                   for p in series), key=lambda r: r[0])
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     out = {"steps_per_s": steps_per_s, "window_s": t1 - t0, "cores": cores,
-           "services": {name: {"cores": c, "ms_per_step": 1e3 * c / steps_per_s} for name, c in rows},
-           "total_cores": sum(c for _, c in rows)}
+           "services": {name: {"cores": c, "ms_per_step": 1e3 * c / steps_per_s, "threads_ms_per_step": by}
+                        for name, c, by in rows},
+           "total_cores": sum(c for _, c, _ in rows)}
     if args.json:
         print(json.dumps(out, indent=2))
         return
-    print(f"{steps_per_s:.1f} steps per second; CPU over {t1 - t0:.1f} s of stepping, {cores} cores")
-    for name, c in rows:
-        print(f"  {name:<14} {c:5.2f} cores  {1e3 * c / steps_per_s:6.3f} ms a step")
+    print(f"{steps_per_s:.1f} steps per second; CPU over {t1 - t0:.1f} s of stepping, {cores} cores "
+          "(ms a step: all threads, then the main thread, Zenoh's threads with the callbacks, the rest)")
+    for name, c, by in rows:
+        print(f"  {name:<14} {c:5.2f} cores  {1e3 * c / steps_per_s:6.3f} ms a step   main {by['main']:.3f}  "
+              f"zenoh {by['zenoh']:.3f}  other {by['other']:.3f}")
     print(f"  {'all':<14} {out['total_cores']:5.2f} cores  {1e3 * out['total_cores'] / steps_per_s:6.3f} ms a step")
 
 
