@@ -27,6 +27,7 @@ gain is K_E = V blockdiag(K~_i) U (eq. 3-13).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -134,15 +135,24 @@ class OverlappingDecomposition:
         # the same product without forming the dense matrices: each block is added, divided by
         # the multiplicity of its rows, into its states' rows and its measurements' columns
         K_E = np.zeros((self.system.n_states, self.system.n_measurements))
-        for sub, K in zip(self.subsystems, subsystem_gains):
+        for sub, K, (block, expected, mean_share) in zip(self.subsystems, subsystem_gains, self._gain_blocks):
             K = np.asarray(K, dtype=float)
-            expected = (sub.n_states, len(sub.measurement_idx))
             if K.shape != expected:
                 raise DecompositionError(f"subsystem_gains[{sub.index}]: shape {K.shape}, expected {expected}")
-            rows = np.asarray(sub.state_idx)
-            share = 1.0 / self.multiplicity[rows] if row_weights is None else np.asarray(row_weights[sub.index])
-            K_E[np.ix_(rows, np.asarray(sub.measurement_idx))] += K * share[:, None]
+            share = mean_share if row_weights is None else np.asarray(row_weights[sub.index])[:, None]
+            K_E[block] += K * share
         return K_E
+
+    @functools.cached_property
+    def _gain_blocks(self) -> list[tuple[tuple[np.ndarray, np.ndarray], tuple[int, int], np.ndarray]]:
+        """Per subsystem, fixed for the decomposition: its block of K_E (np.ix_ of its states and
+        measurements), the shape of its gain, and its rows' shares 1 / multiplicity as a column."""
+        out = []
+        for sub in self.subsystems:
+            rows = np.asarray(sub.state_idx)
+            out.append((np.ix_(rows, np.asarray(sub.measurement_idx)), (sub.n_states, len(sub.measurement_idx)),
+                        (1.0 / self.multiplicity[rows])[:, None]))
+        return out
 
     def expand(self, x: np.ndarray) -> np.ndarray:
         return self.T @ np.asarray(x, dtype=float)

@@ -13,6 +13,7 @@ import logging
 import math
 import os
 import queue
+import random
 import signal
 import sys
 import threading
@@ -21,8 +22,6 @@ from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Mapping
-
-import numpy as np
 
 from ..errors import OdfdistError
 from . import wire
@@ -481,13 +480,13 @@ class Reservoir:
         self.capacity = capacity
         self.samples: list[float] = list(samples)
         self.seen = seen
-        self._rng = np.random.default_rng(0)
+        self._rng = random.Random(0)   # a draw a step: the standard library's costs a third of numpy's
 
     def add(self, value: float) -> None:
         self.seen += 1
         if len(self.samples) < self.capacity:
             self.samples.append(value)
         else:
-            j = int(self._rng.integers(self.seen))
+            j = self._rng.randrange(self.seen)
             if j < self.capacity:
                 self.samples[j] = value

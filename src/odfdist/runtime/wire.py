@@ -620,6 +620,15 @@ def _names(run: str, sender: str) -> tuple[bytes, int, int]:
     return names + bytes(-len(names) % 8), len(run_b), len(sender_b)
 
 
+@functools.lru_cache(maxsize=256)   # a run's frames carry a few names (a bounded cache whatever arrives)
+def _read_names(names: bytes, run_len: int) -> tuple[str, str]:
+    """(run id, sender) of a frame's names; WireError "malformed" unless ASCII."""
+    try:
+        return names[:run_len].decode("ascii"), names[run_len:].decode("ascii")
+    except UnicodeDecodeError:
+        raise WireError("malformed", "run/sender: not ASCII") from None
+
+
 def _frame_floats(cls: type, dim_a: int, dim_b: int, dim_c: int) -> int:
     if cls is Measurement:
         return 1 + dim_a
@@ -649,11 +658,7 @@ def decode_frame(data, size: int, run: str | None, expect: tuple[type, ...] | No
     if len(data) != start + 8 * count:
         raise WireError("shape", f"{cls.TYPE}: {len(data)} bytes for dimensions {dim_a}, {dim_b}, {dim_c} "
                                  f"(expected {start + 8 * count})")
-    try:
-        run_text = bytes(data[FRAME_HEADER_BYTES:FRAME_HEADER_BYTES + run_len]).decode("ascii")
-        sender = bytes(data[FRAME_HEADER_BYTES + run_len:FRAME_HEADER_BYTES + run_len + sender_len]).decode("ascii")
-    except UnicodeDecodeError:
-        raise WireError("malformed", "run/sender: not ASCII") from None
+    run_text, sender = _read_names(bytes(data[FRAME_HEADER_BYTES:FRAME_HEADER_BYTES + run_len + sender_len]), run_len)
     if run is not None and run_text != run:
         raise WireError("run", f"run: unknown run id {_short(run_text)} (this run is {run!r})")
     _check_step(step)
