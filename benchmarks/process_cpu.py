@@ -42,7 +42,7 @@ def service_name(cmdline: str) -> str | None:
     return None
 
 
-ZENOH_THREAD = re.compile(r"^(rx|tx|app|net|acc)-\d+$")   # Zenoh's runtimes' threads (they run the callbacks)
+ZENOH_THREAD = re.compile(r"^(rx|tx|app|net|acc)-\d+$")   # Zenoh's runtimes' threads (network, timers)
 
 
 def cpu_s(stat: Path, ticks: int) -> float:
@@ -52,8 +52,9 @@ def cpu_s(stat: Path, ticks: int) -> float:
 
 
 def thread_groups(entry: Path, ticks: int) -> dict[str, float]:
-    """A process's CPU, s, by thread: ``main`` (the service's own loop), ``zenoh`` (Zenoh's threads,
-    where the subscriber callbacks decode), ``other``."""
+    """A process's CPU, s, by thread: ``main`` (the service's own loop), ``zenoh`` (Zenoh's runtimes'
+    threads: the network), ``other`` (chiefly the Python threads zenoh-python runs each subscriber's
+    callback on: the tag check and the decoding)."""
     out = {"main": 0.0, "zenoh": 0.0, "other": 0.0}
     for task in (entry / "task").iterdir():
         try:
@@ -144,7 +145,7 @@ def main() -> None:
         print(json.dumps(out, indent=2))
         return
     print(f"{steps_per_s:.1f} steps per second; CPU over {t1 - t0:.1f} s of stepping, {cores} cores "
-          "(ms a step: all threads, then the main thread, Zenoh's threads with the callbacks, the rest)")
+          "(ms a step: all threads, then the main loop, Zenoh's network threads, the rest: chiefly the callbacks)")
     for name, c, by in rows:
         print(f"  {name:<14} {c:5.2f} cores  {1e3 * c / steps_per_s:6.3f} ms a step   main {by['main']:.3f}  "
               f"zenoh {by['zenoh']:.3f}  other {by['other']:.3f}")
