@@ -26,29 +26,13 @@ from odfdist.runtime import wire
 from odfdist.runtime.coordinator import Coordinator
 from odfdist.runtime.keys import Keys
 from odfdist.runtime.runconfig import SubsystemSetup, subsystem_configs
-from odfdist.runtime.service import Received, Service
+from odfdist.runtime.service import RecordedPuts, Received, Service
 from odfdist.runtime.spec import RunSpec
 
 RUN = "bench"
 KEY = b"k" * 32     # one shared run key: every message sealed and opened, as in a run
 WARM_UP = 200
 MODE = "time-varying"   # a fixed-mode step is a subset of this arithmetic (its gain phase is not simulated)
-
-
-class Recorder:
-    """Stands for a Zenoh session: keeps every put (key, payload)."""
-
-    def __init__(self) -> None:
-        self.puts: list[tuple[str, bytes]] = []
-
-    def declare_publisher(self, key, **_):
-        puts = self.puts
-
-        class Publisher:
-            def put(self, payload):
-                puts.append((key, bytes(payload)))
-
-        return Publisher()
 
 
 class CoordinatorTransport:
@@ -95,7 +79,7 @@ def main() -> None:
     for c in subsystem_configs(coordinator.parts, config, coordinator.filters):
         setup = SubsystemSetup.from_message(opened(wire.encode(c, run=RUN, step=0, sender="coordinator", key=KEY),
                                                    wire.SubsystemConfig)[0])
-        subs.append(SubsystemService(Service(f"subsystem-{setup.index}", RUN, Recorder(), key=KEY), setup,
+        subs.append(SubsystemService(Service(f"subsystem-{setup.index}", RUN, RecordedPuts(), key=KEY), setup,
                                      setup.index))
     for name in coordinator.expected:
         coordinator.on_message(Received("", wire.Message(RUN, 0, name, 1, wire.Status(wire.ServiceState.READY, 1, {}),
@@ -103,7 +87,7 @@ def main() -> None:
     coordinator.tick(0.0)
     rng = np.random.default_rng(0)
     z = rng.normal(size=(steps, config.system.n_measurements)) * config.system.measurement_scale
-    source = Service("source", RUN, Recorder(), key=KEY)
+    source = Service("source", RUN, RecordedPuts(), key=KEY)
     times = {"coordinator": 0.0, "subsystems": 0.0, "source": 0.0}
 
     def timed(side: str, work) -> None:

@@ -115,26 +115,10 @@ def test_a_subsystem_loads_scipy_only_to_solve_a_small_are(system, mode, lapack,
         assert loaded == []
 
 
-class _Puts:
-    """Stands for a Zenoh session: records every put per key (no network)."""
-
-    def __init__(self) -> None:
-        self.puts: list[tuple[str, bytes]] = []
-
-    def declare_publisher(self, key, **_):
-        puts = self.puts
-
-        class Publisher:
-            def put(self, payload):
-                puts.append((key, bytes(payload)))
-
-        return Publisher()
-
-
 def two_subsystems():
     """The paper scenario's two time-varying subsystem services, each on a Service whose puts are
     recorded, and a source's Service to encode measurements."""
-    from odfdist.runtime.service import Service
+    from odfdist.runtime.service import RecordedPuts, Service
     from odfdist.runtime.subsystem import SubsystemService
 
     config = RunSpec(mode="time-varying", duration_s=10.0).config()
@@ -142,7 +126,7 @@ def two_subsystems():
     subs = []
     for index in (1, 2):
         _, setup = received(parts, config, index)
-        subs.append(SubsystemService(Service(f"subsystem-{index}", "r", _Puts()), setup, index))
+        subs.append(SubsystemService(Service(f"subsystem-{index}", "r", RecordedPuts()), setup, index))
     return config, subs
 
 

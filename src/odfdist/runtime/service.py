@@ -115,6 +115,26 @@ class FaultInjector:
         return "send"
 
 
+class RecordedPuts:
+    """Stands for a Zenoh session where a service runs in process (benchmarks/step_compute.py, the
+    tests): its publishers keep every put, ``puts`` [(key, payload)], and nothing is sent."""
+
+    def __init__(self) -> None:
+        self.puts: list[tuple[str, bytes]] = []
+
+    def declare_publisher(self, key: str, **_) -> "_RecordingPublisher":
+        return _RecordingPublisher(key, self.puts)
+
+
+@dataclass(frozen=True)
+class _RecordingPublisher:
+    key: str
+    puts: list
+
+    def put(self, payload) -> None:
+        self.puts.append((self.key, bytes(payload)))
+
+
 class Service:
     """Base of the services: session, inbox, publishers, counters, stop signal."""
 
