@@ -161,7 +161,6 @@ class Service:
         self.stop_event = stop_event or threading.Event()
         self._publishers: dict[str, Any] = {}
         self._deferred: dict[str, list[bytes]] = {}   # key -> payloads held by send(defer=True)
-        self._deferred_count = 0
         self._subscribers: list[Any] = []
         self.faults = FaultInjector(name)
         self._log_windows: dict[str, list] = {}
@@ -306,19 +305,17 @@ class Service:
     @property
     def deferred(self) -> int:
         """How many messages :meth:`send` holds for the next :meth:`flush`."""
-        return self._deferred_count
+        return sum(map(len, self._deferred.values()))
 
     def _hold(self, key: str, payload: bytes) -> None:
         held = self._deferred.setdefault(key, [])
         held.append(payload)
-        self._deferred_count += 1
         if len(held) == wire.BUNDLE_MAX:
             self._put(key, wire.bundle(self._deferred.pop(key)), wire.BUNDLE_MAX)
-            self._deferred_count -= wire.BUNDLE_MAX
 
     def flush(self) -> None:
         """Put what :meth:`send` held: one message as it is, several on one key as one bundle."""
-        deferred, self._deferred, self._deferred_count = self._deferred, {}, 0
+        deferred, self._deferred = self._deferred, {}
         for key, payloads in deferred.items():
             self._put(key, payloads[0] if len(payloads) == 1 else wire.bundle(payloads), len(payloads))
 

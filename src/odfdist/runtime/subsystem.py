@@ -465,7 +465,7 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     hang = hang_step()
     while not stop_event.is_set():
         item = svc.next_message(HOLD_S if svc.deferred else 0.5)
-        if item is None:
+        if item is None:   # progress() holds an estimate only while the next measurement is here: a stall
             svc.flush()
         if not started and time.monotonic() - last_ready > READY_REPEAT_S:
             svc.send_status(wire.ServiceState.READY, ready())  # until the coordinator starts the run
@@ -493,8 +493,6 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
                 if hang is not None and sub.step >= hang:
                     svc.flush()
                     hang_here(stop_event)
-            if svc.deferred and sub.should_flush():
-                svc.flush()
     svc.flush()
     svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "step": sub.step, "gain_time_s": sub.gain_time_s,
                                              "step_compute_ms": sub.compute.median_ms(),
