@@ -13,8 +13,11 @@ and bytes per step and the steps per second.  ``--window 1`` (the default here) 
 latency then includes the wait in the queue.
 
 In the same run it measures the floor: the Zenoh round trip between two Python processes
-with the services' configuration (peers through a router on loopback), three ways: *raw*,
-each side blocking on the subscriber's own channel and answering at once; *service*,
+with the services' configuration (peers through a router on loopback), four ways: *raw*,
+each side blocking on the subscriber's own channel and answering at once with the bytes it
+got; *checked*, the same threads and channels but every message a real frame, encoded and
+tagged by its sender and its tag checked and decoded by its receiver (the cheapest receive
+path that keeps today's integrity: no callback, no hand-off); *service*,
 through :class:`odfdist.runtime.service.Service` as every service receives (Zenoh's callback
 thread decodes the frame and checks its tag, then hands it to the main loop) and sends
 (encoded, tagged); and *hops*, that path taken apart with an INS subsystem step on each side:
@@ -22,7 +25,7 @@ encode, tag, put, delivery (the far callback starting, after the put), decode, w
 callback's hand-off to the main thread) and step, each hop's median.  A lock-step INS step's
 latency is two one-way trips in a row (the measurement, then the estimates, which leave each
 subsystem with its exchanges) and its period three (the acknowledgement back to the source),
-so its latency is reported as a multiple of the raw round trip.
+so its latency is reported as a multiple of the raw and of the checked round trip.
 """
 
 from __future__ import annotations
@@ -155,6 +158,15 @@ def echo(endpoint: str, how: str) -> None:
                 if sample.payload.to_bytes() == b"stop":
                     return
                 pub.put(sample.payload.to_bytes())
+        if how == "checked":
+            sub = session.declare_subscriber(PING)
+            while True:
+                data = sub.recv().payload.to_bytes()
+                if data == b"stop":
+                    return
+                msg = wire.decode(data, run="floor", expect=wire.Exchange, key=FLOOR_KEY)
+                pub.put(wire.encode(wire.Exchange(1, msg.body.contribution), run="floor", step=msg.step,
+                                    sender="subsystem-2", key=FLOOR_KEY))
         svc = Service("subsystem-2", "floor", session, key=FLOOR_KEY)
         svc.subscribe("odf/floor/exchange/2/1", wire.Exchange)
         while True:
@@ -168,8 +180,10 @@ def echo(endpoint: str, how: str) -> None:
 
 
 def round_trip_ms(samples: int = 2000) -> dict:
-    """Median and p99 round trip (ms) between two Python processes, three ways: *raw* Zenoh (each
-    side blocking on its subscriber's own channel, answering at once); *service*, through
+    """Median and p99 round trip (ms) between two Python processes, four ways: *raw* Zenoh (each
+    side blocking on its subscriber's own channel, answering at once); *checked*, the same with
+    every message encoded and tagged by its sender, checked and decoded by its receiver, in the
+    receiving thread; *service*, through
     :class:`odfdist.runtime.service.Service` as every service receives and sends; and *hops*, the
     same path taken apart (each hop's median, ms, both directions pooled; delivery is from one
     process's sending to the other's callback starting, less the encoding, the tag and the put),
@@ -191,21 +205,27 @@ def round_trip_ms(samples: int = 2000) -> dict:
     out = {}
     try:
         wait_for_port("127.0.0.1", port, 20.0, router)
-        for how in ("raw", "service", "hops"):
+        for how in ("raw", "checked", "service", "hops"):
             far = subprocess.Popen([sys.executable, __file__, "--echo", endpoint, how], stdout=subprocess.PIPE,
                                    text=True)
             with zenoh.open(session_config("subsystem", connect=[endpoint])) as session:
                 times = []
-                if how == "raw":
+                if how in ("raw", "checked"):
                     pub, sub = session.declare_publisher(PING), session.declare_subscriber(PONG)
                     while not pub.matching_status.matching:
                         time.sleep(0.05)
                     time.sleep(0.5)
-                    payload = bytes(120)
+                    payload, x = bytes(120), np.zeros(7)
                     for i in range(samples + 200):
                         t0 = time.perf_counter()
-                        pub.put(payload)
-                        sub.recv()
+                        if how == "raw":
+                            pub.put(payload)
+                            sub.recv()
+                        else:
+                            pub.put(wire.encode(wire.Exchange(2, x), run="floor", step=i, sender="subsystem-1",
+                                                key=FLOOR_KEY))
+                            wire.decode(sub.recv().payload.to_bytes(), run="floor", expect=wire.Exchange,
+                                        key=FLOOR_KEY)
                         times.append(time.perf_counter() - t0)
                     pub.put(b"stop")
                 elif how == "service":
@@ -259,8 +279,8 @@ def main() -> None:
             return
         f = floors[0]
         print(f"round trip between two Python processes, median (p99): raw Zenoh {f['raw']['median']:.3f} "
-              f"({f['raw']['p99']:.3f}) ms, through the services' path {f['service']['median']:.3f} "
-              f"({f['service']['p99']:.3f}) ms")
+              f"({f['raw']['p99']:.3f}) ms, checked frames {f['checked']['median']:.3f} ({f['checked']['p99']:.3f}) "
+              f"ms, through the services' path {f['service']['median']:.3f} ({f['service']['p99']:.3f}) ms")
         print("one way through the services' path, each hop's median (ms): "
               + ", ".join(f"{hop} {f['hops'][hop]:.4f}" for hop in HOPS))
         return
@@ -283,24 +303,27 @@ def main() -> None:
             floors.append(round_trip_ms())   # the floor again between the rows: the machine drifts
     floor = statistics.median(f["service"]["median"] for f in floors)
     raw = statistics.median(f["raw"]["median"] for f in floors)
+    checked = statistics.median(f["checked"]["median"] for f in floors)
     for r in rows:
         r["median_over_round_trip"] = r["median_ms"]["median"] / raw
+        r["median_over_checked_round_trip"] = r["median_ms"]["median"] / checked
     if args.json:
         print(json.dumps({"subsystems": args.subsystems, "repeats": args.repeats, "rows": rows,
                           "round_trip_ms": floors}, indent=2))
         return
     print(f"Zenoh round trip between two Python processes (median of {len(floors)} measurements, each the median "
-          f"of 2,000): raw {raw:.3f} ms, through the services' receive and send path {floor:.3f} ms")
+          f"of 2,000): raw {raw:.3f} ms, checked frames {checked:.3f} ms, through the services' receive and send "
+          f"path {floor:.3f} ms")
     print("one way through the services' path, each hop's median (ms, the first measurement): "
           + ", ".join(f"{hop} {floors[0]['hops'][hop]:.4f}" for hop in HOPS))
     print(f"{args.subsystems} subsystems, {rows[0]['steps']} steps, {args.repeats} runs each "
           "(latency: min / median / max over runs of each run's median)")
-    print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x raw':>8}{'p99 ms (median)':>17}{'msg/step':>10}"
+    print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x raw':>8}{'x checked':>10}{'p99 ms (median)':>17}{'msg/step':>10}"
           f"{'B/step':>9}{'steps/s':>9}{'own step ms':>12}{'max rel diff':>14}")
     for r in rows:
         m = r["median_ms"]
         print(f"{r['mode']:<14}{r['zenoh_mode']:<8}{m['min']:>8.3f}{m['median']:>8.3f}{m['max']:>8.3f}"
-              f"{r['median_over_round_trip']:>8.1f}{r['p99_ms']['median']:>17.3f}{r['messages_per_step']:>10.1f}"
+              f"{r['median_over_round_trip']:>8.1f}{r['median_over_checked_round_trip']:>10.1f}{r['p99_ms']['median']:>17.3f}{r['messages_per_step']:>10.1f}"
               f"{r['bytes_per_step']:>9.0f}{r['steps_per_s']:>9.0f}{r['subsystem_compute_ms']:>12.4f}"
               f"{r['max_rel_diff']:>14.2e}")
 
