@@ -6,8 +6,10 @@ For each combination of filter mode (fixed, time-varying) and Zenoh mode (peer: 
 services connect directly after the router introduces them; client: everything through
 the router), runs ``odfdist launch`` on the paper scenario with two subsystems, as fast
 as the filters go, and reports the median and 99th-percentile latency from the source
-publishing z_k to the coordinator holding the contracted estimate x^_(k+1), with messages
-and bytes per step and the steps per second.  ``--window 1`` (the default here) runs lock-step
+publishing z_k to the coordinator holding the contracted estimate x^_(k+1), with its parts
+(until the last estimate left its subsystem, that estimate's trip to the coordinator's main
+loop, the coordinator's own work: each part's median), messages and bytes per step and the
+steps per second.  ``--window 1`` (the default here) runs lock-step
 (the source sends z_(k+1) when step k is acknowledged), so the latency is one step's own;
 ``--window 8`` (launch's default) lets measurements run ahead, for throughput, and the
 latency then includes the wait in the queue.
@@ -299,6 +301,9 @@ def main() -> None:
                 "max_rel_diff": max(r["max_rel_diff"] for r in reports),
                 "steps_per_s": statistics.median(r["steps"] / r["wall_s"] for r in reports),
                 "subsystem_compute_ms": max(r["speedup"]["step"]["critical_ms"] for r in reports),
+                # where the latency goes (the coordinator's split at the estimate that arrived last), median of runs
+                "latency_parts_ms": {part: statistics.median(r["latency_parts_ms"][part] for r in reports)
+                                     for part in reports[0]["latency_parts_ms"]},
             })
             floors.append(round_trip_ms())   # the floor again between the rows: the machine drifts
     floor = statistics.median(f["service"]["median"] for f in floors)
@@ -319,13 +324,14 @@ def main() -> None:
     print(f"{args.subsystems} subsystems, {rows[0]['steps']} steps, {args.repeats} runs each "
           "(latency: min / median / max over runs of each run's median)")
     print(f"{'mode':<14}{'zenoh':<8}{'median ms':>24}{'x raw':>8}{'x checked':>10}{'p99 ms (median)':>17}{'msg/step':>10}"
-          f"{'B/step':>9}{'steps/s':>9}{'own step ms':>12}{'max rel diff':>14}")
+          f"{'B/step':>9}{'steps/s':>9}{'own step ms':>12}{'max rel diff':>14}  to last estimate / its trip / "
+          "coordinator, ms")
     for r in rows:
         m = r["median_ms"]
         print(f"{r['mode']:<14}{r['zenoh_mode']:<8}{m['min']:>8.3f}{m['median']:>8.3f}{m['max']:>8.3f}"
               f"{r['median_over_round_trip']:>8.1f}{r['median_over_checked_round_trip']:>10.1f}{r['p99_ms']['median']:>17.3f}{r['messages_per_step']:>10.1f}"
               f"{r['bytes_per_step']:>9.0f}{r['steps_per_s']:>9.0f}{r['subsystem_compute_ms']:>12.4f}"
-              f"{r['max_rel_diff']:>14.2e}")
+              f"{r['max_rel_diff']:>14.2e}  " + " / ".join(f"{v:.3f}" for v in r["latency_parts_ms"].values()))
 
 
 if __name__ == "__main__":

@@ -315,6 +315,33 @@ def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_p
         fresh().resume()
 
 
+def test_a_steps_latency_splits_at_the_estimate_that_arrived_last(monkeypatch):
+    """The latency's three parts are the intervals the last-arriving estimate marks: from the
+    measurement's publishing to that estimate's sending, its trip to the main loop, then the
+    coordinator's own work; they sum to the latency (times in ns, the hosts' clock)."""
+    import odfdist.runtime.coordinator as coordinator_module
+
+    clock = [0]
+    monkeypatch.setattr(coordinator_module.time, "time_ns", lambda: clock[0])
+    run = Run(steps=10)
+    run.ready_all()
+    run.tick()
+    z = run.rng.normal(size=run.config.system.n_measurements)
+    run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source", t_ns=1_000_000)
+    first, second = run.estimates(z)
+    # subsystem 1 sent later (1.4 ms) but arrived first (1.5 ms); subsystem 2, sent at 1.2 ms, arrived last
+    clock[0] = 1_500_000
+    run.deliver(first, 1, subsystem_name(1), t_ns=1_400_000)
+    clock[0] = 1_900_000
+    run.deliver(second, 1, subsystem_name(2), t_ns=1_200_000)
+    clock[0] = 2_050_000
+    assert run.tick() == [0]
+    parts = run.coord.records.latency_parts_summary()
+    assert parts == pytest.approx({"to_last_estimate": 0.2, "estimate_trip": 0.7, "coordinator": 0.15}, abs=1e-12)
+    assert run.coord.records.latency_summary()["median"] == pytest.approx(sum(parts.values()), abs=1e-12)
+    assert run.coord.report((0, 0, 0), {})["latency_parts_ms"] == parts
+
+
 def test_the_records_stay_bounded_however_long_the_run():
     """A run of 10^9 steps builds a coordinator whose records are a few hundred rows."""
     spec = RunSpec(duration_s=1e8, rate_hz=10.0)

@@ -60,6 +60,11 @@ def test_distributed_estimate_equals_centralized_and_shuts_down_cleanly(capsys, 
     # launch's default window queues measurements, whose estimates and measurements travel bundled
     assert 5 < report["messages_per_step"] <= 6 + 1e-9 and report["bytes_per_step"] > 0
     assert 2 <= report["puts_per_step"] < report["messages_per_step"]
+    # each part of a step's latency lies within it (one host, one clock), so each part's median within the
+    # latency's median (every step is in the sample of so short a run)
+    parts = report["latency_parts_ms"]
+    assert set(parts) == {"to_last_estimate", "estimate_trip", "coordinator"}
+    assert all(0 <= part <= report["latency_ms"]["median"] for part in parts.values())
     assert processes_with(run_id) == []
 
 

@@ -198,7 +198,7 @@ def launch_summary(report: dict) -> str:
         f"p99 {fmt(lat['p99'], '.3f')} ms" + (f" ({report['window']} measurements in flight, so the wait in the queue "
                                               "is included; --window 1 for one step's own)"
                                               if report.get("window", 1) > 1 else "")
-        + f"; {report['steps'] / max(report['wall_s'], 1e-9):.0f} steps per second",
+        + f"; {report['steps'] / max(report['wall_s'], 1e-9):.0f} steps per second" + latency_parts_text(report),
         f"traffic: {report['messages']} messages in {report['puts']} puts, "
         f"{report['bytes']} bytes ({report['messages_per_step']:.1f} messages, "
         f"{report['puts_per_step']:.1f} puts, {report['bytes_per_step']:.0f} bytes "
@@ -239,6 +239,17 @@ def launch_summary(report: dict) -> str:
         lines[1:1] = alignment_lines(report)
     lines.append(where)
     return "\n".join(lines)
+
+
+def latency_parts_text(report: dict) -> str:
+    """Lock-step: where the step's latency goes (each part's median), else nothing (with measurements
+    queued the first part holds their wait)."""
+    parts = report.get("latency_parts_ms") or {}
+    if report.get("window", 1) != 1 or not all(isinstance(v, float) for v in parts.values()) or len(parts) != 3:
+        return ""
+    return (f"\n  of it, each part's median: {parts['to_last_estimate']:.3f} ms until the last estimate left its "
+            f"subsystem (the measurement's trip and that subsystem's step), {parts['estimate_trip']:.3f} ms that "
+            f"estimate's trip to the coordinator's loop, {parts['coordinator']:.3f} ms the coordinator's own work")
 
 
 def speedup_lines(sp: dict) -> list[str]:

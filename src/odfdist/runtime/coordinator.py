@@ -299,6 +299,7 @@ class Coordinator:
             self.svc.rejected["duplicate"] += 1
             return
         rec.estimates[index] = body
+        rec.t_estimate_sent_ns, rec.t_estimate_in_ns = msg.t_ns, time.time_ns()
         if body.gain.size:
             rec.gains[index] = body.gain
         latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec.t_measurement_ns else None
@@ -482,7 +483,9 @@ class Coordinator:
                 records.compare(k + 1)
                 self.checked += 1
             if rec.t_measurement_ns:
-                records.latency((time.time_ns() - rec.t_measurement_ns) / 1e6)
+                t_ns, sent_ns, in_ns = time.time_ns(), rec.t_estimate_sent_ns, rec.t_estimate_in_ns
+                records.latency((t_ns - rec.t_measurement_ns) / 1e6,
+                                ((sent_ns - rec.t_measurement_ns) / 1e6, (in_ns - sent_ns) / 1e6, (t_ns - in_ns) / 1e6))
             if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
                 self._record(k, rec, x)
             if self.attitude_out is not None:

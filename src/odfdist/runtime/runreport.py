@@ -150,6 +150,8 @@ def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
         "max_abs_diff": coord.records.max_abs_diff if steps and coord.checked else None,
         "max_rel_diff": coord.records.max_rel_diff if steps and coord.checked else None,
         "latency_ms": coord.records.latency_summary(),
+        # where a step's latency goes (runtime.steprecords.StepRecords.LATENCY_PARTS), each part's median
+        "latency_parts_ms": coord.records.latency_parts_summary(),
         "messages": messages, "puts": puts, "bytes": nbytes,
         # puts: what the transport carried, several messages of a key in one bundle (wire.bundle)
         "messages_per_step": messages / max(steps, 1), "puts_per_step": puts / max(steps, 1),

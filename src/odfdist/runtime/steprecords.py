@@ -19,6 +19,8 @@ class StepRecord:
     gains: dict = field(default_factory=dict)       # index -> K~_i,k at a checked time-varying step
     z: np.ndarray | None = None
     t_measurement_ns: int | None = None
+    t_estimate_sent_ns: int | None = None   # the estimate that arrived last: when its subsystem encoded it
+    t_estimate_in_ns: int | None = None     # ... and when it reached the coordinator's main loop
 
 
 @dataclass
@@ -54,10 +56,18 @@ class StepRecords:
     The last ``capacity`` steps of the contracted and the centralized estimate (scaled) and of
     the measurements (what the dashboard, conflict checks and a restart need), indexed by step
     in a ring; running maxima of the contracted-minus-centralized difference; and the per-step
-    latencies in a reservoir of at most LATENCY_KEEP (every one while the run is shorter).
+    latencies in a reservoir of at most LATENCY_KEEP (every one while the run is shorter), each
+    split in LATENCY_PARTS (reservoirs of PARTS_KEEP, not kept across a coordinator's restart):
+    from the measurement's publishing to the sending of the estimate that arrived last (the
+    measurement's trip and that subsystem's work before its estimate), that estimate's trip to
+    the coordinator's main loop (put, delivery, tag check, decoding, hand-off), and the
+    coordinator's own work until the step is complete.  Every time is the hosts' wall clock
+    (time.time_ns), one clock on one host.
     """
 
     LATENCY_KEEP = 200_000
+    LATENCY_PARTS = ("to_last_estimate", "estimate_trip", "coordinator")
+    PARTS_KEEP = 20_000
 
     def __init__(self, n: int, m: int, capacity: int) -> None:
         self.capacity = capacity
@@ -67,6 +77,7 @@ class StepRecords:
         self.max_abs_diff = 0.0
         self.max_rel_diff = 0.0
         self.latencies = Reservoir(self.LATENCY_KEEP)
+        self.latency_parts = [Reservoir(self.PARTS_KEEP) for _ in self.LATENCY_PARTS]
         self.window: list[float] = []     # the latencies since the last window_summary
         self.keep_window = False          # whether they are kept (someone calls window_summary)
 
@@ -80,10 +91,20 @@ class StepRecords:
         self.max_abs_diff = max(self.max_abs_diff, diff)
         self.max_rel_diff = max(self.max_rel_diff, diff / max(float(np.abs(c).max()), 1e-300))
 
-    def latency(self, ms: float) -> None:
+    def latency(self, ms: float, parts_ms: tuple[float, float, float] | None = None) -> None:
+        """One step's latency, ms, and its LATENCY_PARTS (they sum to it) where known."""
         self.latencies.add(ms)
+        if parts_ms is not None and ms > 0:
+            for reservoir, part in zip(self.latency_parts, parts_ms):
+                reservoir.add(part)
         if self.keep_window:
             self.window.append(ms)
+
+    def latency_parts_summary(self) -> dict:
+        """{part: median ms} of LATENCY_PARTS (None before any), each part's median by itself: they
+        need not sum to the latency's median."""
+        return {name: float(np.median(r.samples)) if r.samples else None
+                for name, r in zip(self.LATENCY_PARTS, self.latency_parts)}
 
     def window_summary(self) -> dict:
         """{median, p99, max} of the latencies since the last call (ms), and forget them."""
