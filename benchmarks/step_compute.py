@@ -28,6 +28,7 @@ from odfdist.runtime.keys import Keys
 from odfdist.runtime.runconfig import SubsystemSetup, subsystem_configs
 from odfdist.runtime.service import RecordedPuts, Received, Service
 from odfdist.runtime.spec import RunSpec
+from odfdist.runtime.steptrace import StepTrace
 
 RUN = "bench"
 KEY = b"k" * 32     # one shared run key: every message sealed and opened, as in a run
@@ -40,6 +41,7 @@ class CoordinatorTransport:
 
     def __init__(self) -> None:
         self.run, self.keys, self.key, self.rejected = RUN, Keys(RUN), KEY, Counter()
+        self.trace = StepTrace("coordinator")   # records nothing unless ODFDIST_TRACE_DIR is set
 
     def send(self, key, body, step):
         wire.encode(body, run=RUN, step=step, sender="coordinator", key=KEY)

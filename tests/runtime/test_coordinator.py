@@ -18,6 +18,7 @@ from odfdist.runtime.coordinator import NUDGE_S, Coordinator, NullDashboard, Pha
 from odfdist.runtime.keys import Keys, subsystem_name
 from odfdist.runtime.service import LivelinessChange, Received
 from odfdist.runtime.spec import RunSpec
+from odfdist.runtime.steptrace import StepTrace
 
 
 class FakeTransport:
@@ -29,6 +30,7 @@ class FakeTransport:
         self.rejected = Counter()
         self.sent: list[tuple[str, wire.Body, int]] = []
         self.logged = []
+        self.trace = StepTrace("coordinator")
 
     def send(self, key, body, step):
         wire.encode(body, run=self.run, step=step, sender="coordinator")  # it must fit the schema

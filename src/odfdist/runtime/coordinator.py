@@ -49,6 +49,7 @@ from .service import (
 )
 from .spec import RunSpec, ServiceOptions
 from .steprecords import Lost, StepRecord, StepRecords, check_record_size
+from .steptrace import StepTrace
 
 log = logging.getLogger("odfdist")
 TIMED_STEPS = 200   # measurements kept for timing the centralized filter's step after the run
@@ -76,6 +77,7 @@ class Transport(Protocol):
     run: str
     keys: Keys
     rejected: Counter
+    trace: StepTrace    # benchmark only: the timeline of the steps (runtime.steptrace)
 
     def send(self, key: str, body: wire.Body, step: int) -> None: ...
 
@@ -495,6 +497,7 @@ class Coordinator:
                 print(f"latency: steps {k + 1 - self.spec.latency_window}-{k + 1} median {w['median']} p99 {w['p99']} "
                       f"max {w['max']} ms", flush=True)
             del self.pending[k]
+            self.svc.trace.mark("step completed", k)
             self.step += 1
             done.append(k)
         return done

@@ -27,6 +27,7 @@ from ..errors import OdfdistError
 from . import wire
 from .keys import Keys, sender_fits
 from .spec import ServiceOptions
+from .steptrace import StepTrace
 
 log = logging.getLogger("odfdist")
 
@@ -163,6 +164,7 @@ class Service:
         self._deferred: dict[str, list[bytes]] = {}   # key -> payloads held by send(defer=True)
         self._subscribers: list[Any] = []
         self.faults = FaultInjector(name)
+        self.trace = StepTrace(name)   # benchmark only (ODFDIST_TRACE_DIR): each message's and put's times
         self._log_windows: dict[str, list] = {}
 
     # ------------------------------------------------------------ receiving
@@ -176,11 +178,12 @@ class Service:
         typed message to the service's thread through a C-level queue (one wake-up of that thread
         per put; nothing else is done there).  A bundle (:func:`wire.bundle`) is split first, each
         of its messages at most ``max_bytes`` and checked as if it had come alone."""
-        run, run_key, inbox, rejected = self.run, self.key, self.inbox, self.rejected
+        run, run_key, inbox, rejected, trace = self.run, self.key, self.inbox, self.rejected, self.trace
         expected: list = []     # [shapes, limit] once known
         kinds = (expect,) if isinstance(expect, type) else tuple(expect)
 
         def on_sample(sample) -> None:
+            t_callback_ns = time.time_ns() if trace.events is not None else 0
             key_text = str(sample.key_expr)
             if inbox.qsize() > self.INBOX_MAX:
                 rejected["overflow"] += 1   # recovered like a lost message (nudges, re-sends)
@@ -213,6 +216,8 @@ class Service:
                     rejected["malformed"] += 1
                     inbox.put(Rejected(key_text, "malformed", f"{type(exc).__name__}: {exc}"))
                     continue
+                if trace.events is not None:
+                    trace.add("delivered", msg.type, msg.step, msg.sender, msg.t_ns, t_callback_ns, time.time_ns())
                 inbox.put(Received(key_text, msg))
 
         self._subscribers.append(self.session.declare_subscriber(key, on_sample))
@@ -250,6 +255,9 @@ class Service:
                 continue
             if isinstance(item, Received):
                 self.received[item.message.type] += 1
+                if self.trace.events is not None:
+                    msg = item.message
+                    self.trace.add("taken", msg.type, msg.step, msg.sender, time.time_ns())
             return item
 
     LOG_BURST = 20          # log lines per reason per LOG_WINDOW_S; the rest are summed up
@@ -321,8 +329,11 @@ class Service:
 
     def _put(self, key: str, payload: bytes, messages: int = 1) -> None:
         t0 = time.thread_time()
+        begin_ns = time.time_ns() if self.trace.events is not None else 0
         self.publisher(key).put(payload)
         self.put_cpu_s += time.thread_time() - t0
+        if self.trace.events is not None:
+            self.trace.add("put", key, begin_ns, time.time_ns())
         self.sent_messages += messages
         self.sent_puts += 1
         self.sent_bytes += len(payload)

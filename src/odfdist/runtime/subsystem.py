@@ -251,9 +251,11 @@ class SubsystemService:
                 self.svc.flush()
             for j, contribution in f.contributions(sent):
                 self.publish(k, self.exchange_keys[j], wire.Exchange(j + 1, contribution), k)
+            self.svc.trace.mark("exchanges sent", k)
             # time-varying mode: the covariance step and the next gain once the messages are out, while
             # the neighbours' contributions travel (it does not depend on them)
             f.after_send()
+            self.svc.trace.mark("covariance step done", k)
             self.compute.add_first(time.thread_time() - t0, self.svc.put_cpu_s - put0)
         if self.own is None:
             return False
@@ -262,6 +264,7 @@ class SubsystemService:
             return False
         t0 = time.thread_time()
         f.finish(self.own, [slot[j] for j in self.inbound_order])
+        self.svc.trace.mark("step finished", k)
         self.exchanges.pop(k, None)
         self.own = None
         self.sent.pop(k - HISTORY, None)
