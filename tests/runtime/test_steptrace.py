@@ -9,6 +9,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from odfdist.errors import InputError
 from odfdist.runtime import steptrace
 from odfdist.runtime.steptrace import TRACE_ENV, StepTrace
 
@@ -22,6 +25,12 @@ def test_unset_records_nothing(monkeypatch):
     trace.mark("step finished", 3)
     assert trace.events is None and trace.path is None
     trace.write()   # nothing to write, nowhere
+
+
+def test_a_folder_that_is_not_there_is_refused_naming_the_variable(monkeypatch, tmp_path):
+    monkeypatch.setenv(TRACE_ENV, str(tmp_path / "missing"))
+    with pytest.raises(InputError, match=f"{TRACE_ENV}: .*missing.* is not a folder"):
+        StepTrace("coordinator")
 
 
 def test_set_records_each_event_up_to_the_bound_and_writes_them(monkeypatch, tmp_path):

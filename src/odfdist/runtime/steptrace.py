@@ -23,6 +23,8 @@ import os
 import time
 from pathlib import Path
 
+from ..errors import InputError
+
 TRACE_ENV = "ODFDIST_TRACE_DIR"
 MAX_EVENTS = 1_000_000      # about 100 MB of JSON at most: a trace is for a benchmark's minute, not a soak
 
@@ -32,6 +34,8 @@ class StepTrace:
 
     def __init__(self, service: str) -> None:
         folder = os.environ.get(TRACE_ENV)
+        if folder and not Path(folder).is_dir():
+            raise InputError(f"{TRACE_ENV}: {folder!r} is not a folder")
         self.events: list | None = [] if folder else None
         self.path = Path(folder) / f"{service}-{os.getpid()}.json" if folder else None
         if folder:
