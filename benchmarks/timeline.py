@@ -33,7 +33,8 @@ def run(duration_s: float, mode: str, subsystems: int, folder: Path) -> dict:
                            "--subsystems", str(subsystems), "--window", "1", "--json"],
                           capture_output=True, text=True, timeout=1800, env=env)
     if proc.returncode != 0:
-        raise SystemExit(f"timeline.py: launch failed: {proc.stderr.strip().splitlines()[-1:]}")
+        last = (proc.stderr.strip().splitlines() or ["(no message)"])[-1]
+        raise SystemExit(f"timeline.py: launch failed: {last}")
     return json.loads(proc.stdout)
 
 
