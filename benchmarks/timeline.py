@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -22,12 +23,10 @@ import tempfile
 from bisect import bisect_right
 from pathlib import Path
 
-TRACE_ENV = "ODFDIST_TRACE_DIR"   # runtime.steptrace.TRACE_ENV
+from odfdist.runtime.steptrace import TRACE_ENV
 
 
 def run(duration_s: float, mode: str, subsystems: int, folder: Path) -> dict:
-    import os
-
     env = {**os.environ, TRACE_ENV: str(folder)}
     proc = subprocess.run([sys.executable, "-m", "odfdist", "launch", "--duration-s", str(duration_s), "--mode", mode,
                            "--subsystems", str(subsystems), "--window", "1", "--json"],

@@ -47,8 +47,8 @@ class StepTrace:
 
     def mark(self, what: str, step: int) -> None:
         """A milestone of this service's own work at ``step``, now."""
-        if self.events is not None and len(self.events) < MAX_EVENTS:
-            self.events.append(("mark", what, step, time.time_ns()))
+        if self.events is not None:
+            self.add("mark", what, step, time.time_ns())
 
     def write(self) -> None:
         if self.events is not None and self.path is not None:
