@@ -29,13 +29,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from odfdist.runtime.events import LatencyEvent, parse_event
 from odfdist.runtime.launch import child_processes, launch
 from odfdist.runtime.spec import LaunchSpec, RunSpec
 
@@ -43,7 +43,6 @@ FLAT = 0.10                     # last tenth within 10 % of the second tenth
 P99_FACTOR = 1.5                # the windows' p99 latency: last tenth's within this factor of the second tenth's
 LOG_BYTES_PER_WINDOW = 8192     # progress lines only: about 60 bytes, twice a second
 EXACT = 1e-9
-LATENCY_LINE = re.compile(r"^latency: steps (\d+)-(\d+) median (\S+) p99 (\S+) max (\S+) ms")
 
 
 def service_name(cmdline: str) -> str | None:
@@ -97,10 +96,10 @@ class Watcher:
 def latency_windows(log_dir: Path) -> list[dict]:
     out = []
     for line in (log_dir / "coordinator.log").read_text(errors="replace").splitlines():
-        m = LATENCY_LINE.match(line)
-        if m and m.group(4) != "None":
-            out.append({"step": int(m.group(2)), "median_ms": float(m.group(3)), "p99_ms": float(m.group(4)),
-                        "max_ms": float(m.group(5))})
+        event = parse_event(line)
+        if isinstance(event, LatencyEvent) and event.p99_ms is not None:
+            out.append({"step": event.last, "median_ms": event.median_ms, "p99_ms": event.p99_ms,
+                        "max_ms": event.max_ms})
     return out
 
 

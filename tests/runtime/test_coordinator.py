@@ -12,9 +12,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from odfdist.filters.distributed import build_plan
+from odfdist.filters.distributed import CentralizedReference, build_plan
 from odfdist.runtime import wire
-from odfdist.runtime.coordinator import NUDGE_S, Coordinator, NullDashboard, Phase
+from odfdist.runtime.coordinator import NUDGE_S, CheckKind, Coordinator, NullDashboard, Phase
 from odfdist.runtime.keys import Keys, subsystem_name
 from odfdist.runtime.service import LivelinessChange, Received
 from odfdist.runtime.spec import RunSpec
@@ -154,7 +154,9 @@ def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
     run.deliver(wire.Measurement(z * run.N, 0.0), 0, "source")              # late: step 0 is done
     assert run.transport.rejected == Counter({"duplicate": 2, "field": 3, "step": 1, "window": 1, "late": 1})
     assert run.coord.phase is Phase.RUNNING and run.coord.integrity == []
-    np.testing.assert_allclose(run.coord.contracted_at(1), run.coord.centralized_at(1), rtol=0, atol=1e-14)
+    # the centralized estimator on the one measurement that was taken, computed apart
+    reference = CentralizedReference(run.coord.parts, run.config.P0, K=run.coord.K_fixed)
+    np.testing.assert_allclose(run.coord.contracted_at(1), reference.step(z), rtol=0, atol=1e-14)
 
 
 def test_a_step_without_progress_is_nudged_then_fails_after_the_step_timeout():
@@ -233,7 +235,9 @@ def test_service_counters_that_are_not_counts_do_not_break_the_report():
 
 def test_the_null_dashboard_takes_every_call_the_coordinator_makes():
     run = Run(steps=3)
-    assert isinstance(run.coord.dashboard, NullDashboard) and run.coord.reference.P is None
+    assert isinstance(run.coord.dashboard, NullDashboard)
+    # nothing needs the covariance as the run goes: the check is made after it, no reference beside it
+    assert run.coord.check is CheckKind.AFTER and run.coord.reference is None
     run.ready_all()
     run.tick()
     for k in range(3):
@@ -295,7 +299,7 @@ def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_p
         run.step(k)
     again = fresh()
     assert again.resume() and again.step == 3
-    np.testing.assert_array_equal(again.reference.x, run.coord.reference.x)
+    assert again.steps.log.rows == 3   # the after-run check's log holds the steps before the restart
     assert not list(tmp_path.glob("*.pkl"))                   # no pickle anywhere
     state = tmp_path / "state.bin"
     blob = state.read_bytes()
@@ -321,7 +325,7 @@ def test_a_steps_latency_splits_at_the_estimate_that_arrived_last(monkeypatch):
     """The latency's three parts are the intervals the last-arriving estimate marks: from the
     measurement's publishing to that estimate's sending, its trip to the main loop, then the
     coordinator's own work; they sum to the latency (times in ns, the hosts' clock)."""
-    import odfdist.runtime.coordinator as coordinator_module
+    import odfdist.runtime.coordinator.steps as coordinator_module
 
     clock = [0]
     monkeypatch.setattr(coordinator_module.time, "time_ns", lambda: clock[0])
@@ -377,7 +381,7 @@ def test_the_coordinator_checks_against_the_designs_own_gain(design):
         assert abs(cost[0] - cost[1]) <= 1e-10 * cost[1]
     else:
         assert np.allclose(run.coord.K_fixed, K * N[None, :] / S[:, None], rtol=1e-6, atol=1e-12)
-    assert run.coord.reference.K is run.coord.K_fixed
+    assert run.coord.steps.K_fixed is run.coord.K_fixed   # what the after-run check's reference applies
 
 
 def test_a_subsystem_restarted_during_the_gain_phase_is_asked_again():
@@ -395,3 +399,53 @@ def test_a_subsystem_restarted_during_the_gain_phase_is_asked_again():
     assert len(requests()) == 2
     run.deliver(wire.Status(wire.ServiceState.READY, 7, {"gain_pending": True}), 0, "subsystem-2")
     assert requests()[2:] == [keys.gain_request(2)]
+
+
+def test_the_after_run_check_finds_a_contracted_estimate_off_the_centralized_one():
+    """--check every without anything that needs the covariance as the run goes: each step's z_k and
+    x^_(k+1) are logged and the centralized trajectory runs over them after the stepping.  An estimate
+    altered by 1e-6 at one step (the subsystems' own filters go on unaltered) shows there, and only
+    there; the unaltered run is exact at every step."""
+    clean, altered = Run(steps=12), Run(steps=12)
+    for run, bump_at in ((clean, None), (altered, 7)):
+        run.ready_all()
+        run.tick()
+        for k in range(12):
+            z = run.rng.normal(size=run.config.system.n_measurements)
+            run.deliver(wire.Measurement(z * run.N, k / 10), k, "source")
+            for estimate in run.estimates(z):
+                if k == bump_at and estimate.index == 1:
+                    estimate = wire.Estimate(1, estimate.own + 1e-6, estimate.sent)
+                run.deliver(estimate, k + 1, subsystem_name(estimate.index))
+            run.tick()
+        assert run.coord.phase is Phase.COMPLETED and run.coord.checked == 0   # nothing compared in the run
+    clean_report, altered_report = (r.coord.report((0, 0, 0), {}) for r in (clean, altered))
+    for report in (clean_report, altered_report):
+        assert report["check"]["when"] == "after" and report["check"]["steps_checked"] == 12
+    assert clean_report["max_rel_diff"] < 1e-12
+    assert altered_report["max_abs_diff"] > 1e-7
+
+
+def test_the_check_log_holds_every_row_and_a_resumed_coordinator_keeps_the_steps_before_it(tmp_path):
+    from odfdist.runtime.coordinator.check import CheckLog
+
+    rng = np.random.default_rng(0)
+    rows = [(rng.normal(size=3), rng.normal(size=5)) for _ in range(2500)]   # more than one chunk
+    log = CheckLog(5, 3, tmp_path)
+    for z, x in rows:
+        log.append(z, x)
+    log.flush()
+    again = CheckLog(5, 3, tmp_path)   # a restarted coordinator's
+    assert again.rows == 2500 and again.truncate(2000) and not again.truncate(2001)
+    read = [(z, x) for zb, xb in again.chunks() for z, x in zip(zb, xb)]
+    assert len(read) == 2000
+    for (z, x), (z_read, x_read) in zip(rows, read):
+        np.testing.assert_array_equal(z, z_read)
+        np.testing.assert_array_equal(x, x_read)
+
+
+def test_the_check_is_made_beside_the_run_only_where_the_covariance_is_needed_as_it_goes():
+    assert CheckKind.of(1, covariance_in_run=False) is CheckKind.AFTER
+    assert CheckKind.of(1, covariance_in_run=True) is CheckKind.BESIDE
+    assert CheckKind.of(10, covariance_in_run=True) is CheckKind.SAMPLED
+    assert CheckKind.of(0, covariance_in_run=True) is CheckKind.OFF

@@ -135,15 +135,22 @@ def test_launch_prints_the_dashboard_address_for_any_port_and_removes_its_tempor
 def test_the_progress_reader_follows_the_coordinator_log(tmp_path):
     from odfdist.runtime.launch import Proc, Progress
 
+    from odfdist.runtime.events import DashboardEvent, ProgressEvent, event_line
+
     log = tmp_path / "coordinator.log"
-    log.write_text("progress: 3/10 running\nprogress: 4/1")       # the last line is still being written
+    second = event_line(ProgressEvent(4, 10, "running"))
+    log.write_text(event_line(ProgressEvent(3, 10, "running")) + "\n" + second[:20])   # still being written
     seen, notices = [], []
     progress = Progress(Proc("coordinator", None, log), lambda k, n: seen.append((k, n)), notices.append)
     progress.poll()
+    other_version = event_line(ProgressEvent(5, 10, "running")).replace('"v": 1', '"v": 99')
     with open(log, "a") as f:
-        f.write("0 running\ndashboard: http://127.0.0.1:5/\nprogress: 9/10 paused\n")
+        f.write(second[20:] + "\n2026-12-22 a log line\n" + other_version + "\n"
+                + event_line(DashboardEvent("http://127.0.0.1:5/")) + "\n"
+                + event_line(ProgressEvent(9, 10, "paused", ("subsystem-2",))) + "\n")
     progress.poll()
     assert seen == [(3, 10), (4, 10), (9, 10)] and notices == ["dashboard: http://127.0.0.1:5/"]
+    assert progress.waiting == ["subsystem-2"]
 
 
 def test_launch_imu_equals_the_in_process_alignment_and_shows_the_attitude_live(tmp_path):

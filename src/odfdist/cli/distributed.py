@@ -293,7 +293,21 @@ def speedup_lines(sp: dict) -> list[str]:
                      f"flight): {fmt(st['steps_per_s'], '.4g')} steps per second, {fmt(st['wall_per_step_ms'], '.4g')} "
                      f"ms a step: speedup {fmt(st['speedup_throughput'], '.3g')}; the bound on this machine's "
                      f"{cores['machine']} cores from the subsystems' own compute: {fmt(st['compute_bound'], '.3g')}")
+    lines += cpu_lines(st, cores["machine"])
     return lines
+
+
+def cpu_lines(st: dict, cores: int) -> list[str]:
+    """Where the step's CPU went, process by process, and the bound it sets (runreport.cpu_fields)."""
+    per = st.get("process_cpu_ms") or {}
+    if st.get("all_processes_cpu_ms") is None:
+        return []
+    subsystems = [v for k, v in per.items() if k.startswith("subsystem-")]
+    return [f"  CPU a step while stepping (every thread): all processes {st['all_processes_cpu_ms']:.3g} ms "
+            f"({fmt(st['cpu_over_full_step'], '.2f')} of the centralized step), the cores "
+            f"{fmt(100 * st['cores_busy'] if st['cores_busy'] is not None else None, '.0f')} % busy: coordinator "
+            f"{per['coordinator']:.3g} ms, source {per['source']:.3g} ms, subsystems {min(subsystems):.3g} to "
+            f"{max(subsystems):.3g} ms each; the bound they set on {cores} cores: {fmt(st['cpu_bound'], '.3g')}"]
 
 
 def alignment_lines(report: dict) -> list[str]:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from .events import DashboardEvent, ProgressEvent, parse_event
 from ..errors import OdfdistError
 from ..model.checks import output_folder
 from .service import PARENT_ENV
@@ -208,7 +209,7 @@ def check_router(endpoint: str, timeout_s: float = 3.0) -> None:
 
 
 class Progress:
-    """Reads the coordinator's progress and dashboard lines from its log as the run goes."""
+    """Reads the coordinator's progress and dashboard events (runtime.events) from its log as the run goes."""
 
     def __init__(self, proc: Proc, on_step: Callable[[int, int], None] | None,
                  on_notice: Callable[[str], None] | None) -> None:
@@ -230,20 +231,17 @@ class Progress:
         end = chunk.rfind(b"\n") + 1
         self.offset += end
         for line in chunk[:end].decode(errors="replace").splitlines():
-            if line.startswith("progress: "):
-                fields = line.split()
-                done, _, total = fields[1].partition("/")
-                waiting = next((f[len("waiting="):] for f in fields if f.startswith("waiting=")), "-")
-                self.waiting = [] if waiting == "-" else waiting.split(",")
+            event = parse_event(line)
+            if isinstance(event, ProgressEvent):
+                self.waiting = list(event.waiting)
                 self.seen = time.monotonic()
-                if done.isdigit() and total.isdigit():
-                    if int(done) != self.step:
-                        self.changed = time.monotonic()
-                    self.step, self.steps = int(done), int(total)
-                    if self.on_step is not None:
-                        self.on_step(self.step, self.steps)
-            elif line.startswith("dashboard: ") and self.on_notice is not None:
-                self.on_notice(line)
+                if event.step != self.step:
+                    self.changed = time.monotonic()
+                self.step, self.steps = event.step, event.steps
+                if self.on_step is not None:
+                    self.on_step(self.step, self.steps)
+            elif isinstance(event, DashboardEvent) and self.on_notice is not None:
+                self.on_notice(f"dashboard: {event.url}")
 
 
 class Watchdog:

@@ -106,10 +106,33 @@ def speedup(coord) -> dict:
     cores = {"machine": os.cpu_count(),
              "centralized": coord.centralized.cores if coord.centralized is not None else None,
              "distributed": {"processes": coord.K + 2, "subsystems": coord.K, "blas_threads_each": 1}}
+    step.update(cpu_fields(coord, per_step_ms, full_ms, machine))
     return {"gain_synthesis": gain, "step": step, "cores": cores,
             "gain_synthesis_note": None if coord.config.mode == "fixed" else
             "no steady-state gain in time-varying mode: each subsystem runs its own Riccati recursion every "
             "step, and the step figures compare them"}
+
+def cpu_fields(coord, wall_per_step_ms: float | None, full_ms: float | None, cores: int) -> dict:
+    """Where the step's CPU went: each process's CPU time a step while it stepped (all its threads:
+    its loop, Zenoh's, the callbacks'; service.SteppingCpu, reported in its final status), their sum,
+    the cores' busy share over the run's wall time, and the bound on the throughput speedup those
+    figures set on this machine's cores (no schedule runs a step faster than the processes' CPU spread
+    over every core, nor than its busiest process), beside ``compute_bound`` (the subsystems'
+    arithmetic alone).  The router and launch are not in it (benchmarks/process_cpu.py has them)."""
+    figures = {"coordinator": coord.cpu.figures(), **{name: coord.done.get(name, {}) for name in coord.expected}}
+    per_step: dict[str, float | None] = {}
+    for name, d in figures.items():
+        cpu_s, steps = d.get("stepping_cpu_s"), d.get("stepping_steps")
+        ok = isinstance(cpu_s, (int, float)) and cpu_s >= 0 and type(steps) is int and steps > 0
+        per_step[name] = 1e3 * cpu_s / steps if ok else None
+    known = [v for v in per_step.values() if v is not None]
+    total = sum(known) if len(known) == len(per_step) else None
+    bound_ms = max(total / cores, max(known)) if total is not None else None
+    return {"process_cpu_ms": per_step, "all_processes_cpu_ms": total,
+            "cpu_over_full_step": _ratio(total, full_ms),
+            "cores_busy": _ratio(total, wall_per_step_ms * cores) if wall_per_step_ms else None,
+            "cpu_bound": _ratio(full_ms, bound_ms)}
+
 
 def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
     """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes)."""
@@ -163,9 +186,8 @@ def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
         "coordinator_pid": os.getpid(),
         "wall_s": (coord.t_end or coord.t_running) - coord.t_running,
         "check": {"every": check_label(coord.check_every), "steps_checked": coord.checked,
-                  "kind": {1: "the centralized filter's whole trajectory", 0: "none"}.get(
-                      coord.check_every, "the centralized update from the contracted prior, every "
-                                        f"{coord.check_every}th step")},
+                  "when": coord.check.value, "kind": coord.check.describe(coord.check_every),
+                  "note": coord.steps.check_note},
         "speedup": speedup(coord),
         "memory_mb": {"coordinator": max_rss_mb(), "source": coord.done.get("source", {}).get("max_rss_mb"),
                       **{s["index"]: s["max_rss_mb"] for s in subsystems}},

@@ -518,3 +518,28 @@ class Reservoir:
             j = self._rng.randrange(self.seen)
             if j < self.capacity:
                 self.samples[j] = value
+
+
+class SteppingCpu:
+    """This process's CPU time (every thread: its loop, Zenoh's, the callbacks'), s, while it steps:
+    from :meth:`begin` (its first step) to the last :meth:`mark`, with the steps done by then, so
+    that the report can put every process's CPU a step side by side (runreport.cpu_fields)."""
+
+    def __init__(self) -> None:
+        self.first_s: float | None = None
+        self.last_s = 0.0
+        self.steps = 0
+
+    def begin(self) -> None:
+        if self.first_s is None:
+            self.first_s = self.last_s = time.process_time()
+
+    def mark(self, steps: int) -> None:
+        """``steps`` steps are done now (counted from :meth:`begin`)."""
+        if self.first_s is not None:
+            self.last_s, self.steps = time.process_time(), steps
+
+    def figures(self) -> dict:
+        """{"stepping_cpu_s", "stepping_steps"} for a service's final status."""
+        return {"stepping_cpu_s": self.last_s - self.first_s if self.first_s is not None else None,
+                "stepping_steps": self.steps}

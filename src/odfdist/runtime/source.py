@@ -37,7 +37,7 @@ from ..model.discretize import discretize
 from ..simulation.truth import TruthSimulator
 from . import wire
 from .runconfig import RunConfig
-from .service import Received, Service, ServiceError, max_rss_mb, open_service, rss_mb
+from .service import Received, Service, ServiceError, SteppingCpu, max_rss_mb, open_service, rss_mb
 from .spec import ImuSpec, ServiceOptions
 
 log = logging.getLogger("odfdist")
@@ -79,8 +79,11 @@ class MeasurementSource(Protocol):
 
 
 class SimulatedMeasurements:
-    """z_k from the seeded truth simulation of the run's system, generated on demand, dropped once
-    acknowledged."""
+    """z_k from the seeded truth simulation of the run's system, generated BLOCK steps ahead at a
+    time (simulation.truth.TruthSimulator.block: the step-by-step draws, their products in one
+    go), dropped once acknowledged."""
+
+    BLOCK = 128   # steps generated at once: (BLOCK, m) measurements held ahead
 
     def __init__(self, config: RunConfig) -> None:
         scaled = config.system.scaled()
@@ -88,19 +91,21 @@ class SimulatedMeasurements:
         self.truth = TruthSimulator(model, config.P0, 1, config.seed)
         self.N = config.system.measurement_scale
         self.rate_hz = config.rate_hz
-        self.kept: dict[int, np.ndarray] = {}
-        self.generated = 0
+        self.steps = config.steps
+        self.first = 0                          # the step of z[0]
+        self.z = np.zeros((0, config.system.n_measurements))
 
     def get(self, k: int) -> tuple[float, np.ndarray]:
-        while self.generated <= k:
-            self.kept[self.generated] = self.truth.measure()[0] * self.N
-            self.truth.advance()
-            self.generated += 1
-        return k / self.rate_hz, self.kept[k]
+        while self.first + len(self.z) <= k:
+            _, z = self.truth.block(max(1, min(self.BLOCK, self.steps - self.truth.k)))
+            self.z = np.concatenate((self.z, z[:, 0] * self.N))
+        return k / self.rate_hz, self.z[k - self.first]
 
     def acknowledge(self, k: int) -> None:
-        for step in [s for s in self.kept if s <= k]:
-            del self.kept[step]
+        drop = min(max(0, k + 1 - self.first), len(self.z))
+        if drop >= self.BLOCK:   # let go of whole blocks, not a row a step
+            self.z = self.z[drop:]
+            self.first += drop
 
 
 class RecordedMeasurements:
@@ -358,6 +363,7 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
     t_start = None
     speed = spec.speed
     window = 1 if speed > 0 else spec.window
+    cpu, cpu_from = SteppingCpu(), -1
     while not stop_event.is_set():
         item = svc.next_message(0.5)
         if t_start is None and time.monotonic() - last_ready > READY_REPEAT_S:
@@ -375,7 +381,10 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
         if advanced:
             store.acknowledge(done)
             acked = done
+            cpu.mark(acked - cpu_from)
         if t_start is None:  # the first start, or (after a restart of this source) the first ack
+            cpu.begin()
+            cpu_from = acked   # steps acknowledged before this process began (a restarted source)
             t_start = time.monotonic() - (acked + 1) / (config.rate_hz * speed) if speed > 0 else time.monotonic()
         first = max(sent_upto + 1, acked + 1) if advanced else acked + 1   # a repeat: all unacknowledged again
         for k in range(first, min(acked + 1 + window, config.steps)):
@@ -389,7 +398,8 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
             sent_upto = max(sent_upto, k)
         svc.flush()
     extra = {"stream": recorder.what_arrived()} if recorder is not None else {}
-    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb(), **extra})
+    svc.send_status(wire.ServiceState.DONE, {**svc.counters(), "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb(),
+                                             **cpu.figures(), **extra})
     token.undeclare()
     return 0
 

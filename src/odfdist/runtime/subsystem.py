@@ -36,6 +36,7 @@ from .service import (
     Reservoir,
     Service,
     ServiceError,
+    SteppingCpu,
     max_rss_mb,
     open_service,
     rss_mb,
@@ -66,7 +67,7 @@ class SubsystemService:
         self.filter = config.filter
         self.setup_time_s = setup_time_s
         self.gain_time_s: float | None = None
-        self.step = 0
+        self.step = self.start_step = 0   # start_step: where this process began (a restarted one: its checkpoint)
         self.measurements: dict[int, np.ndarray] = {}
         self.exchanges: dict[int, dict[int, np.ndarray]] = {}   # step -> {sender: contribution}
         self.own: np.ndarray | None = None   # the current step's own advance, once its correction is made
@@ -79,6 +80,7 @@ class SubsystemService:
         self.resent: dict[int, float] = {}   # step -> monotonic time of its last re-send
         self.used: dict[int, np.ndarray] = {}  # the last HISTORY measurements used (scaled), to tell conflicts
         self.compute = ComputeTimes()
+        self.cpu = SteppingCpu()
         self.own_variances = np.zeros(0)
 
     @property
@@ -135,7 +137,7 @@ class SubsystemService:
             self.filter.restore(msg.body.x, P)
         except ValueError as exc:
             raise ServiceError(f"checkpoint from the coordinator does not fit subsystem {self.index}: {exc}") from None
-        self.step = msg.step
+        self.step = self.start_step = msg.step
         self.own = None
         self.measurements = {k: v for k, v in self.measurements.items() if k >= self.step}
         self.sent = {k: v for k, v in self.sent.items() if k >= self.step - HISTORY}
@@ -231,6 +233,7 @@ class SubsystemService:
         f = self.filter
         k = self.step
         if self.own is None and k in self.measurements:
+            self.cpu.begin()
             t0, put0 = time.thread_time(), self.svc.put_cpu_s
             z = self.measurements.pop(k)
             self.used[k] = z
@@ -271,6 +274,7 @@ class SubsystemService:
         self.resent.pop(k - HISTORY, None)
         self.compute.add_second(time.thread_time() - t0)
         self.step = k + 1
+        self.cpu.mark(self.step - self.start_step)
         return True
 
     def should_flush(self) -> bool:
@@ -501,7 +505,7 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
                                              "step_compute_ms": sub.compute.median_ms(),
                                              "step_put_ms": sub.compute.put_median_ms(),
                                              "step_arith_ms": sub.time_own_steps(),
-                                             "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb()})
+                                             "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb(), **sub.cpu.figures()})
     token.undeclare()
     return 0
 

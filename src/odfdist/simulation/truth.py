@@ -52,3 +52,28 @@ class TruthSimulator:
             z = self.measure()
             yield self.k, x, z
             self.advance()
+
+    def block(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The next ``steps`` steps at once: (x (steps, runs, n), z (steps, runs, m)) for k = this
+        step .. + steps - 1, advancing past them.  The same draws, in the same order, as
+        :meth:`measure` then :meth:`advance` step by step (v_k then w_k, one generator); the noise
+        products are taken for the whole block at once, so the numbers equal the step-by-step ones
+        to rounding (matrix products summed in another order), and only x_(k+1) = Phi x_k + w_k
+        is a loop."""
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise InputError(f"steps: {steps!r} must be a positive integer")
+        runs, n = self.x.shape
+        m = self.model.C.shape[0]
+        draws = self.rng.standard_normal((steps, runs * (m + n)))
+        v = draws[:, :runs * m].reshape(steps * runs, m) @ self._Lr.T
+        w = (draws[:, runs * m:].reshape(steps * runs, n) @ self._Lq.T).reshape(steps, runs, n)
+        x = np.empty((steps, runs, n))
+        Phi_T = self.model.Phi.T
+        state = self.x
+        for k in range(steps):
+            x[k] = state
+            state = state @ Phi_T + w[k]
+        self.x = state
+        self.k += steps
+        z = (x.reshape(steps * runs, n) @ self.model.C.T + v).reshape(steps, runs, m)
+        return x, z

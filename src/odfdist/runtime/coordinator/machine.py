@@ -1,0 +1,536 @@
+"""The coordinator's state machine: the run's phases, what each message and tick does to them.
+
+:class:`Coordinator` is driven by ``on_message``, ``on_liveliness`` and ``tick(now)`` and sends
+through a small transport, so it runs under a fake service and clock in the unit tests as it
+does over Zenoh (:mod:`.loop`).  It owns its parts and acts on what they return: the gain phase
+(runtime.gainphase), the steps (:class:`.steps.StepAssembler`: pending steps, contraction,
+checks), an IMU run's attitude (:class:`.attitude.AttitudeTracker`, absent for a simulated
+system) and the queries' replies (:class:`.queries.Replies`).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from ...filters.distributed import NextStates, build_subsystem, plan_parts
+from .. import runreport, wire
+from ..events import LatencyEvent, emit
+from ..gainphase import GainEvent, GainOutcome, GainPhase
+from ..keys import Keys, sender_index, subsystem_name
+from ..runconfig import RunConfig
+from ..savedstate import NO_REFERENCE, SavedState, config_hash, read_state, write_state
+from ..service import LivelinessChange, Received, Rejected, SteppingCpu
+from ..spec import RunSpec
+from ..steprecords import Lost, check_record_size
+from ..steptrace import StepTrace
+from .attitude import AttitudeTracker
+from .check import CheckKind
+from .steps import StepAssembler, Taken
+
+log = logging.getLogger("odfdist")
+NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
+
+
+class Phase(enum.Enum):
+    WAITING = "waiting"       # for every service's ready
+    GAINS = "gains"           # fixed mode: every subsystem solving its own gain, all at once
+    RUNNING = "running"
+    PAUSED = "paused"         # a service is gone; waiting for it to come back
+    COMPLETED = "completed"
+    FAILED = "failed"
+
+
+class Transport(Protocol):
+    """What the coordinator needs of its service: the run's keys, sending, counters."""
+
+    run: str
+    keys: Keys
+    rejected: Counter
+    trace: StepTrace    # benchmark only: the timeline of the steps (runtime.steptrace)
+
+    def send(self, key: str, body: wire.Body, step: int) -> None: ...
+
+    def log_rejection(self, item: Rejected) -> None: ...
+
+
+class NullDashboard:
+    """The dashboard interface, doing nothing (a run without ``--dashboard``)."""
+
+    active = False
+
+    def speedup(self, report: dict) -> None:
+        pass
+
+    def set_phase(self, phase: str, error: str | None = None) -> None:
+        pass
+
+    def subsystem(self, name: str, *, alive: bool | None = None, step: int | None = None,
+                  latency_ms: float | None = None) -> None:
+        pass
+
+    def record_step(self, k: int, x, sigma, diff: float, innovation) -> None:
+        pass
+
+
+class Coordinator:
+    """The run's state machine: phase, services, counters; its parts beside it."""
+
+    def __init__(self, svc: Transport, config: RunConfig, spec: RunSpec, dashboard=None,
+                 state_dir: Path | None = None, prepared=None, centralized=None, attitude_out=None) -> None:
+        """prepared : for an IMU run, the log prepared as the source prepares it (imu.align.Prepared):
+        the attitude is reported from it and the contracted estimate (a live stream's: its first
+        samples, the mechanization continued from its spool as the run goes); centralized : the
+        centralized filter's own process (runtime.reference.CentralizedProcess) the speedup is
+        measured against, or None (no speedup figures); attitude_out : where an IMU run's attitude
+        goes while aligning (runtime.attitudeout.AttitudeOut), or None."""
+        self.svc = svc
+        self.config = config
+        self.spec = spec
+        check_record_size(config)
+        self.dashboard = dashboard if dashboard is not None else NullDashboard()
+        scaled = config.system.scaled()
+        self.S = config.system.state_scale
+        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
+        self.parts = parts
+        self.dec = parts["decomposition"]
+        # every subsystem's filter as it will run (its configuration is served from them), and how
+        # the next states are assembled from the estimates each publishes with its exchanges
+        self.filters = [build_subsystem(parts, i, config.P0) for i in range(config.n_subsystems)]
+        self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
+        self.K_fixed = self.gains.K_fixed if self.gains is not None else None
+        self.C_scaled = scaled.C
+        self.check_every = config.check_every
+        # the estimate's actual error covariance as the run goes: an IMU run's attitude 1 sigma, the
+        # dashboard's bands; either keeps the centralized trajectory beside the run
+        covariance_in_run = self.dashboard.active or prepared is not None
+        self.check = CheckKind.of(config.check_every, covariance_in_run)
+        self.steps = StepAssembler(config, parts, NextStates.of(self.filters), self.K_fixed, self.check,
+                                   track_covariance=covariance_in_run, keep_measurements=prepared is not None,
+                                   state_dir=state_dir, records_window=bool(spec.latency_window))
+        self.attitude = AttitudeTracker(prepared, spec, self.steps, self.S, attitude_out) \
+            if prepared is not None else None
+        self.centralized = centralized
+        self.full_are = None            # reference.AreTiming
+        self.full_step = None           # reference.StepTiming
+        self.suboptimality: dict | None = None   # the run's gain against the optimal filter (fixed mode)
+        self.N = config.system.measurement_scale
+        self.K = config.n_subsystems
+        self.state_dir = state_dir
+        self.ready: dict[str, dict] = {}
+        self.done: dict[str, dict] = {}
+        self.alive: set[str] = set()
+        self.nudges = 0
+        self.recoveries: list[dict] = []
+        self.lost: dict[str, Lost] = {}
+        self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
+        self.phase = Phase.WAITING
+        self.error: str | None = None
+        self.integrity: list[str] = []   # conflicting messages seen: the run cannot be trusted
+        self.t_begin = self.t_running = self.t_end = 0.0
+        self.last_progress = self.last_nudge = 0.0
+        self.ended_early: str | None = None   # a live run told to end (Ctrl-C): why, and where
+        self.check_result = None          # check.CheckResult of the after-run check, once made
+        self.cpu = SteppingCpu()          # this process's CPU while the run steps (the report's process_cpu_ms)
+        self.cpu_from = 0                 # the step it began at (a resumed coordinator's)
+
+    # ---------------------------------------------------------------- the parts' state, read through
+    @property
+    def step(self) -> int:
+        return self.steps.step
+
+    @property
+    def records(self):
+        return self.steps.records
+
+    @property
+    def checkpoints(self) -> dict:
+        return self.steps.checkpoints
+
+    @property
+    def reference(self):
+        return self.steps.reference
+
+    @property
+    def checked(self) -> int:
+        return self.steps.checked
+
+    @property
+    def final_P(self) -> np.ndarray | None:
+        return self.steps.final_P
+
+    @property
+    def received_z(self) -> list | None:
+        return self.steps.received_z
+
+    @property
+    def prepared(self):
+        return self.attitude.prepared if self.attitude is not None else None
+
+    @property
+    def live(self):
+        return self.attitude.live if self.attitude is not None else None
+
+    def contracted_at(self, k: int) -> np.ndarray:
+        return self.steps.contracted_at(k)
+
+    def centralized_at(self, k: int) -> np.ndarray:
+        return self.steps.centralized_at(k)
+
+    # ---------------------------------------------------------------- phases
+    @property
+    def finished(self) -> bool:
+        return self.phase in (Phase.COMPLETED, Phase.FAILED)
+
+    @property
+    def wait_s(self) -> float:
+        """How long the main loop may wait for the next message before calling tick again."""
+        return 0.02 if self.phase in (Phase.WAITING, Phase.GAINS) else 0.1
+
+    def _set_phase(self, phase: Phase, now: float, notice: str | None = None) -> None:
+        self.phase = phase
+        if phase is Phase.FAILED:
+            self.error = notice
+            log.error("%s", notice)
+        if self.finished:
+            self.t_end = now
+        self.dashboard.set_phase(phase.value, notice)
+
+    def _fail(self, now: float, why: str) -> None:
+        self._set_phase(Phase.FAILED, now, why)
+
+    def _send_control(self, command: wire.Command, step: int) -> None:
+        keys = self.svc.keys
+        self.svc.send(keys.ack if command is wire.Command.ACK else keys.control, wire.Control(command), step)
+
+    def begin(self, now: float, resumed: bool = False) -> None:
+        """Start waiting for the services; a resumed coordinator tells them where the run stands
+        (the source repeats the first unacknowledged measurement, the subsystems re-send what
+        this coordinator never got)."""
+        self.t_begin = self.t_running = now
+        if resumed:
+            self._start_running(now)
+
+    def _start_running(self, now: float) -> None:
+        if self.cpu.first_s is None:
+            self.cpu.begin()
+            self.cpu_from = self.step
+        self._set_phase(Phase.RUNNING, now)
+        self.last_progress = self.last_nudge = now
+        self._send_control(wire.Command.START, self.step)
+
+    # ---------------------------------------------------------------- inputs
+    def on_message(self, item: Received, now: float) -> None:
+        msg = item.message
+        body = msg.body
+        if isinstance(body, wire.Status):
+            self._on_status(msg, body)
+        elif isinstance(body, wire.Measurement):
+            self._taken(self.steps.take_measurement(msg.step, body.z, msg.t_ns), msg.sender, now)
+        elif isinstance(body, wire.Estimate):
+            taken = self.steps.take_estimate(msg.step - 1, msg.sender, sender_index(msg.sender), body, msg.t_ns)
+            self._taken(taken, msg.sender, now)
+            if taken.reason is None and self.dashboard.active:
+                rec = self.steps.pending.get(msg.step - 1)
+                latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec is not None and rec.t_measurement_ns else None
+                self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
+        elif isinstance(body, wire.GainReply):
+            self._on_gain_reply(msg, body, now)
+
+    def _taken(self, taken: Taken, sender: str, now: float) -> None:
+        """Count what a message was rejected for; a conflict fails the run (the report lists every one)."""
+        if taken.conflict is not None:
+            self.svc.rejected["conflict"] += 1
+            self.integrity.append(taken.conflict)
+            if not self.finished:
+                self._fail(now, f"integrity error: {taken.conflict}")
+        if taken.reason is not None:
+            self.svc.rejected[taken.reason] += 1
+            if taken.text:
+                self.svc.log_rejection(Rejected(sender, taken.reason, taken.text))
+
+    def _on_status(self, msg: wire.Message, body: wire.Status) -> None:
+        entry = {"pid": body.pid, **body.detail}
+        before = self.ready.get(msg.sender)
+        (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
+        index = sender_index(msg.sender)
+        if body.state is not wire.ServiceState.READY or not entry.get("gain_pending"):
+            return
+        if self.phase is Phase.GAINS and before is not None and before.get("pid") != body.pid:
+            # restarted during the gain phase: the request its predecessor took, again
+            request = self.gains.request_again(index)
+            if request is not None:
+                log.info("%s restarted during the gain phase; asking it again", msg.sender)
+                self.svc.send(self.svc.keys.gain_request(index), request, 0)
+        if 1 <= index <= self.K and self.config.design != "paper" and self.phase in (Phase.RUNNING, Phase.PAUSED):
+            # a restarted subsystem: its design's gain again (it waits for it before joining)
+            self.svc.send(self.svc.keys.gain_request(index), self.gains.restart_request(index), 0)
+
+    # ---------------------------------------------------------------- gain phase
+    @property
+    def gain_phase(self) -> dict:
+        """The gain phase's figures (runtime.gainphase), empty outside fixed mode."""
+        return self.gains.figures if self.gains is not None else {}
+
+    def _begin_gains(self, now: float) -> None:
+        """Every service is ready: time the centralized ARE in its own process (the services idle),
+        then ask every subsystem for its own gain at once (eq. 3-12 on its subsystem model)."""
+        if self.centralized is not None and self.full_are is None:
+            self.full_are = self.centralized.are()
+            self.dashboard.speedup(self.speedup())
+        requests = self.gains.begin()
+        self._set_phase(Phase.GAINS, now)
+        self.last_progress = now
+        for i, request in requests:
+            self.svc.send(self.svc.keys.gain_request(i), request, 0)
+
+    def _on_gain_reply(self, msg: wire.Message, body: wire.GainReply, now: float) -> None:
+        outcome = self.gains.on_reply(sender_index(msg.sender), msg.sender, body, self.phase is Phase.GAINS) \
+            if self.gains is not None else GainOutcome(GainEvent.IGNORED, "late")
+        if outcome.event is GainEvent.IGNORED:
+            self.svc.rejected[outcome.text] += 1
+        elif outcome.event is GainEvent.FAILED:
+            self._fail(now, outcome.text)
+        elif outcome.event is GainEvent.NEXT:
+            for i, request in outcome.requests:
+                self.svc.send(self.svc.keys.gain_request(i), request, 0)
+        elif outcome.event is GainEvent.DONE:
+            self.dashboard.speedup(self.speedup())
+            self.t_running = now   # the run's wall time starts with its first step, after the gain phase
+            self._start_running(now)
+
+    def on_liveliness(self, change: LivelinessChange, now: float) -> None:
+        service = change.service
+        if service.startswith("subsystem-"):
+            self.dashboard.subsystem(service, alive=change.alive)
+        if change.alive:
+            self.alive.add(service)
+            return
+        self.alive.discard(service)
+        if self.phase in (Phase.RUNNING, Phase.PAUSED) and service in self.expected and service not in self.lost:
+            notice = f"{service} is gone (liveliness lost) at step {self.step}"
+            if self.spec.recover_timeout_s <= 0:
+                self._fail(now, notice)
+                return
+            log.warning("%s; pausing up to %g s for it to restart", notice, self.spec.recover_timeout_s)
+            self.lost[service] = Lost(service, now, self.step, time.time())
+            self._set_phase(Phase.PAUSED, now, notice + "; waiting for it to restart")
+
+    # ---------------------------------------------------------------- time
+    def tick(self, now: float) -> list[int]:
+        """Advance whatever the messages and the clock allow; returns the steps completed."""
+        if self.phase is Phase.WAITING:
+            self._tick_waiting(now)
+            return []
+        if self.phase is Phase.GAINS:
+            if now - self.last_progress > self.spec.step_timeout_s:
+                missing = sorted(set(range(1, self.K + 1)) - set(self.gain_phase["replies"]))
+                self._fail(now, f"gain phase: no gain from subsystem(s) {missing} within --step-timeout-s "
+                                f"{self.spec.step_timeout_s:g}")
+            return []
+        if self.phase is Phase.PAUSED:
+            self._recover(now)
+        if self.phase is not Phase.RUNNING:
+            return []
+        done = self.steps.complete()
+        completed = list(done.steps)
+        for k in completed:
+            self.svc.trace.mark("step completed", k)
+        if completed:
+            self.persist()  # before the ack: a successor never resumes behind what was acknowledged
+            self.last_progress = now
+            self._send_control(wire.Command.ACK, completed[-1])   # to the source: every step up to it
+            self.cpu.mark(self.step - self.cpu_from)
+            self._after_steps(completed)
+        if self.attitude is not None:
+            self.attitude.publish_due()   # tried at every tick: a live stream's samples of its step may come late
+        if done.failure:
+            self._fail(now, done.failure)
+            return completed
+        self.steps.prepare()   # a beside-the-run reference's next gain, while the source sends
+        if self.step >= self.config.steps:
+            self._set_phase(Phase.COMPLETED, now)
+            return completed
+        if not completed and now - self.last_progress > NUDGE_S and now - self.last_nudge > NUDGE_S:
+            # a message was lost (or a declaration was not yet known when it was sent): repeat
+            # the last control message; every service handles repeats idempotently
+            self.nudges += 1
+            self.last_nudge = now
+            # a start at the step under way: to the source it means what the ack of the step before
+            # does (repeat what is unacknowledged), and unlike the ack, which only the source hears,
+            # it reaches a subsystem that restarted and missed the run's start
+            self._send_control(wire.Command.START, self.step)
+        if now - self.last_progress > self.spec.step_timeout_s:
+            self._fail(now, f"no progress for --step-timeout-s {self.spec.step_timeout_s:g} at step {self.step}")
+        return completed
+
+    def _tick_waiting(self, now: float) -> None:
+        if all(s in self.ready for s in self.expected):
+            log.info("all %d services ready; starting %d steps", len(self.expected), self.config.steps)
+            self.t_running = now
+            if self.config.mode == "fixed" and any(self.ready[subsystem_name(i)].get("gain_pending")
+                                                   for i in range(1, self.K + 1)):
+                self._begin_gains(now)
+            else:
+                self._start_running(now)
+        elif now - self.t_begin > self.spec.ready_timeout_s:
+            missing = [s for s in self.expected if s not in self.ready]
+            self._fail(now, f"not ready within --ready-timeout-s {self.spec.ready_timeout_s:g}: {missing}")
+
+    def _after_steps(self, completed: list[int]) -> None:
+        """What follows the acknowledgement, off the step's path: the dashboard's points (at its
+        own rate), the attitude (at most every 0.1 s), the soak's latency windows."""
+        for k in completed:
+            if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
+                self._record(k)
+            if self.spec.latency_window and (k + 1) % self.spec.latency_window == 0:
+                self.latency_window_done(k + 1)
+        if self.attitude is not None:
+            self.attitude.completed(completed[-1], self.contracted_at(completed[-1] + 1))
+
+    def latency_window_done(self, upto: int) -> None:
+        """One event per ``--latency-window`` steps: what a soak reads (runtime.events)."""
+        w = self.records.window_summary()
+        emit(LatencyEvent(upto - self.spec.latency_window, upto, w["median"], w["p99"], w["max"]))
+
+    def _recover(self, now: float) -> None:
+        """Alive again: a restarted service restores its checkpoint before it declares its
+        liveliness token, and a reconnected one never lost its state."""
+        for service in [s for s in self.lost if s in self.alive]:
+            entry = self.lost.pop(service)
+            self.recoveries.append({"service": service, "step": entry.step, "wall": entry.wall,
+                                    "paused_s": now - entry.at, "resumed_step": self.step})
+            log.info("%s is back after %.2f s; resuming at step %d", service, now - entry.at, self.step)
+        if self.lost:
+            overdue = [s for s, e in self.lost.items() if now - e.at > self.spec.recover_timeout_s]
+            if overdue:
+                self._fail(now, f"{overdue} did not come back within --recover-timeout-s "
+                                f"{self.spec.recover_timeout_s:g} (lost at step {self.lost[overdue[0]].step})")
+            return
+        # restarting services wait for start; everyone repeats what the last step needs
+        self._start_running(now)
+
+    def end_now(self, now: float, why: str) -> None:
+        """A live run told to end (launch's Ctrl-C): complete at the last completed step, with the
+        report of what it had (at least 10 steps; else the run fails saying so)."""
+        if self.finished or self.ended_early:
+            return
+        recent = self.steps.recent_P
+        if self.live is None or self.phase is not Phase.RUNNING or self.step < 10 or self.step not in recent:
+            self._fail(now, f"{why} at step {self.step} of {self.config.steps}: nothing to report")
+            return
+        self.ended_early = f"{why} after {self.step} of {self.config.steps} steps"
+        self.steps.final_P = recent[self.step]
+        self._set_phase(Phase.COMPLETED, now)
+
+    def _record(self, k: int) -> None:
+        """One point of the dashboard: estimate and 1 sigma (roll, pitch, heading first for an IMU run)."""
+        x = self.contracted_at(k + 1)
+        z = self.records.measured[self.records.row(k)]
+        nu = z / self.N - self.C_scaled @ self.contracted_at(k)
+        reference = self.reference
+        current = self.steps.reference_step == k + 1 and reference is not None and reference.P is not None
+        sigma = np.sqrt(np.clip(np.diag(reference.P), 0, None)) * self.S if current \
+            else np.full(len(self.S), np.nan)
+        values, sigmas = x * self.S, sigma
+        if self.attitude is not None:
+            attitude = self.attitude.attitude(k + 1, x, reference.P if current else None)
+            values = np.concatenate([attitude.euler_deg if attitude else np.full(3, np.nan), values])
+            sigmas = np.concatenate([attitude.sigma_deg if current and attitude else np.full(3, np.nan), sigmas])
+        diff = float(np.abs(x - self.centralized_at(k + 1)).max()) if self.steps.compared_in_run(k) else float("nan")
+        self.dashboard.record_step(k + 1, values, sigmas, diff, nu)
+
+    def settle(self) -> None:
+        """After the stepping (the run completed): a live run's last samples, then the after-run check."""
+        if self.phase is not Phase.COMPLETED:
+            return
+        if self.attitude is not None:
+            failure = self.attitude.settle_live(self.step, self.received_z, self.config.rate_hz)
+            if failure:
+                self._fail(time.monotonic(), failure)
+                return
+        self.finish_check()
+
+    def finish_check(self) -> None:
+        """The after-run check (CheckKind.AFTER), once: its differences join the records' maxima."""
+        if self.check_result is not None or self.check is not CheckKind.AFTER:
+            return
+        self.check_result = self.steps.finish_check()
+
+    def waiting_for(self) -> list[str]:
+        """The services whose message the current step still lacks (launch restarts one that stalls)."""
+        if self.phase is not Phase.RUNNING:
+            return []
+        missing = self.steps.waiting_for()
+        return ["source"] if missing is None else [subsystem_name(i) for i in missing]
+
+    def alignment_report(self) -> dict:
+        return runreport.alignment_report(self)
+
+    # ---------------------------------------------------------------- own checkpoint
+    def config_hash(self) -> str:
+        return config_hash(self.spec, self.config.steps)
+
+    def persist(self) -> None:
+        """Write this coordinator's state at the completed step (runtime.savedstate), so that a
+        restarted coordinator resumes the run where this one stopped."""
+        if self.state_dir is None:
+            return
+        steps = self.steps
+        steps.persist()
+        records = steps.records
+        write_state(self.state_dir, SavedState(
+            run=self.svc.run, config_hash=self.config_hash(), step=steps.step, reference_step=steps.reference_step,
+            reference=steps.reference.state() if steps.reference is not None else NO_REFERENCE,
+            checkpoints=steps.checkpoints, records=records.arrays(),
+            records_meta={"max_abs_diff": records.max_abs_diff, "max_rel_diff": records.max_rel_diff,
+                          "latency_seen": records.latencies.seen},
+            received_z=None if steps.received_z is None else
+            np.array(steps.received_z).reshape(-1, self.config.system.n_measurements),
+            nudges=self.nudges, recoveries=self.recoveries, ready=self.ready))
+
+    def resume(self) -> bool:
+        """Load the state a previous coordinator of this run left; True if there was one (refused
+        with a ServiceError naming the file where it cannot be this run's: runtime.savedstate)."""
+        if self.state_dir is None:
+            return False
+        saved = read_state(self.state_dir, self.svc.run, self.config_hash(), self.config.steps)
+        if saved is None:
+            return False
+        steps = self.steps
+        if steps.reference is not None:
+            steps.reference.restore(saved.reference)
+        steps.checkpoints = saved.checkpoints
+        self.nudges, self.recoveries, self.ready = saved.nudges, saved.recoveries, saved.ready
+        steps.records.restore(saved.records, saved.records_meta)
+        if steps.received_z is not None:
+            steps.received_z = list(saved.received_z if saved.received_z is not None else
+                                    np.zeros((0, self.config.system.n_measurements)))
+        steps.resumed(saved.step, saved.reference_step)
+        log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
+        return True
+
+    # ---------------------------------------------------------------- speedup, report
+    def time_centralized_steps(self) -> None:
+        """After the run (the services idle): the centralized filter's step timed in its own process
+        on this run's first measurements."""
+        if self.centralized is not None and self.steps.timed_z and self.full_step is None:
+            self.full_step = self.centralized.steps(np.array(self.steps.timed_z))
+        if self.centralized is not None and self.K_fixed is not None and self.suboptimality is None:
+            self.suboptimality = self.centralized.suboptimality(self.K_fixed)
+
+    def speedup(self) -> dict:
+        """The speedup report, side by side in this run (runtime.runreport.speedup)."""
+        return runreport.speedup(self)
+
+    def report(self, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
+        """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes) (runtime.runreport.report)."""
+        if self.phase is Phase.COMPLETED:
+            self.finish_check()
+        return runreport.report(self, sent, faults)
