@@ -6,7 +6,8 @@
 Runs ``odfdist launch --json`` with the options after ``--`` and samples every one of its
 processes' CPU time (user + system, /proc/<pid>/stat) every 0.25 s.  The stepping part is
 taken as the longest stretch of seconds in which the subsystems together use more than a
-tenth of a core, less its first and last second (start-up and the end's reports); over it, each service's CPU in
+tenth of a core, cut to the run's own wall time (after it the subsystems time their arithmetic and the
+coordinator checks the run), less its first and last second; over it, each service's CPU in
 cores and in milliseconds per step (at the run's steps per second), and the sum beside the
 machine's cores: where the sum is near the cores, the run is bound by the CPU its messages
 and steps cost, not by the trips in a row.
@@ -132,7 +133,11 @@ def main() -> None:
         i = j + 1
     if length < 3:
         raise SystemExit("the run stepped for under 3 s: too short to measure (a longer log or --duration-s)")
-    t0, t1 = start + first + 1.0, start + first + length - 1.0
+    # the stepping is the stretch's first wall_s: after it the subsystems time their own step arithmetic
+    # and the coordinator checks the run, both busy but no longer stepping
+    t0, t1 = start + first + 1.0, min(start + first + length, start + first + report["wall_s"]) - 1.0
+    if t1 - t0 < 1.0:
+        raise SystemExit("the run stepped for under 3 s: too short to measure (a longer log or --duration-s)")
     rows = sorted(((names[p], cores_used(series[p], t0, t1),
                     {g: 1e3 * cores_used(threads[p, g], t0, t1) / steps_per_s for g in ("main", "zenoh", "other")})
                    for p in series), key=lambda r: r[0])

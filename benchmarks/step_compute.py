@@ -83,7 +83,7 @@ def main() -> None:
                                                    wire.SubsystemConfig)[0])
         subs.append(SubsystemService(Service(f"subsystem-{setup.index}", RUN, RecordedPuts(), key=KEY), setup,
                                      setup.index))
-    for name in coordinator.expected:
+    for name in coordinator.roster.expected:
         coordinator.on_message(Received("", wire.Message(RUN, 0, name, 1, wire.Status(wire.ServiceState.READY, 1, {}),
                                                          0)), 0.0)
     coordinator.tick(0.0)

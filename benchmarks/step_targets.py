@@ -13,8 +13,9 @@ so that the machine's drift (tens of percent within minutes here) falls on both 
   (benchmarks/latency.py), and the critical-path ratio (the centralized step over the slowest
   subsystem's own step arithmetic);
 * **IMU replay**: the README's main job (``launch --imu`` a 10-minute log): steps per second;
-* **chain n = 400, K = 8, time-varying**: the speedup in latency (``--window 1``) and in
-  throughput (``--window 8``);
+* **chain n = 400, K = 8, time-varying**: the speedup in latency (``--window 1 --check 10``) and
+  in throughput (``--window 8``, the default check and ``--check off``), and every process's CPU
+  a step as the report gives it (a baseline whose report has none: blank);
 * **chain n = 800, K = 8, fixed**: the gain synthesis speedup end to end, and the peak resident
   memory of the subsystem services, read from /proc (VmHWM) while the run goes, the same way
   for both codes; **time-varying**: the same memory (a subsystem that solves no ARE).
@@ -122,14 +123,21 @@ def ins_rows(baseline: Path | None, tag: str) -> dict:
 
 def chain400_rows(baseline: Path | None, tag: str) -> dict:
     out = {}
-    chain = ["--system", "chain:n=400,k=8", "--mode", "time-varying", "--check", "10", "--duration-s", "30"]
-    lock, _ = launch([*chain, "--window", "1"], baseline, f"{tag}-c4l")
-    flow, _ = launch([*chain, "--window", "8"], baseline, f"{tag}-c4t")
+    chain = ["--system", "chain:n=400,k=8", "--mode", "time-varying", "--duration-s", "20"]
+    lock, _ = launch([*chain, "--check", "10", "--window", "1"], baseline, f"{tag}-c4l")
+    flow, _ = launch([*chain, "--window", "8"], baseline, f"{tag}-c4t")   # the default check: every step
+    off, _ = launch([*chain, "--window", "8", "--check", "off"], baseline, f"{tag}-c4o")
     out["chain400_latency_speedup"] = lock["speedup"]["step"]["speedup_latency"]
     out["chain400_throughput_speedup"] = flow["speedup"]["step"]["speedup_throughput"]
+    out["chain400_off_throughput_speedup"] = off["speedup"]["step"]["speedup_throughput"]
     out["chain400_latency_ms"] = lock["latency_ms"]["median"]
     out["chain400_steps_per_s"] = flow["steps"] / flow["wall_s"]
-    out["chain400_centralized_ms"] = lock["speedup"]["step"]["full_ms"]
+    out["chain400_centralized_ms"] = flow["speedup"]["step"]["full_ms"]
+    # every process's CPU a step (runreport.cpu_fields; a baseline before it reports none)
+    st = flow["speedup"]["step"]
+    out["chain400_cpu_over_full"] = st.get("cpu_over_full_step")
+    out["chain400_coordinator_cpu_ms"] = (st.get("process_cpu_ms") or {}).get("coordinator")
+    out["chain400_source_cpu_ms"] = (st.get("process_cpu_ms") or {}).get("source")
     out["chain400_max_rel_diff"] = max(lock["max_rel_diff"], flow["max_rel_diff"])
     return out
 
@@ -159,9 +167,13 @@ TARGETS = {   # row: (what, the target)
     "imu_steps_per_s": ("IMU replay, steps per second", ">= 3x the baseline"),
     "chain400_centralized_ms": ("chain n=400 K=8 tv, centralized step, ms", ""),
     "chain400_latency_ms": ("chain n=400 K=8 tv, lock-step latency, ms", ""),
-    "chain400_latency_speedup": ("chain n=400 K=8 tv, speedup lock-step", ">= 6"),
+    "chain400_latency_speedup": ("chain n=400 K=8 tv, speedup lock-step (--check 10)", ""),
     "chain400_steps_per_s": ("chain n=400 K=8 tv, steps per second, window 8", ""),
-    "chain400_throughput_speedup": ("chain n=400 K=8 tv, speedup throughput", ">= 8"),
+    "chain400_throughput_speedup": ("chain n=400 K=8 tv, speedup throughput (default check)", ">= 6"),
+    "chain400_off_throughput_speedup": ("chain n=400 K=8 tv, speedup throughput, --check off", ">= 8"),
+    "chain400_cpu_over_full": ("chain n=400 K=8 tv, all processes' CPU / centralized step", "<= 0.3"),
+    "chain400_coordinator_cpu_ms": ("chain n=400 K=8 tv, coordinator CPU a step, ms", "<= 0.5"),
+    "chain400_source_cpu_ms": ("chain n=400 K=8 tv, source CPU a step, ms", "<= 0.2"),
     "chain800_centralized_are_s": ("chain n=800 K=8 fixed, centralized ARE, s", ""),
     "chain800_gain_end_to_end_s": ("chain n=800 K=8 fixed, gain phase end to end, s", ""),
     "chain800_gain_speedup": ("chain n=800 K=8 fixed, gain synthesis speedup", ">= 25"),

@@ -154,3 +154,19 @@ def test_a_whole_step_is_the_staged_step(paper, mode):
             np.testing.assert_array_equal(alone.whole_step(z, received), x)
             if mode == "time-varying":
                 np.testing.assert_array_equal(alone.kalman.P, s.kalman.P)
+
+
+def test_the_contraction_by_nonzeros_equals_the_dense_product():
+    """Contraction (what the coordinator applies every step) against V @ x~, for chains whose
+    overlaps give states one and two holders, and for an overlap of two blocks."""
+    from odfdist.decomposition.overlapping import decompose
+    from odfdist.filters.distributed import Contraction
+    from odfdist.model.general import chain_system
+
+    rng = np.random.default_rng(4)
+    for spec in ("chain:n=12,k=3", "chain:n=40,k=8", "chain:n=40,k=4,overlap=2"):
+        general = chain_system(spec)
+        name, subsystems = next(iter(general.decompositions.items()))
+        dec = decompose(general.linear, [list(s) for s in subsystems])
+        x_tilde = rng.normal(size=dec.V.shape[1])
+        np.testing.assert_allclose(Contraction.of(dec.V)(x_tilde), dec.V @ x_tilde, rtol=1e-15, atol=1e-15)

@@ -66,7 +66,7 @@ class Run:
         self.coord.on_message(received(body, step, sender, t_ns), self.now)
 
     def ready_all(self):
-        for name in self.coord.expected:
+        for name in self.coord.roster.expected:
             self.deliver(wire.Status(wire.ServiceState.READY, 1, {}), 0, name)
 
     def tick(self, dt=0.01):
@@ -181,7 +181,7 @@ def test_a_lost_service_pauses_the_run_and_its_return_resumes_it():
     run = Run(steps=6, recover_timeout_s=10.0)
     run.ready_all()
     run.tick()
-    for name in run.coord.expected:
+    for name in run.coord.roster.expected:
         run.coord.on_liveliness(LivelinessChange(f"odf/unit/alive/{name}", True), run.now)
     run.step(0)
     run.coord.on_liveliness(LivelinessChange("odf/unit/alive/subsystem-2", False), run.now)
@@ -192,8 +192,8 @@ def test_a_lost_service_pauses_the_run_and_its_return_resumes_it():
     run.tick()
     assert run.coord.phase is Phase.RUNNING
     assert run.transport.controls()[-1] == (wire.Command.START, 1)   # everyone repeats step 1
-    assert run.coord.recoveries[0]["service"] == "subsystem-2"
-    assert run.coord.recoveries[0]["paused_s"] == pytest.approx(3.01)
+    assert run.coord.roster.recoveries[0]["service"] == "subsystem-2"
+    assert run.coord.roster.recoveries[0]["paused_s"] == pytest.approx(3.01)
     for k in range(1, 6):
         run.step(k)
     assert run.coord.phase is Phase.COMPLETED
@@ -388,7 +388,7 @@ def test_a_subsystem_restarted_during_the_gain_phase_is_asked_again():
     """A subsystem that restarts (a new pid) before its gain reply came is sent the phase's request
     again; one that repeats its ready status (the same pid) while it solves is not."""
     run = Run(steps=5)
-    for name in run.coord.expected:
+    for name in run.coord.roster.expected:
         run.deliver(wire.Status(wire.ServiceState.READY, 1, {"gain_pending": True}), 0, name)
     run.tick()
     assert run.coord.phase is Phase.GAINS
@@ -418,7 +418,7 @@ def test_the_after_run_check_finds_a_contracted_estimate_off_the_centralized_one
                     estimate = wire.Estimate(1, estimate.own + 1e-6, estimate.sent)
                 run.deliver(estimate, k + 1, subsystem_name(estimate.index))
             run.tick()
-        assert run.coord.phase is Phase.COMPLETED and run.coord.checked == 0   # nothing compared in the run
+        assert run.coord.phase is Phase.COMPLETED and run.coord.steps.checked == 0   # nothing compared in the run
     clean_report, altered_report = (r.coord.report((0, 0, 0), {}) for r in (clean, altered))
     for report in (clean_report, altered_report):
         assert report["check"]["when"] == "after" and report["check"]["steps_checked"] == 12

@@ -225,6 +225,30 @@ class NextStates:
         return out
 
 
+@dataclass(frozen=True)
+class Contraction:
+    """x^ = V x~ by V's nonzeros alone (paper eq. 3-15's contraction; V (n, n~) from the
+    decomposition): row t of V sums ``weights * x~[columns]`` over its segment, one ``reduceat``
+    (a state held by k subsystems: the mean of its k copies).  Every row of a contraction has a
+    nonzero (each state is held), so no segment is empty."""
+
+    columns: np.ndarray   # (nnz,) column of each nonzero, row by row
+    weights: np.ndarray   # (nnz,) its value
+    starts: np.ndarray    # (n,) where each row's nonzeros begin
+
+    @classmethod
+    def of(cls, V: np.ndarray) -> "Contraction":
+        rows, columns = np.nonzero(V)
+        if len(np.unique(rows)) != V.shape[0]:
+            raise InputError("contraction: a row of V without a nonzero (a state no subsystem holds)")
+        starts = np.searchsorted(rows, np.arange(V.shape[0]))
+        return cls(columns, V[rows, columns], starts)
+
+    def __call__(self, x_tilde: np.ndarray) -> np.ndarray:
+        """x^ (n,) from x~ (n~,)."""
+        return np.add.reduceat(self.weights * x_tilde[self.columns], self.starts)
+
+
 @dataclass
 class DistributedPlan:
     """The whole row-partitioned estimator: the subsystem filters and the centralized reference."""

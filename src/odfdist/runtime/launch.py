@@ -354,11 +354,12 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     report_path = log_dir / "report.json"
     t0 = time.perf_counter()
     signals = []
-
-    coordinator = None
+    started: dict[str, Proc] = {}   # the coordinator, once started (a live run's first Ctrl-C goes to it)
+    progress = None
 
     def interrupted(signum, frame):  # stop the services too: they run in sessions of their own
         signals.append(signum)
+        coordinator = started.get("coordinator")
         if len(signals) > 1:   # a second Ctrl-C: no more waiting
             cluster.kill()
         elif live and coordinator is not None and coordinator.popen.poll() is None:
@@ -371,90 +372,10 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
 
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        if spec.router:
-            endpoint = spec.router
-        else:
-            port = free_port()
-            endpoint = f"tcp/127.0.0.1:{port}"
-            router = cluster.start("router", ["router", "--listen", endpoint, "--run-id", run_id])
-            wait_for_port("127.0.0.1", port, 20.0, router.popen)
-        common = ["--run-id", run_id, "--connect", endpoint, "--log-level", spec.log_level]
-        if spec.zenoh_mode:
-            common += ["--zenoh-mode", spec.zenoh_mode]
-
-        def zenoh_config(service: str) -> list[str]:
-            """--zenoh-config for a service: the one file, or its own where the path names {service}."""
-            if not spec.service_zenoh_config:
-                return []
-            return ["--zenoh-config", spec.service_zenoh_config.replace("{service}", service)]
-        state_dir = log_dir / "coordinator-state"
-        if spec.restart:
-            state_dir.mkdir(exist_ok=True)
-        run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if spec.restart else None,
-                      recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0,
-                      window=1 if spec.speed > 0 else spec.window)
-        spec_path = log_dir / "spec.json"
-        source_argv = ["source", *common, *zenoh_config("source"), "--speed", repr(spec.speed), "--window",
-                       str(spec.window)]
-        if live:
-            # the source records the stream from now on; the model comes from its spool's coarse window
-            run = replace(run, imu=replace(run.imu, path=str(log_dir / "stream.csv")))
-            source = cluster.start("source", [*source_argv, *live_source_options(spec, run)],
-                                   env={**links.env("source"), **ONE_BLAS_THREAD})
-            wait_for_coarse_window(run, source, spec, on_notice)
-            links.neighbours = check_run_plan(replace(spec, run=run))
-        spec_path.write_text(run.to_json())
-        coordinator = cluster.start("coordinator", ["coordinator", *common, *zenoh_config("coordinator"), "--spec",
-                                                    str(spec_path)], env={**links.env("coordinator"), **ONE_BLAS_THREAD})
-        progress = Progress(coordinator, on_step, on_notice)
-        if not live:
-            cluster.start("source", source_argv, env={**links.env("source"), **ONE_BLAS_THREAD})
-        k = len(run.subsystem_states())
-        for i in range(1, k + 1):
-            cluster.start(f"subsystem-{i}", ["subsystem", *common, *zenoh_config(f"subsystem-{i}"), "--index", str(i)],
-                          env={**links.env(f"subsystem-{i}"), **ONE_BLAS_THREAD})
-        deadline = time.monotonic() + spec.timeout_s
-        watchdog = Watchdog(cluster, progress, stall_s=spec.run.step_timeout_s / 2)
-        while True:
-            progress.poll()
-            if coordinator.popen.poll() is not None:
-                # killed (negative status) or crashed: with --restart it resumes from its state dir;
-                # 0 is a completed run and 3 a run that failed for a reason of its own
-                if not (spec.restart and coordinator.popen.returncode not in (0, 3)
-                        and coordinator.restarts < spec.max_restarts):
-                    break
-                cluster.restart(coordinator)
-            if spec.restart:
-                watchdog.check(time.monotonic())
-                for p in cluster.procs:
-                    # a crash (non-zero status); a service told to stop exits with 0.  The router
-                    # comes back on the same endpoint, and the sessions reconnect to it.
-                    if p.name != "coordinator" and p.popen.poll() not in (None, 0) \
-                            and p.restarts < spec.max_restarts:
-                        cluster.restart(p)
-            bad = cluster.failed(exclude=("coordinator",))
-            if bad is not None:
-                raise LaunchError(_service_failed(bad, progress, spec))
-            if time.monotonic() > deadline:
-                raise LaunchError(f"the run did not complete within --timeout-s {spec.timeout_s:g} "
-                                  f"(at step {progress.step} of {progress.steps or '?'})")
-            time.sleep(0.05)
-        progress.poll()
-        if coordinator.popen.returncode != 0:
-            report = _read_report(report_path)
-            why = (report or {}).get("error") or coordinator.tail()
-            raise LaunchError(f"coordinator {how_it_ended(coordinator.popen.returncode)}: {why}")
-        report = _read_report(report_path)
-        if report is None:
-            raise LaunchError(f"no report from the coordinator in {report_path}")
-        if report["steps"] != report["steps_planned"] and not report.get("ended_early"):
-            raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
-        if report.get("integrity_errors"):
-            raise LaunchError(f"integrity errors: {'; '.join(report['integrity_errors'][:3])}")
-        checked = report["check"]["steps_checked"]
-        if checked and (report["max_rel_diff"] is None or report["max_rel_diff"] > EXACT_TOL):
-            raise LaunchError(f"the contracted estimate differs from the centralized one by {report['max_rel_diff']} "
-                              f"(relative), more than {EXACT_TOL:g}")
+        coordinator, progress = _start_services(spec, cluster, links, log_dir, report_path, live, on_step, on_notice)
+        started["coordinator"] = coordinator
+        _supervise(spec, cluster, coordinator, progress)
+        report = _checked_report(coordinator, report_path)
     except LaunchError as exc:
         raise LaunchError(f"{exc}\nlogs kept in {log_dir}") from None
     finally:
@@ -471,6 +392,109 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     report["processes"] = {p.name: p.popen.pid for p in cluster.procs}
     report["restarts"] = {p.name: p.restarts for p in cluster.procs if p.restarts}
     report["window"] = 1 if spec.speed > 0 else spec.window
+    return report
+
+
+def _start_services(spec: LaunchSpec, cluster: Cluster, links: "LinkKeys", log_dir: Path, report_path: Path,
+                    live: bool, on_step, on_notice) -> tuple[Proc, "Progress"]:
+    """The router (unless --router names one), the source, the coordinator and every subsystem, each
+    with its own links' keys and one BLAS thread; a live run's source first, until the stream's
+    coarse window is in (the run's model comes from it).  Returns the coordinator and its progress."""
+    if spec.router:
+        endpoint = spec.router
+    else:
+        port = free_port()
+        endpoint = f"tcp/127.0.0.1:{port}"
+        router = cluster.start("router", ["router", "--listen", endpoint, "--run-id", links.run_id])
+        wait_for_port("127.0.0.1", port, 20.0, router.popen)
+    common = ["--run-id", links.run_id, "--connect", endpoint, "--log-level", spec.log_level]
+    if spec.zenoh_mode:
+        common += ["--zenoh-mode", spec.zenoh_mode]
+
+    def zenoh_config(service: str) -> list[str]:
+        """--zenoh-config for a service: the one file, or its own where the path names {service}."""
+        if not spec.service_zenoh_config:
+            return []
+        return ["--zenoh-config", spec.service_zenoh_config.replace("{service}", service)]
+
+    def start(name: str, argv: list[str]) -> Proc:
+        return cluster.start(name, [*argv[:1], *common, *zenoh_config(name), *argv[1:]],
+                             env={**links.env(name), **ONE_BLAS_THREAD})
+
+    state_dir = log_dir / "coordinator-state"
+    if spec.restart:
+        state_dir.mkdir(exist_ok=True)
+    run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if spec.restart else None,
+                  recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0,
+                  window=1 if spec.speed > 0 else spec.window)
+    source_argv = ["source", "--speed", repr(spec.speed), "--window", str(spec.window)]
+    if live:
+        # the source records the stream from now on; the model comes from its spool's coarse window
+        run = replace(run, imu=replace(run.imu, path=str(log_dir / "stream.csv")))
+        source = start("source", [*source_argv, *live_source_options(spec, run)])
+        wait_for_coarse_window(run, source, spec, on_notice)
+        links.neighbours = check_run_plan(replace(spec, run=run))
+    spec_path = log_dir / "spec.json"
+    spec_path.write_text(run.to_json())
+    coordinator = start("coordinator", ["coordinator", "--spec", str(spec_path)])
+    progress = Progress(coordinator, on_step, on_notice)
+    if not live:
+        start("source", source_argv)
+    for i in range(1, len(run.subsystem_states()) + 1):
+        start(f"subsystem-{i}", ["subsystem", "--index", str(i)])
+    return coordinator, progress
+
+
+def _supervise(spec: LaunchSpec, cluster: Cluster, coordinator: Proc, progress: "Progress") -> None:
+    """Follow the run until the coordinator exits: its progress, and with --restart a crashed or
+    stalled service restarted (the coordinator resumes from its state folder); a service that fails
+    otherwise, or a run past --timeout-s, is a LaunchError."""
+    deadline = time.monotonic() + spec.timeout_s
+    watchdog = Watchdog(cluster, progress, stall_s=spec.run.step_timeout_s / 2)
+    while True:
+        progress.poll()
+        if coordinator.popen.poll() is not None:
+            # killed (negative status) or crashed: with --restart it resumes from its state dir;
+            # 0 is a completed run and 3 a run that failed for a reason of its own
+            if not (spec.restart and coordinator.popen.returncode not in (0, 3)
+                    and coordinator.restarts < spec.max_restarts):
+                break
+            cluster.restart(coordinator)
+        if spec.restart:
+            watchdog.check(time.monotonic())
+            for p in cluster.procs:
+                # a crash (non-zero status); a service told to stop exits with 0.  The router
+                # comes back on the same endpoint, and the sessions reconnect to it.
+                if p.name != "coordinator" and p.popen.poll() not in (None, 0) and p.restarts < spec.max_restarts:
+                    cluster.restart(p)
+        bad = cluster.failed(exclude=("coordinator",))
+        if bad is not None:
+            raise LaunchError(_service_failed(bad, progress, spec))
+        if time.monotonic() > deadline:
+            raise LaunchError(f"the run did not complete within --timeout-s {spec.timeout_s:g} "
+                              f"(at step {progress.step} of {progress.steps or '?'})")
+        time.sleep(0.05)
+    progress.poll()
+
+
+def _checked_report(coordinator: Proc, report_path: Path) -> dict:
+    """The coordinator's report, or a LaunchError saying why the run does not count: the coordinator
+    failed, no report, steps missing, integrity errors, or the estimate off the centralized one."""
+    if coordinator.popen.returncode != 0:
+        report = _read_report(report_path)
+        why = (report or {}).get("error") or coordinator.tail()
+        raise LaunchError(f"coordinator {how_it_ended(coordinator.popen.returncode)}: {why}")
+    report = _read_report(report_path)
+    if report is None:
+        raise LaunchError(f"no report from the coordinator in {report_path}")
+    if report["steps"] != report["steps_planned"] and not report.get("ended_early"):
+        raise LaunchError(f"run incomplete: {report['steps']} of {report['steps_planned']} steps")
+    if report.get("integrity_errors"):
+        raise LaunchError(f"integrity errors: {'; '.join(report['integrity_errors'][:3])}")
+    checked = report["check"]["steps_checked"]
+    if checked and (report["max_rel_diff"] is None or report["max_rel_diff"] > EXACT_TOL):
+        raise LaunchError(f"the contracted estimate differs from the centralized one by {report['max_rel_diff']} "
+                          f"(relative), more than {EXACT_TOL:g}")
     return report
 
 

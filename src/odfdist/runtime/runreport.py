@@ -26,12 +26,12 @@ def alignment_report(coord) -> dict:
         truth_error_fields,
     )
 
-    prep = coord.prepared
+    prep = coord.attitude.prepared
     S2 = np.outer(coord.S, coord.S)
     n = coord.step
     fields = {"filter": "odf", "gain": coord.config.mode,
-              **estimate_fields(prep, coord.contracted_at(n) * coord.S, coord.final_P * S2, n)}
-    x_kf, P_kf = kalman_on(prep, np.array(coord.received_z[:n]))
+              **estimate_fields(prep, coord.contracted_at(n) * coord.S, coord.steps.final_P * S2, n)}
+    x_kf, P_kf = kalman_on(prep, np.array(coord.steps.received_z[:n]))
     kalman = {"filter": "kalman", "gain": "time-varying", **estimate_fields(prep, x_kf, P_kf, n)}
     for entry in (fields, kalman):
         error = truth_error_fields(prep, entry)
@@ -46,7 +46,7 @@ def alignment_report(coord) -> dict:
 def speedup(coord) -> dict:
     """The speedup report, side by side in this run (None where not measured)."""
     g = coord.gain_phase
-    are = coord.full_are
+    are = coord.timings.are
     gain = None
     if coord.config.mode == "fixed" and "end_to_end_s" in g:
         full_s = are.wall_s if are is not None and not are.error else None
@@ -59,9 +59,9 @@ def speedup(coord) -> dict:
                 "central_design_s": g.get("central_design_s", 0.0),
                 "subsystem_solve_cpu_s": [g["replies"][i].solve_cpu_s for i in range(1, coord.K + 1)],
                 "full_error": are.error if are is not None and are.error else None,
-                "suboptimality": coord.suboptimality}
+                "suboptimality": coord.timings.suboptimality}
     latency_ms = coord.records.latency_summary()["median"]
-    done = [coord.done.get(subsystem_name(i), {}) for i in range(1, coord.K + 1)]
+    done = [coord.roster.done.get(subsystem_name(i), {}) for i in range(1, coord.K + 1)]
     # the critical path: each subsystem's step arithmetic timed as the centralized step is (a loop
     # after the run), like for like; the in-run CPU time (cold caches, the encoding, the puts
     # apart) beside it
@@ -76,12 +76,12 @@ def speedup(coord) -> dict:
     model_ratio = (coord.config.system.n_states / max(sizes)) ** power
     wall = (coord.t_end or coord.t_running) - coord.t_running
     per_step_ms = 1e3 * wall / coord.step if coord.step and coord.t_end else None
-    full_ms = coord.full_step.median_ms if coord.full_step is not None else None
+    full_ms = coord.timings.step.median_ms if coord.timings.step is not None else None
     machine = os.cpu_count() or 1
     # the best any schedule of the subsystems' own compute can do on this machine's cores
     bound_ms = max(critical_ms, sum(measured) / machine) if measured else None
     lock_step = coord.spec.window == 1
-    live = coord.live is not None
+    live = coord.attitude is not None and coord.attitude.live is not None
     step = {"full_ms": full_ms, "critical_ms": critical_ms, "speedup_critical": _ratio(full_ms, critical_ms),
             "latency_ms": latency_ms, "latency_window": coord.spec.window,
             "speedup_latency": _ratio(full_ms, latency_ms) if lock_step else None,
@@ -101,10 +101,10 @@ def speedup(coord) -> dict:
             "subsystem_put_ms": [d.get("step_put_ms") for d in done],
             # what the cost model gives the critical path: (n / largest n_i)^power
             "cost_model": model_ratio, "cost_model_power": power,
-            "full_what": coord.full_step.what if coord.full_step is not None else None,
-            "full_steps_timed": coord.full_step.steps if coord.full_step is not None else 0}
+            "full_what": coord.timings.step.what if coord.timings.step is not None else None,
+            "full_steps_timed": coord.timings.step.steps if coord.timings.step is not None else 0}
     cores = {"machine": os.cpu_count(),
-             "centralized": coord.centralized.cores if coord.centralized is not None else None,
+             "centralized": coord.timings.cores,
              "distributed": {"processes": coord.K + 2, "subsystems": coord.K, "blas_threads_each": 1}}
     step.update(cpu_fields(coord, per_step_ms, full_ms, machine))
     return {"gain_synthesis": gain, "step": step, "cores": cores,
@@ -119,7 +119,7 @@ def cpu_fields(coord, wall_per_step_ms: float | None, full_ms: float | None, cor
     figures set on this machine's cores (no schedule runs a step faster than the processes' CPU spread
     over every core, nor than its busiest process), beside ``compute_bound`` (the subsystems'
     arithmetic alone).  The router and launch are not in it (benchmarks/process_cpu.py has them)."""
-    figures = {"coordinator": coord.cpu.figures(), **{name: coord.done.get(name, {}) for name in coord.expected}}
+    figures = {"coordinator": coord.cpu.figures(), **{name: coord.roster.done.get(name, {}) for name in coord.roster.expected}}
     per_step: dict[str, float | None] = {}
     for name, d in figures.items():
         cpu_s, steps = d.get("stepping_cpu_s"), d.get("stepping_steps")
@@ -136,7 +136,7 @@ def cpu_fields(coord, wall_per_step_ms: float | None, full_ms: float | None, cor
 
 def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
     """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes)."""
-    services = {**coord.done}
+    services = {**coord.roster.done}
     messages = sent[0] + sum(_count(d.get("sent_messages")) for d in services.values())
     puts = sent[1] + sum(_count(d.get("sent_puts")) for d in services.values())
     nbytes = sent[2] + sum(_count(d.get("sent_bytes")) for d in services.values())
@@ -153,8 +153,8 @@ def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
             integrity.append(f"{name} received {_count(seen)} conflicting messages")
     subsystems = []
     for i in range(1, coord.K + 1):
-        r = coord.ready.get(subsystem_name(i), {})
-        d = coord.done.get(subsystem_name(i), {})
+        r = coord.roster.ready.get(subsystem_name(i), {})
+        d = coord.roster.done.get(subsystem_name(i), {})
         subsystems.append({"index": i, "states": list(coord.config.subsystems[i - 1]), "pid": r.get("pid"),
                            "gain_time_s": d.get("gain_time_s", r.get("gain_time_s")),
                            "peers": r.get("peers"), "step_arith_ms": d.get("step_arith_ms"),
@@ -170,8 +170,8 @@ def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
         "final_estimate": dict(zip(coord.config.system.state_names,
                                    map(float, coord.contracted_at(coord.step) * coord.S))),
         # None where no step was completed: nothing was compared
-        "max_abs_diff": coord.records.max_abs_diff if steps and coord.checked else None,
-        "max_rel_diff": coord.records.max_rel_diff if steps and coord.checked else None,
+        "max_abs_diff": coord.records.max_abs_diff if steps and coord.steps.checked else None,
+        "max_rel_diff": coord.records.max_rel_diff if steps and coord.steps.checked else None,
         "latency_ms": coord.records.latency_summary(),
         # where a step's latency goes (runtime.steprecords.StepRecords.LATENCY_PARTS), each part's median
         "latency_parts_ms": coord.records.latency_parts_summary(),
@@ -179,24 +179,24 @@ def report(coord, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
         # puts: what the transport carried, several messages of a key in one bundle (wire.bundle)
         "messages_per_step": messages / max(steps, 1), "puts_per_step": puts / max(steps, 1),
         "bytes_per_step": nbytes / max(steps, 1),
-        "rejected": dict(rejected), "nudges": coord.nudges, "recoveries": coord.recoveries,
+        "rejected": dict(rejected), "nudges": coord.nudges, "recoveries": coord.roster.recoveries,
         "faults_injected": dict(faults),
         "subsystems": subsystems,
-        "source_pid": coord.ready.get("source", {}).get("pid"),
+        "source_pid": coord.roster.ready.get("source", {}).get("pid"),
         "coordinator_pid": os.getpid(),
         "wall_s": (coord.t_end or coord.t_running) - coord.t_running,
-        "check": {"every": check_label(coord.check_every), "steps_checked": coord.checked,
+        "check": {"every": check_label(coord.check_every), "steps_checked": coord.steps.checked,
                   "when": coord.check.value, "kind": coord.check.describe(coord.check_every),
                   "note": coord.steps.check_note},
         "speedup": speedup(coord),
-        "memory_mb": {"coordinator": max_rss_mb(), "source": coord.done.get("source", {}).get("max_rss_mb"),
+        "memory_mb": {"coordinator": max_rss_mb(), "source": coord.roster.done.get("source", {}).get("max_rss_mb"),
                       **{s["index"]: s["max_rss_mb"] for s in subsystems}},
-        "memory_now_mb": {"coordinator": rss_mb(), "source": coord.done.get("source", {}).get("rss_mb"),
+        "memory_now_mb": {"coordinator": rss_mb(), "source": coord.roster.done.get("source", {}).get("rss_mb"),
                           **{s["index"]: s["rss_mb"] for s in subsystems}},
         "ended_early": coord.ended_early,
-        **(alignment_report(coord) if coord.prepared is not None and coord.final_P is not None and not coord.error
+        **(alignment_report(coord) if coord.attitude is not None and coord.steps.final_P is not None and not coord.error
            and (steps == coord.config.steps or coord.ended_early) else {}),
-        **({"stream": stream_fields(coord)} if coord.live is not None else {}),
+        **({"stream": stream_fields(coord)} if coord.attitude is not None and coord.attitude.live is not None else {}),
     }
 
 
@@ -205,7 +205,7 @@ def stream_fields(coord) -> dict:
     from .source import read_stream_info
 
     return {**read_stream_info(coord.spec.imu.path), "spool": coord.spec.imu.path,
-            "received": coord.done.get("source", {}).get("stream")}
+            "received": coord.roster.done.get("source", {}).get("stream")}
 
 
 def _ratio(a, b) -> float | None:

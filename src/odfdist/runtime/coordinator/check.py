@@ -28,6 +28,7 @@ import numpy as np
 
 CHECK_LOG_FILE = "check.f64"   # in --state-dir: a restarted coordinator checks the steps before it too
 CHUNK_ROWS = 1024              # rows read back at a time by the after-run check
+BLOCK_ROWS = 256               # rows held in memory before they are written
 
 
 class CheckKind(enum.Enum):
@@ -70,29 +71,39 @@ class CheckLog:
             path = Path(state_dir) / CHECK_LOG_FILE
             self.file = open(path, "r+b" if path.exists() else "w+b")
         self.file.seek(0, os.SEEK_END)
-        self.rows = self.file.tell() // self.row_bytes
+        self.rows = self.written = self.file.tell() // self.row_bytes   # rows appended, rows on disk
+        self.block = np.empty((BLOCK_ROWS, n + m))
 
     def append(self, z_scaled: np.ndarray, x: np.ndarray) -> None:
-        self.file.write(z_scaled.tobytes())
-        self.file.write(x.tobytes())
+        """One step's row, held in a block written BLOCK_ROWS at a time (a row copy a step)."""
+        row = self.rows - self.written
+        self.block[row, :self.m] = z_scaled
+        self.block[row, self.m:] = x
         self.rows += 1
+        if row + 1 == BLOCK_ROWS:
+            self.flush()
 
     def flush(self) -> None:
+        """Every row appended so far on disk (before the coordinator's state names them done)."""
+        held = self.rows - self.written
+        if held:
+            self.file.write(self.block[:held].tobytes())
+            self.written = self.rows
         self.file.flush()
 
     def truncate(self, rows: int) -> bool:
         """Keep the first ``rows`` (a coordinator resumed at step ``rows``); False where fewer are held."""
-        self.file.flush()
+        self.flush()
         if self.rows < rows:
             return False
         self.file.truncate(rows * self.row_bytes)
         self.file.seek(0, os.SEEK_END)
-        self.rows = rows
+        self.rows = self.written = rows
         return True
 
     def chunks(self, rows: int = CHUNK_ROWS) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """(z (r, m), x (r, n)) blocks of the rows in order."""
-        self.file.flush()
+        self.flush()
         self.file.seek(0)
         left = self.rows
         while left > 0:

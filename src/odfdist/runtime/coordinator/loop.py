@@ -141,7 +141,7 @@ def _step_loop(ctx: RunContext, coord: Coordinator, queryables: list) -> None:
     next_progress = next_queries = 0.0
     drained = 0
     end_requested = threading.Event()
-    if coord.live is not None and threading.current_thread() is threading.main_thread():
+    if coord.attitude is not None and coord.attitude.live is not None and threading.current_thread() is threading.main_thread():
         # launch's Ctrl-C on a live run: end at the last completed step and report what it had
         signal.signal(signal.SIGUSR1, lambda signum, frame: end_requested.set())
     while not ctx.stop_event.is_set() and not coord.finished:
@@ -180,13 +180,13 @@ def _finish(ctx: RunContext, coord: Coordinator) -> dict:
             coord.on_liveliness(item, time.monotonic())
     svc.send(svc.keys.control, wire.Control(wire.Command.STOP), coord.step)
     end = time.monotonic() + COLLECT_S
-    while time.monotonic() < end and not all(s in coord.done for s in coord.expected if s in coord.ready):
+    while time.monotonic() < end and not coord.roster.collected():
         item = svc.next_message(0.2)
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
             coord.on_message(item, time.monotonic())
     report = coord.report((svc.sent_messages, svc.sent_puts, svc.sent_bytes), dict(svc.faults.counts))
     if coord.attitude is not None and not coord.error:
-        coord.attitude.publish_final(coord.step, coord.final_P)
+        coord.attitude.publish_final(coord.step, coord.steps.final_P)
     coord.dashboard.speedup(report["speedup"])
     text = json.dumps(report, indent=2)
     if spec.report_path:

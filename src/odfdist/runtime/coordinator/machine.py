@@ -25,14 +25,17 @@ from ..events import LatencyEvent, emit
 from ..gainphase import GainEvent, GainOutcome, GainPhase
 from ..keys import Keys, sender_index, subsystem_name
 from ..runconfig import RunConfig
-from ..savedstate import NO_REFERENCE, SavedState, config_hash, read_state, write_state
+from ..savedstate import SavedState, config_hash, read_state, write_state
 from ..service import LivelinessChange, Received, Rejected, SteppingCpu
 from ..spec import RunSpec
-from ..steprecords import Lost, check_record_size
+from ..steprecords import check_record_size
 from ..steptrace import StepTrace
 from .attitude import AttitudeTracker
 from .check import CheckKind
+from .feed import DashboardFeed
+from .roster import ServiceRoster
 from .steps import StepAssembler, Taken
+from .timings import CentralizedTimings
 
 log = logging.getLogger("odfdist")
 NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
@@ -105,7 +108,7 @@ class Coordinator:
         self.filters = [build_subsystem(parts, i, config.P0) for i in range(config.n_subsystems)]
         self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
         self.K_fixed = self.gains.K_fixed if self.gains is not None else None
-        self.C_scaled = scaled.C
+        self.N = config.system.measurement_scale
         self.check_every = config.check_every
         # the estimate's actual error covariance as the run goes: an IMU run's attitude 1 sigma, the
         # dashboard's bands; either keeps the centralized trajectory beside the run
@@ -116,20 +119,13 @@ class Coordinator:
                                    state_dir=state_dir, records_window=bool(spec.latency_window))
         self.attitude = AttitudeTracker(prepared, spec, self.steps, self.S, attitude_out) \
             if prepared is not None else None
-        self.centralized = centralized
-        self.full_are = None            # reference.AreTiming
-        self.full_step = None           # reference.StepTiming
-        self.suboptimality: dict | None = None   # the run's gain against the optimal filter (fixed mode)
-        self.N = config.system.measurement_scale
+        self.feed = DashboardFeed(self.dashboard, self.steps, self.attitude, scaled.C, self.S, self.N) \
+            if self.dashboard.active else None
+        self.timings = CentralizedTimings(centralized)
         self.K = config.n_subsystems
         self.state_dir = state_dir
-        self.ready: dict[str, dict] = {}
-        self.done: dict[str, dict] = {}
-        self.alive: set[str] = set()
+        self.roster = ServiceRoster(self.K)
         self.nudges = 0
-        self.recoveries: list[dict] = []
-        self.lost: dict[str, Lost] = {}
-        self.expected = ["source"] + [subsystem_name(i) for i in range(1, self.K + 1)]
         self.phase = Phase.WAITING
         self.error: str | None = None
         self.integrity: list[str] = []   # conflicting messages seen: the run cannot be trusted
@@ -157,31 +153,8 @@ class Coordinator:
     def reference(self):
         return self.steps.reference
 
-    @property
-    def checked(self) -> int:
-        return self.steps.checked
-
-    @property
-    def final_P(self) -> np.ndarray | None:
-        return self.steps.final_P
-
-    @property
-    def received_z(self) -> list | None:
-        return self.steps.received_z
-
-    @property
-    def prepared(self):
-        return self.attitude.prepared if self.attitude is not None else None
-
-    @property
-    def live(self):
-        return self.attitude.live if self.attitude is not None else None
-
     def contracted_at(self, k: int) -> np.ndarray:
         return self.steps.contracted_at(k)
-
-    def centralized_at(self, k: int) -> np.ndarray:
-        return self.steps.centralized_at(k)
 
     # ---------------------------------------------------------------- phases
     @property
@@ -257,12 +230,11 @@ class Coordinator:
 
     def _on_status(self, msg: wire.Message, body: wire.Status) -> None:
         entry = {"pid": body.pid, **body.detail}
-        before = self.ready.get(msg.sender)
-        (self.ready if body.state is wire.ServiceState.READY else self.done)[msg.sender] = entry
+        restarted = self.roster.status(msg.sender, body.state is wire.ServiceState.READY, entry)
         index = sender_index(msg.sender)
         if body.state is not wire.ServiceState.READY or not entry.get("gain_pending"):
             return
-        if self.phase is Phase.GAINS and before is not None and before.get("pid") != body.pid:
+        if self.phase is Phase.GAINS and restarted:
             # restarted during the gain phase: the request its predecessor took, again
             request = self.gains.request_again(index)
             if request is not None:
@@ -281,8 +253,7 @@ class Coordinator:
     def _begin_gains(self, now: float) -> None:
         """Every service is ready: time the centralized ARE in its own process (the services idle),
         then ask every subsystem for its own gain at once (eq. 3-12 on its subsystem model)."""
-        if self.centralized is not None and self.full_are is None:
-            self.full_are = self.centralized.are()
+        if self.timings.time_are():
             self.dashboard.speedup(self.speedup())
         requests = self.gains.begin()
         self._set_phase(Phase.GAINS, now)
@@ -309,17 +280,14 @@ class Coordinator:
         service = change.service
         if service.startswith("subsystem-"):
             self.dashboard.subsystem(service, alive=change.alive)
-        if change.alive:
-            self.alive.add(service)
-            return
-        self.alive.discard(service)
-        if self.phase in (Phase.RUNNING, Phase.PAUSED) and service in self.expected and service not in self.lost:
+        gone = self.roster.liveliness(service, change.alive)
+        if gone and self.phase in (Phase.RUNNING, Phase.PAUSED):
             notice = f"{service} is gone (liveliness lost) at step {self.step}"
             if self.spec.recover_timeout_s <= 0:
                 self._fail(now, notice)
                 return
             log.warning("%s; pausing up to %g s for it to restart", notice, self.spec.recover_timeout_s)
-            self.lost[service] = Lost(service, now, self.step, time.time())
+            self.roster.lose(service, now, self.step)
             self._set_phase(Phase.PAUSED, now, notice + "; waiting for it to restart")
 
     # ---------------------------------------------------------------- time
@@ -371,24 +339,24 @@ class Coordinator:
         return completed
 
     def _tick_waiting(self, now: float) -> None:
-        if all(s in self.ready for s in self.expected):
-            log.info("all %d services ready; starting %d steps", len(self.expected), self.config.steps)
+        missing = self.roster.missing()
+        if not missing:
+            log.info("all %d services ready; starting %d steps", len(self.roster.expected), self.config.steps)
             self.t_running = now
-            if self.config.mode == "fixed" and any(self.ready[subsystem_name(i)].get("gain_pending")
+            if self.config.mode == "fixed" and any(self.roster.ready[subsystem_name(i)].get("gain_pending")
                                                    for i in range(1, self.K + 1)):
                 self._begin_gains(now)
             else:
                 self._start_running(now)
         elif now - self.t_begin > self.spec.ready_timeout_s:
-            missing = [s for s in self.expected if s not in self.ready]
             self._fail(now, f"not ready within --ready-timeout-s {self.spec.ready_timeout_s:g}: {missing}")
 
     def _after_steps(self, completed: list[int]) -> None:
         """What follows the acknowledgement, off the step's path: the dashboard's points (at its
         own rate), the attitude (at most every 0.1 s), the soak's latency windows."""
         for k in completed:
-            if self.dashboard.active and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
-                self._record(k)
+            if self.feed is not None and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
+                self.feed.record(k)
             if self.spec.latency_window and (k + 1) % self.spec.latency_window == 0:
                 self.latency_window_done(k + 1)
         if self.attitude is not None:
@@ -402,16 +370,13 @@ class Coordinator:
     def _recover(self, now: float) -> None:
         """Alive again: a restarted service restores its checkpoint before it declares its
         liveliness token, and a reconnected one never lost its state."""
-        for service in [s for s in self.lost if s in self.alive]:
-            entry = self.lost.pop(service)
-            self.recoveries.append({"service": service, "step": entry.step, "wall": entry.wall,
-                                    "paused_s": now - entry.at, "resumed_step": self.step})
-            log.info("%s is back after %.2f s; resuming at step %d", service, now - entry.at, self.step)
-        if self.lost:
-            overdue = [s for s, e in self.lost.items() if now - e.at > self.spec.recover_timeout_s]
+        for service, gone_s in self.roster.back(now, self.step):
+            log.info("%s is back after %.2f s; resuming at step %d", service, gone_s, self.step)
+        if self.roster.lost:
+            overdue = self.roster.overdue(now, self.spec.recover_timeout_s)
             if overdue:
                 self._fail(now, f"{overdue} did not come back within --recover-timeout-s "
-                                f"{self.spec.recover_timeout_s:g} (lost at step {self.lost[overdue[0]].step})")
+                                f"{self.spec.recover_timeout_s:g} (lost at step {self.roster.lost[overdue[0]].step})")
             return
         # restarting services wait for start; everyone repeats what the last step needs
         self._start_running(now)
@@ -422,36 +387,19 @@ class Coordinator:
         if self.finished or self.ended_early:
             return
         recent = self.steps.recent_P
-        if self.live is None or self.phase is not Phase.RUNNING or self.step < 10 or self.step not in recent:
+        if self.attitude is None or self.attitude.live is None or self.phase is not Phase.RUNNING or self.step < 10 or self.step not in recent:
             self._fail(now, f"{why} at step {self.step} of {self.config.steps}: nothing to report")
             return
         self.ended_early = f"{why} after {self.step} of {self.config.steps} steps"
         self.steps.final_P = recent[self.step]
         self._set_phase(Phase.COMPLETED, now)
 
-    def _record(self, k: int) -> None:
-        """One point of the dashboard: estimate and 1 sigma (roll, pitch, heading first for an IMU run)."""
-        x = self.contracted_at(k + 1)
-        z = self.records.measured[self.records.row(k)]
-        nu = z / self.N - self.C_scaled @ self.contracted_at(k)
-        reference = self.reference
-        current = self.steps.reference_step == k + 1 and reference is not None and reference.P is not None
-        sigma = np.sqrt(np.clip(np.diag(reference.P), 0, None)) * self.S if current \
-            else np.full(len(self.S), np.nan)
-        values, sigmas = x * self.S, sigma
-        if self.attitude is not None:
-            attitude = self.attitude.attitude(k + 1, x, reference.P if current else None)
-            values = np.concatenate([attitude.euler_deg if attitude else np.full(3, np.nan), values])
-            sigmas = np.concatenate([attitude.sigma_deg if current and attitude else np.full(3, np.nan), sigmas])
-        diff = float(np.abs(x - self.centralized_at(k + 1)).max()) if self.steps.compared_in_run(k) else float("nan")
-        self.dashboard.record_step(k + 1, values, sigmas, diff, nu)
-
     def settle(self) -> None:
         """After the stepping (the run completed): a live run's last samples, then the after-run check."""
         if self.phase is not Phase.COMPLETED:
             return
         if self.attitude is not None:
-            failure = self.attitude.settle_live(self.step, self.received_z, self.config.rate_hz)
+            failure = self.attitude.settle_live(self.step, self.steps.received_z, self.config.rate_hz)
             if failure:
                 self._fail(time.monotonic(), failure)
                 return
@@ -480,20 +428,10 @@ class Coordinator:
     def persist(self) -> None:
         """Write this coordinator's state at the completed step (runtime.savedstate), so that a
         restarted coordinator resumes the run where this one stopped."""
-        if self.state_dir is None:
-            return
-        steps = self.steps
-        steps.persist()
-        records = steps.records
-        write_state(self.state_dir, SavedState(
-            run=self.svc.run, config_hash=self.config_hash(), step=steps.step, reference_step=steps.reference_step,
-            reference=steps.reference.state() if steps.reference is not None else NO_REFERENCE,
-            checkpoints=steps.checkpoints, records=records.arrays(),
-            records_meta={"max_abs_diff": records.max_abs_diff, "max_rel_diff": records.max_rel_diff,
-                          "latency_seen": records.latencies.seen},
-            received_z=None if steps.received_z is None else
-            np.array(steps.received_z).reshape(-1, self.config.system.n_measurements),
-            nudges=self.nudges, recoveries=self.recoveries, ready=self.ready))
+        if self.state_dir is not None:
+            write_state(self.state_dir, SavedState(run=self.svc.run, config_hash=self.config_hash(), nudges=self.nudges,
+                                                   recoveries=self.roster.recoveries, ready=self.roster.ready,
+                                                   **self.steps.saved()))
 
     def resume(self) -> bool:
         """Load the state a previous coordinator of this run left; True if there was one (refused
@@ -503,27 +441,15 @@ class Coordinator:
         saved = read_state(self.state_dir, self.svc.run, self.config_hash(), self.config.steps)
         if saved is None:
             return False
-        steps = self.steps
-        if steps.reference is not None:
-            steps.reference.restore(saved.reference)
-        steps.checkpoints = saved.checkpoints
-        self.nudges, self.recoveries, self.ready = saved.nudges, saved.recoveries, saved.ready
-        steps.records.restore(saved.records, saved.records_meta)
-        if steps.received_z is not None:
-            steps.received_z = list(saved.received_z if saved.received_z is not None else
-                                    np.zeros((0, self.config.system.n_measurements)))
-        steps.resumed(saved.step, saved.reference_step)
+        self.steps.restore(saved)
+        self.nudges, self.roster.recoveries, self.roster.ready = saved.nudges, saved.recoveries, saved.ready
         log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
         return True
 
     # ---------------------------------------------------------------- speedup, report
     def time_centralized_steps(self) -> None:
-        """After the run (the services idle): the centralized filter's step timed in its own process
-        on this run's first measurements."""
-        if self.centralized is not None and self.steps.timed_z and self.full_step is None:
-            self.full_step = self.centralized.steps(np.array(self.steps.timed_z))
-        if self.centralized is not None and self.K_fixed is not None and self.suboptimality is None:
-            self.suboptimality = self.centralized.suboptimality(self.K_fixed)
+        """After the run (the services idle): the centralized step on this run's first measurements."""
+        self.timings.after_run(self.steps.timed_z, self.K_fixed)
 
     def speedup(self) -> dict:
         """The speedup report, side by side in this run (runtime.runreport.speedup)."""

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse
 
-from ...filters.distributed import CentralizedReference, NextStates
+from ...filters.distributed import CentralizedReference, Contraction, NextStates
 from .. import wire
 from ..runconfig import RunConfig
+from ..savedstate import NO_REFERENCE, SavedState
 from ..steprecords import StepRecord, StepRecords
 from .check import CheckKind, CheckLog, CheckResult, check_after
 
@@ -62,7 +62,7 @@ class StepAssembler:
         self.parts = parts
         self.dec = parts["decomposition"]
         self.model, self.B = parts["model"], parts["B"]
-        self.V = scipy.sparse.csr_array(self.dec.V)   # a state held by k subsystems: the mean of k copies
+        self.contract = Contraction.of(self.dec.V)   # a state held by k subsystems: the mean of its k copies
         self.next_states = next_states
         self.K_fixed = K_fixed
         self.N = config.system.measurement_scale
@@ -169,7 +169,7 @@ class StepAssembler:
             k = self.step
             estimates = [rec.estimates[i] for i in range(1, self.K + 1)]
             local = self.next_states.assemble([e.own for e in estimates], [e.sent for e in estimates])
-            x = self.V @ np.concatenate(local)   # x^ = V x~
+            x = self.contract(np.concatenate(local))   # x^ = V x~
             for i, x_i in enumerate(local, start=1):
                 self.checkpoints[i] = (k + 1, x_i)
             if self.check is CheckKind.SAMPLED and k % self.check_every == 0:
@@ -241,14 +241,32 @@ class StepAssembler:
     def centralized_at(self, k: int) -> np.ndarray:
         return self.records.centralized[self.records.row(k)]
 
-    def persist(self) -> None:
-        """Before the coordinator's state is written: the after-run check's rows are on disk too."""
+    def saved(self) -> dict:
+        """What of the steps a restarted coordinator resumes from (savedstate.SavedState's fields),
+        the after-run check's rows flushed to disk first."""
         if self.log is not None:
             self.log.flush()
+        records = self.records
+        return {"step": self.step, "reference_step": self.reference_step,
+                "reference": self.reference.state() if self.reference is not None else NO_REFERENCE,
+                "checkpoints": self.checkpoints, "records": records.arrays(),
+                "records_meta": {"max_abs_diff": records.max_abs_diff, "max_rel_diff": records.max_rel_diff,
+                                 "latency_seen": records.latencies.seen},
+                "received_z": None if self.received_z is None else
+                np.array(self.received_z).reshape(-1, self.config.system.n_measurements)}
 
-    def resumed(self, step: int, reference_step: int) -> None:
-        """A coordinator resumed at ``step``: the measurements the reference had used beyond it are
-        pending again, and the after-run check's log holds the steps before it."""
+    def restore(self, saved: SavedState) -> None:
+        """Resume at ``saved.step``: the reference, checkpoints and records as they were; the
+        measurements the reference had used beyond it pending again; the after-run check's log
+        cut to the steps before it."""
+        if self.reference is not None:
+            self.reference.restore(saved.reference)
+        self.checkpoints = saved.checkpoints
+        self.records.restore(saved.records, saved.records_meta)
+        if self.received_z is not None:
+            self.received_z = list(saved.received_z if saved.received_z is not None else
+                                   np.zeros((0, self.config.system.n_measurements)))
+        step, reference_step = saved.step, saved.reference_step
         self.step, self.reference_step = step, reference_step
         for k in range(step, reference_step):
             self.pending[k] = StepRecord(z=np.array(self.records.measured[self.records.row(k)]))
