@@ -49,3 +49,32 @@ def test_measurement_noise_is_intensity_over_dt(paper_system):
     np.testing.assert_allclose(dm.Rd, paper_system.R / 0.1)
     with pytest.raises(ValueError, match="dt_s"):
         van_loan([[0.0]], [[1.0]], 0.0)
+
+
+@pytest.mark.parametrize("dt", [0.001, 0.1, 2.0])
+def test_the_doubling_gives_van_loans_integrals(dt):
+    """From DOUBLING_FROM_N states discretize takes Qd and M by scaling and doubling (n x n products
+    only): the same integrals as Van Loan's 2n x 2n exponentials, to rounding, for a random system
+    (unstable and oscillating modes), an integrator (A = 0: Qd = W dt, M = dt I exactly) and a
+    400-state chain, which discretize itself treats by doubling."""
+    from odfdist.model.discretize import DOUBLING_FROM_N, integrals_by_doubling
+    from odfdist.runtime.spec import RunSpec
+
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(12, 12)) / 3
+    G = rng.normal(size=(12, 12))
+    W = G @ G.T
+    for a, w in ((A, W), (np.zeros((3, 3)), np.diag([1.0, 2.0, 3.0]))):
+        _, Qd = van_loan(a, w, dt)
+        Qd2, M2 = integrals_by_doubling(a, w, dt)
+        assert np.abs(Qd2 - Qd).max() <= 1e-13 * np.abs(Qd).max()
+        assert np.abs(M2 - zoh_integral(a, dt)).max() <= 1e-13 * np.abs(M2).max()
+    np.testing.assert_array_equal(integrals_by_doubling(np.zeros((3, 3)), np.eye(3), dt)[0], dt * np.eye(3))
+    scaled = RunSpec(system="chain:n=400,k=8", duration_s=1, rate_hz=10).config().system.scaled()
+    assert scaled.n_states >= DOUBLING_FROM_N
+    model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, dt)
+    Phi, Qd = van_loan(scaled.A, scaled.W, dt)
+    np.testing.assert_allclose(model.Phi, Phi, rtol=0, atol=1e-14 * np.abs(Phi).max())
+    # 2 s is about 10 squarings of the chain's fastest mode: rounding grows with them, in both methods
+    assert np.abs(model.Qd - Qd).max() <= 1e-12 * np.abs(Qd).max()
+    assert np.abs(model.M - zoh_integral(scaled.A, dt)).max() <= 1e-12 * np.abs(model.M).max()

@@ -45,6 +45,46 @@ def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.
     return Phi, 0.5 * (Qd + Qd.T)
 
 
+#: from this many states the noise and input integrals are taken by doubling (n x n products), not
+#: from an exponential of the 2n x 2n Van Loan block: at n = 800 that block's exponential holds about
+#: ten 20 MB temporaries at once, the doubling a handful of 5 MB ones
+DOUBLING_FROM_N = 128
+TAYLOR_TERMS = 14    # of the integrals over the first, short interval h (2 h |A|_1 <= 1/2)
+
+
+def integrals_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Qd, M), both (n, n): Qd = int_0^dt e^(A s) W e^(A^T s) ds and M = int_0^dt e^(A s) ds, by
+    scaling and doubling (the same integrals as Van Loan's exponentials, to rounding):
+
+    * on h = dt / 2^j with 2 h |A|_1 <= 1/2, their Taylor series, TAYLOR_TERMS terms each:
+      Qd(h) = sum_k h^(k+1) / (k+1)! L^k(W) with L(X) = A X + X A^T (symmetric, so one product a
+      term), M(h) = sum_k h^(k+1) / (k+1)! A^k (the first neglected term is below 1e-17 of the first);
+    * j doublings, exact identities of the integrals: Qd(2h) = Qd(h) + Phi(h) Qd(h) Phi(h)^T,
+      M(2h) = M(h) + Phi(h) M(h), Phi(2h) = Phi(h)^2, with Phi(h) = e^(A h).
+    """
+    A = np.asarray(A, dtype=float)
+    W = np.asarray(W, dtype=float)
+    norm = float(np.abs(A).sum(axis=0).max()) * dt_s
+    doublings = max(0, int(np.ceil(np.log2(max(4.0 * norm, 1e-300)))))
+    h = dt_s / 2.0 ** doublings
+    n = A.shape[0]
+    Phi = expm(A * h)   # first, so that its temporaries are gone before the series' arrays exist
+    term_q, term_m = 0.5 * (W + W.T), np.eye(n)
+    Qd, M = h * term_q, h * term_m
+    for k in range(1, TAYLOR_TERMS):
+        AX = A @ term_q
+        term_q = (AX + AX.T) * (h / (k + 1))
+        term_m = (A @ term_m) * (h / (k + 1))
+        Qd += h * term_q
+        M += h * term_m
+    del term_q, term_m, AX
+    for _ in range(doublings):
+        Qd = Qd + Phi @ Qd @ Phi.T
+        M = M + Phi @ M
+        Phi = Phi @ Phi
+    return 0.5 * (Qd + Qd.T), M
+
+
 def zoh_integral(A: np.ndarray, dt_s: float) -> np.ndarray:
     """M = int_0^dt e^(A s) ds, (n, n)."""
     A = np.asarray(A, dtype=float)
@@ -71,8 +111,18 @@ class DiscreteModel:
 
 
 def discretize(A, W, C, R, dt_s: float) -> DiscreteModel:
-    Phi, Qd = van_loan(A, W, dt_s)
-    return DiscreteModel(Phi=Phi, Qd=Qd, M=zoh_integral(A, dt_s), C=np.asarray(C, dtype=float),
+    """The exact discrete model: Van Loan's exponentials, or from DOUBLING_FROM_N states the same
+    integrals by doubling (:func:`integrals_by_doubling`, n x n products only)."""
+    A = np.asarray(A, dtype=float)
+    if A.shape[0] < DOUBLING_FROM_N:
+        Phi, Qd = van_loan(A, W, dt_s)
+        M = zoh_integral(A, dt_s)
+    else:
+        if not dt_s > 0:
+            raise InputError(f"dt_s: {dt_s!r} must be > 0")
+        Qd, M = integrals_by_doubling(A, W, dt_s)
+        Phi = expm(A * dt_s)
+    return DiscreteModel(Phi=Phi, Qd=Qd, M=M, C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
 
 
@@ -81,6 +131,11 @@ def discretize_transition(A, C, R, dt_s: float, integral: bool) -> DiscreteModel
     Qd is left empty (0, 0) and so is M without ``integral``: the noise discretization (a
     2n x 2n exponential) is the dear part of :func:`discretize` at large n."""
     A = np.asarray(A, dtype=float)
-    M = zoh_integral(A, dt_s) if integral else np.zeros((0, 0))
+    if not integral:
+        M = np.zeros((0, 0))
+    elif A.shape[0] < DOUBLING_FROM_N:
+        M = zoh_integral(A, dt_s)
+    else:   # the doubling's M, as discretize gives it at this size (its Qd of a zero W costs little)
+        M = integrals_by_doubling(A, np.zeros_like(A), dt_s)[1]
     return DiscreteModel(Phi=expm(A * dt_s), Qd=np.zeros((0, 0)), M=M, C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))

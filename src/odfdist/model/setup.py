@@ -54,5 +54,9 @@ def prepare(scenario: Scenario, duration_s: float, rate_hz: float, runs: int = 1
     system = scenario.system()
     scaled = system.scaled()
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / rate_hz)
-    P0 = np.diag((np.array(scenario.initial_sigma_vector()) / system.state_scale) ** 2)
-    return AlignmentSetup(scenario, system, scaled, model, P0, float(rate_hz), steps)
+    return AlignmentSetup(scenario, system, scaled, model, initial_covariance(scenario, system), float(rate_hz), steps)
+
+
+def initial_covariance(scenario: Scenario, system: LinearStochasticSystem) -> np.ndarray:
+    """P0 (n, n) in the scaled coordinates: diag(initial 1 sigma / state scale)^2."""
+    return np.diag((np.array(scenario.initial_sigma_vector()) / system.state_scale) ** 2)

@@ -405,5 +405,8 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
 
 
 def main(options: ServiceOptions, spec: SourceSpec, live: LiveSpec | None = None) -> int:
+    from .tuning import return_large_arrays
+
+    return_large_arrays()   # the set-up's large temporaries do not stay resident for the run
     with open_service("source", options) as (session, stop):
         return run_source(session, options, spec, stop, live)

@@ -346,7 +346,7 @@ class RunSpec:
     def config(self, prepared=None):
         """The RunConfig the coordinator serves: the scenario's system, P0 and decomposition; for an
         IMU run the alignment model of the log (``prepared``: an imu.align.Prepared already made)."""
-        from ..model.setup import prepare
+        from ..model.setup import check_run_arguments, initial_covariance
         from .runconfig import RunConfig
 
         if self.imu is not None:
@@ -355,10 +355,12 @@ class RunSpec:
             return RunConfig(setup.system, setup.P0, self.subsystem_states(), self.mode, setup.rate_hz, setup.steps,
                              self.seed, setup.scenario.name, self.imu.to_dict())
         problem = self.problem()
-        setup = prepare(problem, self.duration_s, self.rate_hz)
+        # the system, P0 and the steps: the discrete model is the coordinator's and the source's to make
+        steps = check_run_arguments(self.duration_s, self.rate_hz)
+        system = problem.system()
         subsystems = problem.decomposition_states(self.decomposition)
-        return RunConfig(setup.system, setup.P0, subsystems, self.mode, self.rate_hz, setup.steps, self.seed,
-                         problem.name, check_every=self.check_every, design=self.design)
+        return RunConfig(system, initial_covariance(problem, system), subsystems, self.mode, self.rate_hz, steps,
+                         self.seed, problem.name, check_every=self.check_every, design=self.design)
 
 
 @dataclass(frozen=True)

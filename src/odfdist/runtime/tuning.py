@@ -53,6 +53,32 @@ def heap_for_large_arrays() -> bool:
                                                                                  TRIM_THRESHOLD_BYTES))
 
 
+#: the coordinator's and the source's blocks from this size are mapped apart and unmapped when
+#: freed: glibc's threshold, raised at run time by every large block freed, would otherwise keep the
+#: set-up's 5 MB temporaries (n = 800) on the heap, resident for the whole run
+RETURN_FROM_BYTES = 1024 * 1024
+
+
+def return_large_arrays() -> bool:
+    """Give large freed blocks back to the system at once (a fixed mmap threshold, ``mallopt``:
+    the resident memory then follows what is live); True if the setting took."""
+    libc = _libc()
+    return libc is not None and bool(libc.mallopt(M_MMAP_THRESHOLD, RETURN_FROM_BYTES))
+
+
+def _libc():
+    """glibc with ``mallopt`` typed, or None elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return None
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return libc
+
+
 def batch_scheduling() -> bool:
     """Put the calling thread under SCHED_BATCH (Linux); True if it took."""
     policy = getattr(os, "SCHED_BATCH", None)

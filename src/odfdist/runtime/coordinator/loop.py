@@ -197,6 +197,9 @@ def _finish(ctx: RunContext, coord: Coordinator) -> dict:
 
 
 def main(options: ServiceOptions, spec: RunSpec) -> int:
+    from ..tuning import return_large_arrays
+
+    return_large_arrays()   # the set-up's large temporaries do not stay resident for the run
     server = None
     prepared = spec.imu.prepare(spec.rate_hz) if spec.imu is not None else None
     with open_service("coordinator", options) as (session, stop):
