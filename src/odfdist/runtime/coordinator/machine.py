@@ -418,9 +418,6 @@ class Coordinator:
         missing = self.steps.waiting_for()
         return ["source"] if missing is None else [subsystem_name(i) for i in missing]
 
-    def alignment_report(self) -> dict:
-        return runreport.alignment_report(self)
-
     # ---------------------------------------------------------------- own checkpoint
     def config_hash(self) -> str:
         return config_hash(self.spec, self.config.steps)
@@ -451,12 +448,32 @@ class Coordinator:
         """After the run (the services idle): the centralized step on this run's first measurements."""
         self.timings.after_run(self.steps.timed_z, self.K_fixed)
 
+    def summary(self) -> runreport.RunSummary:
+        """The run as its parts hold it now, for the report (runtime.runreport)."""
+        steps, roster, attitude = self.steps, self.roster, self.attitude
+        alignment = None
+        if attitude is not None and steps.final_P is not None and not self.error \
+                and (self.step == self.config.steps or self.ended_early):
+            alignment = runreport.AlignmentInputs(attitude.prepared, self.contracted_at(self.step) * self.S,
+                                                  steps.final_P * np.outer(self.S, self.S),
+                                                  np.array(steps.received_z).reshape(-1, self.config.system.n_measurements))
+        return runreport.RunSummary(
+            run_id=self.svc.run, config=self.config, window=self.spec.window, phase=self.phase.value, error=self.error,
+            integrity=tuple(self.integrity), step=self.step, final_x=self.contracted_at(self.step) * self.S,
+            records=steps.records, checked=steps.checked, check=self.check, check_note=steps.check_note,
+            rejected=dict(self.svc.rejected), nudges=self.nudges, recoveries=tuple(roster.recoveries),
+            ready=dict(roster.ready), done=dict(roster.done), expected=tuple(roster.expected),
+            gain_phase=self.gain_phase, timings=self.timings, wall_s=(self.t_end or self.t_running) - self.t_running,
+            ended=bool(self.t_end), coordinator_cpu=self.cpu.figures(), ended_early=self.ended_early,
+            alignment=alignment,
+            stream_spool=self.spec.imu.path if attitude is not None and attitude.live is not None else None)
+
     def speedup(self) -> dict:
         """The speedup report, side by side in this run (runtime.runreport.speedup)."""
-        return runreport.speedup(self)
+        return runreport.speedup(self.summary())
 
     def report(self, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
         """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes) (runtime.runreport.report)."""
         if self.phase is Phase.COMPLETED:
             self.finish_check()
-        return runreport.report(self, sent, faults)
+        return runreport.report(self.summary(), sent, faults)
