@@ -233,6 +233,9 @@ def report(run: RunSummary, sent: tuple[int, int, int], faults: dict[str, int]) 
         # puts: what the transport carried, several messages of a key in one bundle (wire.bundle)
         "messages_per_step": messages / max(steps, 1), "puts_per_step": puts / max(steps, 1),
         "bytes_per_step": nbytes / max(steps, 1),
+        # each service's puts a step (the coordinator's own too): where the transport's work is made
+        "puts_per_step_by_service": {"coordinator": sent[1] / max(steps, 1),
+                                     **{name: _count(d.get("sent_puts")) / max(steps, 1) for name, d in services.items()}},
         "rejected": dict(rejected), "nudges": run.nudges, "recoveries": list(run.recoveries),
         "faults_injected": dict(faults),
         "subsystems": subsystems,

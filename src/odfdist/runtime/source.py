@@ -331,7 +331,8 @@ def run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: t
 
     Unpaced, up to ``spec.window`` measurements run ahead of the last acknowledged step (the
     measurements do not depend on the estimates, so the subsystems and the coordinator work
-    on step k + 1 while step k's messages are still on their way); paced (``speed`` > 0),
+    on step k + 1 while step k's messages are still on their way), sent once half the window is
+    free as one bundle (each receiver woken once for them); paced (``speed`` > 0),
     z_k goes out at its time once step k - 1 is acknowledged.  Idempotent: a repeated start or
     ack (the coordinator repeats them when a step makes no progress) re-publishes every
     unacknowledged measurement already sent, so a lost one is sent again.
@@ -364,6 +365,8 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
     speed = spec.speed
     window = 1 if speed > 0 else spec.window
     cpu, cpu_from = SteppingCpu(), -1
+    # unpaced, the window is refilled once half of it is free (a live stream's steps go as they come)
+    refill_at = max(1, window // 2) if recorder is None else 1
     while not stop_event.is_set():
         item = svc.next_message(0.5)
         if t_start is None and time.monotonic() - last_ready > READY_REPEAT_S:
@@ -387,6 +390,9 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
             cpu_from = acked   # steps acknowledged before this process began (a restarted source)
             t_start = time.monotonic() - (acked + 1) / (config.rate_hz * speed) if speed > 0 else time.monotonic()
         first = max(sent_upto + 1, acked + 1) if advanced else acked + 1   # a repeat: all unacknowledged again
+        free = acked + 1 + window - first   # the window's free places
+        if advanced and first > acked + 1 and free < refill_at:
+            continue   # refilled once half the window is free: larger bundles, fewer deliveries a step
         for k in range(first, min(acked + 1 + window, config.steps)):
             if speed > 0:
                 delay = t_start + k / (config.rate_hz * speed) - time.monotonic()
