@@ -61,7 +61,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--system", default=None, help="a linear system (chain:n=N,k=K, a TOML); default the paper scenario")
     ap.add_argument("--check", type=int, default=1, help="compare every N-th step with the centralized filter "
-                    "(1: its whole trajectory beside the run, as launch's --check every)")
+                    "(1: its whole trajectory, after the stepping, as launch's --check every)")
     ap.add_argument("--steps", type=int, default=2000, help="steps timed after the warm-up (at least 10)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -125,14 +125,15 @@ def main() -> None:
     times.update(dict.fromkeys(times, 0.0))
     for k in range(WARM_UP, steps):
         step(k)
-    if coordinator.step != steps or coordinator.records.max_rel_diff > 1e-9:
+    coordinator.finish_check()   # --check 1: the whole trajectory, compared after the stepping (as a run does)
+    if coordinator.step != steps or not coordinator.steps.checked or coordinator.steps.records.max_rel_diff > 1e-9:
         raise SystemExit(f"the in-process run went wrong: {coordinator.step} of {steps} steps, "
-                         f"difference {coordinator.records.max_rel_diff:.3g}")
+                         f"difference {coordinator.steps.records.max_rel_diff:.3g}")
     per_step = {side: 1e3 * t / args.steps for side, t in times.items()}
     per_step["each subsystem"] = per_step.pop("subsystems") / len(subs)
     out = {"system": args.system or "paper", "mode": MODE, "check_every": args.check, "subsystems": len(subs),
            "steps": args.steps,
-           "ms_per_step": per_step, "max_rel_diff": coordinator.records.max_rel_diff}
+           "ms_per_step": per_step, "max_rel_diff": coordinator.steps.records.max_rel_diff}
     if args.json:
         print(json.dumps(out, indent=2))
         return

@@ -124,8 +124,8 @@ def test_a_complete_run_acknowledges_every_step_and_matches_the_centralized_filt
         assert run.step(k) == [k]
         # the states it assembled from the estimates are each subsystem's own, bit for bit
         for i, f in enumerate(run.plan.subsystems, start=1):
-            assert run.coord.checkpoints[i][0] == k + 1
-            np.testing.assert_array_equal(run.coord.checkpoints[i][1], f.x)
+            assert run.coord.steps.checkpoints[i][0] == k + 1
+            np.testing.assert_array_equal(run.coord.steps.checkpoints[i][1], f.x)
     assert run.coord.phase is Phase.COMPLETED
     acks = [step for command, step in run.transport.controls() if command is wire.Command.ACK]
     assert acks == list(range(20))
@@ -237,7 +237,7 @@ def test_the_null_dashboard_takes_every_call_the_coordinator_makes():
     run = Run(steps=3)
     assert isinstance(run.coord.dashboard, NullDashboard)
     # nothing needs the covariance as the run goes: the check is made after it, no reference beside it
-    assert run.coord.check is CheckKind.AFTER and run.coord.reference is None
+    assert run.coord.check is CheckKind.AFTER and run.coord.steps.reference is None
     run.ready_all()
     run.tick()
     for k in range(3):
@@ -342,9 +342,9 @@ def test_a_steps_latency_splits_at_the_estimate_that_arrived_last(monkeypatch):
     run.deliver(second, 1, subsystem_name(2), t_ns=1_200_000)
     clock[0] = 2_050_000
     assert run.tick() == [0]
-    parts = run.coord.records.latency_parts_summary()
+    parts = run.coord.steps.records.latency_parts_summary()
     assert parts == pytest.approx({"to_last_estimate": 0.2, "estimate_trip": 0.7, "coordinator": 0.15}, abs=1e-12)
-    assert run.coord.records.latency_summary()["median"] == pytest.approx(sum(parts.values()), abs=1e-12)
+    assert run.coord.steps.records.latency_summary()["median"] == pytest.approx(sum(parts.values()), abs=1e-12)
     assert run.coord.report((0, 0, 0), {})["latency_parts_ms"] == parts
 
 
@@ -352,7 +352,7 @@ def test_the_records_stay_bounded_however_long_the_run():
     """A run of 10^9 steps builds a coordinator whose records are a few hundred rows."""
     spec = RunSpec(duration_s=1e8, rate_hz=10.0)
     coord = Coordinator(FakeTransport(), spec.config(), spec)
-    assert coord.records.contracted.shape[0] < 1000 and coord.config.steps == 10**9
+    assert coord.steps.records.contracted.shape[0] < 1000 and coord.config.steps == 10**9
 
 
 @pytest.mark.parametrize("design", ["paper", "structured", "weighted"])

@@ -41,16 +41,9 @@ TRIM_THRESHOLD_BYTES = 256 * 1024 * 1024
 
 def heap_for_large_arrays() -> bool:
     """Keep large temporaries on the heap (glibc ``mallopt``); True if the settings took."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
-    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(mallopt(M_TRIM_THRESHOLD,
-                                                                                 TRIM_THRESHOLD_BYTES))
+    libc = _libc()
+    return libc is not None and bool(libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) \
+        and bool(libc.mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
 
 
 #: the coordinator's and the source's blocks from this size are mapped apart and unmapped when

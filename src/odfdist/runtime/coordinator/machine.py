@@ -141,18 +141,6 @@ class Coordinator:
     def step(self) -> int:
         return self.steps.step
 
-    @property
-    def records(self):
-        return self.steps.records
-
-    @property
-    def checkpoints(self) -> dict:
-        return self.steps.checkpoints
-
-    @property
-    def reference(self):
-        return self.steps.reference
-
     def contracted_at(self, k: int) -> np.ndarray:
         return self.steps.contracted_at(k)
 
@@ -364,7 +352,7 @@ class Coordinator:
 
     def latency_window_done(self, upto: int) -> None:
         """One event per ``--latency-window`` steps: what a soak reads (runtime.events)."""
-        w = self.records.window_summary()
+        w = self.steps.records.window_summary()
         emit(LatencyEvent(upto - self.spec.latency_window, upto, w["median"], w["p99"], w["max"]))
 
     def _recover(self, now: float) -> None:

@@ -47,12 +47,12 @@ class Replies:
         coord = self.coord
         tail = key.rsplit("/", 1)[1]
         index = int(tail) if tail.isascii() and tail.isdigit() else -1
-        if index not in coord.checkpoints:
+        if index not in coord.steps.checkpoints:
             return None
-        step, x = coord.checkpoints[index]
+        step, x = coord.steps.checkpoints[index]
         P = np.zeros((0, 0))
-        if coord.config.mode == "time-varying" and coord.reference is not None:
-            covs = coord.reference.subsystem_covariances(step)
+        if coord.config.mode == "time-varying" and coord.steps.reference is not None:
+            covs = coord.steps.reference.subsystem_covariances(step)
             if covs is None:
                 return None
             P = covs[index - 1]
