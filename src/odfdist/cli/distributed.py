@@ -409,8 +409,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     add_system_option(p)
     p.add_argument("--check", default="every", metavar="every|N|off",
                    help="compare the contracted estimate with the centralized filter at every step (its whole "
-                        "trajectory beside the run), at every N-th step (the centralized update from the "
-                        "contracted prior: a large run's check costs nothing between), or never")
+                        "trajectory, run after the stepping on the logged measurements, or beside the run where "
+                        "its covariance is needed as it goes: an IMU run, the dashboard), at every N-th step (the "
+                        "centralized update from the contracted prior), or never; the report's check says which")
     add_design_option(p)
     p.add_argument("--duration-s", type=float, default=600.0, help="length of the run in data time, s")
     p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
