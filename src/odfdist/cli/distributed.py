@@ -304,7 +304,7 @@ def cpu_lines(st: dict, cores: int) -> list[str]:
         return []
     subsystems = [v for k, v in per.items() if k.startswith("subsystem-")]
     return [f"  CPU a step while stepping (every thread): all processes {st['all_processes_cpu_ms']:.3g} ms "
-            f"({fmt(st['cpu_over_full_step'], '.2f')} of the centralized step), the cores "
+            f"({fmt(st['cpu_over_full_step'], '.3g')}x the centralized step), the cores "
             f"{fmt(100 * st['cores_busy'] if st['cores_busy'] is not None else None, '.0f')} % busy: coordinator "
             f"{per['coordinator']:.3g} ms, source {per['source']:.3g} ms, subsystems {min(subsystems):.3g} to "
             f"{max(subsystems):.3g} ms each; the bound they set on {cores} cores: {fmt(st['cpu_bound'], '.3g')}"]
