@@ -449,3 +449,29 @@ def test_the_check_is_made_beside_the_run_only_where_the_covariance_is_needed_as
     assert CheckKind.of(1, covariance_in_run=True) is CheckKind.BESIDE
     assert CheckKind.of(10, covariance_in_run=True) is CheckKind.SAMPLED
     assert CheckKind.of(0, covariance_in_run=True) is CheckKind.OFF
+
+
+def test_the_report_gives_every_process_cpu_a_step_and_never_trusts_a_bad_figure():
+    """Each service's final status carries its CPU while stepping and its steps (service.SteppingCpu):
+    the report divides them (ms a step) and sums them only when every one is a figure; a negative,
+    a string or a missing one is None, never a number made up."""
+    run = Run(steps=4)
+    run.ready_all()
+    run.tick()
+    for k in range(4):
+        run.step(k)
+    names = run.coord.roster.expected
+    figures = {name: {"stepping_cpu_s": 0.004 * (i + 1), "stepping_steps": 4} for i, name in enumerate(names)}
+    for name, detail in figures.items():
+        run.deliver(wire.Status(wire.ServiceState.DONE, 1, detail), 0, name)
+    step = run.coord.report((0, 0, 0), {})["speedup"]["step"]
+    for name, detail in figures.items():
+        assert step["process_cpu_ms"][name] == pytest.approx(1e3 * detail["stepping_cpu_s"] / 4)
+    coordinator_ms = step["process_cpu_ms"]["coordinator"]
+    assert coordinator_ms is not None and coordinator_ms >= 0
+    assert step["all_processes_cpu_ms"] == pytest.approx(coordinator_ms + sum(1e3 * d["stepping_cpu_s"] / 4
+                                                                              for d in figures.values()))
+    for bad in (-1.0, "0.1", None):
+        run.deliver(wire.Status(wire.ServiceState.DONE, 1, {"stepping_cpu_s": bad, "stepping_steps": 4}), 0, names[1])
+        step = run.coord.report((0, 0, 0), {})["speedup"]["step"]
+        assert step["process_cpu_ms"][names[1]] is None and step["all_processes_cpu_ms"] is None

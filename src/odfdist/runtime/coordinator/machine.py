@@ -109,7 +109,6 @@ class Coordinator:
         self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
         self.K_fixed = self.gains.K_fixed if self.gains is not None else None
         self.N = config.system.measurement_scale
-        self.check_every = config.check_every
         # the estimate's actual error covariance as the run goes: an IMU run's attitude 1 sigma, the
         # dashboard's bands; either keeps the centralized trajectory beside the run
         covariance_in_run = self.dashboard.active or prepared is not None
