@@ -75,8 +75,8 @@ def sample(stop: threading.Event, series: dict, names: dict, threads: dict) -> N
             if not entry.name.isdigit():
                 continue
             try:
-                name = names.get(entry.name) or service_name(
-                    (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"))
+                # read every time: a child seen between its fork and its exec still shows launch's command
+                name = service_name((entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"))
                 if name is None:
                     continue
                 total = cpu_s(entry / "stat", ticks)
