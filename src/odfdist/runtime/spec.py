@@ -225,7 +225,7 @@ class RunSpec:
     not used, rate_hz is the filter's rate); system : any linear system instead of the scenario
     (``chain:n=400,k=8`` or a .toml / .npz file, :mod:`odfdist.model.general`); check_every : compare
     the contracted estimate with the centralized one at every step (1: the centralized filter's
-    whole trajectory beside the run), at every N-th step (N > 1: the centralized update from
+    whole trajectory, after the stepping or beside it: runtime.coordinator.check), at every N-th step (N > 1: the centralized update from
     the contracted prior, so that the check costs nothing between), or never (0); design : the
     ODF's steady-state gain (fixed mode): ``paper`` (each subsystem's own ARE), ``structured``
     (computed by the coordinator, each subsystem applies its rows), ``weighted`` (the paper's
