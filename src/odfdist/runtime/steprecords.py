@@ -86,7 +86,11 @@ class StepRecords:
 
     def compare(self, k: int) -> None:
         """Fold step k's contracted-minus-centralized difference into the running maxima."""
-        c, x = self.centralized[self.row(k)], self.contracted[self.row(k)]
+        self.fold(self.contracted[self.row(k)], self.centralized[self.row(k)])
+
+    def fold(self, x: np.ndarray, c: np.ndarray) -> None:
+        """Fold one step's contracted x^ against the centralized x^_c into the running maxima:
+        max |x^ - x^_c| and that over max |x^_c|."""
         diff = float(np.abs(x - c).max())
         self.max_abs_diff = max(self.max_abs_diff, diff)
         self.max_rel_diff = max(self.max_rel_diff, diff / max(float(np.abs(c).max()), 1e-300))

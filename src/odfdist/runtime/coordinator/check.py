@@ -20,9 +20,8 @@ from __future__ import annotations
 import enum
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -117,26 +116,13 @@ class CheckLog:
         self.file.close()
 
 
-@dataclass(frozen=True)
-class CheckResult:
-    """The after-run comparison: steps compared, the largest |x^ - x^_c| and its relative size."""
-
-    steps: int
-    max_abs_diff: float
-    max_rel_diff: float
-
-
-def check_after(log: CheckLog, reference) -> CheckResult:
+def check_after(log: CheckLog, reference, fold: Callable[[np.ndarray, np.ndarray], None]) -> int:
     """Run the centralized estimator (filters.distributed.CentralizedReference, fresh) over the
-    logged measurements and compare its x^_c,(k+1) with the logged contracted x^_(k+1) at every
-    step: max |x^ - x^_c| and that over max |x^_c| (as StepRecords.compare folds a step in)."""
-    max_abs = max_rel = 0.0
+    logged measurements and hand ``fold`` (steprecords.StepRecords.fold, as the in-run check folds
+    a step in) each logged contracted x^_(k+1) with its x^_c,(k+1); returns the steps compared."""
     steps = 0
     for z_block, x_block in log.chunks():
         for z, x in zip(z_block, x_block):
-            c = reference.step(z)
-            diff = float(np.abs(x - c).max())
-            max_abs = max(max_abs, diff)
-            max_rel = max(max_rel, diff / max(float(np.abs(c).max()), 1e-300))
+            fold(x, reference.step(z))
             steps += 1
-    return CheckResult(steps, max_abs, max_rel)
+    return steps

@@ -131,7 +131,6 @@ class Coordinator:
         self.t_begin = self.t_running = self.t_end = 0.0
         self.last_progress = self.last_nudge = 0.0
         self.ended_early: str | None = None   # a live run told to end (Ctrl-C): why, and where
-        self.check_result = None          # check.CheckResult of the after-run check, once made
         self.cpu = SteppingCpu()          # this process's CPU while the run steps (the report's process_cpu_ms)
         self.cpu_from = 0                 # the step it began at (a resumed coordinator's)
 
@@ -394,9 +393,7 @@ class Coordinator:
 
     def finish_check(self) -> None:
         """The after-run check (CheckKind.AFTER), once: its differences join the records' maxima."""
-        if self.check_result is not None or self.check is not CheckKind.AFTER:
-            return
-        self.check_result = self.steps.finish_check()
+        self.steps.finish_check()
 
     def waiting_for(self) -> list[str]:
         """The services whose message the current step still lacks (launch restarts one that stalls)."""

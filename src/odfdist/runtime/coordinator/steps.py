@@ -20,7 +20,7 @@ from .. import wire
 from ..runconfig import RunConfig
 from ..savedstate import NO_REFERENCE, SavedState
 from ..steprecords import StepRecord, StepRecords
-from .check import CheckKind, CheckLog, CheckResult, check_after
+from .check import CheckKind, CheckLog, check_after
 
 TIMED_STEPS = 200   # measurements kept for timing the centralized filter's step after the run
 
@@ -211,20 +211,16 @@ class StepAssembler:
         self.records.centralized[self.records.row(k + 1)] = self.model.Phi @ prior + self.B @ (K @ nu)
         return None
 
-    def finish_check(self) -> CheckResult | None:
-        """The after-run check (CheckKind.AFTER), once: the centralized trajectory from z_0 over the
-        logged steps, folded into the records' maxima; None for the other kinds."""
+    def finish_check(self) -> None:
+        """The after-run check (CheckKind.AFTER), once (the log is let go of after it): the
+        centralized trajectory from z_0 over the logged steps, folded into the records' maxima;
+        nothing for the other kinds."""
         if self.log is None:
-            return None
+            return
         reference = CentralizedReference(self.parts, self.config.P0, K=self.K_fixed)
-        result = check_after(self.log, reference)
-        records = self.records
-        records.max_abs_diff = max(records.max_abs_diff, result.max_abs_diff)
-        records.max_rel_diff = max(records.max_rel_diff, result.max_rel_diff)
-        self.checked = result.steps
+        self.checked = check_after(self.log, reference, self.records.fold)
         self.log.close()
         self.log = None
-        return result
 
     def waiting_for(self) -> list[int] | None:
         """The subsystems (1-based) whose estimate the current step still lacks; None where its
