@@ -522,22 +522,25 @@ class Reservoir:
 
 class SteppingCpu:
     """This process's CPU time (every thread: its loop, Zenoh's, the callbacks'), s, while it steps:
-    from :meth:`begin` (its first step) to the last :meth:`mark`, with the steps done by then, so
+    from :meth:`begin` (its first step) to the last :meth:`mark`, with the steps done in between, so
     that the report can put every process's CPU a step side by side (runreport.cpu_fields)."""
 
     def __init__(self) -> None:
         self.first_s: float | None = None
         self.last_s = 0.0
+        self.from_step = 0   # the run's steps done when this process began (a restarted one's are more)
         self.steps = 0
 
-    def begin(self) -> None:
+    def begin(self, done: int) -> None:
+        """The first step begins, ``done`` of the run's steps done before it (later calls: nothing)."""
         if self.first_s is None:
             self.first_s = self.last_s = time.process_time()
+            self.from_step = done
 
-    def mark(self, steps: int) -> None:
-        """``steps`` steps are done now (counted from :meth:`begin`)."""
+    def mark(self, done: int) -> None:
+        """``done`` of the run's steps are done now."""
         if self.first_s is not None:
-            self.last_s, self.steps = time.process_time(), steps
+            self.last_s, self.steps = time.process_time(), done - self.from_step
 
     def figures(self) -> dict:
         """{"stepping_cpu_s", "stepping_steps"} for a service's final status."""

@@ -364,7 +364,7 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
     t_start = None
     speed = spec.speed
     window = 1 if speed > 0 else spec.window
-    cpu, cpu_from = SteppingCpu(), -1
+    cpu = SteppingCpu()
     # unpaced, the window is refilled once half of it is free (a live stream's steps go as they come)
     refill_at = max(1, window // 2) if recorder is None else 1
     while not stop_event.is_set():
@@ -384,10 +384,9 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
         if advanced:
             store.acknowledge(done)
             acked = done
-            cpu.mark(acked - cpu_from)
+            cpu.mark(acked + 1)
         if t_start is None:  # the first start, or (after a restart of this source) the first ack
-            cpu.begin()
-            cpu_from = acked   # steps acknowledged before this process began (a restarted source)
+            cpu.begin(acked + 1)   # a restarted source begins after the steps acknowledged before it
             t_start = time.monotonic() - (acked + 1) / (config.rate_hz * speed) if speed > 0 else time.monotonic()
         first = max(sent_upto + 1, acked + 1) if advanced else acked + 1   # a repeat: all unacknowledged again
         free = acked + 1 + window - first   # the window's free places

@@ -67,7 +67,7 @@ class SubsystemService:
         self.filter = config.filter
         self.setup_time_s = setup_time_s
         self.gain_time_s: float | None = None
-        self.step = self.start_step = 0   # start_step: where this process began (a restarted one: its checkpoint)
+        self.step = 0
         self.measurements: dict[int, np.ndarray] = {}
         self.exchanges: dict[int, dict[int, np.ndarray]] = {}   # step -> {sender: contribution}
         self.own: np.ndarray | None = None   # the current step's own advance, once its correction is made
@@ -137,7 +137,7 @@ class SubsystemService:
             self.filter.restore(msg.body.x, P)
         except ValueError as exc:
             raise ServiceError(f"checkpoint from the coordinator does not fit subsystem {self.index}: {exc}") from None
-        self.step = self.start_step = msg.step
+        self.step = msg.step
         self.own = None
         self.measurements = {k: v for k, v in self.measurements.items() if k >= self.step}
         self.sent = {k: v for k, v in self.sent.items() if k >= self.step - HISTORY}
@@ -233,7 +233,7 @@ class SubsystemService:
         f = self.filter
         k = self.step
         if self.own is None and k in self.measurements:
-            self.cpu.begin()
+            self.cpu.begin(k)
             t0, put0 = time.thread_time(), self.svc.put_cpu_s
             z = self.measurements.pop(k)
             self.used[k] = z
@@ -274,7 +274,7 @@ class SubsystemService:
         self.resent.pop(k - HISTORY, None)
         self.compute.add_second(time.thread_time() - t0)
         self.step = k + 1
-        self.cpu.mark(self.step - self.start_step)
+        self.cpu.mark(self.step)
         return True
 
     def should_flush(self) -> bool:

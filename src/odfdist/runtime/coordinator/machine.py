@@ -132,7 +132,6 @@ class Coordinator:
         self.last_progress = self.last_nudge = 0.0
         self.ended_early: str | None = None   # a live run told to end (Ctrl-C): why, and where
         self.cpu = SteppingCpu()          # this process's CPU while the run steps (the report's process_cpu_ms)
-        self.cpu_from = 0                 # the step it began at (a resumed coordinator's)
 
     # ---------------------------------------------------------------- the parts' state, read through
     @property
@@ -177,9 +176,7 @@ class Coordinator:
             self._start_running(now)
 
     def _start_running(self, now: float) -> None:
-        if self.cpu.first_s is None:
-            self.cpu.begin()
-            self.cpu_from = self.step
+        self.cpu.begin(self.step)   # a resumed coordinator's first step is the one it resumed at
         self._set_phase(Phase.RUNNING, now)
         self.last_progress = self.last_nudge = now
         self._send_control(wire.Command.START, self.step)
@@ -300,7 +297,7 @@ class Coordinator:
             self.persist()  # before the ack: a successor never resumes behind what was acknowledged
             self.last_progress = now
             self._send_control(wire.Command.ACK, completed[-1])   # to the source: every step up to it
-            self.cpu.mark(self.step - self.cpu_from)
+            self.cpu.mark(self.step)
             self._after_steps(completed)
         if self.attitude is not None:
             self.attitude.publish_due()   # tried at every tick: a live stream's samples of its step may come late
