@@ -52,9 +52,10 @@ DOUBLING_FROM_N = 128
 TAYLOR_TERMS = 14    # of the integrals over the first, short interval h (2 h |A|_1 <= 1/2)
 
 
-def integrals_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Qd, M), both (n, n): Qd = int_0^dt e^(A s) W e^(A^T s) ds and M = int_0^dt e^(A s) ds, by
-    scaling and doubling (the same integrals as Van Loan's exponentials, to rounding):
+def integrals_by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float) -> tuple[np.ndarray | None, np.ndarray]:
+    """(Qd, M), both (n, n): Qd = int_0^dt e^(A s) W e^(A^T s) ds (None for W None: M alone) and
+    M = int_0^dt e^(A s) ds, by scaling and doubling (the same integrals as Van Loan's
+    exponentials, to rounding):
 
     * on h = dt / 2^j with 2 h |A|_1 <= 1/2, their Taylor series, TAYLOR_TERMS terms each:
       Qd(h) = sum_k h^(k+1) / (k+1)! L^k(W) with L(X) = A X + X A^T (symmetric, so one product a
@@ -63,26 +64,34 @@ def integrals_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np
       M(2h) = M(h) + Phi(h) M(h), Phi(2h) = Phi(h)^2, with Phi(h) = e^(A h).
     """
     A = np.asarray(A, dtype=float)
-    W = np.asarray(W, dtype=float)
+    if not dt_s > 0:
+        raise InputError(f"dt_s: {dt_s!r} must be > 0")
     norm = float(np.abs(A).sum(axis=0).max()) * dt_s
     doublings = max(0, int(np.ceil(np.log2(max(4.0 * norm, 1e-300)))))
     h = dt_s / 2.0 ** doublings
     n = A.shape[0]
     Phi = expm(A * h)   # first, so that its temporaries are gone before the series' arrays exist
-    term_q, term_m = 0.5 * (W + W.T), np.eye(n)
-    Qd, M = h * term_q, h * term_m
+    term_m = np.eye(n)
+    M = h * term_m
+    term_q = Qd = None
+    if W is not None:
+        W = np.asarray(W, dtype=float)
+        term_q = 0.5 * (W + W.T)
+        Qd = h * term_q
     for k in range(1, TAYLOR_TERMS):
-        AX = A @ term_q
-        term_q = (AX + AX.T) * (h / (k + 1))
         term_m = (A @ term_m) * (h / (k + 1))
-        Qd += h * term_q
         M += h * term_m
-    del term_q, term_m, AX
+        if Qd is not None:
+            AX = A @ term_q
+            term_q = (AX + AX.T) * (h / (k + 1))
+            Qd += h * term_q
+    del term_q, term_m
     for _ in range(doublings):
-        Qd = Qd + Phi @ Qd @ Phi.T
+        if Qd is not None:
+            Qd = Qd + Phi @ Qd @ Phi.T
         M = M + Phi @ M
         Phi = Phi @ Phi
-    return 0.5 * (Qd + Qd.T), M
+    return (None if Qd is None else 0.5 * (Qd + Qd.T)), M
 
 
 def zoh_integral(A: np.ndarray, dt_s: float) -> np.ndarray:
@@ -118,8 +127,6 @@ def discretize(A, W, C, R, dt_s: float) -> DiscreteModel:
         Phi, Qd = van_loan(A, W, dt_s)
         M = zoh_integral(A, dt_s)
     else:
-        if not dt_s > 0:
-            raise InputError(f"dt_s: {dt_s!r} must be > 0")
         Qd, M = integrals_by_doubling(A, W, dt_s)
         Phi = expm(A * dt_s)
     return DiscreteModel(Phi=Phi, Qd=Qd, M=M, C=np.asarray(C, dtype=float),
@@ -135,7 +142,7 @@ def discretize_transition(A, C, R, dt_s: float, integral: bool) -> DiscreteModel
         M = np.zeros((0, 0))
     elif A.shape[0] < DOUBLING_FROM_N:
         M = zoh_integral(A, dt_s)
-    else:   # the doubling's M, as discretize gives it at this size (its Qd of a zero W costs little)
-        M = integrals_by_doubling(A, np.zeros_like(A), dt_s)[1]
+    else:   # the doubling's M, as discretize gives it at this size
+        M = integrals_by_doubling(A, None, dt_s)[1]
     return DiscreteModel(Phi=expm(A * dt_s), Qd=np.zeros((0, 0)), M=M, C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))

@@ -53,10 +53,7 @@ KINDS = {cls.KIND: cls for cls in (ProgressEvent, DashboardEvent, LatencyEvent)}
 
 def event_line(event: Event) -> str:
     """The event as its one line (no newline)."""
-    fields_ = asdict(event)
-    if isinstance(event, ProgressEvent):
-        fields_["waiting"] = list(event.waiting)
-    return json.dumps({"odfdist_event": event.KIND, "v": EVENTS_VERSION, **fields_})
+    return json.dumps({"odfdist_event": event.KIND, "v": EVENTS_VERSION, **asdict(event)})   # tuples as lists
 
 
 def emit(event: Event) -> None:

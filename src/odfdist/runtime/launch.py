@@ -24,9 +24,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from .events import DashboardEvent, ProgressEvent, parse_event
 from ..errors import OdfdistError
 from ..model.checks import output_folder
+from .events import DashboardEvent, ProgressEvent, parse_event
 from .service import PARENT_ENV
 from .linkkeys import LINK_KEYS_ENV
 from .spec import RUN_KEY_ENV, LaunchSpec

@@ -89,9 +89,16 @@ class StepAssembler:
         self.checkpoints = {i: (0, np.zeros(len(config.subsystems[i - 1]))) for i in range(1, self.K + 1)}
 
     # ---------------------------------------------------------------- messages
-    def take_measurement(self, k: int, z: np.ndarray, t_ns: int) -> Taken:
+    def _beyond(self, k: int) -> Taken | None:
+        """A message for a step past the run's last, or more than STEP_WINDOW ahead: not buffered."""
         if k >= self.config.steps or k > self.step + wire.STEP_WINDOW:
             return Taken("step" if k >= self.config.steps else "window")
+        return None
+
+    def take_measurement(self, k: int, z: np.ndarray, t_ns: int) -> Taken:
+        beyond = self._beyond(k)
+        if beyond is not None:
+            return beyond
         rec = self.pending.get(k)
         recent = self.step - self.records.capacity < k < self.step
         known = rec.z if rec is not None and rec.z is not None else (
@@ -114,8 +121,9 @@ class StepAssembler:
                                        "do not fit")
         if k < self.step:
             return Taken("late")
-        if k >= self.config.steps or k > self.step + wire.STEP_WINDOW:
-            return Taken("step" if k >= self.config.steps else "window")
+        beyond = self._beyond(k)
+        if beyond is not None:
+            return beyond
         rec = self.pending.setdefault(k, StepRecord())
         if index in rec.estimates:
             first = rec.estimates[index]
