@@ -7,7 +7,8 @@ Runs ``odfdist launch --json`` with the options after ``--`` and samples every o
 processes' CPU time (user + system, /proc/<pid>/stat) every 0.25 s.  The stepping part is
 taken as the longest stretch of seconds in which the subsystems together use more than a
 tenth of a core, cut to the run's own wall time (after it the subsystems time their arithmetic and the
-coordinator checks the run), less its first and last second; over it, each service's CPU in
+coordinator checks the run), less its first and last second; where the report says when its stepping
+began (``stepping_began_unix_s``), exactly its stepping less a second at either end; over it, each service's CPU in
 cores and in milliseconds per step (at the run's steps per second), and the sum beside the
 machine's cores: where the sum is near the cores, the run is bound by the CPU its messages
 and steps cost, not by the trips in a row.
@@ -70,7 +71,7 @@ def thread_groups(entry: Path, ticks: int) -> dict[str, float]:
 def sample(stop: threading.Event, series: dict, names: dict, threads: dict) -> None:
     ticks = os.sysconf("SC_CLK_TCK")
     while not stop.wait(INTERVAL_S):
-        now = time.monotonic()
+        now = time.time()   # the report's stepping_began_unix_s is on this clock
         for entry in Path("/proc").iterdir():
             if not entry.name.isdigit():
                 continue
@@ -136,6 +137,9 @@ def main() -> None:
     # the stepping is the stretch's first wall_s: after it the subsystems time their own step arithmetic
     # and the coordinator checks the run, both busy but no longer stepping
     t0, t1 = start + first + 1.0, min(start + first + length, start + first + report["wall_s"]) - 1.0
+    began = report.get("stepping_began_unix_s")   # a report that says when its stepping began (02cab69's: not)
+    if isinstance(began, (int, float)):
+        t0, t1 = began + 1.0, began + report["wall_s"] - 1.0
     if t1 - t0 < 1.0:
         raise SystemExit("the run stepped for under 3 s: too short to measure (a longer log or --duration-s)")
     rows = sorted(((names[p], cores_used(series[p], t0, t1),

@@ -38,7 +38,7 @@ class RunSummary:
     expected : the services; gain_phase : runtime.gainphase's figures; timings :
     coordinator.timings.CentralizedTimings; wall_s : the stepping's wall time so far; ended : the
     stepping is over; coordinator_cpu : service.SteppingCpu.figures() of the coordinator;
-    alignment : an IMU run's, once it can be reported; stream_spool : a live run's spool path."""
+    alignment : an IMU run's, once it can be reported; stream_spool : a live run's spool path; began_unix_s : when the stepping began (time.time())."""
 
     run_id: str
     config: object
@@ -61,6 +61,7 @@ class RunSummary:
     gain_phase: dict
     timings: object
     wall_s: float
+    began_unix_s: float
     ended: bool
     coordinator_cpu: dict
     ended_early: str | None = None
@@ -242,6 +243,7 @@ def report(run: RunSummary, sent: tuple[int, int, int], faults: dict[str, int]) 
         "source_pid": run.ready.get("source", {}).get("pid"),
         "coordinator_pid": os.getpid(),
         "wall_s": run.wall_s,
+        "stepping_began_unix_s": run.began_unix_s,   # when wall_s starts, the hosts' clock (benchmarks/process_cpu.py)
         "check": {"every": check_label(run.config.check_every), "steps_checked": run.checked,
                   "when": run.check.value, "kind": run.check.describe(run.config.check_every),
                   "note": run.check_note},

@@ -445,6 +445,7 @@ class Coordinator:
             rejected=dict(self.svc.rejected), nudges=self.nudges, recoveries=tuple(roster.recoveries),
             ready=dict(roster.ready), done=dict(roster.done), expected=tuple(roster.expected),
             gain_phase=self.gain_phase, timings=self.timings, wall_s=(self.t_end or self.t_running) - self.t_running,
+            began_unix_s=time.time() - (time.monotonic() - self.t_running),
             ended=bool(self.t_end), coordinator_cpu=self.cpu.figures(), ended_early=self.ended_early,
             alignment=alignment,
             stream_spool=self.spec.imu.path if attitude is not None and attitude.live is not None else None)
