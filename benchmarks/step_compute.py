@@ -125,7 +125,7 @@ def main() -> None:
     times.update(dict.fromkeys(times, 0.0))
     for k in range(WARM_UP, steps):
         step(k)
-    coordinator.finish_check()   # --check 1: the whole trajectory, compared after the stepping (as a run does)
+    coordinator.steps.finish_check()   # --check 1: the whole trajectory, compared after the stepping (as a run does)
     if coordinator.step != steps or not coordinator.steps.checked or coordinator.steps.records.max_rel_diff > 1e-9:
         raise SystemExit(f"the in-process run went wrong: {coordinator.step} of {steps} steps, "
                          f"difference {coordinator.steps.records.max_rel_diff:.3g}")

@@ -169,9 +169,9 @@ def test_a_step_without_progress_is_nudged_then_fails_after_the_step_timeout():
     run.tick(NUDGE_S + 0.01)
     assert run.transport.controls()[sent:] == [(wire.Command.START, 1)]  # the step under way, started again
     assert run.transport.sent[-1][0] == run.coord.svc.keys.control       # on the key every service hears
-    assert run.coord.nudges == 1
+    assert run.coord.pacing.nudges == 1
     run.tick(0.01)                                                      # not again at once
-    assert run.coord.nudges == 1
+    assert run.coord.pacing.nudges == 1
     for _ in range(10):
         run.tick(0.3)
     assert run.coord.phase is Phase.FAILED and "--step-timeout-s" in run.coord.error

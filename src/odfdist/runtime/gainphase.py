@@ -105,6 +105,25 @@ class GainPhase:
             return None
         return self.request(index, g["job"])
 
+    def on_ready(self, index: int, restarted: bool, in_phase: bool, running: bool) -> tuple[tuple[int, wire.GainRequest], ...]:
+        """A subsystem ready with its gain pending: what to ask it.  ``restarted`` during the phase
+        (``in_phase``): the request its predecessor took, again; a restarted subsystem of a run
+        under way (``running``, a design other than the paper's): its design's gain, which it waits
+        for before joining; else nothing (the paper's design solves its own at the start)."""
+        requests: list[tuple[int, wire.GainRequest]] = []
+        if in_phase and restarted:
+            request = self.request_again(index)
+            if request is not None:
+                log.info("subsystem-%d restarted during the gain phase; asking it again", index)
+                requests.append((index, request))
+        if 1 <= index <= self.K and self.config.design != "paper" and running:
+            requests.append((index, self.restart_request(index)))
+        return tuple(requests)
+
+    def missing(self) -> list[int]:
+        """The subsystems whose reply to the current job is still missing."""
+        return sorted(set(range(1, self.K + 1)) - set(self.figures.get("replies", {})))
+
     def begin(self) -> list[tuple[int, wire.GainRequest]]:
         """Start the phase: the requests to send, every subsystem at once."""
         self.figures = {"job": 1, "t0": time.perf_counter(), "replies": {}}

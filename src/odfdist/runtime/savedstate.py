@@ -118,3 +118,22 @@ def read_state(state_dir: Path, run: str, run_hash: str, steps: int) -> SavedSta
         records_meta={k: meta[k] for k in ("max_abs_diff", "max_rel_diff", "latency_seen")},
         received_z=arrays.get("received_z"), nudges=meta["nudges"], recoveries=meta["recoveries"],
         ready=meta["ready"])
+
+
+class StateFile:
+    """A coordinator's ``--state-dir`` for one run and configuration: ``save`` after every completed
+    step (before its acknowledgement), ``load`` once at start-up."""
+
+    def __init__(self, state_dir: Path, run: str, spec, steps: int) -> None:
+        self.state_dir, self.run, self.steps = Path(state_dir), run, steps
+        self.hash = config_hash(spec, steps)
+
+    def save(self, steps_saved: dict, nudges: int, recoveries: list, ready: dict) -> None:
+        """steps_saved : the step assembler's state (StepAssembler.saved())."""
+        write_state(self.state_dir, SavedState(run=self.run, config_hash=self.hash, nudges=nudges,
+                                               recoveries=recoveries, ready=ready, **steps_saved))
+
+    def load(self) -> SavedState | None:
+        """The state a previous coordinator of this run left, or None (refused with a ServiceError
+        naming the file where it cannot be this run's)."""
+        return read_state(self.state_dir, self.run, self.hash, self.steps)

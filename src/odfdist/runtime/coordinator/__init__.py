@@ -15,7 +15,8 @@ The coordinator is split along its concerns, each part an object it owns that re
 
 from .check import CheckKind
 from .loop import main, run_coordinator
-from .machine import NUDGE_S, Coordinator, NullDashboard, Phase
+from .machine import Coordinator, NullDashboard, Phase
+from .pacing import NUDGE_S
 from .queries import serve_queries
 
 __all__ = ["CheckKind", "Coordinator", "NUDGE_S", "NullDashboard", "Phase", "main", "run_coordinator",

@@ -118,3 +118,18 @@ class AttitudeTracker:
                                final_P * S2)
         t_s = self._time_s(step)
         self.out.put(step, t_s, self.stamp_ns(t_s), attitude, final=True)
+
+    def alignment(self, step: int, final_P: np.ndarray | None, n_measurements: int):
+        """The run's answer for the report (runreport.AlignmentInputs) at its last completed step, in
+        natural units, or None where there is no final covariance."""
+        from ..runreport import AlignmentInputs
+
+        if final_P is None:
+            return None
+        return AlignmentInputs(self.prepared, self.steps.contracted_at(step) * self.S, final_P * np.outer(self.S, self.S),
+                               np.array(self.steps.received_z).reshape(-1, n_measurements))
+
+    def can_end_early(self, step: int) -> bool:
+        """Whether a live run may end at ``step`` (launch's Ctrl-C) with a report: at least 10 steps,
+        and that step's covariance at hand."""
+        return self.live is not None and step >= 10 and step in self.steps.recent_P

@@ -21,24 +21,23 @@ import numpy as np
 
 from ...filters.distributed import NextStates, build_subsystem, plan_parts
 from .. import runreport, wire
-from ..events import LatencyEvent, emit
 from ..gainphase import GainEvent, GainOutcome, GainPhase
 from ..keys import Keys, sender_index, subsystem_name
 from ..runconfig import RunConfig
-from ..savedstate import SavedState, config_hash, read_state, write_state
+from ..savedstate import StateFile
 from ..service import LivelinessChange, Received, Rejected, SteppingCpu
 from ..spec import RunSpec
 from ..steprecords import check_record_size
 from ..steptrace import StepTrace
 from .attitude import AttitudeTracker
 from .check import CheckKind
-from .feed import DashboardFeed
+from .feed import AfterAck, DashboardFeed
+from .pacing import Pacing
 from .roster import ServiceRoster
 from .steps import StepAssembler, Taken
 from .timings import CentralizedTimings
 
 log = logging.getLogger("odfdist")
-NUDGE_S = 0.25   # no step completed for this long: repeat the last control message
 
 
 class Phase(enum.Enum):
@@ -82,6 +81,14 @@ class NullDashboard:
         pass
 
 
+def plan_run(config: RunConfig, scaled) -> tuple[dict, list]:
+    """The run's decomposition and solves (filters.distributed.plan_parts) and every subsystem's
+    filter as it will run: its configuration is served from them, and the next states are
+    assembled from the estimates each publishes with its exchanges."""
+    parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
+    return parts, [build_subsystem(parts, i, config.P0) for i in range(config.n_subsystems)]
+
+
 class Coordinator:
     """The run's state machine: phase, services, counters; its parts beside it."""
 
@@ -100,12 +107,8 @@ class Coordinator:
         self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
         self.S = config.system.state_scale
-        parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
-        self.parts = parts
-        self.dec = parts["decomposition"]
-        # every subsystem's filter as it will run (its configuration is served from them), and how
-        # the next states are assembled from the estimates each publishes with its exchanges
-        self.filters = [build_subsystem(parts, i, config.P0) for i in range(config.n_subsystems)]
+        self.parts, self.filters = plan_run(config, scaled)
+        parts, self.dec = self.parts, self.parts["decomposition"]
         self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
         self.K_fixed = self.gains.K_fixed if self.gains is not None else None
         self.N = config.system.measurement_scale
@@ -120,16 +123,17 @@ class Coordinator:
             if prepared is not None else None
         self.feed = DashboardFeed(self.dashboard, self.steps, self.attitude, scaled.C, self.S, self.N) \
             if self.dashboard.active else None
+        self.after_ack = AfterAck(self.steps, self.feed, self.attitude, self.dashboard.every if self.feed else 1,
+                                  spec.latency_window, config.steps)
         self.timings = CentralizedTimings(centralized)
         self.K = config.n_subsystems
-        self.state_dir = state_dir
+        self.state_file = StateFile(state_dir, svc.run, spec, config.steps) if state_dir is not None else None
         self.roster = ServiceRoster(self.K)
-        self.nudges = 0
+        self.pacing = Pacing(spec.step_timeout_s)
         self.phase = Phase.WAITING
         self.error: str | None = None
         self.integrity: list[str] = []   # conflicting messages seen: the run cannot be trusted
         self.t_begin = self.t_running = self.t_end = 0.0
-        self.last_progress = self.last_nudge = 0.0
         self.ended_early: str | None = None   # a live run told to end (Ctrl-C): why, and where
         self.cpu = SteppingCpu()          # this process's CPU while the run steps (the report's process_cpu_ms)
 
@@ -178,7 +182,7 @@ class Coordinator:
     def _start_running(self, now: float) -> None:
         self.cpu.begin(self.step)   # a resumed coordinator's first step is the one it resumed at
         self._set_phase(Phase.RUNNING, now)
-        self.last_progress = self.last_nudge = now
+        self.pacing.began(now)
         self._send_control(wire.Command.START, self.step)
 
     # ---------------------------------------------------------------- inputs
@@ -192,10 +196,8 @@ class Coordinator:
         elif isinstance(body, wire.Estimate):
             taken = self.steps.take_estimate(msg.step - 1, msg.sender, sender_index(msg.sender), body, msg.t_ns)
             self._taken(taken, msg.sender, now)
-            if taken.reason is None and self.dashboard.active:
-                rec = self.steps.pending.get(msg.step - 1)
-                latency = (msg.t_ns - rec.t_measurement_ns) / 1e6 if rec is not None and rec.t_measurement_ns else None
-                self.dashboard.subsystem(msg.sender, step=msg.step, latency_ms=latency)
+            if taken.reason is None and self.feed is not None:
+                self.feed.estimate_taken(msg.sender, msg.step, msg.t_ns)
         elif isinstance(body, wire.GainReply):
             self._on_gain_reply(msg, body, now)
 
@@ -214,25 +216,12 @@ class Coordinator:
     def _on_status(self, msg: wire.Message, body: wire.Status) -> None:
         entry = {"pid": body.pid, **body.detail}
         restarted = self.roster.status(msg.sender, body.state is wire.ServiceState.READY, entry)
-        index = sender_index(msg.sender)
-        if body.state is not wire.ServiceState.READY or not entry.get("gain_pending"):
-            return
-        if self.phase is Phase.GAINS and restarted:
-            # restarted during the gain phase: the request its predecessor took, again
-            request = self.gains.request_again(index)
-            if request is not None:
-                log.info("%s restarted during the gain phase; asking it again", msg.sender)
-                self.svc.send(self.svc.keys.gain_request(index), request, 0)
-        if 1 <= index <= self.K and self.config.design != "paper" and self.phase in (Phase.RUNNING, Phase.PAUSED):
-            # a restarted subsystem: its design's gain again (it waits for it before joining)
-            self.svc.send(self.svc.keys.gain_request(index), self.gains.restart_request(index), 0)
+        if body.state is wire.ServiceState.READY and entry.get("gain_pending") and self.gains is not None:
+            self._send_gain_requests(self.gains.on_ready(sender_index(msg.sender), restarted,
+                                                         self.phase is Phase.GAINS,
+                                                         self.phase in (Phase.RUNNING, Phase.PAUSED)))
 
     # ---------------------------------------------------------------- gain phase
-    @property
-    def gain_phase(self) -> dict:
-        """The gain phase's figures (runtime.gainphase), empty outside fixed mode."""
-        return self.gains.figures if self.gains is not None else {}
-
     def _begin_gains(self, now: float) -> None:
         """Every service is ready: time the centralized ARE in its own process (the services idle),
         then ask every subsystem for its own gain at once (eq. 3-12 on its subsystem model)."""
@@ -240,7 +229,10 @@ class Coordinator:
             self.dashboard.speedup(self.speedup())
         requests = self.gains.begin()
         self._set_phase(Phase.GAINS, now)
-        self.last_progress = now
+        self.pacing.progressed(now)
+        self._send_gain_requests(requests)
+
+    def _send_gain_requests(self, requests) -> None:
         for i, request in requests:
             self.svc.send(self.svc.keys.gain_request(i), request, 0)
 
@@ -252,8 +244,7 @@ class Coordinator:
         elif outcome.event is GainEvent.FAILED:
             self._fail(now, outcome.text)
         elif outcome.event is GainEvent.NEXT:
-            for i, request in outcome.requests:
-                self.svc.send(self.svc.keys.gain_request(i), request, 0)
+            self._send_gain_requests(outcome.requests)
         elif outcome.event is GainEvent.DONE:
             self.dashboard.speedup(self.speedup())
             self.t_running = now   # the run's wall time starts with its first step, after the gain phase
@@ -280,9 +271,8 @@ class Coordinator:
             self._tick_waiting(now)
             return []
         if self.phase is Phase.GAINS:
-            if now - self.last_progress > self.spec.step_timeout_s:
-                missing = sorted(set(range(1, self.K + 1)) - set(self.gain_phase["replies"]))
-                self._fail(now, f"gain phase: no gain from subsystem(s) {missing} within --step-timeout-s "
+            if self.pacing.stalled(now):
+                self._fail(now, f"gain phase: no gain from subsystem(s) {self.gains.missing()} within --step-timeout-s "
                                 f"{self.spec.step_timeout_s:g}")
             return []
         if self.phase is Phase.PAUSED:
@@ -295,10 +285,10 @@ class Coordinator:
             self.svc.trace.mark("step completed", k)
         if completed:
             self.persist()  # before the ack: a successor never resumes behind what was acknowledged
-            self.last_progress = now
+            self.pacing.progressed(now)
             self._send_control(wire.Command.ACK, completed[-1])   # to the source: every step up to it
             self.cpu.mark(self.step)
-            self._after_steps(completed)
+            self.after_ack.completed(completed)
         if self.attitude is not None:
             self.attitude.publish_due()   # tried at every tick: a live stream's samples of its step may come late
         if done.failure:
@@ -308,16 +298,14 @@ class Coordinator:
         if self.step >= self.config.steps:
             self._set_phase(Phase.COMPLETED, now)
             return completed
-        if not completed and now - self.last_progress > NUDGE_S and now - self.last_nudge > NUDGE_S:
+        if not completed and self.pacing.nudge_due(now):
             # a message was lost (or a declaration was not yet known when it was sent): repeat
             # the last control message; every service handles repeats idempotently
-            self.nudges += 1
-            self.last_nudge = now
             # a start at the step under way: to the source it means what the ack of the step before
             # does (repeat what is unacknowledged), and unlike the ack, which only the source hears,
             # it reaches a subsystem that restarted and missed the run's start
             self._send_control(wire.Command.START, self.step)
-        if now - self.last_progress > self.spec.step_timeout_s:
+        if self.pacing.stalled(now):
             self._fail(now, f"no progress for --step-timeout-s {self.spec.step_timeout_s:g} at step {self.step}")
         return completed
 
@@ -334,47 +322,25 @@ class Coordinator:
         elif now - self.t_begin > self.spec.ready_timeout_s:
             self._fail(now, f"not ready within --ready-timeout-s {self.spec.ready_timeout_s:g}: {missing}")
 
-    def _after_steps(self, completed: list[int]) -> None:
-        """What follows the acknowledgement, off the step's path: the dashboard's points (at its
-        own rate), the attitude (at most every 0.1 s), the soak's latency windows."""
-        for k in completed:
-            if self.feed is not None and ((k + 1) % self.dashboard.every == 0 or k + 1 == self.config.steps):
-                self.feed.record(k)
-            if self.spec.latency_window and (k + 1) % self.spec.latency_window == 0:
-                self.latency_window_done(k + 1)
-        if self.attitude is not None:
-            self.attitude.completed(completed[-1], self.contracted_at(completed[-1] + 1))
-
-    def latency_window_done(self, upto: int) -> None:
-        """One event per ``--latency-window`` steps: what a soak reads (runtime.events)."""
-        w = self.steps.records.window_summary()
-        emit(LatencyEvent(upto - self.spec.latency_window, upto, w["median"], w["p99"], w["max"]))
-
     def _recover(self, now: float) -> None:
-        """Alive again: a restarted service restores its checkpoint before it declares its
-        liveliness token, and a reconnected one never lost its state."""
-        for service, gone_s in self.roster.back(now, self.step):
+        recovery = self.roster.recover(now, self.step, self.spec.recover_timeout_s)
+        for service, gone_s in recovery.back:
             log.info("%s is back after %.2f s; resuming at step %d", service, gone_s, self.step)
-        if self.roster.lost:
-            overdue = self.roster.overdue(now, self.spec.recover_timeout_s)
-            if overdue:
-                self._fail(now, f"{overdue} did not come back within --recover-timeout-s "
-                                f"{self.spec.recover_timeout_s:g} (lost at step {self.roster.lost[overdue[0]].step})")
-            return
-        # restarting services wait for start; everyone repeats what the last step needs
-        self._start_running(now)
+        if recovery.failure:
+            self._fail(now, recovery.failure)
+        elif recovery.resumed:   # restarting services wait for start; everyone repeats what the last step needs
+            self._start_running(now)
 
     def end_now(self, now: float, why: str) -> None:
         """A live run told to end (launch's Ctrl-C): complete at the last completed step, with the
         report of what it had (at least 10 steps; else the run fails saying so)."""
         if self.finished or self.ended_early:
             return
-        recent = self.steps.recent_P
-        if self.attitude is None or self.attitude.live is None or self.phase is not Phase.RUNNING or self.step < 10 or self.step not in recent:
+        if self.attitude is None or self.phase is not Phase.RUNNING or not self.attitude.can_end_early(self.step):
             self._fail(now, f"{why} at step {self.step} of {self.config.steps}: nothing to report")
             return
         self.ended_early = f"{why} after {self.step} of {self.config.steps} steps"
-        self.steps.final_P = recent[self.step]
+        self.steps.final_P = self.steps.recent_P[self.step]
         self._set_phase(Phase.COMPLETED, now)
 
     def settle(self) -> None:
@@ -386,11 +352,7 @@ class Coordinator:
             if failure:
                 self._fail(time.monotonic(), failure)
                 return
-        self.finish_check()
-
-    def finish_check(self) -> None:
-        """The after-run check (CheckKind.AFTER), once: its differences join the records' maxima."""
-        self.steps.finish_check()
+        self.steps.finish_check()   # the after-run check (CheckKind.AFTER), once: its differences join the records' maxima
 
     def waiting_for(self) -> list[str]:
         """The services whose message the current step still lacks (launch restarts one that stalls)."""
@@ -400,28 +362,20 @@ class Coordinator:
         return ["source"] if missing is None else [subsystem_name(i) for i in missing]
 
     # ---------------------------------------------------------------- own checkpoint
-    def config_hash(self) -> str:
-        return config_hash(self.spec, self.config.steps)
-
     def persist(self) -> None:
         """Write this coordinator's state at the completed step (runtime.savedstate), so that a
         restarted coordinator resumes the run where this one stopped."""
-        if self.state_dir is not None:
-            write_state(self.state_dir, SavedState(run=self.svc.run, config_hash=self.config_hash(), nudges=self.nudges,
-                                                   recoveries=self.roster.recoveries, ready=self.roster.ready,
-                                                   **self.steps.saved()))
+        if self.state_file is not None:
+            self.state_file.save(self.steps.saved(), self.pacing.nudges, self.roster.recoveries, self.roster.ready)
 
     def resume(self) -> bool:
-        """Load the state a previous coordinator of this run left; True if there was one (refused
-        with a ServiceError naming the file where it cannot be this run's: runtime.savedstate)."""
-        if self.state_dir is None:
-            return False
-        saved = read_state(self.state_dir, self.svc.run, self.config_hash(), self.config.steps)
+        """Load the state a previous coordinator of this run left; True if there was one."""
+        saved = self.state_file.load() if self.state_file is not None else None
         if saved is None:
             return False
         self.steps.restore(saved)
-        self.nudges, self.roster.recoveries, self.roster.ready = saved.nudges, saved.recoveries, saved.ready
-        log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_dir)
+        self.pacing.nudges, self.roster.recoveries, self.roster.ready = saved.nudges, saved.recoveries, saved.ready
+        log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_file.state_dir)
         return True
 
     # ---------------------------------------------------------------- speedup, report
@@ -432,19 +386,15 @@ class Coordinator:
     def summary(self) -> runreport.RunSummary:
         """The run as its parts hold it now, for the report (runtime.runreport)."""
         steps, roster, attitude = self.steps, self.roster, self.attitude
-        alignment = None
-        if attitude is not None and steps.final_P is not None and not self.error \
-                and (self.step == self.config.steps or self.ended_early):
-            alignment = runreport.AlignmentInputs(attitude.prepared, self.contracted_at(self.step) * self.S,
-                                                  steps.final_P * np.outer(self.S, self.S),
-                                                  np.array(steps.received_z).reshape(-1, self.config.system.n_measurements))
+        alignment = attitude.alignment(self.step, steps.final_P, self.config.system.n_measurements) \
+            if attitude is not None and not self.error and (self.step == self.config.steps or self.ended_early) else None
         return runreport.RunSummary(
             run_id=self.svc.run, config=self.config, window=self.spec.window, phase=self.phase.value, error=self.error,
             integrity=tuple(self.integrity), step=self.step, final_x=self.contracted_at(self.step) * self.S,
             records=steps.records, checked=steps.checked, check=self.check, check_note=steps.check_note,
-            rejected=dict(self.svc.rejected), nudges=self.nudges, recoveries=tuple(roster.recoveries),
+            rejected=dict(self.svc.rejected), nudges=self.pacing.nudges, recoveries=tuple(roster.recoveries),
             ready=dict(roster.ready), done=dict(roster.done), expected=tuple(roster.expected),
-            gain_phase=self.gain_phase, timings=self.timings, wall_s=(self.t_end or self.t_running) - self.t_running,
+            gain_phase=self.gains.figures if self.gains is not None else {}, timings=self.timings, wall_s=(self.t_end or self.t_running) - self.t_running,
             began_unix_s=time.time() - (time.monotonic() - self.t_running),
             ended=bool(self.t_end), coordinator_cpu=self.cpu.figures(), ended_early=self.ended_early,
             alignment=alignment,
@@ -457,5 +407,5 @@ class Coordinator:
     def report(self, sent: tuple[int, int, int], faults: dict[str, int]) -> dict:
         """The run's JSON report; ``sent``: this coordinator's (messages, puts, bytes) (runtime.runreport.report)."""
         if self.phase is Phase.COMPLETED:
-            self.finish_check()
+            self.steps.finish_check()
         return runreport.report(self.summary(), sent, faults)

@@ -5,9 +5,20 @@ machine asks it and pauses, resumes or fails the run."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from ..keys import subsystem_name
 from ..steprecords import Lost
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What a paused run's services allow: ``back`` (service, s gone) came back now; ``failure``: why
+    the run cannot wait longer; ``resumed``: every lost service is back, the run may go on."""
+
+    back: tuple[tuple[str, float], ...]
+    failure: str | None
+    resumed: bool
 
 
 class ServiceRoster:
@@ -62,3 +73,13 @@ class ServiceRoster:
     def overdue(self, now: float, timeout_s: float) -> list[str]:
         """The lost services gone longer than ``timeout_s``."""
         return [s for s, e in self.lost.items() if now - e.at > timeout_s]
+
+    def recover(self, now: float, step: int, timeout_s: float) -> Recovery:
+        """A paused run at ``step``: who is back, and whether it fails (a service gone longer than
+        ``timeout_s``), waits or resumes.  A restarted service restores its checkpoint before it
+        declares its liveliness token, and a reconnected one never lost its state."""
+        back = tuple(self.back(now, step))
+        overdue = self.overdue(now, timeout_s) if self.lost else []
+        failure = (f"{overdue} did not come back within --recover-timeout-s {timeout_s:g} "
+                   f"(lost at step {self.lost[overdue[0]].step})") if overdue else None
+        return Recovery(back, failure, not self.lost)
