@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -425,6 +426,22 @@ def cmd_noise(args) -> int:
                                                 "gyro_arw_deg_rt_h": "measured", "accel_vrw_ug_rt_hz": "measured"}))
         payload["files"] = [str(png), str(toml)]
         lines.append(f"wrote {png}, {toml}")
+    if args.kalibr:
+        from ..imu.kalibr import measured_kalibr
+
+        kalibr, notes = measured_kalibr(noise, log.dt_s, log.topic, base)
+        path = Path(args.kalibr)
+        try:
+            path.write_text(f"# measured from {log.source} by odfdist noise (Allan deviation; Kalibr's continuous-time "
+                            "units)\n" + kalibr.to_yaml(notes), encoding="utf-8")
+        except OSError as exc:
+            raise UsageError(f"--kalibr: cannot write {args.kalibr!r} ({exc.strerror or exc})") from None
+        payload.setdefault("files", []).append(str(path))
+        payload["kalibr"] = {k: getattr(kalibr, k) for k in ("accelerometer_noise_density", "accelerometer_random_walk",
+                                                             "gyroscope_noise_density", "gyroscope_random_walk",
+                                                             "update_rate", "rostopic")}
+        lines.append(f"wrote {path} (Kalibr imu.yaml: gyroscope_noise_density {kalibr.gyroscope_noise_density:.4g} "
+                     f"rad/s/rt-Hz, accelerometer_noise_density {kalibr.accelerometer_noise_density:.4g} m/s^2/rt-Hz)")
     payload["wall_s"] = time.perf_counter() - t0
     lines.append(f"({payload['wall_s']:.2f} s)")
     emit(args, payload, "\n".join(lines))
@@ -529,7 +546,7 @@ def add_imu_options(p: argparse.ArgumentParser, required_place: bool = False) ->
                    help="height above the WGS-84 ellipsoid, m")
     add_log_options(p)
     p.add_argument("--grade", default="navigation",
-                   help="the sensors' error figures: navigation, tactical, mems or a TOML file (README: grades)")
+                   help="the sensors' error figures: navigation, tactical, mems, consumer, a TOML file or a Kalibr imu.yaml (README: grades)")
 
 
 def add_log_options(p: argparse.ArgumentParser) -> None:
@@ -606,6 +623,9 @@ def add_commands(sub) -> None:
     add_log_options(p)
     p.add_argument("--grade", default="navigation", help="the turn-on biases written into grade.toml")
     p.add_argument("--out", default=None, help="write allan.png and grade.toml here")
+    p.add_argument("--kalibr", default=None, metavar="IMU_YAML",
+                   help="write the measured noise as Kalibr's imu.yaml (continuous-time densities and random walks, "
+                        "the rate and a bag's topic; --grade reads it back)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_noise)
 
@@ -642,7 +662,7 @@ def add_commands(sub) -> None:
     p.add_argument("--roll-deg", type=float, default=1.0, help="roll, deg")
     p.add_argument("--pitch-deg", type=float, default=-2.0, help="pitch, deg")
     p.add_argument("--heading-deg", type=float, default=135.0, help="heading, deg clockwise from north")
-    p.add_argument("--grade", default="navigation", help="navigation, tactical, mems or a TOML file")
+    p.add_argument("--grade", default="navigation", help="navigation, tactical, mems, consumer or a TOML file")
     p.add_argument("--duration-s", type=float, default=600.0, help="length, s")
     p.add_argument("--rate-hz", type=float, default=100.0, help="sample rate, Hz")
     p.add_argument("--seed", type=int, default=1, help="seed of the biases and the noise (>= 0)")

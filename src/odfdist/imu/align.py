@@ -770,7 +770,8 @@ def inspection_fields(inspection: Inspection) -> dict:
     m = inspection.motion
     return {"noise": noise_fields(inspection.noise), "figures": inspection.figures,
             "disturbance": {"rms_rate_deg_s": m.rms_rate_deg_s, "rms_velocity_m_s": m.rms_velocity_m_s,
-                            "spans": [s.to_dict() for s in m.spans]},
+                            "spans": [s.to_dict() for s in m.spans],
+                            "motion_limits": [limit.to_dict() for limit in m.limits]},
             "gyro_ratio_to_earth_rate": inspection.gyro.ratio}
 
 

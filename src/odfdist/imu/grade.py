@@ -15,6 +15,9 @@ Navigation Systems*, 2nd ed., 2013, chapter 4; D. H. Titterton and J. L. Weston,
                 (gyro bias 1 to 10 deg/h, accelerometer bias about 1 mg)
 ``mems``        360 deg/h (0.1 deg/s), 0.3 deg/rt-h, 3000 ug (3 mg), 100 ug/rt-Hz: an industrial
                 MEMS IMU (turn-on gyro bias of hundreds of deg/h: it cannot find north, only level)
+``consumer``    3600 deg/h (1 deg/s), 3 deg/rt-h (0.05 deg/s/rt-Hz), 30000 ug (30 mg), 300 ug/rt-Hz:
+                a consumer MEMS IMU (a phone's, a hobby drone's, a robot kit's), figures of the
+                kind their datasheets state as zero-rate offset and noise density
 
 A TOML file gives the same keys: ``gyro_bias_deg_h``, ``gyro_arw_deg_rt_h``,
 ``accel_bias_ug``, ``accel_vrw_ug_rt_hz``, and optionally ``gyro_bias_tau_s``,
@@ -87,6 +90,7 @@ PRESETS = {
     "navigation": Grade("navigation", 0.0035, 0.002, 25.0, 5.0),
     "tactical": Grade("tactical", 1.0, 0.125, 1000.0, 50.0),
     "mems": Grade("mems", 360.0, 0.3, 3000.0, 100.0),
+    "consumer": Grade("consumer", 3600.0, 3.0, 30000.0, 300.0),
 }
 
 
@@ -120,12 +124,16 @@ def grade_from_mapping(data: dict, source: str) -> Grade:
 
 
 def load_grade(name_or_path: str) -> Grade:
-    """A preset by name or a TOML file by path (``--grade``)."""
+    """A preset by name, a TOML file or a Kalibr imu.yaml (``.yaml``, :mod:`.kalibr`) by path (``--grade``)."""
     if name_or_path in PRESETS:
         return PRESETS[name_or_path]
     p = Path(name_or_path)
     if not p.is_file():
         raise InputError(f"--grade: {name_or_path!r} is neither a preset {list(PRESETS)} nor a file")
+    if p.suffix.lower() in (".yaml", ".yml"):   # Kalibr's imu.yaml
+        from .kalibr import grade_from_kalibr, read_kalibr
+
+        return grade_from_kalibr(read_kalibr(p), str(p))
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:

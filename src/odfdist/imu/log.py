@@ -109,7 +109,8 @@ class ImuLog:
     over the preceding interval (rad, m/s) per ``sensor_type``; source: where it came from; notes:
     what the reader had to assume (shown as warnings); frame: the axes it was read in, where the
     format carries them; declared_noise: the log's own noise figures (a ROS bag's covariance
-    fields, :class:`.rosbag.DeclaredNoise`), None where it has none."""
+    fields, :class:`.rosbag.DeclaredNoise`), None where it has none; topic: a bag's Imu topic the
+    samples came from."""
 
     time_s: np.ndarray
     gyro: np.ndarray
@@ -121,6 +122,7 @@ class ImuLog:
     notes: tuple[str, ...] = ()
     frame: str | None = None
     declared_noise: Any = None
+    topic: str | None = None
 
     @property
     def dt_s(self) -> float:

@@ -10,7 +10,9 @@ latitude in the wrong hemisphere, a vehicle that moved).
 Motion and disturbance are found in the samples themselves (:func:`find_motion`): the rates less
 their median (which removes the bias and the Earth rate, constant for a sensor at rest) turn a
 body-fixed frame, the specific force is integrated in it, and per window the turn and the
-velocity are compared with the quiet windows of the same log.
+velocity are compared with what the log's own noise reaches at rest (:func:`rest_limits`, at a
+false-refusal chance of FALSE_REFUSAL a log, never below the floors TURN_LIMIT_DEG and
+SPEED_LIMIT_M_S) and, for the disturbed spans, with the quiet windows of the same log.
 """
 
 from __future__ import annotations
@@ -36,9 +38,16 @@ UNIT_MISTAKES = {"deg/s under a rad/s header? write gyro_x (deg/s)": 1 / DEG,
                  "rad/s under a deg/s header? write gyro_x (rad/s)": DEG,
                  "deg/h under a rad/s header? write gyro_x (deg/h)": 1 / DEG_H}
 GRAVITY_ANOMALY_M_S2 = 3e-3       # |g - normal gravity| the Earth's anomalies and deflections reach
-TURN_LIMIT_DEG = 3.0              # a turn beyond this within MOTION_WINDOW_S is motion, not sway
-SPEED_LIMIT_M_S = 0.1             # a velocity change beyond this within MOTION_WINDOW_S is motion
-MOTION_WINDOW_S = 10.0
+TURN_LIMIT_DEG = 3.0              # the floor: a turn beyond this within a window is motion, not sway
+SPEED_LIMIT_M_S = 0.1             # the floor: a velocity change beyond this within a window is motion
+MOTION_WINDOWS_S = (1.0, 3.0, 10.0)   # the motion test's window lengths (a short push, a long drift)
+FALSE_REFUSAL = 1e-3              # the chance at most that a log at rest is refused as moved (its noise alone)
+REST_TAU_S = 1.0                  # the white noise's robust Allan deviation is taken at this tau
+REST_DRAWS = 256                  # simulated windows of the rest model behind each limit
+#: the noisiest sensor at rest the motion test allows for (about twice a consumer MEMS IMU's
+#: figures): a log noisier than this at rest moves through most of its length
+REST_NOISE_CAP = {"gyro_white_rad_rt_s": 6.0 * DEG / 60.0, "gyro_offset_rad_s": 2.0 * DEG,
+                  "accel_white_m_s_rt_s": 600.0 * UG}
 SPAN_WINDOW_S = 5.0               # disturbed spans: windows this long
 DISTURBED_FACTOR = 3.0            # a window this many times the log's median rms is disturbed
 
@@ -169,6 +178,7 @@ class Motion:
     rms_rate_deg_s: float
     rms_velocity_m_s: float
     sway_rad: np.ndarray
+    limits: tuple["RestLimits", ...] = ()   # the motion test's, one per window length
 
     def mean_rate_sigma(self, window_s: float) -> np.ndarray:
         """(3,) rad/s: 1 sigma of a mean rate over ``window_s`` from the sway's net turn."""
@@ -180,36 +190,178 @@ def _windows(x: np.ndarray, n: int) -> np.ndarray:
     return x[: m * n].reshape(m, n, *x.shape[1:])
 
 
+# ---------------------------------------------------------------- rest, by the sensor's own noise
+@dataclass(frozen=True)
+class RestNoise:
+    """What a sensor at rest puts into the motion test, per axis at worst: gyro_white_rad_rt_s, the
+    rate's white noise density (angle random walk, rad/rt-s); gyro_offset_rad_s (window length ->
+    rad/s), the 1 sigma by which a window's mean rate departs from the log's (bias instability and
+    rate random walk over that window); accel_white_m_s_rt_s, the specific force's white noise
+    density (velocity random walk, m/s/rt-s); gravity_m_s2, what a tilt of the frame leaks into the
+    velocity."""
+
+    gyro_white_rad_rt_s: float
+    gyro_offset_rad_s: dict[float, float]
+    accel_white_m_s_rt_s: float
+    gravity_m_s2: float
+
+    @classmethod
+    def measured(cls, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray, dt_s: float,
+                 windows_s: tuple[float, ...] = MOTION_WINDOWS_S) -> "RestNoise":
+        """From the log itself, robustly: Allan deviations by the median of the squared differences of
+        adjacent block means (a median, so that motion in a minority of the blocks does not raise
+        them) at tau = REST_TAU_S for the white noise and at each window length for the offsets;
+        capped at REST_NOISE_CAP (no sensor at rest is noisier: a log that is, moves through most
+        of its length)."""
+        white_g = min(_robust_adev(gyro_rad_s, dt_s, REST_TAU_S) * math.sqrt(REST_TAU_S),
+                      REST_NOISE_CAP["gyro_white_rad_rt_s"])
+        white_a = min(_robust_adev(accel_m_s2, dt_s, REST_TAU_S) * math.sqrt(REST_TAU_S),
+                      REST_NOISE_CAP["accel_white_m_s_rt_s"])
+        offsets = {w: min(_robust_adev(gyro_rad_s, dt_s, w), REST_NOISE_CAP["gyro_offset_rad_s"]) for w in windows_s}
+        gravity = float(np.linalg.norm(np.median(accel_m_s2, axis=0)))
+        return cls(white_g, offsets, white_a, gravity)
+
+
+def _robust_adev(rate: np.ndarray, dt_s: float, tau_s: float) -> float:
+    """The largest axis's Allan deviation of ``rate`` (N, 3) at ``tau_s``, robust to a minority of
+    disturbed blocks: rt(median(d^2) / 0.455 / 2) of the differences d of adjacent tau-means (0.455:
+    the median of chi-square with one degree of freedom); 0 where the log holds fewer than 5 blocks."""
+    n = max(1, int(round(tau_s / dt_s)))
+    blocks = len(rate) // n
+    if blocks < 5:
+        return 0.0
+    means = rate[: blocks * n].reshape(blocks, n, -1).mean(axis=1)
+    d = np.diff(means, axis=0)
+    return float(np.sqrt(np.max(np.median(d ** 2, axis=0)) / 0.4549 / 2.0))
+
+
+def _largest_difference_sd(series: np.ndarray, grid: int = 64) -> float:
+    """The largest standard deviation over draws of X(t) - X(s), any axis, for t and s on ``grid``
+    times spread over the window (endpoints included): series (draws, n, 3)."""
+    at = np.unique(np.linspace(0, series.shape[1] - 1, grid).round().astype(int))
+    x = series[:, at, :]
+    differences = x[:, :, None, :] - x[:, None, :, :]
+    return float(np.sqrt(np.max(np.var(differences, axis=0))))
+
+
+def _spreads(blocks: np.ndarray) -> np.ndarray:
+    """(M,) the norm over axes of each block's range (max - min) in time: blocks (M, n, 3)."""
+    return np.linalg.norm(blocks.max(axis=1) - blocks.min(axis=1), axis=1)
+
+
+@dataclass(frozen=True)
+class RestLimits:
+    """The spreads in one window length (s) that count as motion: turn_rad, velocity_m_s, each the
+    floor (TURN_LIMIT_DEG, SPEED_LIMIT_M_S) or, where larger, what this log's noise at rest
+    exceeds in any of its ``windows`` such windows with chance at most its share of
+    FALSE_REFUSAL (noise_turn_rad, noise_velocity_m_s)."""
+
+    window_s: float
+    windows: int
+    noise_turn_rad: float
+    noise_velocity_m_s: float
+
+    @property
+    def turn_rad(self) -> float:
+        return max(TURN_LIMIT_DEG * DEG, self.noise_turn_rad)
+
+    @property
+    def velocity_m_s(self) -> float:
+        return max(SPEED_LIMIT_M_S, self.noise_velocity_m_s)
+
+    def to_dict(self) -> dict:
+        return {"window_s": self.window_s, "turn_deg": self.turn_rad / DEG, "velocity_m_s": self.velocity_m_s,
+                "noise_turn_deg": self.noise_turn_rad / DEG, "noise_velocity_m_s": self.noise_velocity_m_s}
+
+
+def rest_limits(rest: RestNoise, dt_s: float, window_s: float, windows: int, share: float,
+                draws: int = REST_DRAWS, seed: int = 0) -> RestLimits:
+    """The motion test's limits for windows of ``window_s`` at rest (docs/alignment.md, "At rest").
+
+    Each statistic S (the turn's and the detrended velocity's spread, as :func:`find_motion`
+    computes them) is, to first order in the small tilt, the supremum of a centred Gaussian
+    process: the angle is the integrated gyro noise (white, plus the window's offset), the
+    velocity the integrated accelerometer noise plus gravity times the tilt.  Borell-TIS
+    (Adler and Taylor, *Random Fields and Geometry*, 2007, thm. 2.1.1) bounds its tail,
+    P(S > E S + u) <= exp(-u^2 / (2 s^2)), s^2 the largest variance of the process, here that of
+    a difference of two of its values in time (on one axis: the axes are independent).  E S and s
+    come from ``draws`` simulated windows of the noise (seeded: the same log gives the same
+    limits), each with three of its standard errors added; a union over the log's ``windows`` windows sets
+    u = s rt(2 ln(windows / share)), ``share`` the false-refusal chance this statistic and length
+    may spend."""
+    n = max(2, int(round(window_s / dt_s)))
+    rng = np.random.default_rng(seed)
+    offset = rest.gyro_offset_rad_s.get(window_s, 0.0)
+    rate = rng.standard_normal((draws, n, 3)) * (rest.gyro_white_rad_rt_s / math.sqrt(dt_s)) \
+        + rng.standard_normal((draws, 1, 3)) * offset
+    angle = np.cumsum(rate, axis=1) * dt_s
+    leak = rest.gravity_m_s2 * np.stack([angle[..., 1], -angle[..., 0], np.zeros_like(angle[..., 0])], axis=-1)
+    force = rng.standard_normal((draws, n, 3)) * (rest.accel_white_m_s_rt_s / math.sqrt(dt_s)) + leak
+    velocity = detrended(np.cumsum(force, axis=1) * dt_s)
+    u = math.sqrt(2.0 * math.log(max(windows, 1) / share))
+    out = []
+    for series in (angle - angle[:, :1], velocity):
+        spread = _spreads(series)
+        expected = float(spread.mean() + 3.0 * spread.std(ddof=1) / math.sqrt(draws))
+        s = _largest_difference_sd(series) * (1.0 + 3.0 / math.sqrt(2.0 * (draws - 1)))   # three standard errors
+        out.append(expected + s * u)
+    return RestLimits(window_s, windows, out[0], out[1])
+
+
+def _refuse_motion(what: str, time_s: np.ndarray, series: np.ndarray, spreads: np.ndarray, starts: np.ndarray,
+                   n_motion: int, bound: float, limit: RestLimits) -> None:
+    """The InputError for the first run of windows whose spread is beyond ``bound``: the whole turn
+    (from its first window over the limit to its last) or the largest velocity change, its times,
+    and the limit it passed."""
+    first = int(np.argmax(spreads > bound))
+    last = first
+    while last + 1 < len(spreads) and spreads[last + 1] > bound:
+        last += 1
+    i, j = starts[first], starts[last] + n_motion - 1
+    if what == "turned":
+        turn = series[i:j + 1]
+        detail = f"{np.degrees(np.linalg.norm(turn.max(axis=0) - turn.min(axis=0))):.3g} deg"
+        beyond = f"{bound / DEG:.3g} deg"
+        floor = bound <= TURN_LIMIT_DEG * DEG
+    else:
+        detail = f"a velocity change of {spreads[first:last + 1].max():.3g} m/s"
+        beyond = f"{bound:.3g} m/s"
+        floor = bound <= SPEED_LIMIT_M_S
+    why = "the least counted as motion" if floor else \
+        f"what this log's noise reaches at rest once in {1 / FALSE_REFUSAL:.0f} logs"
+    raise InputError(f"IMU log: the vehicle {what} ({detail}) between {time_s[i]:.2f} s and {time_s[j]:.2f} s, "
+                     f"beyond {beyond} within {limit.window_s:g} s ({why}); alignment needs it at rest: cut the log "
+                     "with --start-s and --end-s")
+
+
 def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> Motion:
-    """Refuse a log in which the vehicle moved (a turn or a velocity change beyond the limits within
-    MOTION_WINDOW_S); return its disturbed spans.  gyro, accel: rates (N, 3), body."""
+    """Refuse a log in which the vehicle moved (a turn or a velocity change beyond what the log's own
+    noise at rest reaches, :func:`rest_limits`, and never less than the floors, in windows of each
+    of MOTION_WINDOWS_S); return its disturbed spans and the limits used.  gyro, accel: rates (N,
+    3) rad/s and m/s^2, body."""
     dt = float(np.median(np.diff(time_s)))
     rate = gyro_rad_s - np.median(gyro_rad_s, axis=0)
     frames = chained_turns(Rotation.from_rotvec(rate[:-1] * dt).as_matrix())   # the frame a sensor at rest keeps
     f_fixed = np.einsum("kij,kj->ki", frames, accel_m_s2)
     velocity = np.cumsum(f_fixed - np.median(f_fixed, axis=0), axis=0) * dt
     angle = np.cumsum(rate, axis=0) * dt
-    n_motion = max(2, int(round(MOTION_WINDOW_S / dt)))
-    step = max(1, n_motion // 4)
-    starts = np.arange(0, max(1, len(time_s) - n_motion), step)
-    for what, series, limit in (("turned", angle, TURN_LIMIT_DEG * DEG), ("moved", velocity, SPEED_LIMIT_M_S)):
-        blocks = np.stack([series[i:i + n_motion] for i in starts])
-        if what == "moved":   # a slow drift from an offset in the specific force (a frame turned by gyro noise)
-            blocks = detrended(blocks)
-        spreads = np.linalg.norm(blocks.max(axis=1) - blocks.min(axis=1), axis=1)
-        if spreads.max() > limit:
-            first = int(np.argmax(spreads > limit))
-            last = first
-            while last + 1 < len(spreads) and spreads[last + 1] > limit:
-                last += 1
-            i, j = starts[first], starts[last] + n_motion - 1
-            if what == "turned":   # the whole turn, from its first window over the limit to its last
-                turn = series[i:j + 1]
-                detail = f"{np.degrees(np.linalg.norm(turn.max(axis=0) - turn.min(axis=0))):.3g} deg"
-            else:
-                detail = f"a velocity change of {spreads[first:last + 1].max():.3g} m/s"
-            raise InputError(f"IMU log: the vehicle {what} ({detail}) between {time_s[i]:.2f} s and "
-                             f"{time_s[j]:.2f} s; alignment needs it at rest: cut the log with --start-s and --end-s")
+    duration = float(time_s[-1] - time_s[0])
+    lengths = tuple(w for w in MOTION_WINDOWS_S if w <= duration) or (MOTION_WINDOWS_S[0],)
+    rest = RestNoise.measured(gyro_rad_s, accel_m_s2, dt, lengths)
+    share = FALSE_REFUSAL / (2 * len(lengths))   # each statistic at each length spends its share
+    limits = []
+    for window_s in lengths:
+        n_motion = max(2, int(round(window_s / dt)))
+        starts = np.arange(0, max(1, len(time_s) - n_motion), max(1, n_motion // 4))
+        limit = rest_limits(rest, dt, window_s, len(starts), share)
+        limits.append(limit)
+        for what, series, bound in (("turned", angle, limit.turn_rad), ("moved", velocity, limit.velocity_m_s)):
+            blocks = np.stack([series[i:i + n_motion] for i in starts])
+            if what == "moved":   # a slow drift from an offset in the specific force (a frame turned by gyro noise)
+                blocks = detrended(blocks)
+            spreads = _spreads(blocks)
+            if spreads.max() > bound:
+                _refuse_motion(what, time_s, series, spreads, starts, n_motion, bound, limit)
     n_span = max(2, int(round(SPAN_WINDOW_S / dt)))
     rate_w = _windows(rate, n_span)
     vel_w = _windows(velocity, n_span)
@@ -232,7 +384,7 @@ def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarr
         k = j + 1
     wobble = detrended(angle)
     return Motion(tuple(spans), float(np.sqrt(np.mean(rms_rate ** 2)) / DEG), float(np.sqrt(np.mean(rms_vel ** 2))),
-                  np.sqrt(np.mean(wobble ** 2, axis=0)))
+                  np.sqrt(np.mean(wobble ** 2, axis=0)), tuple(limits))
 
 
 def zupt_noise(z_m_s: np.ndarray, period_s: float, step_sigma_m_s: float, window_s: float = 30.0) -> float:

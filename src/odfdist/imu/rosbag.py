@@ -166,7 +166,7 @@ def read_rosbag(path: Path, topic: str | None = None, axes: str | None = None) -
     declared = DeclaredNoise(_covariance(gyro_cov, axes), _covariance(accel_cov, axes), dt_s)
     log = ImuLog(time_s, to_frd(gyro, axes), to_frd(accel, axes), "rate", f"{source} {name}", "rosbag",
                  notes=tuple(notes), frame=f"{frame_id or '(empty frame_id)'} as {axes.upper()}",
-                 declared_noise=None if declared.gyro is None and declared.accel is None else declared)
+                 declared_noise=None if declared.gyro is None and declared.accel is None else declared, topic=name)
     return log
 
 

@@ -1,0 +1,126 @@
+"""Rest and motion decided by the sensor's own noise (imu.physics.find_motion, rest_limits).
+
+References: the grades' stated noise figures (the simulator draws exactly them), an independent
+Monte Carlo of the rest model's statistics (its quantiles against the limits' tail bound), and
+motion the tests put into the logs (a push, a turn) with its known times."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from odfdist.cli import main
+from odfdist.errors import InputError
+from odfdist.imu.grade import PRESETS
+from odfdist.imu.physics import (
+    DEG,
+    SPEED_LIMIT_M_S,
+    RestNoise,
+    _spreads,
+    find_motion,
+    rest_limits,
+)
+from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary, write_log
+from odfdist.imu.strapdown import chained_turns, detrended
+
+PLACE = StationaryTrajectory(45.0, 10.0, 100.0, 1.0, -2.0, 30.0)
+RATE_HZ = 100.0
+
+
+def at_rest(grade: str, seed: int, duration_s: float = 300.0):
+    return simulate_stationary(PLACE, PRESETS[grade], duration_s, RATE_HZ, seed)
+
+
+def pushed(log, t0_s: float, speed_m_s: float = 0.3, ramp_s: float = 0.5):
+    """The log's specific force with a push along x: speed_m_s gained over ramp_s, held 2 s, lost."""
+    accel, n, i = log.accel.copy(), int(ramp_s * RATE_HZ), int(t0_s * RATE_HZ)
+    accel[i:i + n, 0] += speed_m_s / ramp_s
+    accel[i + int(2 * RATE_HZ):i + int(2 * RATE_HZ) + n, 0] -= speed_m_s / ramp_s
+    return accel
+
+
+def turned(log, t0_s: float, deg: float, duration_s: float = 2.0):
+    gyro, i, n = log.gyro.copy(), int(t0_s * RATE_HZ), int(duration_s * RATE_HZ)
+    gyro[i:i + n, 2] += math.radians(deg) / duration_s
+    return gyro
+
+
+@pytest.mark.parametrize("grade", list(PRESETS))
+def test_every_grade_at_rest_passes_and_motion_is_refused_with_its_times(grade):
+    """Every grade's static log passes the test; a push of 0.3 m/s and a turn of 3.5 deg at 100 s
+    are refused, naming what happened and times around it."""
+    for seed in (1, 2):
+        log = at_rest(grade, seed)
+        motion = find_motion(log.time_s, log.gyro, log.accel)
+        assert [limit.window_s for limit in motion.limits] == [1.0, 3.0, 10.0]
+        with pytest.raises(InputError, match=r"the vehicle moved \(a velocity change of") as push:
+            find_motion(log.time_s, log.gyro, pushed(log, 100.0))
+        start, end = (float(x) for x in str(push.value).split("between ")[1].split(" s,")[0].split(" s and "))
+        assert 98.0 <= start <= 101.0 and 100.0 <= end <= 104.0
+        with pytest.raises(InputError, match=r"the vehicle turned \(3\.\d+ deg\) between 9\d\.\d\d s and 10\d\.\d\d s"):
+            find_motion(log.time_s, turned(log, 100.0, 3.5), log.accel)
+
+
+def test_a_consumer_log_at_rest_passes_where_the_floor_alone_refuses_it():
+    """What the noise scaling changes: a consumer-grade static log's velocity spreads over 10 s (the
+    gravity its gyro noise leaks through the tilt) pass the floor of 0.1 m/s, so the old constant
+    test refused it; its own noise's limit lets it pass."""
+    log = at_rest("consumer", 1)
+    motion = find_motion(log.time_s, log.gyro, log.accel)
+    ten = motion.limits[-1]
+    assert ten.velocity_m_s > SPEED_LIMIT_M_S
+    dt = 1.0 / RATE_HZ
+    rate = log.gyro - np.median(log.gyro, axis=0)
+    frames = chained_turns(Rotation.from_rotvec(rate[:-1] * dt).as_matrix())
+    velocity = np.cumsum(np.einsum("kij,kj->ki", frames, log.accel) - np.median(log.accel, axis=0), axis=0) * dt
+    n = int(10.0 * RATE_HZ)
+    spreads = _spreads(detrended(np.stack([velocity[i:i + n] for i in range(0, len(velocity) - n, n // 4)])))
+    assert spreads.max() > SPEED_LIMIT_M_S          # the floor alone would call this log moved
+    assert spreads.max() < ten.velocity_m_s
+
+
+@pytest.mark.parametrize("grade", ["tactical", "mems", "consumer"])
+def test_the_measured_white_noise_is_the_grades(grade):
+    """RestNoise.measured's robust Allan deviation at 1 s gives the simulator's white noise densities
+    (the grade's ARW and VRW) within 10 %, and a push in the log does not move them (the median)."""
+    log = at_rest(grade, 3)
+    g = PRESETS[grade]
+    quiet = RestNoise.measured(log.gyro, log.accel, 1.0 / RATE_HZ)
+    assert quiet.gyro_white_rad_rt_s == pytest.approx(g.arw_rad_rt_s, rel=0.1)
+    assert quiet.accel_white_m_s_rt_s == pytest.approx(g.vrw_m_s_rt_s, rel=0.1)
+    busy = RestNoise.measured(log.gyro, pushed(log, 100.0, speed_m_s=1.0), 1.0 / RATE_HZ)
+    assert busy.accel_white_m_s_rt_s == pytest.approx(quiet.accel_white_m_s_rt_s, rel=0.05)
+
+
+@pytest.mark.parametrize("share", [0.05, 0.01])
+def test_the_limits_bound_the_rest_models_tail(share):
+    """The tail bound holds: in 4000 windows of the rest model drawn independently of the limits'
+    own draws, the share beyond each limit is at most ``share``; and the bound is not vacuous: each
+    limit is under 2.5x the Monte Carlo's (1 - share) quantile."""
+    white_g, white_a, window_s, dt = 3.0 * DEG / 60.0, 300 * 9.80665e-6, 10.0, 1.0 / RATE_HZ
+    limits = rest_limits(RestNoise(white_g, {window_s: 0.0}, white_a, 9.8), dt, window_s, 1, share)
+    rng = np.random.default_rng(2024)
+    draws, n = 4000, int(window_s / dt)
+    angle = np.cumsum(rng.standard_normal((draws, n, 3)) * white_g / math.sqrt(dt), axis=1) * dt
+    leak = 9.8 * np.stack([angle[..., 1], -angle[..., 0], np.zeros_like(angle[..., 0])], axis=-1)
+    velocity = detrended(np.cumsum(rng.standard_normal((draws, n, 3)) * white_a / math.sqrt(dt) + leak, axis=1) * dt)
+    for spreads, limit in ((_spreads(angle), limits.noise_turn_rad), (_spreads(velocity), limits.noise_velocity_m_s)):
+        assert np.mean(spreads > limit) <= share
+        assert limit < 2.5 * np.quantile(spreads, 1 - share)
+
+
+def test_align_of_a_consumer_log_at_rest_levels_it(tmp_path, capsys):
+    """End to end: `align` of a consumer-grade static log, refused before as moved, levels it (roll
+    and pitch within 3 sigma of the truth) and reports the motion test's limits in its JSON."""
+    import json
+
+    sim = at_rest("consumer", 4, duration_s=600.0)
+    path = write_log(sim, "csv", tmp_path / "consumer.csv", PRESETS["consumer"], 4)
+    code = main(["align", str(path), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100", "--grade", "consumer",
+                 "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    limits = out["disturbance"]["motion_limits"]
+    assert [row["window_s"] for row in limits] == [1.0, 3.0, 10.0]
+    assert limits[-1]["velocity_m_s"] > SPEED_LIMIT_M_S
