@@ -391,7 +391,7 @@ def cmd_noise(args) -> int:
                "misfit_sigma": {a.axis: a.misfit for a in noise.axes},
                "gyro_arw_deg_rt_h": arw, "accel_vrw_ug_rt_hz": vrw}
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {1 / log.dt_s:g} Hz ({log.duration_s:g} s); "
-             "overlapping Allan deviation (allantools), terms fitted by non-negative least squares", "",
+             "overlapping Allan deviation (NIST SP 1065 eq. 11), terms fitted by non-negative least squares", "",
              f"{'axis':<9}" + "".join(f"{h:>37}" for h in ("quantization", "white (ARW / VRW)", "bias instability",
                                                            "rate random walk", "rate ramp"))]
     for axis, terms in payload["axes"].items():
@@ -613,7 +613,7 @@ def add_commands(sub) -> None:
 
     p = sub.add_parser("noise", formatter_class=Formatter, epilog=CONVENTIONS,
                        help="the noise of an IMU log at rest: Allan deviation, ARW, VRW, bias instability",
-                       description="The overlapping Allan deviation of every axis of a log at rest (allantools) and "
+                       description="The overlapping Allan deviation of every axis of a log at rest (NIST SP 1065) and "
                                    "its noise terms fitted by non-negative least squares: quantization, white noise "
                                    "(angle and velocity random walk), bias instability, rate random walk, each with "
                                    "the tau range it leads; whether the deviation is the sensor's noise at all (a "

@@ -1,8 +1,9 @@
 """Sensor noise measured from a log at rest: the overlapping Allan deviation and its noise terms.
 
 For each axis the overlapping Allan deviation sigma(tau) of the rate (rad/s or m/s^2) is computed
-by allantools (``oadev``, IEEE Std 952-1997, annex C) on octave-spaced averaging times from one
-sample to a fifth of the log, and the Allan variance is fitted by non-negative least squares as
+(:func:`overlapping_adev`: IEEE Std 952-1997, annex C; NIST SP 1065, eq. 11, as allantools' ``oadev``
+computes it, which the tests hold it to) on octave-spaced averaging times from one sample to a
+fifth of the log, and the Allan variance is fitted by non-negative least squares as
 the sum of the five classical terms (IEEE Std 952, table C.1; El-Sheimy, Hou and Niu, *IEEE
 Trans. Instrum. Meas.* 57(1), 2008):
 
@@ -115,15 +116,27 @@ def fit_terms(taus_s: np.ndarray, avar: np.ndarray, duration_s: float) -> np.nda
     return np.sqrt(coefficients)
 
 
+def overlapping_adev(rate: np.ndarray, dt_s: float, taus_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(taus used (T,), s; sigma (T,)): the overlapping Allan deviation of rate samples (N,) at
+    averaging times ``taus_s`` rounded to whole samples m (each once, 0 < m <= N), NIST SP 1065
+    eq. (11) on the phase x (the rate less its mean, integrated from x_0 = 0):
+    sigma^2(m dt) = sum_i (x_(i+2m) - 2 x_(i+m) + x_i)^2 / (2 (m dt)^2 (N + 1 - 2m)), 0 where
+    N + 1 <= 2m (no second difference fits)."""
+    y = np.asarray(rate, dtype=float)
+    phase = np.concatenate([[0.0], np.cumsum(y - y.mean()) * dt_s])
+    m = np.unique(np.round(np.asarray(taus_s, dtype=float) / dt_s))
+    m = m[(m > 0) & (m < len(phase))].astype(int)
+    adev = np.empty(len(m))
+    for j, mj in enumerate(m):
+        second = phase[2 * mj:] - 2.0 * phase[mj:len(phase) - mj] + phase[:len(phase) - 2 * mj]
+        adev[j] = math.sqrt(float(second @ second) / (2.0 * len(second))) / (mj * dt_s) if len(second) else 0.0
+    return m * dt_s, adev
+
+
 def axis_noise(axis: str, rate: np.ndarray, dt_s: float) -> AxisNoise:
     """The Allan deviation of one axis's rate samples (N,) and its fitted terms."""
-    import allantools
-
     duration = len(rate) * dt_s
-    taus = octave_taus(dt_s, duration)
-    taus_out, adev, _, _ = allantools.oadev(np.asarray(rate, dtype=float), rate=1.0 / dt_s, data_type="freq",
-                                            taus=taus)
-    taus_out, adev = np.asarray(taus_out, dtype=float), np.asarray(adev, dtype=float)
+    taus_out, adev = overlapping_adev(rate, dt_s, octave_taus(dt_s, duration))
     keep = adev > 0
     if keep.sum() < 3:   # a noise-free column (a simulation): nothing to measure, so nothing resolved
         return AxisNoise(axis, taus_out, adev, {t: NoiseTerm(t, 0.0, None) for t in TERMS}, duration)
