@@ -34,8 +34,8 @@ def one_error_line(err: str) -> str:
     # a subsystem (or the full system) whose ARE has no stabilizing solution: which one, and why
     (["gains", "--q", "epsN=0"], ["full system", "epsN", "driven by no noise"]),
     (["gains", "--sensors", "aN=0,aE=0,bN=0,bE=0,bD=0"], ["full system", "not seen by the measurements"]),
-    (["gains", "--lat-deg", "0"], ["decomposition 'odf', subsystem 1 of 2", "phiD"]),
-    (["gains", "--lat-deg", "89.99"], ["decomposition 'odf', subsystem 1 of 2", "phiD"]),
+    (["gains", "--lat-deg", "0"], ["decomposition 'odf', subsystem 1 of 2", "phiD", "at --lat-deg 0 ", "sin(lat) = 0 "]),
+    (["gains", "--lat-deg", "89.99"], ["decomposition 'odf', subsystem 1 of 2", "phiD", "at --lat-deg 89.99 "]),
     (["simulate", "--q", "epsN=0", "--runs", "2", "--duration-s", "1"], ["full system", "epsN"]),
 ])
 def test_an_unsolvable_are_names_the_system_and_the_modes(capsys, tmp_path, argv, needles):

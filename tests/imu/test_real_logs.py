@@ -250,7 +250,10 @@ def test_gravity_and_roll_checks_warn_in_plain_numbers():
                                    "--lat-deg, --height-m and the accelerometers' scale")
     assert "np." not in warnings[0].message
     check_roll(-179.2, warnings)
-    assert warnings[1].message == "roll -179.2 deg: upside down, or forward-left-up axes (ROS)? declare them: --axes flu"
+    assert warnings[1].message == ("roll -179.2 deg: upside down, or the log's axes are not FRD as read? declare them: "
+                                   "--axes flu or --axes rfu")
+    check_roll(179.0, warnings, "flu")   # the hint names the axes not given, never the ones that were
+    assert warnings[2].message.endswith("not FLU as read? declare them: --axes frd or --axes rfu")
 
 
 def test_axes_conversions_are_rotations_and_their_own_inverse():
@@ -337,7 +340,8 @@ def test_forward_left_up_read_as_frd_is_answered_with_the_hint_and_declared_is_r
     out = capsys.readouterr()
     payload = json.loads(out.out)
     assert abs(payload["roll_deg"]) > 170
-    assert "warning: roll: roll -179.0 deg: upside down, or forward-left-up axes (ROS)? declare them: --axes flu" in out.err
+    assert ("warning: roll: roll -179.0 deg: upside down, or the log's axes are not FRD as read? declare them: --axes flu "
+            "or --axes rfu") in out.err
     assert [w["quantity"] for w in payload["warnings"]] == ["roll"]
     assert main(["align", str(flu), *PLACE_ARGS, "--axes", "flu", "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)

@@ -124,3 +124,21 @@ def test_align_of_a_consumer_log_at_rest_levels_it(tmp_path, capsys):
     limits = out["disturbance"]["motion_limits"]
     assert [row["window_s"] for row in limits] == [1.0, 3.0, 10.0]
     assert limits[-1]["velocity_m_s"] > SPEED_LIMIT_M_S
+
+
+@pytest.mark.parametrize("grade", list(PRESETS))
+def test_without_grade_the_log_s_own_preset_is_used_and_said(grade, tmp_path, capsys):
+    """No --grade: the preset whose figures the log shows (its gyro bias against the Earth rate, its
+    measured ARW), named with why in the report; a MEMS log under an explicit --grade navigation is
+    still refused, naming the grade."""
+    import json
+
+    sim = at_rest(grade, 6, duration_s=200.0)
+    path = write_log(sim, "csv", tmp_path / f"{grade}.csv", PRESETS[grade], 6)
+    where = ["--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"]
+    assert main(["align", str(path), *where, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["grade"] == grade and out["grade_source"].startswith("from the log: its gyros read")
+    if PRESETS[grade].gyro_bias_deg_h > 100:
+        assert main(["align", str(path), *where, "--grade", "navigation"]) == 2
+        assert "--grade navigation: the gyros read" in capsys.readouterr().err

@@ -174,3 +174,15 @@ def test_without_rosbags_the_error_names_the_extra(monkeypatch, tmp_path):
     bag.write_bytes(b"\x89MCAP0\r\n")
     with pytest.raises(InputError, match=r"pip install 'odfdist\[ros\]'"):
         read_log(bag)
+
+
+def test_a_nan_in_a_bag_is_named_plainly(capsys, tmp_path, sim):
+    """A NaN in one message: the field and the message named, the value as a plain number."""
+    from dataclasses import replace
+
+    _, _, log = sim
+    gyro = log.gyro.copy()
+    gyro[7, 0] = np.nan
+    bag = write_rosbag(replace(log, gyro=gyro), tmp_path / "nan.mcap")
+    line = one_line(capsys, "align", str(bag), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100")
+    assert "message 7: angular_velocity.x is nan (every value must be finite)" in line and "np." not in line

@@ -190,3 +190,34 @@ def test_ctrl_c_ends_a_live_run_with_the_answer_so_far(router, tmp_path):
     assert 20 <= report["steps"] < report["steps_planned"] == 5900
     assert report["max_rel_diff"] < 1e-9 and report["check"]["steps_checked"] == report["steps"]
     assert abs(report["heading_deg"] - 135.0) < 3 * report["sigma_deg"]["heading"]
+
+
+def test_a_stream_of_garbage_is_named_on_the_console_as_it_goes(router, tmp_path):
+    """Only payloads that are not sensor_msgs/Imu: launch says so within seconds (the count and the
+    first reason), and --ready-timeout-s, counting from no valid message, ends it naming them."""
+    endpoint, _ = router
+    from odfdist.ros2 import parse_stream
+
+    stream = parse_stream("ros2:/imu/garbage", "--imu")
+    stop = threading.Event()
+
+    def garbage():
+        with zenoh.open(session_config("source", connect=[endpoint])) as session:
+            while not stop.wait(0.05):
+                session.put(stream.data_key, b"\x00\x01\x00\x00not an imu")
+
+    thread = threading.Thread(target=garbage, daemon=True)
+    thread.start()
+    try:
+        launch = odfdist("launch", "--router", endpoint, "--imu", "ros2:/imu/garbage", *PLACE, "--coarse-s", "5",
+                         "--duration-s", "10", "--ready-timeout-s", "4", "--log-dir", str(tmp_path / "run"))
+        out, err = launch.communicate(timeout=60)
+    finally:
+        stop.set()
+        thread.join(5)
+    assert launch.returncode != 0 and "Traceback" not in err
+    lines = err.strip().splitlines()
+    notices = [line for line in lines if line.startswith("--imu ros2:/imu/garbage: ") and "refused (first:" in line]
+    assert notices and "too short for a CDR sensor_msgs/Imu" in notices[0], err
+    error = next(line for line in lines if "error:" in line)
+    assert "no sensor_msgs/Imu arrived within --ready-timeout-s 4 s" in error and "refused (first:" in error

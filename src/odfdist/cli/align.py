@@ -102,7 +102,7 @@ def cmd_align(args) -> int:
     t0 = time.perf_counter()
     log = read_args_log(args)
     lat, lon, height, place_note = place_from(args, log)
-    grade = load_grade(args.grade)
+    grade = load_grade(args.grade) if args.grade is not None else None
     options = AlignmentOptions(None if lat == "auto" else lat, lon, height, grade, args.rate_hz, args.coarse_s,
                                args.zupt_sigma_m_s, args.noise, args.coarse, args.loop, args.heading_deg,
                                args.heading_sigma_deg, args.model_window)
@@ -161,7 +161,7 @@ def level_only(args, log, options, inspection, place_note: str, t0: float) -> in
                              "heading": None if result.heading_source is None else float(result.sigma_deg[2])},
                "gyro_bias_body_deg_h": result.gyro_bias_body_deg_h.tolist(),
                "gyro_bias_sigma_deg_h": result.gyro_bias_sigma_deg_h.tolist(), "window_s": result.window_s,
-               **log_fields(log), "grade": options.grade.name,
+               **log_fields(log), "grade": inspection.grade.name, "grade_source": inspection.grade_source,
                "place": {"lat_deg": inspection.lat_deg, "lon_deg": options.lon_deg, "height_m": options.height_m,
                          "source": place_note},
                **inspection_fields(inspection), "warnings": [w.to_dict() for w in inspection.warnings]}
@@ -180,7 +180,8 @@ def level_only(args, log, options, inspection, place_note: str, t0: float) -> in
     bias, bias_sd = result.gyro_bias_body_deg_h, result.gyro_bias_sigma_deg_h
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
              f"({log.duration_s:g} s), {log.sensor_type}s" + (f", frame {log.frame}" if log.frame else ""),
-             f"place lat {inspection.lat_deg:g} deg, height {options.height_m:g} m; grade {options.grade.name}",
+             f"place lat {inspection.lat_deg:g} deg, height {options.height_m:g} m; grade {inspection.grade.name}"
+             + ("" if inspection.grade_source == "given" else f" ({inspection.grade_source})"),
              f"levelled only: {result.heading_reason or 'the heading is given'}", "",
              f"roll (deg)     {roll:12.4f} +- {result.sigma_deg[0]:.4f} ({arcmin(result.sigma_deg[0])})",
              f"pitch (deg)    {pitch:12.4f} +- {result.sigma_deg[1]:.4f} ({arcmin(result.sigma_deg[1])})",
@@ -223,7 +224,7 @@ def align_text(log, prep, fields: dict, payload) -> str:
     lines = [f"IMU log {log.source}: {log.format}, {log.samples} samples at {payload['log_rate_hz']:g} Hz "
              f"({log.duration_s:g} s), {log.sensor_type}s" + (f", frame {log.frame}" if log.frame else ""),
              f"place lat {lat:.6g} deg, lon {lon:g} deg, height {h:g} m ({payload['place']['source']}); "
-             f"grade {payload['grade']}",
+             f"grade {payload['grade']}" + ("" if payload["grade_source"] == "given" else f" ({payload['grade_source']})"),
              f"coarse alignment over the first {c['window_s']:g} s: roll {c['roll_deg']:.4f}, pitch {c['pitch_deg']:.4f}, "
              f"heading {c['heading_deg']:.3f} deg (expected 1 sigma {cs['roll']:.4f}, {cs['pitch']:.4f}, "
              f"{cs['heading']:.3f} deg)",
@@ -401,7 +402,19 @@ def cmd_noise(args) -> int:
             where = ("tau " + "-".join(f"{v:.3g}" for v in t["tau_range_s"]) + " s") if t["tau_range_s"] else "not seen"
             cells.append(f"{t['value']:.3g} {t['unit']} ({where})")
         lines.append(f"{axis:<9}" + "".join(f"{c:>37}" for c in cells))
+    for a in noise.stuck:
+        unit = "rad/s" if a.axis.startswith("gyro") else "m/s^2"
+        lines.append(f"{a.axis}: stuck: it reads {a.stuck_at:.6g} {unit} in every sample (a dead or disconnected "
+                     "sensor, or a noise-free simulation): no noise to measure")
+    unseen = sorted({name for a in noise.axes if a.stuck_at is None for name, t in a.terms.items()
+                     if t.tau_range_s is None and name in ("bias_instability", "rate_random_walk")})
+    if unseen:
+        lines.append(f"not seen: {' and '.join(n.replace('_', ' ') for n in unseen)} on some axes (a term counts where it "
+                     f"leads at 3 or more averaging times; the longest here is {noise.longest_tau_s:.3g} s, a fifth of "
+                     "the log): a term that leads only beyond it needs a log 5x that tau; its figure is an upper bound")
     for sensor, label in (("gyro", "gyros"), ("accel", "accelerometers")):
+        if any(a.stuck_at is not None for a in noise.sensor(sensor)):
+            continue
         if not noise.resolved(sensor):
             lines.append(f"{label}: the deviation is not a sum of noise terms (misfit "
                          f"{max(a.misfit for a in noise.sensor(sensor)):.3g} standard errors): the base moved (sway, "
@@ -545,8 +558,10 @@ def add_imu_options(p: argparse.ArgumentParser, required_place: bool = False) ->
     p.add_argument("--height-m", type=float, default=None, required=required_place,
                    help="height above the WGS-84 ellipsoid, m")
     add_log_options(p)
-    p.add_argument("--grade", default="navigation",
-                   help="the sensors' error figures: navigation, tactical, mems, consumer, a TOML file or a Kalibr imu.yaml (README: grades)")
+    p.add_argument("--grade", default=None,
+                   help="the sensors' error figures: navigation, tactical, mems, consumer, a TOML file or a Kalibr "
+                        "imu.yaml (README: grades); default: the preset the log shows (its gyro bias against the "
+                        "Earth rate, its noise), said in one line")
 
 
 def add_log_options(p: argparse.ArgumentParser) -> None:

@@ -203,9 +203,28 @@ def gains_report(scenario: Scenario | GeneralSystem, design: str = "paper") -> d
                           if undefined else None}}
 
 
+def naming_latitude(scenario, exc: Exception) -> Exception:
+    """An unsolvable ARE of an alignment scenario, with the latitude that set its Earth-rate couplings
+    (at the equator Omega sin(lat) vanishes, at a pole Omega cos(lat)): the option a user changes."""
+    import math
+
+    lat = getattr(scenario, "lat_deg", None)
+    if lat is None:
+        return exc
+    omega = scenario.earth_rate_rad_s
+    return type(exc)(f"{exc}; at --lat-deg {lat:g} the Earth rate couples the attitude errors by Omega sin(lat) = "
+                     f"{omega * math.sin(math.radians(lat)):.3g} and Omega cos(lat) = "
+                     f"{omega * math.cos(math.radians(lat)):.3g} 1/s")
+
+
 def cmd_gains(args) -> int:
+    from ..filters.riccati import RiccatiError
+
     scenario = scenario_from_args(args)
-    report = gains_report(scenario, args.design)
+    try:
+        report = gains_report(scenario, args.design)
+    except RiccatiError as exc:
+        raise naming_latitude(scenario, exc) from None
     general = isinstance(scenario, GeneralSystem)
     units = {} if general else state_units(report["states"], scenario.units)
     f = report["filters"]

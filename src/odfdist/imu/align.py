@@ -69,6 +69,7 @@ from .physics import (
     check_latitude_given,
     check_roll,
     find_motion,
+    grade_from_log,
     latitude_from_gyros,
     zupt_noise,
 )
@@ -111,7 +112,8 @@ NOISIER_FACTOR = 2.0     # a log whose white noise exceeds the grade's by this f
 @dataclass(frozen=True)
 class AlignmentOptions:
     """lat_deg, lon_deg, height_m : the known place (geodetic, WGS-84; lat_deg None: from the gyros,
-    ``--lat-deg auto``); grade : the sensors' error figures; rate_hz : the filter's rate (the log's
+    ``--lat-deg auto``); grade : the sensors' error figures (None: the preset the log shows,
+    :func:`.physics.grade_from_log`); rate_hz : the filter's rate (the log's
     rate divided by a whole number); coarse_s : the coarse-alignment window, s (the fine alignment
     runs on the rest); zupt_sigma_m_s : 1 sigma of the zero-velocity measurement at each filter
     step, m/s (None: measured from the mechanized velocity, :func:`.physics.zupt_noise`); noise :
@@ -126,7 +128,7 @@ class AlignmentOptions:
     lat_deg: float | None
     lon_deg: float
     height_m: float
-    grade: Grade
+    grade: Grade | None
     rate_hz: float = 10.0
     coarse_s: float = 60.0
     zupt_sigma_m_s: float | None = None
@@ -160,7 +162,8 @@ class Inspection:
     """What the log says before any filter runs: its noise (Allan), its disturbance, the whole log's
     mean rate (rad/s) and specific force (m/s^2) over window_s (its length, s), what the gyros can
     do, the latitude used (deg; where it came from, and its 1 sigma from the gyros where they
-    measure it), the grade the filter uses (figures: each one's value and source), the warnings."""
+    measure it), the grade the filter uses (figures: each one's value and source; grade_source: given,
+    or the line saying which preset the log shows), the warnings."""
 
     noise: NoiseReport
     motion: Motion
@@ -174,6 +177,7 @@ class Inspection:
     grade: Grade
     figures: dict
     warnings: tuple[LogWarning, ...]
+    grade_source: str = "given"   # or why the log's own grade was taken (no --grade: physics.grade_from_log)
 
     @property
     def level_only(self) -> bool:
@@ -241,13 +245,24 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
     log = model_part(log, options)
     gyro, accel = log.rates()
     noise = measure_noise(gyro, accel, log.dt_s)
+    if noise.stuck:   # a dead channel: every check and the filter would take its one value for a measurement
+        axis = noise.stuck[0]
+        unit = "rad/s" if axis.axis.startswith("gyro") else "m/s^2"
+        raise InputError(f"IMU log: {axis.axis} reads {axis.stuck_at:.6g} {unit} in every one of its {log.samples} "
+                         "samples: a stuck or disconnected sensor (a noise-free simulation: give its sensors noise)"
+                         + (f"; stuck too: {', '.join(a.axis for a in noise.stuck[1:])}" if len(noise.stuck) > 1 else ""))
     motion = find_motion(log.time_s, gyro, accel)
     warnings: list[LogWarning] = [LogWarning("log", note) for note in log.notes]
-    grade, figures = measured_grade(options.grade, noise, options.noise, warnings, log.declared_noise,
-                                    "coarse window" if options.model_window == "coarse" else "log")
     # the checks average the whole log (at rest, as find_motion made sure): noise and sway shrink with it
     window = log.duration_s
     w_mean, f_mean = gyro.mean(axis=0), accel.mean(axis=0)
+    base, grade_source = options.grade, "given"
+    if base is None:   # the grade the log shows (physics.grade_from_log), said in one line
+        sway_sigma = float(motion.mean_rate_sigma(window).max())
+        base, grade_source = grade_from_log(w_mean, float(np.hypot(noise.arw_rad_rt_s / np.sqrt(window), sway_sigma)),
+                                            noise.arw_rad_rt_s if noise.resolved("gyro") else None, NOISIER_FACTOR)
+    grade, figures = measured_grade(base, noise, options.noise, warnings, log.declared_noise,
+                                    "coarse window" if options.model_window == "coarse" else "log")
     sigma_mean = float(np.hypot(grade.arw_rad_rt_s / np.sqrt(window), motion.mean_rate_sigma(window).max()))
     reading = check_gyro_magnitude(w_mean, grade, sigma_mean, warnings)
     sigma_w = float(np.hypot(grade.gyro_bias_rad_s, sigma_mean))
@@ -259,6 +274,10 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
         lat_sigma = measured[1]
         if options.lat_deg is None:
             lat, lat_source = measured[0], "from the gyros"
+            if not -90.0 < lat < 90.0:   # the Earth rate all vertical: north is undefined there
+                raise InputError(f"--lat-deg auto: the gyros put this log at the {'north' if lat > 0 else 'south'} pole "
+                                 f"(the Earth rate all vertical, {abs(lat):.2f} deg): no heading exists there; give "
+                                 "--lat-deg (the alignment's model needs a latitude strictly between -90 and 90)")
             check_latitude(lat, "--lat-deg auto")
             if lat_sigma > AUTO_LATITUDE_SIGMA_DEG:
                 raise InputError(f"--lat-deg auto: the gyros put this log at {abs(lat):.1f} +- {lat_sigma:.2g} deg "
@@ -274,13 +293,13 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
     if not reading.can_gyrocompass(lat) and grade.heading_limit_rad(lat) < np.radians(LEVEL_ONLY_HEADING_LIMIT_DEG):
         # the grade says the gyros find north, the log says they cannot: its figures (the accelerometer
         # bias that sets the level's 1 sigma too) do not describe this sensor
-        raise InputError(f"--grade {options.grade.name}: the gyros read {reading.ratio:.4g}x the Earth rate at rest (a "
+        raise InputError(f"--grade {base.name}: the gyros read {reading.ratio:.4g}x the Earth rate at rest (a "
                          f"bias of at least {reading.least_bias_rad_s / DEG_H:.4g} deg/h, the grade says "
                          f"{grade.gyro_bias_deg_h:.4g} deg/h): the grade does not describe this sensor; give --grade mems "
                          "or a TOML with its figures")
     check_gravity(f_mean, lat, options.height_m, grade, grade.vrw_m_s_rt_s, window, warnings)
     return Inspection(noise, motion, w_mean, f_mean, window, reading, float(lat), lat_source, lat_sigma, grade,
-                      figures, tuple(warnings))
+                      figures, tuple(warnings), grade_source)
 
 
 @dataclass
@@ -434,7 +453,7 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
         f_mean = dv[:n_coarse].sum(axis=0) / window
         w_mean = theta[:n_coarse].sum(axis=0) / window
         coarse = coarse_align(f_mean, w_mean, window, n_coarse, lat, options.height_m)
-    check_roll(float(coarse.euler_deg[0]), warnings)
+    check_roll(float(coarse.euler_deg[0]), warnings, log.axes)
     phi, dv_b0 = combine(theta[n_coarse:], dv[n_coarse:], per)
     if planned_steps is not None:
         phi, dv_b0 = phi[:planned_steps], dv_b0[:planned_steps]
@@ -718,7 +737,8 @@ def context_fields(prepared: Prepared) -> dict:
             **log_fields(log),
             "place": {"lat_deg": prepared.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m,
                       "lat_source": prepared.inspection.lat_source},
-            "grade": o.grade.name, "filter_steps": prepared.steps,
+            "grade": prepared.grade.name, "grade_source": prepared.inspection.grade_source,
+            "filter_steps": prepared.steps,
             "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": o.loop, "alignment_mode": "gyrocompass",
             "coarse_method": prepared.coarse.method,
             **inspection_fields(prepared.inspection),

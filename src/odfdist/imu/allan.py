@@ -14,8 +14,13 @@ m/s/rt-s), B bias instability (rad/s; m/s^2), K rate random walk (rad/s/rt-s; m/
 rate ramp (rad/s^2; m/s^3: a sensor warming up after turn-on drifts so).
 Each row of the fit is divided by the measured variance (a relative fit, every tau weighs alike
 on the log-log plot) and weighted by the root of the number of independent averages at that tau.
-A term's tau range is where it is the largest of the four in the fit; a term that is never the
-largest has no range and its value is only an upper bound of what the log can show.
+A term's tau range is where it is the largest of the four in the fit, and a term is *seen* only
+where it leads at MIN_LEADING_TAUS averaging times or more (a term leading at one tau is a kink
+the fit bent, not a term the log shows); a term not seen has no range and its value is only an
+upper bound of what the log can show.  The longest tau is a fifth of the log, so the slower terms
+(bias instability, rate random walk) need logs five times longer than where they lead.  A
+channel that reads one value throughout (a dead or disconnected sensor, or a noise-free
+simulation) is *stuck*: it has no noise to measure.
 
 Sway and vibration on a real vehicle are motion the sensor measures, not noise: the gyros see
 the sway, the accelerometers the vibration, and the mechanization follows both.  Their deviation
@@ -43,6 +48,7 @@ POWERS = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])          # of tau in each term's 
 COEFFICIENT = np.array([3.0, 1.0, 2.0 * math.log(2.0) / math.pi, 1.0 / 3.0, 0.5])
 MIN_CLUSTERS = 5        # the longest tau is a fifth of the log
 RESOLVED_MISFIT = 5.0   # standard errors: a fit further from the measured deviation anywhere is not the noise
+MIN_LEADING_TAUS = 3    # a term is seen where it leads at this many averaging times or more
 AXIS_NAMES = ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
 
 
@@ -63,12 +69,12 @@ class AxisNoise:
     taus_s: np.ndarray
     adev: np.ndarray
     terms: dict[str, NoiseTerm]
+    duration_s: float = 0.0
+    stuck_at: float | None = None   # the one value a stuck channel reads (rad/s or m/s^2); None: it varies
 
     def fitted_adev(self, taus_s: np.ndarray) -> np.ndarray:
         values = np.array([self.terms[t].value for t in TERMS])
         return np.sqrt(term_variances(values, taus_s).sum(axis=1))
-
-    duration_s: float = 0.0
 
     @property
     def white(self) -> float:
@@ -137,6 +143,9 @@ def axis_noise(axis: str, rate: np.ndarray, dt_s: float) -> AxisNoise:
     """The Allan deviation of one axis's rate samples (N,) and its fitted terms."""
     duration = len(rate) * dt_s
     taus_out, adev = overlapping_adev(rate, dt_s, octave_taus(dt_s, duration))
+    if np.ptp(rate) == 0:   # one value throughout: nothing to measure (module docstring)
+        return AxisNoise(axis, taus_out, np.zeros_like(adev), {t: NoiseTerm(t, 0.0, None) for t in TERMS}, duration,
+                         float(rate[0]))
     keep = adev > 0
     if keep.sum() < 3:   # a noise-free column (a simulation): nothing to measure, so nothing resolved
         return AxisNoise(axis, taus_out, adev, {t: NoiseTerm(t, 0.0, None) for t in TERMS}, duration)
@@ -147,7 +156,7 @@ def axis_noise(axis: str, rate: np.ndarray, dt_s: float) -> AxisNoise:
     terms = {}
     for i, name in enumerate(TERMS):
         where = taus_out[leading == i]
-        rng = (float(where.min()), float(where.max())) if len(where) and values[i] > 0 else None
+        rng = (float(where.min()), float(where.max())) if len(where) >= MIN_LEADING_TAUS and values[i] > 0 else None
         terms[name] = NoiseTerm(name, float(values[i]), rng)
     return AxisNoise(axis, taus_out, adev, terms, duration)
 
@@ -175,6 +184,15 @@ class NoiseReport:
     def resolved(self, sensor: str) -> bool:
         """Whether every axis of ``sensor`` (gyro, accel) follows the noise model (module docstring)."""
         return all(a.resolved for a in self.sensor(sensor))
+
+    @property
+    def stuck(self) -> tuple[AxisNoise, ...]:
+        """The axes that read one value throughout."""
+        return tuple(a for a in self.axes if a.stuck_at is not None)
+
+    @property
+    def longest_tau_s(self) -> float:
+        return float(max(a.taus_s.max() for a in self.axes))
 
     def white(self, sensor: str) -> float:
         """The largest axis's white noise (rad/rt-s or m/s/rt-s): the fitted one where resolved, else the

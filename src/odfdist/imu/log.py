@@ -110,7 +110,7 @@ class ImuLog:
     what the reader had to assume (shown as warnings); frame: the axes it was read in, where the
     format carries them; declared_noise: the log's own noise figures (a ROS bag's covariance
     fields, :class:`.rosbag.DeclaredNoise`), None where it has none; topic: a bag's Imu topic the
-    samples came from."""
+    samples came from; axes: the body axes they were read in (frd, flu, rfu)."""
 
     time_s: np.ndarray
     gyro: np.ndarray
@@ -123,6 +123,7 @@ class ImuLog:
     frame: str | None = None
     declared_noise: Any = None
     topic: str | None = None
+    axes: str = "frd"     # the body axes the samples were read in, before they were turned into FRD
 
     @property
     def dt_s(self) -> float:
@@ -181,7 +182,7 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
             raise InputError(f"--axes: {axes}: a {fmt} log has its own axes (README: conventions); --axes is for csv")
         from dataclasses import replace
 
-        log = replace(log, gyro=to_frd(log.gyro, axes), accel=to_frd(log.accel, axes))
+        log = replace(log, gyro=to_frd(log.gyro, axes), accel=to_frd(log.accel, axes), axes=axes)
     if fmt != "gnss-ins-sim":
         log = _with_sidecar_truth(log, p)
     check_log(log)
@@ -215,7 +216,10 @@ def detect_format(p: Path) -> str:
     if p.is_dir():
         if (p / "gyro-0.csv").is_file() and (p / "accel-0.csv").is_file():
             return "gnss-ins-sim"
-        raise InputError(f"IMU log: {str(p)!r} is a folder without gyro-0.csv and accel-0.csv (gnss-ins-sim output)")
+        held = sorted(q.name for q in p.iterdir())
+        listing = ", ".join(held[:6]) + (f" and {len(held) - 6} more" if len(held) > 6 else "") if held else "nothing"
+        raise InputError(f"IMU log: {str(p)!r} is a folder but neither a ROS 2 bag (metadata.yaml beside its .db3 or "
+                         f".mcap) nor gnss-ins-sim output (gyro-0.csv, accel-0.csv); it holds {listing}")
     if p.suffix.lower() in (".npy", ".mat"):
         return "psins"
     first = _first_line(p)
@@ -310,7 +314,7 @@ def _columns(source: str, header: list[str], table: np.ndarray, wanted: tuple[st
     out = {}
     for col in wanted:
         if col not in by_name:
-            raise InputError(f"{source}: no column {col!r} (columns: {[h.strip() for h in header]})")
+            raise InputError(f"{source}: no column {col!r}; the header has: {', '.join(h.strip() for h in header)}")
         i, unit, raw = by_name[col]
         sensor = col.split("_")[0] if col != "time" else "time"
         factor = _unit_factor(source, raw.strip(), unit, sensor, None if sensor == "time" else sensor_type)
@@ -395,7 +399,7 @@ def _read_psins(path: Path, sensor_type: str | None) -> ImuLog:
                          "7 columns")
     _check_finite(source, table, ["wm_x", "wm_y", "wm_z", "vm_x", "vm_y", "vm_z", "t"], 1)
     return ImuLog(table[:, 6].copy(), to_frd(table[:, 0:3], "rfu"), to_frd(table[:, 3:6], "rfu"), "increment",
-                  source, "psins")
+                  source, "psins", axes="rfu")
 
 
 def crop_log(log: ImuLog, start_s: float | None = None, end_s: float | None = None) -> ImuLog:

@@ -108,6 +108,34 @@ def check_gyro_magnitude(w_mean_rad_s: np.ndarray, grade, sigma_mean_rad_s: floa
     return GyroReading(ratio, least_bias, max(grade.gyro_bias_rad_s, least_bias if not plausible else 0.0))
 
 
+def grade_from_log(w_mean_rad_s: np.ndarray, sigma_mean_rad_s: float, arw_rad_rt_s: float | None,
+                   noisier_factor: float) -> tuple:
+    """(Grade, the line saying why): the preset a log at rest shows where no grade is given, the
+    first of PRESETS (navigation, tactical, mems, consumer) whose gyro bias explains the mean rate's
+    departure from the Earth rate within the magnitude check's 5 sigma (:func:`check_gyro_magnitude`)
+    and whose ARW the measured one (rad/rt-s; None where the log's deviation is not the noise alone,
+    a swaying base: then only the bias decides) does not exceed by ``noisier_factor``; else the
+    noisiest preset.  A mean rate a wrong unit explains (57.3x, 1/57.3x, 206265x the Earth rate) is
+    the error it is under any grade that gyrocompasses, not a grade to pick."""
+    from .grade import PRESETS
+
+    magnitude = float(np.linalg.norm(w_mean_rad_s))
+    ratio = magnitude / EARTH_RATE_RAD_S
+    least_bias = abs(magnitude - EARTH_RATE_RAD_S)
+    for hint, factor in UNIT_MISTAKES.items():
+        if abs(ratio / factor - 1) < 0.15:
+            raise InputError(f"gyro magnitude: the gyros read {ratio:.4g}x the Earth rate at rest: {hint} (or, for a "
+                             "sensor this biased, give --grade)")
+    presets = list(PRESETS.values())
+    chosen = next((g for g in presets
+                   if least_bias <= 5 * math.sqrt(3 * g.gyro_bias_rad_s ** 2 + 3 * sigma_mean_rad_s ** 2)
+                   and (arw_rad_rt_s is None or arw_rad_rt_s <= noisier_factor * g.arw_rad_rt_s)), presets[-1])
+    noise = "its noise is not resolved (the base sways)" if arw_rad_rt_s is None else \
+        f"its ARW is {arw_rad_rt_s / DEG * 60:.4g} deg/rt-h"
+    return chosen, (f"from the log: its gyros read {ratio:.4g}x the Earth rate, a bias of at least "
+                    f"{least_bias / DEG_H:.4g} deg/h, and {noise}; --grade sets it")
+
+
 # ---------------------------------------------------------------- place
 def latitude_from_gyros(w_mean_rad_s: np.ndarray, f_mean_m_s2: np.ndarray, sigma_w_rad_s: float) -> tuple[float, float]:
     """(latitude deg, 1 sigma deg) from the Earth rate's vertical component: sin L = w . f / (|f| Omega),
@@ -146,10 +174,15 @@ def check_gravity(f_mean_m_s2: np.ndarray, lat_deg: float, height_m: float, grad
             "--height-m and the accelerometers' scale"))
 
 
-def check_roll(roll_deg: float, warnings: list[LogWarning]) -> None:
+def check_roll(roll_deg: float, warnings: list[LogWarning], axes_read: str = "frd") -> None:
+    """A roll beyond 90 deg: the sensor upside down, or the log's axes not the ``axes_read`` (frd,
+    flu, rfu) it was read in; the hint names the other axes (FRD and FLU differ by half a turn in
+    roll, so the one of those two not given comes first)."""
     if abs(roll_deg) > 90.0:
+        others = sorted({"frd", "flu", "rfu"} - {axes_read}, key=lambda a: a == "rfu")
         warnings.append(LogWarning(
-            "roll", f"roll {roll_deg:.1f} deg: upside down, or forward-left-up axes (ROS)? declare them: --axes flu"))
+            "roll", f"roll {roll_deg:.1f} deg: upside down, or the log's axes are not {axes_read.upper()} as read? "
+                    f"declare them: --axes {' or --axes '.join(others)}"))
 
 
 # ---------------------------------------------------------------- motion and disturbance
@@ -362,7 +395,7 @@ def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarr
             spreads = _spreads(blocks)
             if spreads.max() > bound:
                 _refuse_motion(what, time_s, series, spreads, starts, n_motion, bound, limit)
-    n_span = max(2, int(round(SPAN_WINDOW_S / dt)))
+    n_span = max(2, min(int(round(SPAN_WINDOW_S / dt)), len(time_s)))   # a log shorter than a span window: one window
     rate_w = _windows(rate, n_span)
     vel_w = _windows(velocity, n_span)
     rms_rate = np.sqrt(np.mean(np.sum(rate_w ** 2, axis=2), axis=1))

@@ -22,7 +22,7 @@ What a message means here (REP-103, REP-145):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -160,13 +160,14 @@ def read_rosbag(path: Path, topic: str | None = None, axes: str | None = None) -
         bad = np.argwhere(~np.isfinite(values))
         if len(bad):
             raise InputError(f"{source}: topic {name!r}: message {int(bad[0][0])}: {label}.{'xyz'[bad[0][1]]} is "
-                             f"{values[tuple(bad[0])]!r} (every value must be finite)")
+                             f"{float(values[tuple(bad[0])])} (every value must be finite)")
     time_s = (stamp_ns - stamp_ns[0]) * 1e-9
     dt_s = float(np.median(np.diff(time_s))) if n > 1 else 0.0
     declared = DeclaredNoise(_covariance(gyro_cov, axes), _covariance(accel_cov, axes), dt_s)
     log = ImuLog(time_s, to_frd(gyro, axes), to_frd(accel, axes), "rate", f"{source} {name}", "rosbag",
                  notes=tuple(notes), frame=f"{frame_id or '(empty frame_id)'} as {axes.upper()}",
-                 declared_noise=None if declared.gyro is None and declared.accel is None else declared, topic=name)
+                 declared_noise=None if declared.gyro is None and declared.accel is None else declared, topic=name,
+                 axes=axes)
     return log
 
 

@@ -208,6 +208,19 @@ def check_router(endpoint: str, timeout_s: float = 3.0) -> None:
                           "start the router first, or leave out --router to have launch start one") from None
 
 
+def check_dashboard_port(dashboard) -> None:
+    """A fixed ``--dashboard`` port must be free on its host before any service starts (the coordinator
+    serves it only after the services are ready: a taken port would be found only then)."""
+    if dashboard is None or not dashboard.port:
+        return
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in dashboard.host else socket.AF_INET) as probe:
+            probe.bind((dashboard.host, dashboard.port))
+    except OSError as exc:
+        raise LaunchError(f"--dashboard: port {dashboard.port} on {dashboard.host} is not free "
+                          f"({exc.strerror or exc}): another program serves it; give another port or 0 for any") from None
+
+
 class Progress:
     """Reads the coordinator's progress and dashboard events (runtime.events) from its log as the run goes."""
 
@@ -349,6 +362,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         links.neighbours = check_run_plan(spec)   # a live run's model needs the stream's coarse window
     if spec.router:
         check_router(spec.router)
+    check_dashboard_port(spec.run.dashboard)
     log_dir, temporary = prepare_log_dir(spec.log_dir, run_id)
     cluster = Cluster(log_dir)
     report_path = log_dir / "report.json"
@@ -526,6 +540,17 @@ def spool_span_s(path: Path) -> float | None:
         return None
 
 
+def stream_arrivals(spool: str) -> str | None:
+    """The source's line on what the live stream brought so far (messages, refusals with the first
+    reason, gaps), or None before it wrote one."""
+    from .source import ARRIVED_SUFFIX
+
+    try:
+        return Path(spool + ARRIVED_SUFFIX).read_text(encoding="utf-8").strip() or None
+    except OSError:
+        return None
+
+
 def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> None:
     """Until the spool holds the coarse window and 10 filter steps: the stream's first samples, from
     which the run's model is built.  A stream that never comes, or stops, fails with one line."""
@@ -533,6 +558,7 @@ def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> No
     needed_s = imu.coarse_s + 10.0 / run.rate_hz + 0.5
     start = time.monotonic()
     last_span, last_change, next_notice = None, start, start + 5.0
+    refusals_said, next_refusals = None, start   # what was refused, said once it starts and as it changes (every 2 s)
     while True:
         if source.popen.poll() is not None:
             raise LaunchError(f"source {how_it_ended(source.popen.returncode)} while recording {imu.stream}:\n"
@@ -544,18 +570,20 @@ def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> No
         if span != last_span:
             last_span, last_change = span, now
         if span is None and now - start > run.ready_timeout_s:
-            from .source import ARRIVED_SUFFIX
-
-            try:
-                arrived = Path(imu.path + ARRIVED_SUFFIX).read_text(encoding="utf-8").strip()
-            except OSError:
-                arrived = "the source has not subscribed"
+            arrived = stream_arrivals(imu.path) or "the source has not subscribed"
             raise LaunchError(f"--imu {imu.stream}: no sensor_msgs/Imu arrived within --ready-timeout-s "
                               f"{run.ready_timeout_s:g} s ({arrived}; is it published through this router? "
                               f"imu-sim --publish {imu.stream} --connect ENDPOINT publishes one)")
         if span is not None and now - last_change > spec.stream_timeout_s:
             raise LaunchError(f"--imu {imu.stream}: the stream stopped after {span:.1f} s of the {needed_s:.1f} s the "
                               "coarse window needs")
+        if on_notice is not None and now >= next_refusals:
+            arrived = stream_arrivals(imu.path) or ""
+            refused = arrived[arrived.find(", ") + 2:] if "refused" in arrived else None
+            if refused is not None and refused != refusals_said:
+                on_notice(f"--imu {imu.stream}: {refused}")
+                refusals_said = refused
+            next_refusals = now + 2.0
         if on_notice is not None and now >= next_notice:
             on_notice(f"recording {imu.stream}: {span or 0.0:.0f} of {needed_s:.0f} s for the coarse window")
             next_notice = now + 5.0

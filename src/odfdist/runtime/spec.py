@@ -166,7 +166,7 @@ class ImuSpec:
     height_m: float
     format: str = "auto"
     sensor_type: str | None = None
-    grade: str = "navigation"
+    grade: str | None = None     # None: the preset the log shows (imu.physics.grade_from_log)
     coarse_s: float = 60.0
     zupt_sigma_m_s: float | None = None
     axes: str | None = None
@@ -206,7 +206,7 @@ class ImuSpec:
         from ..imu.log import crop_log, read_log
 
         log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)
-        options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade), rate_hz,
+        options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade) if self.grade else None, rate_hz,
                                    self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse,
                                    model_window=self.model_window)
         return prepare_alignment(log, options, planned_steps=self.steps)
