@@ -296,8 +296,9 @@ def hostile_cases(path: Path):
     head = path.read_text().splitlines()[0]
     lines = path.read_text().splitlines()
     return [
-        ("turn in place", variant(path, "turn.csv", turn), [], "the vehicle turned (90 deg) between"),
-        ("roll forward", variant(path, "roll.csv", roll), [], "the vehicle moved (a velocity change of"),
+        # a cut (--start-s, --end-s) is the user's: motion inside it is refused with its times
+        ("turn in place", variant(path, "turn.csv", turn), ["--start-s", "0"], "the vehicle turned (90 deg) between"),
+        ("roll forward", variant(path, "roll.csv", roll), ["--start-s", "0"], "the vehicle moved (a velocity change of"),
         ("wrong hemisphere", str(path), ["--lat-deg", "-45"], "the gyros put you at 45.0"),
         ("deg/s as rad/s", variant(path, "deg.csv", deg), [], "deg/s under a rad/s header?"),
         ("time in ms", variant(path, "ms.csv", ms, head.replace("time (s)", "time")), [], "is time in ms?"),
@@ -320,6 +321,21 @@ def test_hostile_logs_are_refused_in_one_line_a_user_can_act_on(quiet_csv, capsy
         assert code == 2, name
         assert needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (name, err)
         assert "np.float64" not in err, name
+
+
+def test_motion_in_an_uncut_log_is_aligned_over_a_still_span_and_said(quiet_csv, capsys):
+    """The same turn and push without a cut: aligned over the longest still span (this navigation log
+    gyrocompasses), the warning naming the span and the motion, the report's spans around it."""
+    path, _ = quiet_csv
+    cases = hostile_cases(path)
+    for name, log_path, _, _ in cases[:2]:
+        assert main(["align", log_path, *PLACE_ARGS, "--json"]) == 0, name
+        out = capsys.readouterr()
+        payload = json.loads(out.out)
+        still = payload["still"]
+        assert len(still["spans_s"]) == 2 and still["used_s"] == max(still["spans_s"], key=lambda s: s[1] - s[0])
+        assert still["spans_s"][0][1] <= 150.0 <= still["spans_s"][1][0]          # the motion at 150 s is in neither
+        assert "aligned over the still span" in out.err and "the longest, for gyrocompassing" in out.err
 
 
 def test_time_in_ms_declared_in_the_header_is_read_as_such(quiet_csv, tmp_path):

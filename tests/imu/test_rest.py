@@ -20,12 +20,14 @@ from odfdist.imu.physics import (
     _spreads,
     find_motion,
     rest_limits,
+    still_spans,
 )
 from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary, write_log
 from odfdist.imu.strapdown import chained_turns, detrended
 
 PLACE = StationaryTrajectory(45.0, 10.0, 100.0, 1.0, -2.0, 30.0)
 RATE_HZ = 100.0
+CSV_HEADER = "time (s),gyro_x (rad/s),gyro_y (rad/s),gyro_z (rad/s),accel_x (m/s^2),accel_y (m/s^2),accel_z (m/s^2)"
 
 
 def at_rest(grade: str, seed: int, duration_s: float = 300.0):
@@ -142,3 +144,79 @@ def test_without_grade_the_log_s_own_preset_is_used_and_said(grade, tmp_path, ca
     if PRESETS[grade].gyro_bias_deg_h > 100:
         assert main(["align", str(path), *where, "--grade", "navigation"]) == 2
         assert "--grade navigation: the gyros read" in capsys.readouterr().err
+
+
+def stop_and_go(grade: str, headings_deg, segment_s, seed: int = 11, turn_s: float = 2.0):
+    """A vehicle standing at each heading for ``segment_s`` s (one figure, or one a stop) in turn,
+    turning between (``turn_s`` s about its z axis): one sensor (the same turn-on biases: one seed),
+    each stop simulated at its own attitude.  Returns (time, gyro, accel, last stop's trajectory)."""
+    g = PRESETS[grade]
+    lengths = segment_s if isinstance(segment_s, tuple) else (segment_s,) * len(headings_deg)
+    parts_g, parts_a = [], []
+    for k, heading in enumerate(headings_deg):
+        trajectory = StationaryTrajectory(45.0, 10.0, 100.0, 1.0, -2.0, heading)
+        sim = simulate_stationary(trajectory, g, lengths[k], RATE_HZ, seed)
+        parts_g.append(sim.gyro[:-1])
+        parts_a.append(sim.accel[:-1])
+        if k + 1 < len(headings_deg):   # the turn to the next heading, at this stop's readings plus the turn rate
+            n = int(turn_s * RATE_HZ)
+            rate = math.radians(headings_deg[k + 1] - heading) / turn_s
+            parts_g.append(sim.gyro[-n:] + np.array([0.0, 0.0, rate]))
+            parts_a.append(sim.accel[-n:])
+    gyro, accel = np.vstack(parts_g), np.vstack(parts_a)
+    return np.arange(len(gyro)) / RATE_HZ, gyro, accel, trajectory
+
+
+def test_still_spans_are_found_by_the_motion_test():
+    """At rest: one span, the whole log; stop and go: a span per stop, each ending before its turn and
+    starting after it (within a window), none inside a turn."""
+    log = at_rest("mems", 1, duration_s=120.0)
+    rest = still_spans(log.time_s, log.gyro, log.accel)
+    assert not rest.moved and rest.spans == ((0.0, float(log.time_s[-1])),)
+    t, gyro, accel, _ = stop_and_go("mems", (30.0, 60.0, 90.0), 80.0)
+    found = still_spans(t, gyro, accel)
+    assert found.moved and len(found.spans) == 3
+    turns = [(80.0, 82.0), (162.0, 164.0)]
+    for (a, b), (c, d) in zip(found.spans, [(0.0, 80.0), (82.0, 162.0), (164.0, t[-1])]):
+        assert c - 0.01 <= a and b <= d + 0.01 and (b - a) > (d - c) - 22.0
+    for a, b in found.spans:
+        assert all(b <= lo or a >= hi for lo, hi in turns)
+
+
+@pytest.mark.parametrize("grade, used", [("navigation", "longest"), ("mems", "last")])
+def test_align_of_a_stop_and_go_log_uses_a_still_span(grade, used, tmp_path, capsys):
+    """A log that stops and goes is aligned, not refused: a sensor that gyrocompasses over the longest
+    still span (heading within 3 sigma of that stop's), one that levels over the last (roll and pitch
+    within 3 sigma of the last stop's), the spans and the choice in the report."""
+    import json
+
+    headings = (30.0, 60.0, 90.0)
+    lengths = (90.0, 150.0, 100.0) if used == "longest" else (150.0, 90.0, 100.0)
+    t, gyro, accel, _ = stop_and_go(grade, headings, lengths)
+    pick = 1 if used == "longest" else 2
+    path = tmp_path / "stopgo.csv"
+    np.savetxt(path, np.column_stack([t, gyro, accel]), delimiter=",", header=CSV_HEADER, comments="", fmt="%.17g")
+    assert main(["align", str(path), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    still = out["still"]
+    assert len(still["spans_s"]) == 3 and still["used_s"] == still["spans_s"][pick]
+    assert used in still["why"]
+    assert abs(out["roll_deg"] - 1.0) < 3 * out["sigma_deg"]["roll"]       # every stop: roll 1, pitch -2 deg
+    assert abs(out["pitch_deg"] + 2.0) < 3 * out["sigma_deg"]["pitch"]
+    if used == "longest":
+        assert abs((out["heading_deg"] - headings[pick] + 180) % 360 - 180) < 3 * out["sigma_deg"]["heading"]
+    else:   # levelled: the gyro bias over all three stops, the simulator's own draw within 3 sigma
+        assert still["bias_spans"] == 3
+        truth = simulate_stationary(PLACE, PRESETS[grade], 1.0, RATE_HZ, 11).gyro_bias_rad_s / (math.pi / 180 / 3600)
+        bias, sigma = np.array(out["gyro_bias_body_deg_h"]), np.array(out["gyro_bias_sigma_deg_h"])
+        assert np.all(np.abs(bias - truth) < 3 * sigma)
+
+
+def test_a_log_without_a_long_enough_stop_names_its_longest(tmp_path, capsys):
+    t, gyro, accel, _ = stop_and_go("mems", (0.0, 40.0, 80.0, 120.0), 40.0)
+    path = tmp_path / "busy.csv"
+    np.savetxt(path, np.column_stack([t, gyro, accel]), delimiter=",", header=CSV_HEADER, comments="", fmt="%.17g")
+    assert main(["align", str(path), "--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "the vehicle moves through the log: its longest still stretch is" in err
+    assert "the alignment needs 61.0 s (--coarse-s 60 and 10 filter steps)" in err

@@ -4,6 +4,7 @@ deviation) and ``imu-sim`` (stationary logs with truth, quiet, disturbed or MEMS
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import sys
 import time
 from pathlib import Path
@@ -94,6 +95,7 @@ def cmd_align(args) -> int:
         nis_summary,
         prepare_alignment,
         run_filter,
+        still_part,
         summarize,
     )
     from ..imu.grade import load_grade
@@ -106,13 +108,16 @@ def cmd_align(args) -> int:
     options = AlignmentOptions(None if lat == "auto" else lat, lon, height, grade, args.rate_hz, args.coarse_s,
                                args.zupt_sigma_m_s, args.noise, args.coarse, args.loop, args.heading_deg,
                                args.heading_sigma_deg, args.model_window)
+    still = None
+    if getattr(args, "start_s", None) is None and getattr(args, "end_s", None) is None:
+        log, still = still_part(log, options)   # a log that moves: its still span (imu.align.still_part)
     inspection = inspect_log(log, options)
     if inspection.level_only:
-        return level_only(args, log, options, inspection, place_note, t0)
+        return level_only(args, log, options, inspection, place_note, t0, still)
     if args.heading_deg is not None:
         raise UsageError(f"--heading-deg {args.heading_deg:g}: this sensor gyrocompasses; the heading is measured, "
                          "not given (--heading-deg is for a sensor that can only level)")
-    prep = prepare_alignment(log, options, inspection)
+    prep = replace(prepare_alignment(log, options, inspection), still=still)
     every = max(1, prep.steps // 2000)
     names = [args.filter] + (["kalman"] if args.filter != "kalman" else [])
     gains = {args.filter: args.gain, "kalman": args.gain if args.filter == "kalman" else "time-varying"}
@@ -148,13 +153,14 @@ def cmd_align(args) -> int:
     return 0
 
 
-def level_only(args, log, options, inspection, place_note: str, t0: float) -> int:
+def level_only(args, log, options, inspection, place_note: str, t0: float, still=None) -> int:
     """A sensor that cannot find north: levelled, the heading given or not answered."""
     from ..imu.align import angle_error_deg, inspection_fields, level_alignment, log_fields
 
-    result = level_alignment(log, options, inspection)
+    result = level_alignment(log, options, inspection, still.others if still is not None else ())
     roll, pitch, heading = (float(v) for v in result.euler_deg)
-    payload = {"alignment_mode": "level", "roll_deg": roll, "pitch_deg": pitch,
+    payload = {"alignment_mode": "level", "still": still.to_dict() if still is not None else None,
+               "roll_deg": roll, "pitch_deg": pitch,
                "heading_deg": None if result.heading_source is None else heading,
                "heading_source": result.heading_source, "heading_reason": result.heading_reason,
                "sigma_deg": {"roll": float(result.sigma_deg[0]), "pitch": float(result.sigma_deg[1]),
@@ -190,7 +196,9 @@ def level_only(args, log, options, inspection, place_note: str, t0: float) -> in
              "gyro bias, body FRD (deg/h): " + ", ".join(f"{b:.2f} +- {s:.2f}" for b, s in zip(bias, bias_sd))
              + f"  ({', '.join(f'{b / 3600:.4f}' for b in bias)} deg/s)",
              "1 sigma: roll and pitch from the accelerometer bias of the grade and the measured noise over the "
-             "whole log; the gyro bias less the Earth rate's known part", noise_line(payload)]
+             "whole log; the gyro bias less the Earth rate's known part"
+             + (f" (over {1 + len(still.others)} still spans)" if still is not None and still.others else ""),
+             noise_line(payload)]
     if "truth_error_deg" in payload:
         e = payload["truth_error_deg"]
         lines.append(f"truth: roll {truth.roll_deg:.4f}, pitch {truth.pitch_deg:.4f} deg; error roll {e['roll']:+.4f}, "
@@ -374,8 +382,6 @@ def write_outputs(out, prep, histories, limits, truth, runs=None) -> list:
 
 def cmd_noise(args) -> int:
     """The log's noise by the Allan deviation: the table, allan.png and a grade TOML (--out)."""
-    from dataclasses import replace
-
     from ..imu.align import NOISE_UNITS, log_fields, noise_fields
     from ..imu.allan import measure_noise
     from ..imu.grade import grade_toml, load_grade

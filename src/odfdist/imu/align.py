@@ -58,7 +58,7 @@ from ..model.setup import AlignmentSetup
 from .allan import NoiseReport, measure_noise
 from .coarse import CoarseAlignment, coarse_align, euler_deg, euler_jacobian, inertial_coarse_align
 from .grade import Grade
-from .log import ImuLog
+from .log import ImuLog, crop_log
 from .physics import (
     LEVEL_ONLY_HEADING_LIMIT_DEG,
     GyroReading,
@@ -70,6 +70,7 @@ from .physics import (
     check_roll,
     find_motion,
     grade_from_log,
+    still_spans,
     latitude_from_gyros,
     zupt_noise,
 )
@@ -324,6 +325,7 @@ class Prepared:
     zupt_sigma_m_s: float
     zupt_source: str
     warnings: tuple[LogWarning, ...]
+    still: "StillChoice | None" = None    # where the log moves: the still span it was cut to (still_part)
 
     @property
     def steps(self) -> int:
@@ -405,6 +407,68 @@ def refuse_level_only(inspection: Inspection, source: str) -> None:
                          f"{inspection.gyro.bias_rad_s / DEG_H:.4g} deg/h):"
                          " odfdist align levels it (roll, pitch; heading from --heading-deg); the fine alignment "
                          "needs a sensor that gyrocompasses")
+
+
+MIN_BIAS_SPAN_S = 10.0   # a still span this long adds its mean rate to a levelling sensor's gyro bias
+
+
+@dataclass(frozen=True)
+class StillChoice:
+    """What :func:`still_part` found in a log that moves: its still spans (start_s, end_s), the one
+    used and why, how much of the log moved (s), and the other spans of MIN_BIAS_SPAN_S or more
+    (their logs), over which a levelling sensor's gyro bias is estimated as well."""
+
+    spans: tuple[tuple[float, float], ...]
+    used: tuple[float, float]
+    why: str
+    moving_s: float
+    others: tuple[ImuLog, ...] = ()
+
+    def to_dict(self) -> dict:
+        return {"spans_s": [list(s) for s in self.spans], "used_s": list(self.used), "why": self.why,
+                "moving_s": self.moving_s, "bias_spans": 1 + len(self.others)}
+
+
+def still_part(log: ImuLog, options: AlignmentOptions) -> tuple[ImuLog, StillChoice | None]:
+    """A log that moves (a robot that stops and goes): the still span to align over, or the log as it
+    is where it never moves (None).  The spans come from the motion test itself
+    (:func:`.physics.still_spans`, no thresholds of its own); one is long enough where it holds the
+    coarse window and 10 filter steps.  A sensor that gyrocompasses (its grade, given or the one the
+    longest span shows) aligns over the longest span, where the Earth rate is averaged longest; one
+    that only levels, over the last, whose roll, pitch and gyro bias are the vehicle's as it ends.
+    Returns the span's log and what was found (:class:`StillChoice`), or refuses naming the longest
+    quiet stretch."""
+    from dataclasses import replace
+
+    gyro, accel = log.rates()
+    found = still_spans(log.time_s, gyro, accel)
+    if not found.moved:
+        return log, None
+    needed_s = options.coarse_s + 10.0 / options.rate_hz + log.dt_s
+    usable = [s for s in found.spans if s[1] - s[0] >= needed_s]
+    if not usable:
+        longest = found.longest()
+        where = f"{longest[1] - longest[0]:.1f} s ({longest[0]:.1f} to {longest[1]:.1f} s)" if longest else "none"
+        raise InputError(f"IMU log: the vehicle moves through the log: its longest still stretch is {where}, the "
+                         f"alignment needs {needed_s:.1f} s (--coarse-s {options.coarse_s:g} and 10 filter steps): a "
+                         "longer stop, a shorter --coarse-s, or --start-s and --end-s around a stop")
+    longest = max(usable, key=lambda s: s[1] - s[0])
+    grade = options.grade
+    if grade is None:
+        part = crop_log(log, *longest)
+        g, a = part.rates()
+        grade = grade_from_log(g.mean(axis=0), 0.0, None, NOISIER_FACTOR)[0]
+    gyrocompass = grade.can_gyrocompass(options.lat_deg if options.lat_deg is not None else 45.0)
+    used = longest if gyrocompass else usable[-1]
+    why = "the longest, for gyrocompassing" if gyrocompass else "the last, the vehicle's attitude as it ends (levelling)"
+    listing = ", ".join(f"{a:.1f}-{b:.1f}" for a, b in found.spans)
+    note = (f"the vehicle moves in this log ({found.moving_s:.1f} s of windows beyond the motion test); aligned over the "
+            f"still span {used[0]:.1f}-{used[1]:.1f} s, {why}, of its still spans {listing} s")
+    part = crop_log(log, *used)
+    part = replace(part, notes=part.notes + (note,))
+    others = tuple(crop_log(log, *span) for span in found.spans
+                   if span != used and span[1] - span[0] >= MIN_BIAS_SPAN_S)
+    return part, StillChoice(found.spans, used, why, found.moving_s, others)
 
 
 def coarse_samples(log: ImuLog, options: AlignmentOptions) -> tuple[int, int]:
@@ -738,6 +802,7 @@ def context_fields(prepared: Prepared) -> dict:
             "place": {"lat_deg": prepared.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m,
                       "lat_source": prepared.inspection.lat_source},
             "grade": prepared.grade.name, "grade_source": prepared.inspection.grade_source,
+            "still": prepared.still.to_dict() if prepared.still is not None else None,
             "filter_steps": prepared.steps,
             "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": o.loop, "alignment_mode": "gyrocompass",
             "coarse_method": prepared.coarse.method,
@@ -841,7 +906,13 @@ def level_angles_deg(f_b: np.ndarray) -> np.ndarray:
     return np.degrees([np.arctan2(-f_b[1], -f_b[2]), np.arctan2(f_b[0], np.hypot(f_b[1], f_b[2]))])
 
 
-def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection) -> LevelAlignment:
+def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection,
+                    other_spans: tuple[ImuLog, ...] = ()) -> LevelAlignment:
+    """Roll and pitch over ``log``; the gyro bias over it and, without a heading, over
+    ``other_spans`` too (the log's other still spans, :class:`StillChoice`: the same sensor since
+    power-on at other attitudes), each span's mean rate less the Earth rate's vertical part along its
+    own up, weighted by its length; its 1 sigma the white noise over all of them and the horizontal
+    Earth rate's share not reduced (the spans' headings are unknown: it may be the same in each)."""
     gyro, accel = log.rates()
     T = log.duration_s
     f_b, w_b = accel.mean(axis=0), gyro.mean(axis=0)
@@ -858,10 +929,17 @@ def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspecti
     lat = inspection.lat_deg
     w_n = earth_rate_ned_vector(lat)
     if options.heading_deg is None:
-        up = f_b / np.linalg.norm(f_b)
-        bias = w_b - EARTH_RATE_RAD_S * np.sin(np.radians(lat)) * up
-        horizontal = (EARTH_RATE_RAD_S * np.cos(np.radians(lat))) ** 2 / 2 * (np.eye(3) - np.outer(up, up))
-        bias_cov = noise_cov + horizontal
+        biases, horizontal_sd, lengths = [], [], []
+        for span in (log, *other_spans):
+            g_s, a_s = span.rates()
+            up = a_s.mean(axis=0) / np.linalg.norm(a_s.mean(axis=0))
+            biases.append(g_s.mean(axis=0) - EARTH_RATE_RAD_S * np.sin(np.radians(lat)) * up)
+            horizontal_sd.append(np.sqrt(np.clip(np.diag(
+                (EARTH_RATE_RAD_S * np.cos(np.radians(lat))) ** 2 / 2 * (np.eye(3) - np.outer(up, up))), 0, None)))
+            lengths.append(span.duration_s)
+        weights = np.array(lengths) / sum(lengths)
+        bias = weights @ np.array(biases)
+        bias_cov = np.eye(3) * grade.arw_rad_rt_s ** 2 / sum(lengths) + np.diag((weights @ np.array(horizontal_sd)) ** 2)
         heading, heading_sigma, source = np.nan, np.nan, None
         reason = (f"the gyros cannot find north: heading limit {inspection.gyro.heading_limit_deg(lat):.3g} deg (gyro "
                   f"bias {inspection.gyro.bias_rad_s / DEG_H:.4g} deg/h against the Earth "

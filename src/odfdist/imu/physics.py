@@ -367,11 +367,32 @@ def _refuse_motion(what: str, time_s: np.ndarray, series: np.ndarray, spreads: n
                      "with --start-s and --end-s")
 
 
-def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> Motion:
-    """Refuse a log in which the vehicle moved (a turn or a velocity change beyond what the log's own
-    noise at rest reaches, :func:`rest_limits`, and never less than the floors, in windows of each
-    of MOTION_WINDOWS_S); return its disturbed spans and the limits used.  gyro, accel: rates (N,
-    3) rad/s and m/s^2, body."""
+@dataclass(frozen=True)
+class _MotionTest:
+    """The motion test's series of one log: rate less its median (N, 3) rad/s, the angle it turns
+    and the velocity in the frame it keeps (N, 3), and each window length's limits."""
+
+    dt_s: float
+    rate: np.ndarray
+    angle: np.ndarray
+    velocity: np.ndarray
+    limits: tuple[RestLimits, ...]
+
+    def windows(self):
+        """(what, window length's limits, starts, n, spreads (len(starts),), bound, series) for each
+        statistic ("turned": the angle, "moved": the velocity less its best line) and length."""
+        for limit in self.limits:
+            n = max(2, int(round(limit.window_s / self.dt_s)))
+            starts = np.arange(0, max(1, len(self.rate) - n), max(1, n // 4))
+            for what, series, bound in (("turned", self.angle, limit.turn_rad),
+                                        ("moved", self.velocity, limit.velocity_m_s)):
+                blocks = np.stack([series[i:i + n] for i in starts])
+                if what == "moved":   # a slow drift from an offset in the specific force (a frame turned by gyro noise)
+                    blocks = detrended(blocks)
+                yield what, limit, starts, n, _spreads(blocks), bound, series
+
+
+def _motion_test(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> _MotionTest:
     dt = float(np.median(np.diff(time_s)))
     rate = gyro_rad_s - np.median(gyro_rad_s, axis=0)
     frames = chained_turns(Rotation.from_rotvec(rate[:-1] * dt).as_matrix())   # the frame a sensor at rest keeps
@@ -384,17 +405,62 @@ def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarr
     share = FALSE_REFUSAL / (2 * len(lengths))   # each statistic at each length spends its share
     limits = []
     for window_s in lengths:
-        n_motion = max(2, int(round(window_s / dt)))
-        starts = np.arange(0, max(1, len(time_s) - n_motion), max(1, n_motion // 4))
-        limit = rest_limits(rest, dt, window_s, len(starts), share)
-        limits.append(limit)
-        for what, series, bound in (("turned", angle, limit.turn_rad), ("moved", velocity, limit.velocity_m_s)):
-            blocks = np.stack([series[i:i + n_motion] for i in starts])
-            if what == "moved":   # a slow drift from an offset in the specific force (a frame turned by gyro noise)
-                blocks = detrended(blocks)
-            spreads = _spreads(blocks)
-            if spreads.max() > bound:
-                _refuse_motion(what, time_s, series, spreads, starts, n_motion, bound, limit)
+        n = max(2, int(round(window_s / dt)))
+        limits.append(rest_limits(rest, dt, window_s, len(np.arange(0, max(1, len(time_s) - n), max(1, n // 4))), share))
+    return _MotionTest(dt, rate, angle, velocity, tuple(limits))
+
+
+@dataclass(frozen=True)
+class StillSpans:
+    """A log's stretches at rest by the motion test (:func:`still_spans`): ``spans`` (start_s, end_s)
+    in log time, in order, and ``moving_s`` how much of the log is covered by windows that moved."""
+
+    spans: tuple[tuple[float, float], ...]
+    moving_s: float
+
+    @property
+    def moved(self) -> bool:
+        return self.moving_s > 0
+
+    def longest(self) -> tuple[float, float] | None:
+        return max(self.spans, key=lambda s: s[1] - s[0]) if self.spans else None
+
+
+def still_spans(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> StillSpans:
+    """Where a log stands still: every sample of every window whose turn or velocity spread is beyond
+    its limit (the motion test of :func:`find_motion`, the same noise-scaled limits) is moving; the
+    still spans are the runs of the others.  A window reaches a little past the motion it holds,
+    so the spans keep clear of it by up to a window."""
+    test = _motion_test(time_s, gyro_rad_s, accel_m_s2)
+    moving = np.zeros(len(time_s), dtype=bool)
+    for _, _, starts, n, spreads, bound, _ in test.windows():
+        for i in starts[spreads > bound]:
+            moving[i:i + n] = True
+    spans = []
+    k = 0
+    while k < len(moving):
+        if moving[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(moving) and not moving[j + 1]:
+            j += 1
+        if j > k:
+            spans.append((float(time_s[k]), float(time_s[j])))
+        k = j + 1
+    return StillSpans(tuple(spans), float(moving.sum() * test.dt_s))
+
+
+def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> Motion:
+    """Refuse a log in which the vehicle moved (a turn or a velocity change beyond what the log's own
+    noise at rest reaches, :func:`rest_limits`, and never less than the floors, in windows of each
+    of MOTION_WINDOWS_S); return its disturbed spans and the limits used.  gyro, accel: rates (N,
+    3) rad/s and m/s^2, body."""
+    test = _motion_test(time_s, gyro_rad_s, accel_m_s2)
+    dt, rate, angle, velocity, limits = test.dt_s, test.rate, test.angle, test.velocity, test.limits
+    for what, limit, starts, n_motion, spreads, bound, series in test.windows():
+        if spreads.max() > bound:
+            _refuse_motion(what, time_s, series, spreads, starts, n_motion, bound, limit)
     n_span = max(2, min(int(round(SPAN_WINDOW_S / dt)), len(time_s)))   # a log shorter than a span window: one window
     rate_w = _windows(rate, n_span)
     vel_w = _windows(velocity, n_span)

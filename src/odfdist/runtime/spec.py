@@ -201,15 +201,18 @@ class ImuSpec:
 
     def prepare(self, rate_hz: float):
         """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
-        from ..imu.align import AlignmentOptions, prepare_alignment
+        from ..imu.align import AlignmentOptions, prepare_alignment, still_part
         from ..imu.grade import load_grade
         from ..imu.log import crop_log, read_log
 
         log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)
-        options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade) if self.grade else None, rate_hz,
-                                   self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse,
+        options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade) if self.grade else None,
+                                   rate_hz, self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse,
                                    model_window=self.model_window)
-        return prepare_alignment(log, options, planned_steps=self.steps)
+        still = None
+        if self.start_s is None and self.end_s is None and not self.live:
+            log, still = still_part(log, options)   # a log that stops and goes: the still span align uses too
+        return replace(prepare_alignment(log, options, planned_steps=self.steps), still=still)
 
 
 @dataclass(frozen=True)
