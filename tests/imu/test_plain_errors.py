@@ -72,7 +72,8 @@ def test_noise_names_a_stuck_channel_and_a_term_too_short_to_see(quiet, capsys):
         for name in ("bias_instability", "rate_random_walk", "rate_ramp"):
             assert axis[name]["tau_range_s"] is None
     assert main(["noise", str(short)]) == 0
-    assert "not seen: bias instability and rate random walk" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "not seen: bias instability on 6 axes" in out and "not seen: rate random walk on 6 axes" in out
 
 
 def test_align_refuses_a_stuck_gyro_naming_it(quiet, capsys):

@@ -412,12 +412,16 @@ def cmd_noise(args) -> int:
         unit = "rad/s" if a.axis.startswith("gyro") else "m/s^2"
         lines.append(f"{a.axis}: stuck: it reads {a.stuck_at:.6g} {unit} in every sample (a dead or disconnected "
                      "sensor, or a noise-free simulation): no noise to measure")
-    unseen = sorted({name for a in noise.axes if a.stuck_at is None for name, t in a.terms.items()
-                     if t.tau_range_s is None and name in ("bias_instability", "rate_random_walk")})
-    if unseen:
-        lines.append(f"not seen: {' and '.join(n.replace('_', ' ') for n in unseen)} on some axes (a term counts where it "
-                     f"leads at 3 or more averaging times; the longest here is {noise.longest_tau_s:.3g} s, a fifth of "
-                     "the log): a term that leads only beyond it needs a log 5x that tau; its figure is an upper bound")
+    for name in ("bias_instability", "rate_random_walk"):
+        axes = [a for a in noise.axes if a.stuck_at is None and a.terms[name].tau_range_s is None]
+        if not axes:
+            continue
+        needed = [n for n in (a.shortest_log_s(name) for a in axes) if n is not None]
+        longer = (f"; the fit's upper bound would lead from a log of about {min(needed):.3g} s" if needed
+                  else "; the fit gives it nothing this log can bound")
+        lines.append(f"not seen: {name.replace('_', ' ')} on {len(axes)} axes (a term counts where it leads at 3 or more "
+                     f"averaging times; the longest here is {noise.longest_tau_s:.3g} s, a fifth of the log{longer}): "
+                     "its figure is an upper bound")
     for sensor, label in (("gyro", "gyros"), ("accel", "accelerometers")):
         if any(a.stuck_at is not None for a in noise.sensor(sensor)):
             continue

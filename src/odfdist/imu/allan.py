@@ -93,6 +93,22 @@ class AxisNoise:
     def resolved(self) -> bool:
         return self.misfit <= RESOLVED_MISFIT
 
+    def shortest_log_s(self, term: str) -> float | None:
+        """The shortest log, s, in which ``term`` would be seen: where the fit's value for it (an
+        upper bound where not seen) would lead the others from some tau, the log must reach
+        MIN_LEADING_TAUS half-octave taus beyond it, its longest a fifth of the log; None where the
+        fit gives the term nothing (no log length is implied)."""
+        values = np.array([self.terms[t].value for t in TERMS])
+        i = TERMS.index(term)
+        if values[i] <= 0:
+            return None
+        taus = np.logspace(-3, 8, 221)
+        shares = term_variances(values, taus)
+        leads = np.nonzero(np.argmax(shares, axis=1) == i)[0]
+        if not len(leads):
+            return None
+        return float(taus[leads[0]] * 2.0 ** ((MIN_LEADING_TAUS - 1) / 2.0) * MIN_CLUSTERS)
+
     @property
     def white_upper_bound(self) -> float:
         """What the white noise cannot exceed: min over tau of sigma(tau) rt(tau)."""
