@@ -570,7 +570,7 @@ def add_imu_options(p: argparse.ArgumentParser, required_place: bool = False) ->
     add_log_options(p)
     p.add_argument("--grade", default=None,
                    help="the sensors' error figures: navigation, tactical, mems, consumer, a TOML file or a Kalibr "
-                        "imu.yaml (README: grades); default: the preset the log shows (its gyro bias against the "
+                        "imu.yaml (docs/guide/alignment.md: grades); default: the preset the log shows (its gyro bias against the "
                         "Earth rate, its noise), said in one line")
 
 

@@ -59,7 +59,7 @@ def parse_assignments(text: str, allowed: Sequence[str], option: str) -> dict[st
 
 def add_scenario_options(p: argparse.ArgumentParser, sensors: bool = True, general: bool = True) -> None:
     """general: the command also takes --system (any linear system)."""
-    p.add_argument("--scenario", default="paper", help="built-in scenario name or a TOML file (README: schema)")
+    p.add_argument("--scenario", default="paper", help="built-in scenario name or a TOML file (docs/guide/numerics.md: scenarios)")
     if general:
         add_system_option(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -85,7 +85,7 @@ def add_design_option(p: argparse.ArgumentParser) -> None:
 def add_system_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--system", default=None,
                    help="any linear system instead of an alignment scenario: chain:n=400,k=8 (the oscillator "
-                        "chain; more options in README) or a .toml / .npz system file (README: general systems)")
+                        "chain; more options in docs/guide/numerics.md) or a .toml / .npz system file (docs/guide/numerics.md: general systems)")
 
 
 ALIGNMENT_ONLY = ("lat_deg", "sensors", "q", "units")

@@ -179,7 +179,7 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
         log = _read_csv(p, sensor_type or "rate")
     if axes not in (None, "frd"):
         if fmt != "csv":
-            raise InputError(f"--axes: {axes}: a {fmt} log has its own axes (README: conventions); --axes is for csv")
+            raise InputError(f"--axes: {axes}: a {fmt} log has its own axes (docs/guide/alignment.md: conventions); --axes is for csv")
         from dataclasses import replace
 
         log = replace(log, gyro=to_frd(log.gyro, axes), accel=to_frd(log.accel, axes), axes=axes)

@@ -1,27 +1,7 @@
 """Key expressions, built by one helper.
 
-All keys of a run live under ``odf/<run>/``:
-
-=================================  ==========================================  ==========
-key                                what                                        publisher
-=================================  ==========================================  ==========
-``odf/<run>/config``               the run configuration (a queryable)         coordinator
-``odf/<run>/config/<index>``       subsystem <index>'s own configuration       coordinator
-``odf/<run>/control``              start, stop                                 coordinator
-``odf/<run>/control/ack``          ack of a completed step (the source's pace;  coordinator
-                                   no subsystem needs it, so none is woken)
-``odf/<run>/status/<service>``     ready, done                                 every service
-``odf/<run>/measurement``          z_k                                         source
-``odf/<run>/exchange/<to>/<from>`` contribution (compensation + correction), k   subsystem <from>
-``odf/<run>/estimate/<index>``     x^[S_i] at step k                           subsystem <index>
-``odf/<run>/alive/<service>``      liveliness token                            every service
-``odf/<run>/checkpoint/<index>``   a subsystem's states at the last step (queryable) coordinator
-``odf/<run>/gain/request/<index>`` solve your gain (a run's gain phase), or     coordinator,
-                                   a model to solve (the bench)                bench
-``odf/<run>/gain/reply/<index>``   the subsystem's gain and solve time         subsystem <index>
-``odf/<run>/attitude``             an IMU run's attitude while aligning and at  coordinator
-                                   the end (JSON, :mod:`.attitudeout`)
-=================================  ==========================================  ==========
+All keys of a run live under ``odf/<run>/``; the table of them (what each carries, who publishes
+and who hears it) is in docs/design.md, "The wire protocol: keys".
 
 Service names: ``coordinator``, ``source``, ``subsystem-<i>`` (i = 1 .. K).  Putting the
 sender in the key lets an access-control list allow each service only its own keys.

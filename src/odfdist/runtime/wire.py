@@ -1,56 +1,13 @@
 """The wire schema: every message odfdist services exchange, in one place.
 
-Two encodings carry the same typed messages.  The four sent every step (measurement,
-exchange, estimate, control) travel as a *frame*: a fixed 40-byte little-endian header,
-the run id and sender name, and the arrays as raw little-endian float64 (decoded without a
-copy by ``numpy.frombuffer``)::
-
-    offset  0  u8   FRAME_MAGIC (0xC1: a byte msgpack never writes, so the two cannot be confused)
-            1  u8   FRAME_VERSION
-            2  u8   message type (FRAME_CODES)
-            3  u8   control command (COMMAND_CODES), else 0
-            4  u16  exchange: the receiving subsystem; estimate: the sending one; else 0
-            6  u8   length of the run id;  7  u8  length of the sender's name
-            8  u64  step;  16  i64  the sender's time.time_ns() at send
-           24  u32  first dimension;  28  u32  second dimension;  32  u32  third dimension;  36  4 zero bytes
-           40  run id, sender name (ASCII), zero bytes to a multiple of 8, then the floats
-
-    measurement  dimensions m, 0, 0;     floats t_s, z (m)
-    exchange     dimensions n_to, 0, 0;  floats contribution (n_to)
-    estimate     dimensions n_i, s_i, m_i (0: no gain);  floats own (n_i), sent (s_i), gain (n_i, m_i) row-major
-    control      dimensions 0, 0, 0;     no floats
-
-The size of a frame follows from its header exactly, so a frame whose length differs is
-rejected before any array is made.  Several messages put on one key at once (the estimates and
-measurements of queued steps) travel as one *bundle*, ``BUNDLE_MARK | count (u8) | count x
-(length (u32 LE) | message)`` (:func:`bundle`): one put, one delivery; each message in it
-is sealed by itself and checked by the receiver as if it had come alone.  Every other message (configuration, status,
-checkpoint, gain request and reply: once a run, not once a step) is a msgpack map, the
-*envelope*::
-
-    {"v": SCHEMA_VERSION, "type": <message type>, "run": <run id>, "step": <int >= 0>,
-     "sender": <service name>, "t_ns": <sender's time.time_ns() at send>, "body": {...}}
-
-The body of each message type is one frozen dataclass below; its fields and their types
-are the schema (a misspelt field fails where the message is built, at the sender).
-Arrays travel as ``{"shape": [..], "dtype": "<f8", "data": <bytes>}`` (C order, little
-endian float64) and must be finite; enums travel as their string values.
-:func:`decode` checks all of it and raises :class:`WireError` with a short ``reason`` code
-(counted by the services) and a message naming the field and the value.  Shapes are
-checked against what the receiver expects.
-
-Authentication: a message is sealed, ``seal + envelope`` (or ``seal + frame``):
-
-    sender id (u8) | count (u8) | count x (receiver id (u8), tag (MAC_BYTES)) | data
-
-each tag keyed BLAKE2b over the sender id and the data under the key of the link from the sender to that
-receiver (:mod:`.linkkeys`: one key per pair of services that talk, so that a service can
-forge only on its own links), or, with one run key shared by all (``key`` bytes: the bench's
-workers, a deployment given ODFDIST_RUN_KEY), one tag for receiver ANY_RECEIVER.
-:func:`decode` rejects a message whose tag for this receiver does not verify (reason "mac")
-before it unpacks anything, and one whose envelope names another sender than the seal's
-("sender").  ``launch`` hands each service its own keys in the environment, never on a
-command line.
+The protocol (the seal and its key per link, the frame byte by byte, the msgpack envelope,
+bundles, the step and what each side does on a lost, repeated or late message) is written down
+in docs/design.md, "The wire protocol"; this module implements it: each message body is one
+frozen dataclass below, whose fields and their types are the schema (a misspelt field fails
+where the message is built, at the sender); :func:`encode` seals and encodes it (a frame for the
+four messages of every step, else the envelope), :func:`decode` verifies the tag meant for this
+receiver before it unpacks anything and checks everything else, raising :class:`WireError` with a
+short ``reason`` code (counted by the services) and a message naming the field and the value.
 
 Message types (``TYPE`` of each body class)
 -------------------------------------------
