@@ -105,9 +105,9 @@ def test_odd_inputs_get_one_plain_line(quiet, capsys, tmp_path):
 
 def test_a_pole_under_lat_deg_auto_is_named(monkeypatch, quiet, capsys):
     """--lat-deg auto where the gyros read the Earth rate all vertical: the pole, named as such."""
-    import odfdist.imu.align as align
+    import odfdist.imu.inspect as inspect_stage
 
-    monkeypatch.setattr(align, "latitude_from_gyros", lambda w, f, s: (90.0, 0.01))
+    monkeypatch.setattr(inspect_stage, "latitude_from_gyros", lambda w, f, s: (90.0, 0.01))
     _, path = quiet
     line = one_line(capsys, "align", str(path), "--lat-deg", "auto", "--lon-deg", "10", "--height-m", "100")
     assert "--lat-deg auto: the gyros put this log at the north pole" in line and "give --lat-deg" in line
