@@ -43,13 +43,20 @@ from __future__ import annotations
 import csv
 import math
 import re
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
+from .rosbag import is_bag, read_rosbag
+from .samples import AXES, TO_FRD, ImuLog, Truth, from_frd, to_frd
+
+# the samples' types re-exported: every reader's caller imports them here
+__all__ = [
+    "AXES", "CSV_COLUMNS", "DEG", "FORMATS", "MAX_SAMPLE_INTERVAL_S", "SAMPLING_TOLERANCE", "SENSOR_TYPES",
+    "STANDARD_GRAVITY", "TO_FRD", "TRUTH_SUFFIX", "UNITS", "WRITABLE_FORMATS", "ImuLog", "Truth", "check_log",
+    "crop_log", "detect_format", "from_frd", "read_log", "to_frd",
+]
 
 FORMATS = ("auto", "csv", "gnss-ins-sim", "psins", "rosbag")
 WRITABLE_FORMATS = ("csv", "gnss-ins-sim", "psins", "rosbag")
@@ -67,81 +74,7 @@ UNITS = {
     ("accel", "increment"): {"m/s": 1.0},
     ("time", None): {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6},
 }
-AXES = ("frd", "flu", "rfu")
-#: the body axes a log may be written in, as the FRD vector's components: v_frd = v[:, index] * sign
-TO_FRD = {"frd": ((0, 1, 2), (1, 1, 1)), "flu": ((0, 1, 2), (1, -1, -1)), "rfu": ((1, 0, 2), (1, 1, -1))}
 MAX_SAMPLE_INTERVAL_S = 0.5   # no strapdown IMU samples slower than 2 Hz: a longer interval is a wrong time unit
-
-
-def to_frd(v: np.ndarray, axes: str) -> np.ndarray:
-    """(N, 3) vectors in body axes ``axes`` (frd, flu: ROS REP-103, rfu: PSINS) -> forward-right-down."""
-    index, sign = TO_FRD[axes]
-    return v[:, list(index)] * np.array(sign, dtype=float)
-
-
-def from_frd(v: np.ndarray, axes: str) -> np.ndarray:
-    """The inverse of :func:`to_frd` (each map is its own inverse up to the index swap)."""
-    index, sign = TO_FRD[axes]
-    out = np.empty_like(v)
-    out[:, list(index)] = v * np.array(sign, dtype=float)
-    return out
-
-
-@dataclass(frozen=True)
-class Truth:
-    """What a simulated log knows: attitude (deg; heading clockwise from north) and place."""
-
-    roll_deg: float | None = None
-    pitch_deg: float | None = None
-    heading_deg: float | None = None
-    lat_deg: float | None = None
-    lon_deg: float | None = None
-    height_m: float | None = None
-
-    @property
-    def has_attitude(self) -> bool:
-        return None not in (self.roll_deg, self.pitch_deg, self.heading_deg)
-
-
-@dataclass(frozen=True)
-class ImuLog:
-    """time_s (N,) increasing; gyro, accel (N, 3) body FRD, rates (rad/s, m/s^2) or increments
-    over the preceding interval (rad, m/s) per ``sensor_type``; source: where it came from; notes:
-    what the reader had to assume (shown as warnings); frame: the axes it was read in, where the
-    format carries them; declared_noise: the log's own noise figures (a ROS bag's covariance
-    fields, :class:`.rosbag.DeclaredNoise`), None where it has none; topic: a bag's Imu topic the
-    samples came from; axes: the body axes they were read in (frd, flu, rfu)."""
-
-    time_s: np.ndarray
-    gyro: np.ndarray
-    accel: np.ndarray
-    sensor_type: str
-    source: str
-    format: str
-    truth: Truth = Truth()
-    notes: tuple[str, ...] = ()
-    frame: str | None = None
-    declared_noise: Any = None
-    topic: str | None = None
-    axes: str = "frd"     # the body axes the samples were read in, before they were turned into FRD
-
-    @property
-    def dt_s(self) -> float:
-        return float(np.median(np.diff(self.time_s)))
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.time_s[-1] - self.time_s[0])
-
-    @property
-    def samples(self) -> int:
-        return len(self.time_s)
-
-    def rates(self) -> tuple[np.ndarray, np.ndarray]:
-        """(gyro rad/s, accel m/s^2): increments divided by their interval."""
-        if self.sensor_type == "rate":
-            return self.gyro, self.accel
-        return self.gyro / self.dt_s, self.accel / self.dt_s
 
 
 # ---------------------------------------------------------------- reading
@@ -166,8 +99,6 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
     if fmt == "rosbag":
         if sensor_type == "increment":
             raise InputError("--sensor-type: a sensor_msgs/Imu message holds rates (rad/s, m/s^2), not increments")
-        from .rosbag import read_rosbag
-
         log = _with_sidecar_truth(read_rosbag(p, topic, axes), p)
         check_log(log)
         return log
@@ -209,8 +140,6 @@ def _with_sidecar_truth(log: ImuLog, p: Path) -> ImuLog:
 
 
 def detect_format(p: Path) -> str:
-    from .rosbag import is_bag
-
     if is_bag(p):
         return "rosbag"
     if p.is_dir():

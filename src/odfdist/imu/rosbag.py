@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..ros2 import body_axes
-from .log import AXES, ImuLog, to_frd
+from .samples import AXES, ImuLog, from_frd, to_frd
 
 IMU_TYPE = "sensor_msgs/msg/Imu"   # rosbags names ROS 1's sensor_msgs/Imu so too
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
@@ -187,8 +187,6 @@ def write_rosbag(log: ImuLog, path: str | Path, topic: str = "/imu/data", frame_
     out = Path(path)
     gyro, accel = log.rates()
     axes = body_axes(frame_id)
-    from .log import from_frd
-
     gyro, accel = from_frd(gyro, axes), from_frd(accel, axes)
     ros1 = out.suffix.lower() == ".bag"
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
