@@ -48,7 +48,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .rosbag import is_bag, read_rosbag
 from .samples import AXES, TO_FRD, ImuLog, Truth, from_frd, to_frd
 
 # the samples' types re-exported: every reader's caller imports them here
@@ -99,6 +98,8 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
     if fmt == "rosbag":
         if sensor_type == "increment":
             raise InputError("--sensor-type: a sensor_msgs/Imu message holds rates (rad/s, m/s^2), not increments")
+        from .rosbag import read_rosbag
+
         log = _with_sidecar_truth(read_rosbag(p, topic, axes), p)
         check_log(log)
         return log
@@ -140,6 +141,8 @@ def _with_sidecar_truth(log: ImuLog, p: Path) -> ImuLog:
 
 
 def detect_format(p: Path) -> str:
+    from .rosbag import is_bag   # on use: its ROS frames load scipy, which a service that reads no log never needs
+
     if is_bag(p):
         return "rosbag"
     if p.is_dir():
