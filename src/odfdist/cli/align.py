@@ -105,9 +105,11 @@ def cmd_align(args) -> int:
     log = read_args_log(args)
     lat, lon, height, place_note = place_from(args, log)
     grade = load_grade(args.grade) if args.grade is not None else None
-    options = AlignmentOptions(None if lat == "auto" else lat, lon, height, grade, args.rate_hz, args.coarse_s,
-                               args.zupt_sigma_m_s, args.noise, args.coarse, args.loop, args.heading_deg,
-                               args.heading_sigma_deg, args.model_window)
+    options = AlignmentOptions(
+        lat_deg=None if lat == "auto" else lat, lon_deg=lon, height_m=height, grade=grade, rate_hz=args.rate_hz,
+        coarse_s=args.coarse_s, zupt_sigma_m_s=args.zupt_sigma_m_s, noise=args.noise, coarse=args.coarse,
+        loop=args.loop, heading_deg=args.heading_deg, heading_sigma_deg=args.heading_sigma_deg,
+        model_window=args.model_window)
     still = None
     if getattr(args, "start_s", None) is None and getattr(args, "end_s", None) is None:
         log, still = still_part(log, options)   # a log that moves: its still span (imu.align.still_part)

@@ -206,9 +206,10 @@ class ImuSpec:
         from ..imu.log import crop_log, read_log
 
         log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)
-        options = AlignmentOptions(self.lat_deg, self.lon_deg, self.height_m, load_grade(self.grade) if self.grade else None,
-                                   rate_hz, self.coarse_s, self.zupt_sigma_m_s, self.noise, self.coarse,
-                                   model_window=self.model_window)
+        options = AlignmentOptions(
+            lat_deg=self.lat_deg, lon_deg=self.lon_deg, height_m=self.height_m,
+            grade=load_grade(self.grade) if self.grade else None, rate_hz=rate_hz, coarse_s=self.coarse_s,
+            zupt_sigma_m_s=self.zupt_sigma_m_s, noise=self.noise, coarse=self.coarse, model_window=self.model_window)
         still = None
         if self.start_s is None and self.end_s is None and not self.live:
             log, still = still_part(log, options)   # a log that stops and goes: the still span align uses too
