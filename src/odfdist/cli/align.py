@@ -4,9 +4,9 @@ deviation) and ``imu-sim`` (stationary logs with truth, quiet, disturbed or MEMS
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -91,11 +91,10 @@ def cmd_align(args) -> int:
     from ..imu.align import (
         AlignmentOptions,
         context_fields,
-        inspect_log,
+        inspect_still,
         nis_summary,
         prepare_alignment,
         run_filter,
-        still_part,
         summarize,
     )
     from ..imu.grade import load_grade
@@ -110,16 +109,14 @@ def cmd_align(args) -> int:
         coarse_s=args.coarse_s, zupt_sigma_m_s=args.zupt_sigma_m_s, noise=args.noise, coarse=args.coarse,
         loop=args.loop, heading_deg=args.heading_deg, heading_sigma_deg=args.heading_sigma_deg,
         model_window=args.model_window)
-    still = None
-    if getattr(args, "start_s", None) is None and getattr(args, "end_s", None) is None:
-        log, still = still_part(log, options)   # a log that moves: its still span (imu.align.still_part)
-    inspection = inspect_log(log, options)
+    # a log that moves: its still span, unless the user cut it (imu.inspect.inspect_still)
+    log, still, inspection = inspect_still(log, options, args.start_s is None and args.end_s is None)
     if inspection.level_only:
         return level_only(args, log, options, inspection, place_note, t0, still)
     if args.heading_deg is not None:
         raise UsageError(f"--heading-deg {args.heading_deg:g}: this sensor gyrocompasses; the heading is measured, "
                          "not given (--heading-deg is for a sensor that can only level)")
-    prep = replace(prepare_alignment(log, options, inspection), still=still)
+    prep = prepare_alignment(log, options, inspection, still=still)
     every = max(1, prep.steps // 2000)
     names = [args.filter] + (["kalman"] if args.filter != "kalman" else [])
     gains = {args.filter: args.gain, "kalman": args.gain if args.filter == "kalman" else "time-varying"}

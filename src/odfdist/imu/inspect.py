@@ -27,12 +27,14 @@ from .physics import (
     GyroReading,
     LogWarning,
     Motion,
+    MotionTest,
     check_gravity,
     check_gyro_magnitude,
     check_latitude_given,
     find_motion,
     grade_from_log,
     latitude_from_gyros,
+    motion_test,
     still_spans,
 )
 
@@ -117,12 +119,15 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
     return grade, figures
 
 
-def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
+def inspect_log(log: ImuLog, options: AlignmentOptions, test: MotionTest | None = None) -> Inspection:
     """Measure the log's noise and disturbance and check its physics against the options (module
     :mod:`.physics`); refuses a log whose answer would be meaningless.  With ``model_window``
-    coarse, all of it on the coarse window (:func:`model_part`)."""
+    coarse, all of it on the coarse window (:func:`model_part`).  ``test``: the whole log's motion
+    test where already made (:func:`inspect_still`), used where the model's part is the whole log."""
     coarse_samples(log, options)
-    log = model_part(log, options)
+    part = model_part(log, options)
+    test = test if part is log else None
+    log = part
     gyro, accel = log.rates()
     noise = measure_noise(gyro, accel, log.dt_s)
     if noise.stuck:   # a dead channel: every check and the filter would take its one value for a measurement
@@ -131,19 +136,19 @@ def inspect_log(log: ImuLog, options: AlignmentOptions) -> Inspection:
         raise InputError(f"IMU log: {axis.axis} reads {axis.stuck_at:.6g} {unit} in every one of its {log.samples} "
                          "samples: a stuck or disconnected sensor (a noise-free simulation: give its sensors noise)"
                          + (f"; stuck too: {', '.join(a.axis for a in noise.stuck[1:])}" if len(noise.stuck) > 1 else ""))
-    motion = find_motion(log.time_s, gyro, accel)
+    motion = find_motion(log.time_s, gyro, accel, test)
     warnings: list[LogWarning] = [LogWarning("log", note) for note in log.notes]
     # the checks average the whole log (at rest, as find_motion made sure): noise and sway shrink with it
     window = log.duration_s
     w_mean, f_mean = gyro.mean(axis=0), accel.mean(axis=0)
+    sway_sigma = float(motion.mean_rate_sigma(window).max())
     base, grade_source = options.grade, "given"
     if base is None:   # the grade the log shows (physics.grade_from_log), said in one line
-        sway_sigma = float(motion.mean_rate_sigma(window).max())
         base, grade_source = grade_from_log(w_mean, float(np.hypot(noise.arw_rad_rt_s / np.sqrt(window), sway_sigma)),
                                             noise.arw_rad_rt_s if noise.resolved("gyro") else None, NOISIER_FACTOR)
     grade, figures = measured_grade(base, noise, options.noise, warnings, log.declared_noise,
                                     "coarse window" if options.model_window == "coarse" else "log")
-    sigma_mean = float(np.hypot(grade.arw_rad_rt_s / np.sqrt(window), motion.mean_rate_sigma(window).max()))
+    sigma_mean = float(np.hypot(grade.arw_rad_rt_s / np.sqrt(window), sway_sigma))
     reading = check_gyro_magnitude(w_mean, grade, sigma_mean, warnings)
     sigma_w = float(np.hypot(grade.gyro_bias_rad_s, sigma_mean))
     lat_sigma = None
@@ -211,7 +216,8 @@ class StillChoice:
                 "moving_s": self.moving_s, "bias_spans": 1 + len(self.others)}
 
 
-def still_part(log: ImuLog, options: AlignmentOptions) -> tuple[ImuLog, StillChoice | None]:
+def still_part(log: ImuLog, options: AlignmentOptions,
+               test: MotionTest | None = None) -> tuple[ImuLog, StillChoice | None]:
     """A log that moves (a robot that stops and goes): the still span to align over, or the log as it
     is where it never moves (None).  The spans come from the motion test itself
     (:func:`.physics.still_spans`, no thresholds of its own); one is long enough where it holds the
@@ -219,11 +225,9 @@ def still_part(log: ImuLog, options: AlignmentOptions) -> tuple[ImuLog, StillCho
     longest span shows) aligns over the longest span, where the Earth rate is averaged longest; one
     that only levels, over the last, whose roll, pitch and gyro bias are the vehicle's as it ends.
     Returns the span's log and what was found (:class:`StillChoice`), or refuses naming the longest
-    quiet stretch."""
-    from dataclasses import replace
-
+    quiet stretch.  ``test``: the log's motion test, where already made."""
     gyro, accel = log.rates()
-    found = still_spans(log.time_s, gyro, accel)
+    found = still_spans(log.time_s, gyro, accel, test)
     if not found.moved:
         return log, None
     needed_s = options.coarse_s + 10.0 / options.rate_hz + log.dt_s
@@ -237,9 +241,7 @@ def still_part(log: ImuLog, options: AlignmentOptions) -> tuple[ImuLog, StillCho
     longest = max(usable, key=lambda s: s[1] - s[0])
     grade = options.grade
     if grade is None:
-        part = crop_log(log, *longest)
-        g, a = part.rates()
-        grade = grade_from_log(g.mean(axis=0), 0.0, None, NOISIER_FACTOR)[0]
+        grade = grade_from_log(crop_log(log, *longest).rates()[0].mean(axis=0), 0.0, None, NOISIER_FACTOR)[0]
     gyrocompass = grade.can_gyrocompass(options.lat_deg if options.lat_deg is not None else 45.0)
     used = longest if gyrocompass else usable[-1]
     why = "the longest, for gyrocompassing" if gyrocompass else "the last, the vehicle's attitude as it ends (levelling)"
@@ -251,3 +253,18 @@ def still_part(log: ImuLog, options: AlignmentOptions) -> tuple[ImuLog, StillCho
     others = tuple(crop_log(log, *span) for span in found.spans
                    if span != used and span[1] - span[0] >= MIN_BIAS_SPAN_S)
     return part, StillChoice(found.spans, used, why, found.moving_s, others)
+
+
+def inspect_still(log: ImuLog, options: AlignmentOptions,
+                  find_still: bool = True) -> tuple[ImuLog, StillChoice | None, Inspection]:
+    """The log to align, what was cut from it and what it says: where ``find_still`` (no cut of the
+    user's, not a live stream) a log that moves is cut to its still span (:func:`still_part`); the
+    motion test is made once for a log that stays whole (the span of a cut log is a log of its
+    own, judged by its own noise)."""
+    still = test = None
+    if find_still:
+        test = motion_test(log.time_s, *log.rates())
+        log, still = still_part(log, options, test)
+        if still is not None:
+            test = None
+    return log, still, inspect_log(log, options, test)

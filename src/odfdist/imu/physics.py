@@ -368,9 +368,10 @@ def _refuse_motion(what: str, time_s: np.ndarray, series: np.ndarray, spreads: n
 
 
 @dataclass(frozen=True)
-class _MotionTest:
-    """The motion test's series of one log: rate less its median (N, 3) rad/s, the angle it turns
-    and the velocity in the frame it keeps (N, 3), and each window length's limits."""
+class MotionTest:
+    """The motion test of one log (:func:`motion_test`): rate less its median (N, 3) rad/s, the
+    angle it turns and the velocity in the frame it keeps (N, 3), and each window length's limits;
+    what :func:`still_spans` and :func:`find_motion` both judge, made once for a log."""
 
     dt_s: float
     rate: np.ndarray
@@ -392,7 +393,7 @@ class _MotionTest:
                 yield what, limit, starts, n, _spreads(blocks), bound, series
 
 
-def _motion_test(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> _MotionTest:
+def motion_test(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> MotionTest:
     dt = float(np.median(np.diff(time_s)))
     rate = gyro_rad_s - np.median(gyro_rad_s, axis=0)
     frames = chained_turns(Rotation.from_rotvec(rate[:-1] * dt).as_matrix())   # the frame a sensor at rest keeps
@@ -407,7 +408,7 @@ def _motion_test(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndar
     for window_s in lengths:
         n = max(2, int(round(window_s / dt)))
         limits.append(rest_limits(rest, dt, window_s, len(np.arange(0, max(1, len(time_s) - n), max(1, n // 4))), share))
-    return _MotionTest(dt, rate, angle, velocity, tuple(limits))
+    return MotionTest(dt, rate, angle, velocity, tuple(limits))
 
 
 @dataclass(frozen=True)
@@ -426,12 +427,14 @@ class StillSpans:
         return max(self.spans, key=lambda s: s[1] - s[0]) if self.spans else None
 
 
-def still_spans(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> StillSpans:
+def still_spans(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray,
+                test: MotionTest | None = None) -> StillSpans:
     """Where a log stands still: every sample of every window whose turn or velocity spread is beyond
     its limit (the motion test of :func:`find_motion`, the same noise-scaled limits) is moving; the
     still spans are the runs of the others.  A window reaches a little past the motion it holds,
-    so the spans keep clear of it by up to a window."""
-    test = _motion_test(time_s, gyro_rad_s, accel_m_s2)
+    so the spans keep clear of it by up to a window.  ``test``: this log's :func:`motion_test`, where
+    already made."""
+    test = test or motion_test(time_s, gyro_rad_s, accel_m_s2)
     moving = np.zeros(len(time_s), dtype=bool)
     for _, _, starts, n, spreads, bound, _ in test.windows():
         for i in starts[spreads > bound]:
@@ -451,12 +454,13 @@ def still_spans(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarr
     return StillSpans(tuple(spans), float(moving.sum() * test.dt_s))
 
 
-def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray) -> Motion:
+def find_motion(time_s: np.ndarray, gyro_rad_s: np.ndarray, accel_m_s2: np.ndarray,
+                test: MotionTest | None = None) -> Motion:
     """Refuse a log in which the vehicle moved (a turn or a velocity change beyond what the log's own
     noise at rest reaches, :func:`rest_limits`, and never less than the floors, in windows of each
     of MOTION_WINDOWS_S); return its disturbed spans and the limits used.  gyro, accel: rates (N,
-    3) rad/s and m/s^2, body."""
-    test = _motion_test(time_s, gyro_rad_s, accel_m_s2)
+    3) rad/s and m/s^2, body; ``test``: this log's :func:`motion_test`, where already made."""
+    test = test or motion_test(time_s, gyro_rad_s, accel_m_s2)
     dt, rate, angle, velocity, limits = test.dt_s, test.rate, test.angle, test.velocity, test.limits
     for what, limit, starts, n_motion, spreads, bound, series in test.windows():
         if spreads.max() > bound:

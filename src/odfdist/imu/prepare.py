@@ -122,12 +122,13 @@ def initial_covariance(coarse: CoarseAlignment, grade: Grade, velocity_sigma_m_s
 
 
 def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspection | None = None,
-                      planned_steps: int | None = None) -> Prepared:
+                      planned_steps: int | None = None, still: StillChoice | None = None) -> Prepared:
     """Inspection, coarse alignment over the first ``coarse_s``, mechanization over the rest, and the model.
 
     planned_steps : the fine alignment's length in filter steps when the log is still arriving (a live
     stream: the model says so; the mechanization covers what has arrived, at most this many steps);
-    None: as many as the log holds."""
+    None: as many as the log holds.  still : where the log was cut to a still span (inspect_still),
+    what was cut."""
     per, n_coarse = coarse_samples(log, options)
     period = per * log.dt_s
     theta, dv, dt = sample_increments(log)
@@ -181,4 +182,4 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, period)
     setup = AlignmentSetup(scenario, system, scaled, model, P0 / np.outer(S, S), 1.0 / period, steps)
     return Prepared(log, options, coarse, coarse_sigma_deg, mech, setup, z, gravity, (phi, dv_b0), inspection, zupt,
-                    zupt_source, tuple(warnings))
+                    zupt_source, tuple(warnings), still)

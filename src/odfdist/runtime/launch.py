@@ -558,7 +558,7 @@ def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> No
     needed_s = imu.coarse_s + 10.0 / run.rate_hz + 0.5
     start = time.monotonic()
     last_span, last_change, next_notice = None, start, start + 5.0
-    refusals_said, next_refusals = None, start   # what was refused, said once it starts and as it changes (every 2 s)
+    arrivals_said, next_arrivals = None, start   # what the stream refused, said as it changes (every 2 s at most)
     while True:
         if source.popen.poll() is not None:
             raise LaunchError(f"source {how_it_ended(source.popen.returncode)} while recording {imu.stream}:\n"
@@ -577,13 +577,12 @@ def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> No
         if span is not None and now - last_change > spec.stream_timeout_s:
             raise LaunchError(f"--imu {imu.stream}: the stream stopped after {span:.1f} s of the {needed_s:.1f} s the "
                               "coarse window needs")
-        if on_notice is not None and now >= next_refusals:
-            arrived = stream_arrivals(imu.path) or ""
-            refused = arrived[arrived.find(", ") + 2:] if "refused" in arrived else None
-            if refused is not None and refused != refusals_said:
-                on_notice(f"--imu {imu.stream}: {refused}")
-                refusals_said = refused
-            next_refusals = now + 2.0
+        if on_notice is not None and now >= next_arrivals:
+            arrived = stream_arrivals(imu.path)
+            if arrived and "refused" in arrived and arrived != arrivals_said:
+                on_notice(f"--imu {imu.stream}: {arrived}")
+                arrivals_said = arrived
+            next_arrivals = now + 2.0
         if on_notice is not None and now >= next_notice:
             on_notice(f"recording {imu.stream}: {span or 0.0:.0f} of {needed_s:.0f} s for the coarse window")
             next_notice = now + 5.0

@@ -201,7 +201,7 @@ class ImuSpec:
 
     def prepare(self, rate_hz: float):
         """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
-        from ..imu.align import AlignmentOptions, prepare_alignment, still_part
+        from ..imu.align import AlignmentOptions, inspect_still, prepare_alignment
         from ..imu.grade import load_grade
         from ..imu.log import crop_log, read_log
 
@@ -210,10 +210,9 @@ class ImuSpec:
             lat_deg=self.lat_deg, lon_deg=self.lon_deg, height_m=self.height_m,
             grade=load_grade(self.grade) if self.grade else None, rate_hz=rate_hz, coarse_s=self.coarse_s,
             zupt_sigma_m_s=self.zupt_sigma_m_s, noise=self.noise, coarse=self.coarse, model_window=self.model_window)
-        still = None
-        if self.start_s is None and self.end_s is None and not self.live:
-            log, still = still_part(log, options)   # a log that stops and goes: the still span align uses too
-        return replace(prepare_alignment(log, options, planned_steps=self.steps), still=still)
+        # a log that stops and goes: the still span align uses too
+        log, still, inspection = inspect_still(log, options, self.start_s is None and self.end_s is None and not self.live)
+        return prepare_alignment(log, options, inspection, planned_steps=self.steps, still=still)
 
 
 @dataclass(frozen=True)
