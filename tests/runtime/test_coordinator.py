@@ -156,7 +156,7 @@ def test_duplicate_late_and_out_of_range_messages_are_counted_and_never_used():
     assert run.coord.phase is Phase.RUNNING and run.coord.integrity == []
     # the centralized estimator on the one measurement that was taken, computed apart
     reference = CentralizedReference(run.coord.parts, run.config.P0, K=run.coord.K_fixed)
-    np.testing.assert_allclose(run.coord.contracted_at(1), reference.step(z), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(run.coord.steps.contracted_at(1), reference.step(z), rtol=0, atol=1e-14)
 
 
 def test_a_step_without_progress_is_nudged_then_fails_after_the_step_timeout():
@@ -279,7 +279,7 @@ def test_the_report_holds_the_final_estimate_by_state_name():
     names = run.config.system.state_names
     assert list(report["final_estimate"]) == list(names)
     np.testing.assert_allclose(list(report["final_estimate"].values()),
-                               run.coord.contracted_at(3) * run.config.system.state_scale)
+                               run.coord.steps.contracted_at(3) * run.config.system.state_scale)
 
 
 def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_path):

@@ -30,12 +30,14 @@ class GainEvent(enum.Enum):
     IGNORED = "ignored"   # late or a duplicate (``GainOutcome.text`` is the rejection reason)
     FAILED = "failed"     # the run cannot go on (``text`` says why)
     WAITING = "waiting"   # more replies to come
-    NEXT = "next"         # the weighted design's second job: send ``requests``
+    NEXT = "next"         # the weighted design's second job
     DONE = "done"         # the gain is in and exact: the run may start
 
 
 @dataclass(frozen=True)
 class GainOutcome:
+    """What the phase did, and the requests (subsystem index, request) the coordinator sends now."""
+
     event: GainEvent
     text: str = ""
     requests: tuple[tuple[int, wire.GainRequest], ...] = ()
@@ -105,7 +107,7 @@ class GainPhase:
             return None
         return self.request(index, g["job"])
 
-    def on_ready(self, index: int, restarted: bool, in_phase: bool, running: bool) -> tuple[tuple[int, wire.GainRequest], ...]:
+    def on_ready(self, index: int, restarted: bool, in_phase: bool, running: bool) -> GainOutcome:
         """A subsystem ready with its gain pending: what to ask it.  ``restarted`` during the phase
         (``in_phase``): the request its predecessor took, again; a restarted subsystem of a run
         under way (``running``, a design other than the paper's): its design's gain, which it waits
@@ -118,16 +120,16 @@ class GainPhase:
                 requests.append((index, request))
         if 1 <= index <= self.K and self.config.design != "paper" and running:
             requests.append((index, self.restart_request(index)))
-        return tuple(requests)
+        return GainOutcome(GainEvent.WAITING, requests=tuple(requests))
 
     def missing(self) -> list[int]:
         """The subsystems whose reply to the current job is still missing."""
         return sorted(set(range(1, self.K + 1)) - set(self.figures.get("replies", {})))
 
-    def begin(self) -> list[tuple[int, wire.GainRequest]]:
+    def begin(self) -> GainOutcome:
         """Start the phase: the requests to send, every subsystem at once."""
         self.figures = {"job": 1, "t0": time.perf_counter(), "replies": {}}
-        return [(i, self.request(i, 1)) for i in range(1, self.K + 1)]
+        return GainOutcome(GainEvent.WAITING, requests=tuple((i, self.request(i, 1)) for i in range(1, self.K + 1)))
 
     def on_reply(self, index: int, sender: str, body: wire.GainReply, in_phase: bool) -> GainOutcome:
         """One subsystem's reply (``in_phase``: the run is in its gain phase)."""

@@ -122,7 +122,8 @@ def coordinate(ctx: RunContext) -> int:
     coord.settle()   # a live run's last samples, the after-run check: the stepping is over
     if coord.phase is Phase.COMPLETED:
         log.info("timing the centralized filter's step on the run's first %d measurements", len(coord.steps.timed_z))
-        coord.time_centralized_steps()   # the run is over and the services idle: the machine is the reference's
+        # the run is over and the services idle: the machine is the reference's
+        coord.timings.after_run(coord.steps.timed_z, coord.K_fixed)
         coord.dashboard.speedup(coord.speedup())
     report = _finish(ctx, coord)
     token.undeclare()

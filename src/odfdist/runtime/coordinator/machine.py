@@ -17,12 +17,10 @@ from collections import Counter
 from pathlib import Path
 from typing import Protocol
 
-import numpy as np
-
 from ...filters.distributed import NextStates, build_subsystem, plan_parts
 from .. import runreport, wire
 from ..gainphase import GainEvent, GainOutcome, GainPhase
-from ..keys import Keys, sender_index, subsystem_name
+from ..keys import Keys, sender_index
 from ..runconfig import RunConfig
 from ..savedstate import StateFile
 from ..service import LivelinessChange, Received, Rejected, SteppingCpu
@@ -47,6 +45,40 @@ class Phase(enum.Enum):
     PAUSED = "paused"         # a service is gone; waiting for it to come back
     COMPLETED = "completed"
     FAILED = "failed"
+
+
+class RunPhase:
+    """The run's phase, its error and its times (monotonic s): waiting began at ``t_begin``, the
+    stepping at ``t_running`` (after the gain phase), and it finished at ``t_end``; every change
+    goes to the dashboard."""
+
+    def __init__(self, dashboard) -> None:
+        self.dashboard = dashboard
+        self.phase = Phase.WAITING
+        self.error: str | None = None
+        self.t_begin = self.t_running = self.t_end = 0.0
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in (Phase.COMPLETED, Phase.FAILED)
+
+    def set(self, phase: Phase, now: float, notice: str | None = None) -> None:
+        self.phase = phase
+        if phase is Phase.FAILED:
+            self.error = notice
+            log.error("%s", notice)
+        if self.finished:
+            self.t_end = now
+        self.dashboard.set_phase(phase.value, notice)
+
+    @property
+    def wall_s(self) -> float:
+        """The stepping's wall time, s: to its end, or to its last change while it goes on."""
+        return (self.t_end or self.t_running) - self.t_running
+
+    @property
+    def began_unix_s(self) -> float:
+        return time.time() - (time.monotonic() - self.t_running)
 
 
 class Transport(Protocol):
@@ -130,10 +162,8 @@ class Coordinator:
         self.state_file = StateFile(state_dir, svc.run, spec, config.steps) if state_dir is not None else None
         self.roster = ServiceRoster(self.K)
         self.pacing = Pacing(spec.step_timeout_s)
-        self.phase = Phase.WAITING
-        self.error: str | None = None
+        self.run_phase = RunPhase(self.dashboard)
         self.integrity: list[str] = []   # conflicting messages seen: the run cannot be trusted
-        self.t_begin = self.t_running = self.t_end = 0.0
         self.ended_early: str | None = None   # a live run told to end (Ctrl-C): why, and where
         self.cpu = SteppingCpu()          # this process's CPU while the run steps (the report's process_cpu_ms)
 
@@ -142,46 +172,42 @@ class Coordinator:
     def step(self) -> int:
         return self.steps.step
 
-    def contracted_at(self, k: int) -> np.ndarray:
-        return self.steps.contracted_at(k)
-
     # ---------------------------------------------------------------- phases
     @property
+    def phase(self) -> Phase:
+        return self.run_phase.phase
+
+    @property
+    def error(self) -> str | None:
+        return self.run_phase.error
+
+    @property
     def finished(self) -> bool:
-        return self.phase in (Phase.COMPLETED, Phase.FAILED)
+        return self.run_phase.finished
 
     @property
     def wait_s(self) -> float:
         """How long the main loop may wait for the next message before calling tick again."""
         return 0.02 if self.phase in (Phase.WAITING, Phase.GAINS) else 0.1
 
-    def _set_phase(self, phase: Phase, now: float, notice: str | None = None) -> None:
-        self.phase = phase
-        if phase is Phase.FAILED:
-            self.error = notice
-            log.error("%s", notice)
-        if self.finished:
-            self.t_end = now
-        self.dashboard.set_phase(phase.value, notice)
-
     def _fail(self, now: float, why: str) -> None:
-        self._set_phase(Phase.FAILED, now, why)
+        self.run_phase.set(Phase.FAILED, now, why)
 
     def _send_control(self, command: wire.Command, step: int) -> None:
-        keys = self.svc.keys
-        self.svc.send(keys.ack if command is wire.Command.ACK else keys.control, wire.Control(command), step)
+        self.svc.send(self.svc.keys.ack if command is wire.Command.ACK else self.svc.keys.control,
+                      wire.Control(command), step)
 
     def begin(self, now: float, resumed: bool = False) -> None:
         """Start waiting for the services; a resumed coordinator tells them where the run stands
         (the source repeats the first unacknowledged measurement, the subsystems re-send what
         this coordinator never got)."""
-        self.t_begin = self.t_running = now
+        self.run_phase.t_begin = self.run_phase.t_running = now
         if resumed:
             self._start_running(now)
 
     def _start_running(self, now: float) -> None:
         self.cpu.begin(self.step)   # a resumed coordinator's first step is the one it resumed at
-        self._set_phase(Phase.RUNNING, now)
+        self.run_phase.set(Phase.RUNNING, now)
         self.pacing.began(now)
         self._send_control(wire.Command.START, self.step)
 
@@ -190,7 +216,7 @@ class Coordinator:
         msg = item.message
         body = msg.body
         if isinstance(body, wire.Status):
-            self._on_status(msg, body)
+            self._on_status(msg, body, now)
         elif isinstance(body, wire.Measurement):
             self._taken(self.steps.take_measurement(msg.step, body.z, msg.t_ns), msg.sender, now)
         elif isinstance(body, wire.Estimate):
@@ -199,7 +225,8 @@ class Coordinator:
             if taken.reason is None and self.feed is not None:
                 self.feed.estimate_taken(msg.sender, msg.step, msg.t_ns)
         elif isinstance(body, wire.GainReply):
-            self._on_gain_reply(msg, body, now)
+            self._on_gains(self.gains.on_reply(sender_index(msg.sender), msg.sender, body, self.phase is Phase.GAINS)
+                           if self.gains is not None else GainOutcome(GainEvent.IGNORED, "late"), now)
 
     def _taken(self, taken: Taken, sender: str, now: float) -> None:
         """Count what a message was rejected for; a conflict fails the run (the report lists every one)."""
@@ -213,13 +240,12 @@ class Coordinator:
             if taken.text:
                 self.svc.log_rejection(Rejected(sender, taken.reason, taken.text))
 
-    def _on_status(self, msg: wire.Message, body: wire.Status) -> None:
+    def _on_status(self, msg: wire.Message, body: wire.Status, now: float) -> None:
         entry = {"pid": body.pid, **body.detail}
         restarted = self.roster.status(msg.sender, body.state is wire.ServiceState.READY, entry)
         if body.state is wire.ServiceState.READY and entry.get("gain_pending") and self.gains is not None:
-            self._send_gain_requests(self.gains.on_ready(sender_index(msg.sender), restarted,
-                                                         self.phase is Phase.GAINS,
-                                                         self.phase in (Phase.RUNNING, Phase.PAUSED)))
+            self._on_gains(self.gains.on_ready(sender_index(msg.sender), restarted, self.phase is Phase.GAINS,
+                                               self.phase in (Phase.RUNNING, Phase.PAUSED)), now)
 
     # ---------------------------------------------------------------- gain phase
     def _begin_gains(self, now: float) -> None:
@@ -227,27 +253,21 @@ class Coordinator:
         then ask every subsystem for its own gain at once (eq. 3-12 on its subsystem model)."""
         if self.timings.time_are():
             self.dashboard.speedup(self.speedup())
-        requests = self.gains.begin()
-        self._set_phase(Phase.GAINS, now)
+        self.run_phase.set(Phase.GAINS, now)
         self.pacing.progressed(now)
-        self._send_gain_requests(requests)
+        self._on_gains(self.gains.begin(), now)
 
-    def _send_gain_requests(self, requests) -> None:
-        for i, request in requests:
+    def _on_gains(self, outcome: GainOutcome, now: float) -> None:
+        """Send the requests the gain phase asks for, and act on what it says."""
+        for i, request in outcome.requests:
             self.svc.send(self.svc.keys.gain_request(i), request, 0)
-
-    def _on_gain_reply(self, msg: wire.Message, body: wire.GainReply, now: float) -> None:
-        outcome = self.gains.on_reply(sender_index(msg.sender), msg.sender, body, self.phase is Phase.GAINS) \
-            if self.gains is not None else GainOutcome(GainEvent.IGNORED, "late")
         if outcome.event is GainEvent.IGNORED:
             self.svc.rejected[outcome.text] += 1
         elif outcome.event is GainEvent.FAILED:
             self._fail(now, outcome.text)
-        elif outcome.event is GainEvent.NEXT:
-            self._send_gain_requests(outcome.requests)
         elif outcome.event is GainEvent.DONE:
             self.dashboard.speedup(self.speedup())
-            self.t_running = now   # the run's wall time starts with its first step, after the gain phase
+            self.run_phase.t_running = now   # the run's wall time starts with its first step, after the gain phase
             self._start_running(now)
 
     def on_liveliness(self, change: LivelinessChange, now: float) -> None:
@@ -262,7 +282,7 @@ class Coordinator:
                 return
             log.warning("%s; pausing up to %g s for it to restart", notice, self.spec.recover_timeout_s)
             self.roster.lose(service, now, self.step)
-            self._set_phase(Phase.PAUSED, now, notice + "; waiting for it to restart")
+            self.run_phase.set(Phase.PAUSED, now, notice + "; waiting for it to restart")
 
     # ---------------------------------------------------------------- time
     def tick(self, now: float) -> list[int]:
@@ -296,14 +316,12 @@ class Coordinator:
             return completed
         self.steps.prepare()   # a beside-the-run reference's next gain, while the source sends
         if self.step >= self.config.steps:
-            self._set_phase(Phase.COMPLETED, now)
+            self.run_phase.set(Phase.COMPLETED, now)
             return completed
         if not completed and self.pacing.nudge_due(now):
-            # a message was lost (or a declaration was not yet known when it was sent): repeat
-            # the last control message; every service handles repeats idempotently
-            # a start at the step under way: to the source it means what the ack of the step before
-            # does (repeat what is unacknowledged), and unlike the ack, which only the source hears,
-            # it reaches a subsystem that restarted and missed the run's start
+            # a message was lost (or a declaration not yet known): every service handles repeats; a start
+            # at the step under way means to the source what the ack of the step before does (repeat what
+            # is unacknowledged), and unlike the ack it reaches a subsystem that restarted
             self._send_control(wire.Command.START, self.step)
         if self.pacing.stalled(now):
             self._fail(now, f"no progress for --step-timeout-s {self.spec.step_timeout_s:g} at step {self.step}")
@@ -313,13 +331,12 @@ class Coordinator:
         missing = self.roster.missing()
         if not missing:
             log.info("all %d services ready; starting %d steps", len(self.roster.expected), self.config.steps)
-            self.t_running = now
-            if self.config.mode == "fixed" and any(self.roster.ready[subsystem_name(i)].get("gain_pending")
-                                                   for i in range(1, self.K + 1)):
+            self.run_phase.t_running = now
+            if self.config.mode == "fixed" and self.roster.gain_pending():
                 self._begin_gains(now)
             else:
                 self._start_running(now)
-        elif now - self.t_begin > self.spec.ready_timeout_s:
+        elif now - self.run_phase.t_begin > self.spec.ready_timeout_s:
             self._fail(now, f"not ready within --ready-timeout-s {self.spec.ready_timeout_s:g}: {missing}")
 
     def _recover(self, now: float) -> None:
@@ -341,7 +358,7 @@ class Coordinator:
             return
         self.ended_early = f"{why} after {self.step} of {self.config.steps} steps"
         self.steps.final_P = self.steps.recent_P[self.step]
-        self._set_phase(Phase.COMPLETED, now)
+        self.run_phase.set(Phase.COMPLETED, now)
 
     def settle(self) -> None:
         """After the stepping (the run completed): a live run's last samples, then the after-run check."""
@@ -358,8 +375,7 @@ class Coordinator:
         """The services whose message the current step still lacks (launch restarts one that stalls)."""
         if self.phase is not Phase.RUNNING:
             return []
-        missing = self.steps.waiting_for()
-        return ["source"] if missing is None else [subsystem_name(i) for i in missing]
+        return self.steps.waiting_for()
 
     # ---------------------------------------------------------------- own checkpoint
     def persist(self) -> None:
@@ -371,33 +387,29 @@ class Coordinator:
     def resume(self) -> bool:
         """Load the state a previous coordinator of this run left; True if there was one."""
         saved = self.state_file.load() if self.state_file is not None else None
-        if saved is None:
-            return False
-        self.steps.restore(saved)
-        self.pacing.nudges, self.roster.recoveries, self.roster.ready = saved.nudges, saved.recoveries, saved.ready
-        log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_file.state_dir)
-        return True
+        if saved is not None:
+            self.steps.restore(saved)
+            self.pacing.nudges = saved.nudges
+            self.roster.restore(saved.ready, saved.recoveries)
+            log.warning("resuming run %s at step %d from %s", self.svc.run, self.step, self.state_file.state_dir)
+        return saved is not None
 
     # ---------------------------------------------------------------- speedup, report
-    def time_centralized_steps(self) -> None:
-        """After the run (the services idle): the centralized step on this run's first measurements."""
-        self.timings.after_run(self.steps.timed_z, self.K_fixed)
-
     def summary(self) -> runreport.RunSummary:
         """The run as its parts hold it now, for the report (runtime.runreport)."""
         steps, roster, attitude = self.steps, self.roster, self.attitude
         alignment = attitude.alignment(self.step, steps.final_P, self.config.system.n_measurements) \
             if attitude is not None and not self.error and (self.step == self.config.steps or self.ended_early) else None
+        clock = self.run_phase
         return runreport.RunSummary(
             run_id=self.svc.run, config=self.config, window=self.spec.window, phase=self.phase.value, error=self.error,
-            integrity=tuple(self.integrity), step=self.step, final_x=self.contracted_at(self.step) * self.S,
+            integrity=tuple(self.integrity), step=self.step, final_x=steps.contracted_at(self.step) * self.S,
             records=steps.records, checked=steps.checked, check=self.check, check_note=steps.check_note,
             rejected=dict(self.svc.rejected), nudges=self.pacing.nudges, recoveries=tuple(roster.recoveries),
             ready=dict(roster.ready), done=dict(roster.done), expected=tuple(roster.expected),
-            gain_phase=self.gains.figures if self.gains is not None else {}, timings=self.timings, wall_s=(self.t_end or self.t_running) - self.t_running,
-            began_unix_s=time.time() - (time.monotonic() - self.t_running),
-            ended=bool(self.t_end), coordinator_cpu=self.cpu.figures(), ended_early=self.ended_early,
-            alignment=alignment,
+            gain_phase=self.gains.figures if self.gains is not None else {}, timings=self.timings,
+            wall_s=clock.wall_s, began_unix_s=clock.began_unix_s, ended=bool(clock.t_end),
+            coordinator_cpu=self.cpu.figures(), ended_early=self.ended_early, alignment=alignment,
             stream_spool=self.spec.imu.path if attitude is not None and attitude.live is not None else None)
 
     def speedup(self) -> dict:

@@ -45,6 +45,10 @@ class ServiceRoster:
         """The expected services not ready yet."""
         return [s for s in self.expected if s not in self.ready]
 
+    def gain_pending(self) -> bool:
+        """Whether a subsystem said it is ready with its gain still to solve (a fixed-mode run's)."""
+        return any(self.ready.get(name, {}).get("gain_pending") for name in self.expected if name.startswith("subsystem-"))
+
     def collected(self) -> bool:
         """Every service that was ready has sent its final status."""
         return all(s in self.done for s in self.expected if s in self.ready)
@@ -73,6 +77,10 @@ class ServiceRoster:
     def overdue(self, now: float, timeout_s: float) -> list[str]:
         """The lost services gone longer than ``timeout_s``."""
         return [s for s, e in self.lost.items() if now - e.at > timeout_s]
+
+    def restore(self, ready: dict[str, dict], recoveries: list[dict]) -> None:
+        """A resumed coordinator's: the services its predecessor had seen ready, and its recoveries."""
+        self.ready, self.recoveries = ready, recoveries
 
     def recover(self, now: float, step: int, timeout_s: float) -> Recovery:
         """A paused run at ``step``: who is back, and whether it fails (a service gone longer than

@@ -17,6 +17,7 @@ import numpy as np
 
 from ...filters.distributed import CentralizedReference, Contraction, NextStates
 from .. import wire
+from ..keys import subsystem_name
 from ..runconfig import RunConfig
 from ..savedstate import NO_REFERENCE, SavedState
 from ..steprecords import StepRecord, StepRecords
@@ -230,13 +231,13 @@ class StepAssembler:
         self.log.close()
         self.log = None
 
-    def waiting_for(self) -> list[int] | None:
-        """The subsystems (1-based) whose estimate the current step still lacks; None where its
-        measurement is not in."""
+    def waiting_for(self) -> list[str]:
+        """The services whose message the current step still lacks: the source where its
+        measurement is not in, else the subsystems whose estimate is not."""
         rec = self.pending.get(self.step)
         if rec is None or rec.z is None:
-            return None
-        return [i for i in range(1, self.K + 1) if i not in rec.estimates]
+            return ["source"]
+        return [subsystem_name(i) for i in range(1, self.K + 1) if i not in rec.estimates]
 
     def contracted_at(self, k: int) -> np.ndarray:
         """The contracted estimate x^_k (scaled), for one of the last ``records.capacity`` steps."""
