@@ -84,7 +84,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    from odfdist.imu.grade import load_grade
+    from odfdist.imu.gradesource import load_grade
 
     grade = load_grade(args.grade)
     with tempfile.TemporaryDirectory(prefix="odfdist-bench-align-") as tmp:

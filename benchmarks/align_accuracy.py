@@ -37,7 +37,7 @@ from odfdist.imu.align import (
     static_limits_deg,
     summarize,
 )
-from odfdist.imu.grade import load_grade
+from odfdist.imu.gradesource import load_grade
 from odfdist.imu.log import ImuLog, Truth
 from odfdist.imu.simulate import Disturbance, simulate_stationary, stationary_draws
 

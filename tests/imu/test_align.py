@@ -125,7 +125,7 @@ def good_rows(n=400, dt=0.01):
     (lambda r: _set(r, (9, 0), r[8, 0]), "time does not increase at sample 9"),
     (lambda r: np.delete(r, range(100, 103), axis=0), "a gap at sample 100"),
     (lambda r: np.column_stack([r[:, :4], r[:, 4:] / 9.80665]), "is it in g?"),
-    (lambda r: np.column_stack([r[:, :4], r[:, 4:] * 0.01]), "increments read as rates? --sensor-type increment"),
+    (lambda r: np.column_stack([r[:, :4], r[:, 4:] * 0.01]), "increments read as rates? `sensor_type` increment"),
 ])
 def test_bad_logs_get_one_line_naming_the_file_and_the_value(tmp_path, mutate, needle):
     rows = mutate(good_rows())

@@ -12,7 +12,8 @@ import yaml
 
 from odfdist.cli import main
 from odfdist.errors import InputError
-from odfdist.imu.grade import PRESETS, load_grade
+from odfdist.imu.grade import PRESETS
+from odfdist.imu.gradesource import load_grade
 from odfdist.imu.kalibr import read_kalibr
 from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary, write_log
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from odfdist.imu.align import AlignmentOptions, prepare_alignment
-from odfdist.imu.grade import load_grade
+from odfdist.imu.gradesource import load_grade
 from odfdist.imu.live import LiveMechanization
 from odfdist.imu.log import ImuLog
 from odfdist.imu.simulate import Disturbance, StationaryTrajectory, simulate_stationary

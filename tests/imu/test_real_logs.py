@@ -24,7 +24,8 @@ from odfdist.imu.align import (
 )
 from odfdist.imu.allan import axis_noise, measure_noise
 from odfdist.imu.coarse import attitude_error, coarse_align, inertial_coarse_align
-from odfdist.imu.grade import PRESETS, Grade, load_grade
+from odfdist.imu.grade import PRESETS, Grade
+from odfdist.imu.gradesource import load_grade
 from odfdist.imu.log import ImuLog, Truth, from_frd, to_frd
 from odfdist.imu.physics import (
     LogWarning,
@@ -205,7 +206,7 @@ def test_a_mems_log_under_a_navigation_grade_is_refused_naming_the_grade():
     with pytest.raises(InputError) as info:
         inspect_log(as_log(sim), options())
     text = str(info.value)
-    assert text.startswith("--grade navigation: the gyros read") and "give --grade mems" in text
+    assert text.startswith("`grade` navigation: the gyros read") and "give `grade` mems" in text
 
 
 # ---------------------------------------------------------------- the checks, with their exact words
@@ -222,7 +223,7 @@ def test_the_gyro_magnitude_check_names_a_unit_mistake():
     reading = check_gyro_magnitude(np.array([1e-3, 0, 0]), NAV, 1e-9, warnings)    # a navigation INS may not
     assert not reading.can_gyrocompass(45.0)
     assert warnings[0].message == ("the gyros read 13.71x the Earth rate at rest (0.0573 deg/s): a bias of at least "
-                                   "191.2 deg/h, beyond the grade navigation's 0.0035 deg/h (a MEMS sensor? --grade mems "
+                                   "191.2 deg/h, beyond the grade navigation's 0.0035 deg/h (a MEMS sensor? `grade` mems "
                                    "or a TOML with its figures)")
 
 
@@ -247,13 +248,13 @@ def test_gravity_and_roll_checks_warn_in_plain_numbers():
     expected = normal_gravity(45.0, 5000.0)
     assert warnings[0].message == (f"the accelerometers read 9.80589 m/s^2 at rest; normal gravity at 45.00 deg N, 5000 m "
                                    f"is {expected:.5f} m/s^2 ({(9.80589 - expected) / 9.80665e-6:.0f} ug apart): check "
-                                   "--lat-deg, --height-m and the accelerometers' scale")
+                                   "`lat_deg`, `height_m` and the accelerometers' scale")
     assert "np." not in warnings[0].message
     check_roll(-179.2, warnings)
     assert warnings[1].message == ("roll -179.2 deg: upside down, or the log's axes are not FRD as read? declare them: "
-                                   "--axes flu or --axes rfu")
+                                   "`axes` flu or `axes` rfu")
     check_roll(179.0, warnings, "flu")   # the hint names the axes not given, never the ones that were
-    assert warnings[2].message.endswith("not FLU as read? declare them: --axes frd or --axes rfu")
+    assert warnings[2].message.endswith("not FLU as read? declare them: `axes` frd or `axes` rfu")
 
 
 def test_axes_conversions_are_rotations_and_their_own_inverse():

@@ -14,7 +14,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from odfdist.cli import main  # noqa: E402
 from odfdist.errors import InputError  # noqa: E402
-from odfdist.imu.grade import load_grade  # noqa: E402
+from odfdist.imu.gradesource import load_grade  # noqa: E402
 from odfdist.imu.log import ImuLog, read_log  # noqa: E402
 from odfdist.imu.rosbag import IMU_TYPE, WRITE_EPOCH_NS, write_rosbag  # noqa: E402
 from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary, write_log  # noqa: E402
@@ -151,7 +151,7 @@ def test_declared_covariance_is_read_and_serves_when_asked(tmp_path, sim):
     assert got.declared_noise.accel is None   # all zeros: unknown
     # sigma 1e-3 rad/s per sample at 100 Hz: ARW 1e-3 * sqrt(0.01) rad/sqrt(s)
     assert got.declared_noise.white_sigma("gyro") == pytest.approx(1e-4, rel=1e-9)
-    with pytest.raises(InputError, match="--noise message: the log's messages give no linear_acceleration_covariance"):
+    with pytest.raises(InputError, match="`noise` message: the log's messages give no linear_acceleration_covariance"):
         from odfdist.imu.align import measured_grade
         from odfdist.imu.allan import measure_noise
 

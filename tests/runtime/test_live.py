@@ -17,7 +17,7 @@ import zenoh
 rosbags = pytest.importorskip("rosbags")
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from odfdist.imu.grade import load_grade  # noqa: E402
+from odfdist.imu.gradesource import load_grade  # noqa: E402
 from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary  # noqa: E402
 from odfdist.ros2 import IMU_TYPE, Attachment, RosTopic, ned_orientation  # noqa: E402
 from odfdist.runtime.zconfig import session_config  # noqa: E402

@@ -21,6 +21,7 @@ from typing import Sequence
 from ..errors import InputError, OdfdistError
 from . import align, analysis, bench, distributed, simulate
 from .common import UsageError
+from .flags import as_flags
 
 __all__ = ["main", "build_parser", "UsageError"]
 
@@ -58,10 +59,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except InputError as exc:
-        print(f"odfdist {args.command}: error: {exc}", file=sys.stderr)
+        print(f"odfdist {args.command}: error: {as_flags(str(exc))}", file=sys.stderr)
         return 2
     except OdfdistError as exc:
-        print(f"odfdist {args.command}: error: {exc}", file=sys.stderr)
+        print(f"odfdist {args.command}: error: {as_flags(str(exc))}", file=sys.stderr)
         return 1
     except BrokenPipeError:
         _quiet_stdout()

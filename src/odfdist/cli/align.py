@@ -13,6 +13,7 @@ import numpy as np
 
 from ..imu.log import AXES, FORMATS, SENSOR_TYPES, WRITABLE_FORMATS
 from .common import Formatter, UsageError, emit, output_dir, progress_bar
+from .flags import as_flags
 
 CONVENTIONS = """conventions: body axes forward-right-down, navigation frame north-east-down; roll, pitch,
 heading are ZYX Euler angles of the body against NED, heading clockwise from north in [0, 360).
@@ -84,7 +85,7 @@ def read_args_log(args):
 
 def warn(warnings) -> None:
     for w in warnings:
-        sys.stderr.write(f"warning: {w['quantity']}: {w['message']}\n")
+        sys.stderr.write(f"warning: {w['quantity']}: {as_flags(w['message'])}\n")
 
 
 def cmd_align(args) -> int:
@@ -97,7 +98,7 @@ def cmd_align(args) -> int:
         run_filter,
         summarize,
     )
-    from ..imu.grade import load_grade
+    from ..imu.gradesource import load_grade
     from ..imu.physics import LogWarning
 
     t0 = time.perf_counter()
@@ -383,7 +384,8 @@ def cmd_noise(args) -> int:
     """The log's noise by the Allan deviation: the table, allan.png and a grade TOML (--out)."""
     from ..imu.align import NOISE_UNITS, log_fields, noise_fields
     from ..imu.allan import measure_noise
-    from ..imu.grade import grade_toml, load_grade
+    from ..imu.grade import grade_toml
+    from ..imu.gradesource import load_grade
 
     t0 = time.perf_counter()
     log = read_args_log(args)
@@ -508,7 +510,7 @@ def cmd_imu_sim(args) -> int:
 
 def simulated(args):
     """The stationary log imu-sim's options describe (SimulatedLog), and its grade."""
-    from ..imu.grade import load_grade
+    from ..imu.gradesource import load_grade
     from ..imu.simulate import Disturbance, StationaryTrajectory, simulate_stationary
 
     sensor_type = args.sensor_type or ("increment" if args.format == "psins" else "rate")

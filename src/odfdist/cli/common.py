@@ -15,6 +15,7 @@ from ..model.alignment import PARAMETER_NAMES, SENSOR_STATES, STATE_DESCRIPTION
 from ..model.checks import output_folder
 from ..model.scenario import load_scenario
 from ..model.sensors import to_fraction
+from .flags import as_flags, report_as_flags
 
 
 class UsageError(InputError):
@@ -162,12 +163,13 @@ def json_safe(value: Any) -> Any:
 
 
 def dumps(payload: Any) -> str:
-    """Strict JSON (never NaN); undefined numbers are null."""
-    return json.dumps(json_safe(payload), indent=2, allow_nan=False, default=float)
+    """Strict JSON (never NaN); undefined numbers are null; the library's parameters in its texts
+    written as their flags (flags.as_flags)."""
+    return json.dumps(report_as_flags(json_safe(payload)), indent=2, allow_nan=False, default=float)
 
 
 def emit(args, payload: dict, table: str) -> None:
-    sys.stdout.write(dumps(payload) + "\n" if args.json else table.rstrip() + "\n")
+    sys.stdout.write(dumps(payload) + "\n" if args.json else as_flags(table.rstrip()) + "\n")
     sys.stdout.flush()
 
 

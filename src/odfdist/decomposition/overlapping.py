@@ -33,21 +33,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputError
+from ..model.partition import DecompositionError, assign_measurements, partition_states
 from ..model.system import LinearStochasticSystem
 
-
-class DecompositionError(InputError):
-    """A decomposition does not fit its system; the message says which subsystem and why."""
-
-
-def assign_measurements(C, subsystems_idx: Sequence[Sequence[int]]) -> list[list[int]]:
-    """For each subsystem, the measurements whose support lies in its states.
-
-    ``C`` is any (m, n) nested sequence of numbers (floats or Fractions).
-    """
-    supports = [{j for j, v in enumerate(row) if v != 0} for row in C]
-    return [[k for k, sup in enumerate(supports) if sup <= set(idx)] for idx in subsystems_idx]
+__all__ = ["DecompositionError", "OverlappingDecomposition", "Subsystem", "assign_measurements", "decompose"]
 
 
 @dataclass(frozen=True)
@@ -168,42 +157,9 @@ def decompose(system: LinearStochasticSystem, subsystem_states: Sequence[Sequenc
     state twice, the subsystems leave a state uncovered, a subsystem gets no
     measurement, or a measurement fits no subsystem.
     """
-    if isinstance(subsystem_states, (str, bytes)) or len(subsystem_states) < 1:
-        raise DecompositionError(f"subsystems: {subsystem_states!r} must be a list of state-name lists")
-    names = system.state_names
-    lookup = {s: i for i, s in enumerate(names)}
-    idx_lists: list[list[int]] = []
-    for i, states in enumerate(subsystem_states):
-        if isinstance(states, str) or len(states) == 0:
-            raise DecompositionError(f"subsystems[{i}]: {states!r} must be a non-empty list of state names")
-        unknown = [s for s in states if s not in lookup]
-        if unknown:
-            raise DecompositionError(f"subsystems[{i}]: unknown state(s) {unknown}; states: {list(names)}")
-        dup = sorted({s for s in states if list(states).count(s) > 1})
-        if dup:
-            raise DecompositionError(f"subsystems[{i}]: state(s) {dup} listed more than once")
-        idx_lists.append([lookup[s] for s in states])
-    n = system.n_states
-    multiplicity = np.zeros(n, dtype=int)
-    for idx in idx_lists:
-        multiplicity[idx] += 1
-    uncovered = [names[j] for j in range(n) if multiplicity[j] == 0]
-    if uncovered:
-        raise DecompositionError(f"subsystems: state(s) {uncovered} belong to no subsystem")
-
-    meas_lists = assign_measurements(system.C, idx_lists)
-    for i, ml in enumerate(meas_lists):
-        if not ml:
-            raise DecompositionError(
-                f"subsystems[{i}] {list(subsystem_states[i])}: no measurement's support lies within its "
-                "states, so its filter would receive no measurement"
-            )
-    orphan = [system.measurement_names[k] for k in range(system.n_measurements)
-              if not any(k in ml for ml in meas_lists)]
-    if orphan:
-        raise DecompositionError(
-            f"measurement(s) {orphan}: no subsystem holds all the states they depend on, so they would be dropped"
-        )
+    partition = partition_states(system, subsystem_states)
+    idx_lists, meas_lists, multiplicity = partition.state_idx, partition.measurement_idx, partition.multiplicity
+    names, n = system.state_names, system.n_states
 
     n_tilde = sum(len(idx) for idx in idx_lists)
     m_tilde = sum(len(ml) for ml in meas_lists)

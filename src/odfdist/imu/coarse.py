@@ -121,7 +121,7 @@ def coarse_align(f_b: np.ndarray, w_b: np.ndarray, window_s: float, samples: int
                  height_m: float) -> CoarseAlignment:
     """Coarse attitude from the window's mean specific force and rate, with its error Jacobians."""
     if abs(lat_deg) > 89.0:
-        raise InputError(f"--lat-deg: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
+        raise InputError(f"`lat_deg`: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
                          "to find north by")
     attitude = attitude_from_vectors(f_b, w_b, lat_deg, height_m)
     J_f, J_w = np.empty((3, 3)), np.empty((3, 3))
@@ -154,7 +154,7 @@ def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_
     its differences).
     """
     if abs(lat_deg) > 89.0:
-        raise InputError(f"--lat-deg: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
+        raise InputError(f"`lat_deg`: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
                          "to find north by")
     args = (period_s, lat_deg, height_m)
     attitude = inertial_attitude(phi, dv, *args)

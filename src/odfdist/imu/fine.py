@@ -24,16 +24,16 @@ from .strapdown import Mechanization, Strapdown
 def build_filter(prepared: Prepared, name: str, gain: str) -> LinearGainFilter:
     """The named filter on the prepared model (scaled), with its exact actual error covariance."""
     if name not in FILTERS:
-        raise InputError(f"--filter: {name!r} is not one of {list(FILTERS)}")
+        raise InputError(f"`filter`: {name!r} is not one of {list(FILTERS)}")
     if gain not in GAINS:
-        raise InputError(f"--gain: {gain!r} is not one of {list(GAINS)}")
+        raise InputError(f"`gain`: {gain!r} is not one of {list(GAINS)}")
     setup = prepared.setup
     sc = setup.scenario
     if name == "kalman" and gain == "time-varying":
         return kalman_filter(setup.model, setup.P0, setup.steps, name="kalman")
     if name == "federated":
         if gain == "fixed":
-            raise InputError("--gain: the federated filter has no fixed-gain form here; use --gain time-varying")
+            raise InputError("`gain`: the federated filter has no fixed-gain form here; use `gain` time-varying")
         groups = [[j] for j in range(setup.system.n_measurements)]
         return federated_reset(setup.model, setup.P0, groups, setup.steps, name="federated")
     decomposition = {"odf": "odf", "ordinary": "ordinary"}.get(name)
@@ -42,9 +42,9 @@ def build_filter(prepared: Prepared, name: str, gain: str) -> LinearGainFilter:
         return time_varying_odf(dec, setup.model, setup.P0, setup.steps, name=name)
     random_constants = [s for s in SENSOR_STATES if sc.sensors[s].kind == "random-constant"]
     if random_constants:
-        raise InputError(f"--gain fixed: the grade's biases {random_constants} are random constants, so the "
+        raise InputError(f"`gain` fixed: the grade's biases {random_constants} are random constants, so the "
                          "steady-state ARE (eq. 3-12) has no stabilizing solution for them (the paper's claim 3); "
-                         "give the grade gyro_bias_tau_s and accel_bias_tau_s, or use --gain time-varying")
+                         "give the grade gyro_bias_tau_s and accel_bias_tau_s, or use `gain` time-varying")
     states = {} if name == "kalman" else {name: sc.decomposition_states(decomposition)}
     designs = design_filters(setup.system, states)
     K = designs["full" if name == "kalman" else name].K
@@ -77,7 +77,7 @@ def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: st
     attitude stays within the filter's 1 sigma of the truth, where the small-angle model holds."""
     loop = loop or prepared.options.loop
     if loop not in LOOPS:
-        raise InputError(f"--loop: {loop!r} is not one of {list(LOOPS)}")
+        raise InputError(f"`loop`: {loop!r} is not one of {list(LOOPS)}")
     t0 = time.perf_counter()
     f = build_filter(prepared, name, gain)
     setup = prepared.setup

@@ -27,7 +27,6 @@ A TOML file gives the same keys: ``gyro_bias_deg_h``, ``gyro_arw_deg_rt_h``,
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,21 +120,3 @@ def grade_from_mapping(data: dict, source: str) -> Grade:
     if not isinstance(name, str):
         raise InputError(f"{source}: name = {name!r} must be a string")
     return Grade(name=name, **values)
-
-
-def load_grade(name_or_path: str) -> Grade:
-    """A preset by name, a TOML file or a Kalibr imu.yaml (``.yaml``, :mod:`.kalibr`) by path (``--grade``)."""
-    if name_or_path in PRESETS:
-        return PRESETS[name_or_path]
-    p = Path(name_or_path)
-    if not p.is_file():
-        raise InputError(f"--grade: {name_or_path!r} is neither a preset {list(PRESETS)} nor a file")
-    if p.suffix.lower() in (".yaml", ".yml"):   # Kalibr's imu.yaml
-        from .kalibr import grade_from_kalibr, read_kalibr
-
-        return grade_from_kalibr(read_kalibr(p), str(p))
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"--grade: {name_or_path!r}: not a readable TOML file ({exc})") from None
-    return grade_from_mapping(data, str(p))

@@ -94,7 +94,7 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
         if source == "message":
             if stated is None:
                 field = "angular_velocity_covariance" if sensor == "gyro" else "linear_acceleration_covariance"
-                raise InputError(f"--noise message: the log's messages give no {field} (all zeros or -1)")
+                raise InputError(f"`noise` message: the log's messages give no {field} (all zeros or -1)")
             used[key] = stated
             figures[key] = {"value": stated, "source": f"the messages' covariance (the log: {measured:.4g} {unit}"
                                                        f"{'' if noise.resolved(sensor) else ' at most'})"}
@@ -107,12 +107,12 @@ def measured_grade(grade: Grade, noise: NoiseReport, source: str, warnings: list
             warnings.append(LogWarning("noise", f"the log's {label} is {measured:.4g} {unit}, {measured / given:.3g}x "
                                                 f"the grade {grade.name}'s {given:.4g} {unit}"
                                                 + ("; the filter uses the log's" if source == "log" else
-                                                   "; --noise grade keeps the grade's: its 1 sigma is optimistic")))
+                                                   "; `noise` grade keeps the grade's: its 1 sigma is optimistic")))
         if source == "log":
             used[key] = measured
             figures[key] = {"value": measured, "source": f"{part} (Allan{beside})"}
         else:
-            figures[key] = {"value": given, "source": f"grade {grade.name} (--noise grade; the log: {measured:.4g} {unit}"
+            figures[key] = {"value": given, "source": f"grade {grade.name} (`noise` grade; the log: {measured:.4g} {unit}"
                                                       f"{beside})"}
     if used:
         grade = replace(grade, **used)
@@ -160,27 +160,27 @@ def inspect_log(log: ImuLog, options: AlignmentOptions, test: MotionTest | None 
         if options.lat_deg is None:
             lat, lat_source = measured[0], "from the gyros"
             if not -90.0 < lat < 90.0:   # the Earth rate all vertical: north is undefined there
-                raise InputError(f"--lat-deg auto: the gyros put this log at the {'north' if lat > 0 else 'south'} pole "
+                raise InputError(f"`lat_deg` auto: the gyros put this log at the {'north' if lat > 0 else 'south'} pole "
                                  f"(the Earth rate all vertical, {abs(lat):.2f} deg): no heading exists there; give "
-                                 "--lat-deg (the alignment's model needs a latitude strictly between -90 and 90)")
-            check_latitude(lat, "--lat-deg auto")
+                                 "`lat_deg` (the alignment's model needs a latitude strictly between -90 and 90)")
+            check_latitude(lat, "`lat_deg` auto")
             if lat_sigma > AUTO_LATITUDE_SIGMA_DEG:
-                raise InputError(f"--lat-deg auto: the gyros put this log at {abs(lat):.1f} +- {lat_sigma:.2g} deg "
-                                 f"{'N' if lat >= 0 else 'S'} only (its bias, noise and sway): give --lat-deg")
+                raise InputError(f"`lat_deg` auto: the gyros put this log at {abs(lat):.1f} +- {lat_sigma:.2g} deg "
+                                 f"{'N' if lat >= 0 else 'S'} only (its bias, noise and sway): give `lat_deg`")
         else:
-            check_latitude_given(options.lat_deg, measured, "--lat-deg", warnings)
+            check_latitude_given(options.lat_deg, measured, "`lat_deg`", warnings)
             lat, lat_source = options.lat_deg, "given"
     elif options.lat_deg is None:
-        raise InputError(f"--lat-deg auto: gyros reading {reading.ratio:.4g}x the Earth rate (a bias of at least "
-                         f"{reading.least_bias_rad_s / DEG_H:.4g} deg/h) cannot measure the latitude; give --lat-deg")
+        raise InputError(f"`lat_deg` auto: gyros reading {reading.ratio:.4g}x the Earth rate (a bias of at least "
+                         f"{reading.least_bias_rad_s / DEG_H:.4g} deg/h) cannot measure the latitude; give `lat_deg`")
     else:
         lat, lat_source = options.lat_deg, "given"
     if not reading.can_gyrocompass(lat) and grade.heading_limit_rad(lat) < np.radians(LEVEL_ONLY_HEADING_LIMIT_DEG):
         # the grade says the gyros find north, the log says they cannot: its figures (the accelerometer
         # bias that sets the level's 1 sigma too) do not describe this sensor
-        raise InputError(f"--grade {base.name}: the gyros read {reading.ratio:.4g}x the Earth rate at rest (a "
+        raise InputError(f"`grade` {base.name}: the gyros read {reading.ratio:.4g}x the Earth rate at rest (a "
                          f"bias of at least {reading.least_bias_rad_s / DEG_H:.4g} deg/h, the grade says "
-                         f"{grade.gyro_bias_deg_h:.4g} deg/h): the grade does not describe this sensor; give --grade mems "
+                         f"{grade.gyro_bias_deg_h:.4g} deg/h): the grade does not describe this sensor; give `grade` mems "
                          "or a TOML with its figures")
     check_gravity(f_mean, lat, options.height_m, grade, grade.vrw_m_s_rt_s, window, warnings)
     return Inspection(noise, motion, w_mean, f_mean, window, reading, float(lat), lat_source, lat_sigma, grade,
@@ -192,7 +192,7 @@ def refuse_level_only(inspection: Inspection, source: str) -> None:
         raise InputError(f"IMU log {source}: its gyros cannot find north (heading limit "
                          f"{inspection.gyro.heading_limit_deg(inspection.lat_deg):.3g} deg, gyro bias at least "
                          f"{inspection.gyro.bias_rad_s / DEG_H:.4g} deg/h):"
-                         " odfdist align levels it (roll, pitch; heading from --heading-deg); the fine alignment "
+                         " odfdist align levels it (roll, pitch; heading from `heading_deg`); the fine alignment "
                          "needs a sensor that gyrocompasses")
 
 
@@ -236,8 +236,8 @@ def still_part(log: ImuLog, options: AlignmentOptions,
         longest = found.longest()
         where = f"{longest[1] - longest[0]:.1f} s ({longest[0]:.1f} to {longest[1]:.1f} s)" if longest else "none"
         raise InputError(f"IMU log: the vehicle moves through the log: its longest still stretch is {where}, the "
-                         f"alignment needs {needed_s:.1f} s (--coarse-s {options.coarse_s:g} and 10 filter steps): a "
-                         "longer stop, a shorter --coarse-s, or --start-s and --end-s around a stop")
+                         f"alignment needs {needed_s:.1f} s (`coarse_s` {options.coarse_s:g} and 10 filter steps): a "
+                         "longer stop, a shorter `coarse_s`, or `start_s` and `end_s` around a stop")
     longest = max(usable, key=lambda s: s[1] - s[0])
     grade = options.grade
     if grade is None:

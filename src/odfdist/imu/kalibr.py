@@ -96,7 +96,7 @@ def read_kalibr(path: str | Path) -> KalibrNoise:
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"--grade: {source!r}: not a readable text file ({exc.__class__.__name__})") from None
+        raise InputError(f"`grade`: {source!r}: not a readable text file ({exc.__class__.__name__})") from None
     values: dict[str, str] = {}
     for number, raw in enumerate(text.splitlines(), start=1):
         body = raw.strip()

@@ -77,10 +77,10 @@ def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspecti
         reason = (f"the gyros cannot find north: heading limit {inspection.gyro.heading_limit_deg(lat):.3g} deg (gyro "
                   f"bias {inspection.gyro.bias_rad_s / DEG_H:.4g} deg/h against the Earth "
                   f"rate's {EARTH_RATE_RAD_S * np.cos(np.radians(lat)) / DEG_H:.4g} deg/h horizontal part); give "
-                  "--heading-deg from a magnetometer or a survey")
+                  "`heading_deg` from a magnetometer or a survey")
     else:
         heading, heading_sigma = options.heading_deg % 360.0, options.heading_sigma_deg
-        source, reason = "given (--heading-deg)", None
+        source, reason = "given (`heading_deg`)", None
 
         def earth_in_body(h_deg: float) -> np.ndarray:
             return Rotation.from_euler("ZYX", [h_deg, roll_pitch[1], roll_pitch[0]], degrees=True).inv().apply(w_n)

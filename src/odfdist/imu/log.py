@@ -83,21 +83,21 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
     body axes of a csv log (frd, flu, rfu; None: frd) or of a bag's messages (None: from their
     frame_id), turned into FRD here; ``topic``: a bag's Imu topic (None: its only one)."""
     if axes is not None and axes not in AXES:
-        raise InputError(f"--axes: {axes!r} is not one of {list(AXES)}")
+        raise InputError(f"`axes`: {axes!r} is not one of {list(AXES)}")
     if fmt not in FORMATS:
-        raise InputError(f"--format: {fmt!r} is not one of {list(FORMATS)}")
+        raise InputError(f"`fmt`: {fmt!r} is not one of {list(FORMATS)}")
     if sensor_type is not None and sensor_type not in SENSOR_TYPES:
-        raise InputError(f"--sensor-type: {sensor_type!r} is not one of {list(SENSOR_TYPES)}")
+        raise InputError(f"`sensor_type`: {sensor_type!r} is not one of {list(SENSOR_TYPES)}")
     p = Path(path)
     if not p.exists():
         raise InputError(f"IMU log: {str(path)!r} does not exist")
     if fmt == "auto":
         fmt = detect_format(p)
     if topic is not None and fmt != "rosbag":
-        raise InputError(f"--topic: {topic!r}: a {fmt} log has no topics; --topic is for a ROS bag")
+        raise InputError(f"`topic`: {topic!r}: a {fmt} log has no topics; `topic` is for a ROS bag")
     if fmt == "rosbag":
         if sensor_type == "increment":
-            raise InputError("--sensor-type: a sensor_msgs/Imu message holds rates (rad/s, m/s^2), not increments")
+            raise InputError("`sensor_type`: a sensor_msgs/Imu message holds rates (rad/s, m/s^2), not increments")
         from .rosbag import read_rosbag
 
         log = _with_sidecar_truth(read_rosbag(p, topic, axes), p)
@@ -111,7 +111,7 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
         log = _read_csv(p, sensor_type or "rate")
     if axes not in (None, "frd"):
         if fmt != "csv":
-            raise InputError(f"--axes: {axes}: a {fmt} log has its own axes (docs/guide/alignment.md: conventions); --axes is for csv")
+            raise InputError(f"`axes`: {axes}: a {fmt} log has its own axes (docs/guide/alignment.md: conventions); `axes` is for csv")
         from dataclasses import replace
 
         log = replace(log, gyro=to_frd(log.gyro, axes), accel=to_frd(log.accel, axes), axes=axes)
@@ -161,7 +161,7 @@ def detect_format(p: Path) -> str:
     if len(tokens) == 7:
         return "psins"
     raise InputError(f"IMU log: {str(p)!r}: cannot tell its format from its first line {first[:60]!r}; "
-                     f"give --format ({', '.join(FORMATS[1:])})")
+                     f"give `fmt` ({', '.join(FORMATS[1:])})")
 
 
 def _first_line(p: Path) -> str:
@@ -191,7 +191,7 @@ def _unit_factor(source: str, column: str, unit: str | None, sensor: str, sensor
         hint = ""
         other = "increment" if sensor_type == "rate" else "rate"
         if sensor != "time" and unit in UNITS[(sensor, other)]:
-            hint = f" (a {other} unit: is --sensor-type {other} meant?)"
+            hint = f" (a {other} unit: is `sensor_type` {other} meant?)"
         raise InputError(f"{source}: column {column!r}: unit {unit!r} is not one of {list(table)}{hint}")
     return table[unit]
 
@@ -256,7 +256,7 @@ def _columns(source: str, header: list[str], table: np.ndarray, wanted: tuple[st
 
 def _read_csv(path: Path, sensor_type: str) -> ImuLog:
     if path.is_dir():
-        raise InputError(f"IMU log: {str(path)!r} is a folder; --format csv reads a file")
+        raise InputError(f"IMU log: {str(path)!r} is a folder; `fmt` csv reads a file")
     header, table = _read_header_csv(path)
     cols = _columns(str(path), header, table, CSV_COLUMNS, sensor_type)
     _check_finite(str(path), table, header)
@@ -266,9 +266,9 @@ def _read_csv(path: Path, sensor_type: str) -> ImuLog:
 
 def _read_gnss_ins_sim(folder: Path, sensor_type: str | None) -> ImuLog:
     if sensor_type == "increment":
-        raise InputError("--sensor-type: gnss-ins-sim writes rates (deg/s, m/s^2), not increments")
+        raise InputError("`sensor_type`: gnss-ins-sim writes rates (deg/s, m/s^2), not increments")
     if not folder.is_dir():
-        raise InputError(f"IMU log: {str(folder)!r}: --format gnss-ins-sim reads the simulator's output folder")
+        raise InputError(f"IMU log: {str(folder)!r}: `fmt` gnss-ins-sim reads the simulator's output folder")
     parts = {}
     for name, wanted in (("time.csv", ("time",)), ("gyro-0.csv", ("gyro_x", "gyro_y", "gyro_z")),
                          ("accel-0.csv", ("accel_x", "accel_y", "accel_z"))):
@@ -302,7 +302,7 @@ def _read_gnss_ins_sim(folder: Path, sensor_type: str | None) -> ImuLog:
 
 def _read_psins(path: Path, sensor_type: str | None) -> ImuLog:
     if sensor_type == "rate":
-        raise InputError("--sensor-type: the PSINS array holds increments (rad, m/s), not rates")
+        raise InputError("`sensor_type`: the PSINS array holds increments (rad, m/s), not rates")
     source = str(path)
     suffix = path.suffix.lower()
     try:
@@ -344,7 +344,7 @@ def crop_log(log: ImuLog, start_s: float | None = None, end_s: float | None = No
     hi = math.inf if end_s is None else end_s
     keep = (log.time_s >= lo) & (log.time_s <= hi)
     if keep.sum() < 3:
-        raise InputError(f"--start-s, --end-s: {lo:g} to {hi:g} s keeps {int(keep.sum())} samples of a log from "
+        raise InputError(f"`start_s`, `end_s`: {lo:g} to {hi:g} s keeps {int(keep.sum())} samples of a log from "
                          f"{log.time_s[0]:.6g} to {log.time_s[-1]:.6g} s")
     out = replace(log, time_s=log.time_s[keep], gyro=log.gyro[keep], accel=log.accel[keep])
     check_log(out)
@@ -391,9 +391,9 @@ def check_log(log: ImuLog) -> None:
         if 0.9 < magnitude < 1.1:
             hint = " (is it in g? say so in the header: accel_x (g))"
         elif log.sensor_type == "rate" and 0.9 < magnitude / (STANDARD_GRAVITY * median) < 1.1:
-            hint = " (increments read as rates? --sensor-type increment)"
+            hint = " (increments read as rates? `sensor_type` increment)"
         elif log.sensor_type == "increment" and 0.9 < g_ratio * median < 1.1:
-            hint = " (rates read as increments? --sensor-type rate)"
+            hint = " (rates read as increments? `sensor_type` rate)"
         elif 0.9 < magnitude / (STANDARD_GRAVITY / 1e3) < 1.1:
             hint = " (is it in mg? accel_x (mg))"
         what = "mean specific force" if log.sensor_type == "rate" else "mean velocity increment / interval"

@@ -76,20 +76,20 @@ class AlignmentOptions:
 
     def __post_init__(self) -> None:
         if self.lat_deg is not None:
-            check_latitude(self.lat_deg, "--lat-deg")
-        check_number(self.lon_deg, "--lon-deg", minimum=-180, maximum=360)
-        check_number(self.height_m, "--height-m", minimum=-500, maximum=20_000)
-        check_number(self.rate_hz, "--rate-hz", minimum=0, strict=True)
-        check_number(self.coarse_s, "--coarse-s", minimum=0, strict=True)
+            check_latitude(self.lat_deg, "`lat_deg`")
+        check_number(self.lon_deg, "`lon_deg`", minimum=-180, maximum=360)
+        check_number(self.height_m, "`height_m`", minimum=-500, maximum=20_000)
+        check_number(self.rate_hz, "`rate_hz`", minimum=0, strict=True)
+        check_number(self.coarse_s, "`coarse_s`", minimum=0, strict=True)
         if self.zupt_sigma_m_s is not None:
-            check_number(self.zupt_sigma_m_s, "--zupt-sigma-m-s", minimum=0, strict=True)
-        for value, name, allowed in ((self.noise, "--noise", NOISE_SOURCES), (self.coarse, "--coarse", COARSE_METHODS),
-                                     (self.loop, "--loop", LOOPS), (self.model_window, "--model-window", MODEL_WINDOWS)):
+            check_number(self.zupt_sigma_m_s, "`zupt_sigma_m_s`", minimum=0, strict=True)
+        for value, name, allowed in ((self.noise, "`noise`", NOISE_SOURCES), (self.coarse, "`coarse`", COARSE_METHODS),
+                                     (self.loop, "`loop`", LOOPS), (self.model_window, "`model_window`", MODEL_WINDOWS)):
             if value not in allowed:
                 raise InputError(f"{name}: {value!r} is not one of {list(allowed)}")
         if self.heading_deg is not None:
-            check_number(self.heading_deg, "--heading-deg", minimum=-360, maximum=360)
-        check_number(self.heading_sigma_deg, "--heading-sigma-deg", minimum=0, strict=True)
+            check_number(self.heading_deg, "`heading_deg`", minimum=-360, maximum=360)
+        check_number(self.heading_sigma_deg, "`heading_sigma_deg`", minimum=0, strict=True)
 
 
 NOISE_UNITS = {
@@ -106,7 +106,7 @@ def coarse_samples(log: ImuLog, options: AlignmentOptions) -> tuple[int, int]:
     per = samples_per_step(log, options.rate_hz)
     n_coarse = int(round(options.coarse_s / log.dt_s))
     if n_coarse < 2 or n_coarse > log.samples - 1 - 10 * per:
-        raise InputError(f"--coarse-s: {options.coarse_s:g} s leaves {max(0.0, log.duration_s - options.coarse_s):.3g} s "
+        raise InputError(f"`coarse_s`: {options.coarse_s:g} s leaves {max(0.0, log.duration_s - options.coarse_s):.3g} s "
                          f"of a {log.duration_s:.3g} s log for the fine alignment; it needs at least "
                          f"{10 * per * log.dt_s:g} s (10 filter steps) after the coarse window")
     return per, n_coarse

@@ -104,7 +104,7 @@ def check_gyro_magnitude(w_mean_rad_s: np.ndarray, grade, sigma_mean_rad_s: floa
             "gyro magnitude",
             f"the gyros read {ratio:.4g}x the Earth rate at rest ({magnitude / DEG:.4g} deg/s): a bias of at least "
             f"{least_bias / DEG_H:.4g} deg/h, beyond the grade {grade.name}'s {grade.gyro_bias_deg_h:.4g} deg/h "
-            "(a MEMS sensor? --grade mems or a TOML with its figures)"))
+            "(a MEMS sensor? `grade` mems or a TOML with its figures)"))
     return GyroReading(ratio, least_bias, max(grade.gyro_bias_rad_s, least_bias if not plausible else 0.0))
 
 
@@ -125,7 +125,7 @@ def grade_from_log(w_mean_rad_s: np.ndarray, sigma_mean_rad_s: float, arw_rad_rt
     for hint, factor in UNIT_MISTAKES.items():
         if abs(ratio / factor - 1) < 0.15:
             raise InputError(f"gyro magnitude: the gyros read {ratio:.4g}x the Earth rate at rest: {hint} (or, for a "
-                             "sensor this biased, give --grade)")
+                             "sensor this biased, give `grade`)")
     presets = list(PRESETS.values())
     chosen = next((g for g in presets
                    if least_bias <= 5 * math.sqrt(3 * g.gyro_bias_rad_s ** 2 + 3 * sigma_mean_rad_s ** 2)
@@ -133,7 +133,7 @@ def grade_from_log(w_mean_rad_s: np.ndarray, sigma_mean_rad_s: float, arw_rad_rt
     noise = "its noise is not resolved (the base sways)" if arw_rad_rt_s is None else \
         f"its ARW is {arw_rad_rt_s / DEG * 60:.4g} deg/rt-h"
     return chosen, (f"from the log: its gyros read {ratio:.4g}x the Earth rate, a bias of at least "
-                    f"{least_bias / DEG_H:.4g} deg/h, and {noise}; --grade sets it")
+                    f"{least_bias / DEG_H:.4g} deg/h, and {noise}; `grade` sets it")
 
 
 # ---------------------------------------------------------------- place
@@ -170,8 +170,8 @@ def check_gravity(f_mean_m_s2: np.ndarray, lat_deg: float, height_m: float, grad
         warnings.append(LogWarning(
             "gravity",
             f"the accelerometers read {measured:.5f} m/s^2 at rest; normal gravity at {hemisphere(lat_deg)}, "
-            f"{height_m:g} m is {expected:.5f} m/s^2 ({abs(measured - expected) / UG:.0f} ug apart): check --lat-deg, "
-            "--height-m and the accelerometers' scale"))
+            f"{height_m:g} m is {expected:.5f} m/s^2 ({abs(measured - expected) / UG:.0f} ug apart): check `lat_deg`, "
+            "`height_m` and the accelerometers' scale"))
 
 
 def check_roll(roll_deg: float, warnings: list[LogWarning], axes_read: str = "frd") -> None:
@@ -182,7 +182,7 @@ def check_roll(roll_deg: float, warnings: list[LogWarning], axes_read: str = "fr
         others = sorted({"frd", "flu", "rfu"} - {axes_read}, key=lambda a: a == "rfu")
         warnings.append(LogWarning(
             "roll", f"roll {roll_deg:.1f} deg: upside down, or the log's axes are not {axes_read.upper()} as read? "
-                    f"declare them: --axes {' or --axes '.join(others)}"))
+                    f"declare them: `axes` {' or `axes` '.join(others)}"))
 
 
 # ---------------------------------------------------------------- motion and disturbance
@@ -364,7 +364,7 @@ def _refuse_motion(what: str, time_s: np.ndarray, series: np.ndarray, spreads: n
         f"what this log's noise reaches at rest once in {1 / FALSE_REFUSAL:.0f} logs"
     raise InputError(f"IMU log: the vehicle {what} ({detail}) between {time_s[i]:.2f} s and {time_s[j]:.2f} s, "
                      f"beyond {beyond} within {limit.window_s:g} s ({why}); alignment needs it at rest: cut the log "
-                     "with --start-s and --end-s")
+                     "with `start_s` and `end_s`")
 
 
 @dataclass(frozen=True)

@@ -171,8 +171,8 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
     coarse_sigma_deg = np.degrees(np.sqrt(np.diag(E @ P0[np.ix_(ATTITUDE, ATTITUDE)] @ E.T)))
     if coarse_sigma_deg[2] > SMALL_ANGLE_LIMIT_DEG:
         raise InputError(f"IMU log {log.source}: the coarse heading is known to {coarse_sigma_deg[2]:.3g} deg only, "
-                         "outside the fine alignment's small-angle model: a longer --coarse-s, or odfdist align "
-                         "levels it with --heading-deg")
+                         "outside the fine alignment's small-angle model: a longer `coarse_s`, or odfdist align "
+                         "levels it with `heading_deg`")
     sigma0 = np.sqrt(np.diag(P0))
     nav_sigma = {s: float(max(sigma0[STATE_NAMES.index(s)], zupt)) for s in ("uN", "vE", "phiN", "phiE", "phiD")}
     scenario = alignment_scenario(grade, lat, gravity, 1.0 / period, zupt, nav_sigma)

@@ -87,11 +87,11 @@ def _choose_topic(source: str, reader, topic: str | None) -> str:
             others = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
             raise InputError(f"{source}: no {IMU_TYPE} topic in this bag (its topics: {', '.join(others) or 'none'})")
         else:
-            raise InputError(f"--topic: this bag holds {len(counts)} {IMU_TYPE} topics, name one: {listing}")
+            raise InputError(f"`topic`: this bag holds {len(counts)} {IMU_TYPE} topics, name one: {listing}")
     if topic not in counts:
         other = next((c.msgtype for c in reader.connections if c.topic == topic), None)
         what = f"is {other}, not {IMU_TYPE}" if other else "is not in this bag"
-        raise InputError(f"--topic: {topic!r} {what}; its {IMU_TYPE} topics: {listing}")
+        raise InputError(f"`topic`: {topic!r} {what}; its {IMU_TYPE} topics: {listing}")
     if counts[topic] == 0:
         raise InputError(f"{source}: topic {topic!r} has no messages")
     return topic
@@ -143,7 +143,7 @@ def read_rosbag(path: Path, topic: str | None = None, axes: str | None = None) -
         raise InputError(f"{source}: topic {name!r}: messages in {len(frames)} frames {sorted(frames)}; one sensor is one frame")
     frame_id = next(iter(frames))
     if axes is not None and axes not in AXES:
-        raise InputError(f"--axes: {axes!r} is not one of {list(AXES)}")
+        raise InputError(f"`axes`: {axes!r} is not one of {list(AXES)}")
     axes = body_axes(frame_id, axes)
     notes = []
     if np.all(stamp_ns == 0):

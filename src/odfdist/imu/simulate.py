@@ -55,12 +55,12 @@ class StationaryTrajectory:
     heading_deg: float
 
     def __post_init__(self) -> None:
-        check_latitude(self.lat_deg, "--lat-deg")
-        check_number(self.lon_deg, "--lon-deg", minimum=-180, maximum=360)
-        check_number(self.height_m, "--height-m", minimum=-500, maximum=20_000)
-        check_number(self.roll_deg, "--roll-deg", minimum=-180, maximum=180)
-        check_number(self.pitch_deg, "--pitch-deg", minimum=-89, maximum=89)
-        check_number(self.heading_deg, "--heading-deg", minimum=-360, maximum=360)
+        check_latitude(self.lat_deg, "`lat_deg`")
+        check_number(self.lon_deg, "`lon_deg`", minimum=-180, maximum=360)
+        check_number(self.height_m, "`height_m`", minimum=-500, maximum=20_000)
+        check_number(self.roll_deg, "`roll_deg`", minimum=-180, maximum=180)
+        check_number(self.pitch_deg, "`pitch_deg`", minimum=-89, maximum=89)
+        check_number(self.heading_deg, "`heading_deg`", minimum=-360, maximum=360)
 
     @property
     def attitude(self) -> Rotation:
@@ -100,20 +100,20 @@ class Disturbance:
     vibration_band_hz: tuple[float, float] = (8.0, 30.0)
 
     def __post_init__(self) -> None:
-        for name, values, n in (("--sway-deg", self.sway_deg, 3), ("--sway-period-s", self.sway_period_s, 3),
-                                ("--lever-arm-m", self.lever_arm_m, 3), ("--vibration-band-hz", self.vibration_band_hz, 2)):
+        for name, values, n in (("`sway_deg`", self.sway_deg, 3), ("`sway_period_s`", self.sway_period_s, 3),
+                                ("`lever_arm_m`", self.lever_arm_m, 3), ("`vibration_band_hz`", self.vibration_band_hz, 2)):
             if len(values) != n:
                 raise InputError(f"{name}: {list(values)} must be {n} numbers")
             for v in values:
                 check_number(v, name)
         for v in self.sway_deg:
-            check_number(v, "--sway-deg", minimum=0, maximum=10)
+            check_number(v, "`sway_deg`", minimum=0, maximum=10)
         for v in self.sway_period_s:
-            check_number(v, "--sway-period-s", minimum=0, strict=True)
-        check_number(self.vibration_m_s2, "--vibration-m-s2", minimum=0)
+            check_number(v, "`sway_period_s`", minimum=0, strict=True)
+        check_number(self.vibration_m_s2, "`vibration_m_s2`", minimum=0)
         lo, hi = self.vibration_band_hz
         if not 0 < lo < hi:
-            raise InputError(f"--vibration-band-hz: {lo:g},{hi:g} must be 0 < low < high")
+            raise InputError(f"`vibration_band_hz`: {lo:g},{hi:g} must be 0 < low < high")
 
     @property
     def active(self) -> bool:
@@ -178,7 +178,7 @@ def disturbed_readings(trajectory: StationaryTrajectory, disturbance: Disturbanc
         nyquist = 0.5 / dt
         lo, hi = disturbance.vibration_band_hz
         if hi >= nyquist:
-            raise InputError(f"--vibration-band-hz: {hi:g} Hz must lie below the log's Nyquist rate {nyquist:g} Hz")
+            raise InputError(f"`vibration_band_hz`: {hi:g} Hz must lie below the log's Nyquist rate {nyquist:g} Hz")
         sos = butter(2, [lo / nyquist, hi / nyquist], btype="band", output="sos")
         vib = sosfiltfilt(sos, rng.standard_normal((len(t), 3)), axis=0)
         accel = accel + vib * (disturbance.vibration_m_s2 / np.sqrt(np.mean(vib ** 2)))
@@ -223,11 +223,11 @@ def _bias(rng: np.random.Generator, sigma: float, tau_s: float | None, n: int, d
 
 def simulate_stationary(trajectory: StationaryTrajectory, grade: Grade, duration_s: float, rate_hz: float,
                         seed: int, sensor_type: str = "rate", disturbance: Disturbance | None = None) -> SimulatedLog:
-    check_number(duration_s, "--duration-s", minimum=0, strict=True)
-    check_number(rate_hz, "--rate-hz", minimum=0, strict=True)
-    check_int(seed, "--seed", minimum=0)
+    check_number(duration_s, "`duration_s`", minimum=0, strict=True)
+    check_number(rate_hz, "`rate_hz`", minimum=0, strict=True)
+    check_int(seed, "`seed`", minimum=0)
     if sensor_type not in SENSOR_TYPES:
-        raise InputError(f"--sensor-type: {sensor_type!r} is not one of {list(SENSOR_TYPES)}")
+        raise InputError(f"`sensor_type`: {sensor_type!r} is not one of {list(SENSOR_TYPES)}")
     n = int(round(duration_s * rate_hz)) + 1
     dt = 1.0 / rate_hz
     rng = np.random.default_rng(seed)
@@ -277,31 +277,31 @@ def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: 
     in flu (frame_id imu_link, REP-103; None) or frd (imu_link_ned, REP-145); csv, psins and bags
     get the truth beside them in ``<out>.truth.json``."""
     if fmt not in WRITABLE_FORMATS:
-        raise InputError(f"--format: {fmt!r} is not one of {list(WRITABLE_FORMATS)}")
+        raise InputError(f"`fmt`: {fmt!r} is not one of {list(WRITABLE_FORMATS)}")
     if fmt == "rosbag":
         if axes not in (None, "flu", "frd"):
-            raise InputError(f"--axes: {axes}: a ROS bag's Imu messages are flu (REP-103) or frd (frame_id *_ned)")
+            raise InputError(f"`axes`: {axes}: a ROS bag's Imu messages are flu (REP-103) or frd (frame_id *_ned)")
         if log.sensor_type != "rate":
-            raise InputError("--sensor-type: a sensor_msgs/Imu message holds rates; give --sensor-type rate")
+            raise InputError("`sensor_type`: a sensor_msgs/Imu message holds rates; give `sensor_type` rate")
         from .rosbag import BAG_SUFFIXES, write_rosbag
 
         out = Path(out)
         if out.suffix.lower() not in BAG_SUFFIXES:
-            raise InputError(f"--out: {str(out)!r}: a ROS bag is written as .bag (ROS 1), .mcap or .db3 (rosbag2)")
-        output_folder(out.parent if str(out.parent) else Path("."), "--out")
+            raise InputError(f"`out`: {str(out)!r}: a ROS bag is written as .bag (ROS 1), .mcap or .db3 (rosbag2)")
+        output_folder(out.parent if str(out.parent) else Path("."), "`out`")
         as_log = ImuLog(log.time_s, log.gyro, log.accel, log.sensor_type, str(out), "rosbag")
         write_rosbag(as_log, out, frame_id="imu_link_ned" if axes == "frd" else "imu_link")
         Path(str(out) + TRUTH_SUFFIX).write_text(json.dumps(truth_record(log, grade, seed), indent=2))
         return out
     axes = axes or "frd"
     if axes != "frd" and fmt != "csv":
-        raise InputError(f"--axes: {axes}: a {fmt} log has its own axes; --axes is for csv")
+        raise InputError(f"`axes`: {axes}: a {fmt} log has its own axes; `axes` is for csv")
     out = Path(out)
     truth = truth_record(log, grade, seed)
     if fmt == "gnss-ins-sim":
         if log.sensor_type != "rate":
-            raise InputError("--sensor-type: gnss-ins-sim logs hold rates")
-        folder = output_folder(out, "--out")
+            raise InputError("`sensor_type`: gnss-ins-sim logs hold rates")
+        folder = output_folder(out, "`out`")
         rates = log.gyro / DEG
         n = len(log.time_s)
         t = log.trajectory
@@ -315,9 +315,9 @@ def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: 
         for name, (header, data) in files.items():
             np.savetxt(folder / name, data, delimiter=",", header=header, comments="", fmt="%.18e")
         return folder
-    output_folder(out.parent if str(out.parent) else Path("."), "--out")
+    output_folder(out.parent if str(out.parent) else Path("."), "`out`")
     if out.is_dir():
-        raise InputError(f"--out: {str(out)!r} is a folder; --format {fmt} writes a file")
+        raise InputError(f"`out`: {str(out)!r} is a folder; `fmt` {fmt} writes a file")
     if fmt == "csv":
         unit = ("rad/s", "m/s^2") if log.sensor_type == "rate" else ("rad", "m/s")
         header = ",".join(["time (s)"] + [f"gyro_{a} ({unit[0]})" for a in "xyz"] + [f"accel_{a} ({unit[1]})" for a in "xyz"])
@@ -325,7 +325,7 @@ def write_log(log: SimulatedLog, fmt: str, out: str | Path, grade: Grade, seed: 
                    header=header, comments="", fmt="%.17g")
     else:
         if log.sensor_type != "increment":
-            raise InputError("--sensor-type: the PSINS array holds increments; give --sensor-type increment")
+            raise InputError("`sensor_type`: the PSINS array holds increments; give `sensor_type` increment")
         table = np.column_stack([from_frd(log.gyro, "rfu"), from_frd(log.accel, "rfu"), log.time_s])
         if out.suffix.lower() == ".npy":
             np.save(out, table)

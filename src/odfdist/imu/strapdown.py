@@ -87,7 +87,7 @@ def samples_per_step(log: ImuLog, rate_hz: float) -> int:
     ratio = 1.0 / (rate_hz * log.dt_s)
     per = int(round(ratio))
     if per < 1 or abs(ratio - per) > 1e-6 * max(ratio, 1.0):
-        raise InputError(f"--rate-hz: {rate_hz:g} Hz is not the log's {1 / log.dt_s:g} Hz divided by a whole number")
+        raise InputError(f"`rate_hz`: {rate_hz:g} Hz is not the log's {1 / log.dt_s:g} Hz divided by a whole number")
     return per
 
 

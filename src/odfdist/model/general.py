@@ -85,7 +85,7 @@ def is_system_spec(text: str) -> bool:
     return text.startswith("chain:") or text.endswith((".toml", ".npz"))
 
 
-def load_system(spec: str, option: str = "--system") -> GeneralSystem:
+def load_system(spec: str, option: str = "`system`") -> GeneralSystem:
     """``chain:...`` or a TOML / .npz file (module docstring)."""
     if not isinstance(spec, str) or not spec:
         raise SystemSpecError(f"{option}: {spec!r} is not a system (chain:n=N,k=K or a .toml / .npz file)")
@@ -122,7 +122,7 @@ def load_system(spec: str, option: str = "--system") -> GeneralSystem:
     return system_from_mapping(raw, source, default_name=path.stem)
 
 
-def chain_system(spec: str, option: str = "--system") -> GeneralSystem:
+def chain_system(spec: str, option: str = "`system`") -> GeneralSystem:
     """``chain:n=400,k=8[,overlap=1,kappa=1,zeta=0.05,q=1,r=1,seed=0,sigma=1]``."""
     from .chain import chain_decompositions, oscillator_chain
 
@@ -242,8 +242,8 @@ def system_from_mapping(raw: Mapping[str, Any], source: str, default_name: str =
 
 
 def check_decompositions(linear: LinearStochasticSystem, table: Any, source: str) -> dict[str, tuple[tuple[str, ...], ...]]:
-    """name -> subsystems, each checked by the decomposition itself (cover, names, measurements)."""
-    from ..decomposition.overlapping import decompose
+    """name -> subsystems, each checked against the system (model.partition: names, cover, measurements)."""
+    from .partition import partition_states
 
     if not isinstance(table, Mapping):
         raise SystemSpecError(f"{source}: decompositions must be a table of name = [[states], ...], got {_short(table)}")
@@ -254,7 +254,7 @@ def check_decompositions(linear: LinearStochasticSystem, table: Any, source: str
             raise SystemSpecError(f"{source}: decompositions.{dname} must be a list of state-name lists, "
                                f"got {_short(subsystems)}")
         try:
-            decompose(linear, subsystems)
+            partition_states(linear, subsystems)
         except InputError as exc:
             raise SystemSpecError(f"{source}: decompositions.{dname}: {exc}") from None
         out[str(dname)] = tuple(tuple(s) for s in subsystems)

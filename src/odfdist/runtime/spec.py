@@ -202,7 +202,7 @@ class ImuSpec:
     def prepare(self, rate_hz: float):
         """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
         from ..imu.align import AlignmentOptions, inspect_still, prepare_alignment
-        from ..imu.grade import load_grade
+        from ..imu.gradesource import load_grade
         from ..imu.log import crop_log, read_log
 
         log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)

@@ -68,9 +68,9 @@ def check_history_size(setup: AlignmentSetup, names) -> None:
     n, m = setup.system.n_states, setup.system.n_measurements
     need = len(names) * (setup.steps + 1) * n * (2 * n + m) * 8
     if need > HISTORY_BUDGET_BYTES:
-        raise InputError(f"--duration-s: {setup.steps} steps of a {n}-state system need {need / 1024**3:.1f} GiB for "
+        raise InputError(f"`duration_s`: {setup.steps} steps of a {n}-state system need {need / 1024**3:.1f} GiB for "
                          f"the exact covariance histories of {len(names)} filters (at most "
-                         f"{HISTORY_BUDGET_BYTES / 1024**3:.0f} GiB): shorten --duration-s or lower --rate-hz")
+                         f"{HISTORY_BUDGET_BYTES / 1024**3:.0f} GiB): shorten `duration_s` or lower `rate_hz`")
 
 
 def build_filters(setup: AlignmentSetup, names=FILTER_NAMES, design: str = "paper") -> dict:
