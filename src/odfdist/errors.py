@@ -5,7 +5,9 @@ command line catches that (and only that) and prints its message on one line.  A
 else that escapes is a bug in odfdist, not a usage error, and keeps its traceback.
 
 :class:`InputError` is a bad value given by a user (an option, a file's field, a
-message's field); its message names the option or field and the value.  It is also a
+message's field); its message names the option or field and the value.  The numerics name a
+parameter as a library call wrote it, in backquotes (```lat_deg```: ...); the command line
+prints its flag there instead (:mod:`odfdist.cli.flags`).  It is also a
 ``ValueError`` so that library callers may catch either.
 """
 
