@@ -160,7 +160,7 @@ def test_a_log_too_short_for_the_alignment_is_named(capsys, tmp_path):
 def test_coarse_alignment_recovers_any_heading_and_tilt_from_perfect_sensors(lat, heading):
     traj = StationaryTrajectory(lat, 0.0, 300.0, -4.0, 6.0, heading)
     w, f = traj.ideal_rates()
-    est = euler_deg(attitude_from_vectors(f, w, lat, 300.0))
+    est = euler_deg(attitude_from_vectors(f, w, traj.place))
     np.testing.assert_allclose(angle_error_deg(est, [-4.0, 6.0, heading % 360]), 0.0, atol=1e-7)
 
 

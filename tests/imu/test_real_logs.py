@@ -43,7 +43,7 @@ from odfdist.imu.simulate import (
     write_log,
 )
 from odfdist.imu.strapdown import combine, mechanize, sample_increments
-from odfdist.model.earth import EARTH_RATE_RAD_S, normal_gravity
+from odfdist.model.earth import EARTH_RATE_RAD_S, Place, normal_gravity
 
 NAV, MEMS = PRESETS["navigation"], PRESETS["mems"]
 PERFECT = Grade("perfect", 1e-12, 1e-12, 1e-12, 1e-12)
@@ -136,7 +136,7 @@ def test_perfect_sensors_on_a_swaying_base_mechanize_to_the_analytic_truth():
     C, _, _, v = disturbed_readings(PLACE, sway, sim.time_s, np.random.default_rng([1, 1]))   # the same draw
     theta, dv, _ = sample_increments(as_log(sim))
     phi, dv_b0 = combine(theta, dv, 10)
-    mech = mechanize(C[0], phi, dv_b0, 0.1, PLACE.lat_deg, PLACE.height_m)
+    mech = mechanize(C[0], phi, dv_b0, 0.1, PLACE.place)
     assert np.degrees(np.abs(attitude_error(mech.attitude[-1], C[-1]))).max() < 1e-4
     # the mechanization starts at rest: it is off by the lever arm's velocity at t = 0, and by nothing else
     horizontal = mech.velocity[:, :2] - (v[::10][: len(mech.velocity), :2] - v[0, :2])
@@ -153,12 +153,12 @@ def test_the_inertial_coarse_alignment_follows_sway_where_the_mean_rate_cannot(s
     n = 6000
     phi, dv_b0 = combine(theta[:n], dv[:n], 10)
     wander = find_motion(log.time_s, *log.rates()).rms_velocity_m_s
-    inertial = inertial_coarse_align(phi, dv_b0, 0.1, PLACE.lat_deg, PLACE.height_m, 0.0, 0.0, wander)
+    inertial = inertial_coarse_align(phi, dv_b0, 0.1, PLACE.place, 0.0, 0.0, wander)
     error = attitude_error(inertial.attitude, C[n])
     assert np.all(np.abs(error) <= 3 * np.sqrt(np.diag(inertial.noise_cov)))   # its expected accuracy holds
     assert np.degrees(np.abs(error[2])) < 0.3
-    analytic = coarse_align(dv[:n].sum(0) / dt[:n].sum(), theta[:n].sum(0) / dt[:n].sum(), 60.0, n, PLACE.lat_deg,
-                            PLACE.height_m).attitude
+    analytic = coarse_align(dv[:n].sum(0) / dt[:n].sum(), theta[:n].sum(0) / dt[:n].sum(), 60.0, n,
+                            PLACE.place).attitude
     assert np.degrees(np.abs(attitude_error(analytic, C[n]))).max() > 1.0
 
 
@@ -243,7 +243,7 @@ def test_the_latitude_check_says_where_the_gyros_put_you():
 def test_gravity_and_roll_checks_warn_in_plain_numbers():
     warnings: list[LogWarning] = []
     f = np.array([0.0, 0.0, -9.80589])
-    check_gravity(f, 45.0, 5000.0, NAV, 5e-5, 600.0, warnings)
+    check_gravity(f, Place(45.0, 0.0, 5000.0), NAV, 5e-5, 600.0, warnings)
     assert warnings[0].quantity == "gravity"
     expected = normal_gravity(45.0, 5000.0)
     assert warnings[0].message == (f"the accelerometers read 9.80589 m/s^2 at rest; normal gravity at 45.00 deg N, 5000 m "

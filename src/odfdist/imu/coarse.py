@@ -41,15 +41,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from ..model.earth import earth_rate_ned_vector, normal_gravity
+from ..model.earth import Place
 from .strapdown import chained_turns, detrended
 
 
-def attitude_from_vectors(f_b: np.ndarray, w_b: np.ndarray, lat_deg: float, height_m: float) -> Rotation:
-    """C_nb (body FRD -> NED) from mean specific force f_b (m/s^2) and mean rate w_b (rad/s)."""
-    f_n = np.array([0.0, 0.0, -normal_gravity(lat_deg, height_m)])
-    w_n = earth_rate_ned_vector(lat_deg)
-    rotation, _ = Rotation.align_vectors([f_n, w_n], [f_b, w_b], weights=[np.inf, 1.0])
+def attitude_from_vectors(f_b: np.ndarray, w_b: np.ndarray, place: Place) -> Rotation:
+    """C_nb (body FRD -> NED) from mean specific force f_b (m/s^2) and mean rate w_b (rad/s) at
+    ``place``, where they are -g (up) and the Earth rate in NED."""
+    rotation, _ = Rotation.align_vectors([-place.gravity_ned_m_s2, place.earth_rate_ned_rad_s], [f_b, w_b],
+                                         weights=[np.inf, 1.0])
     return rotation
 
 
@@ -78,14 +78,13 @@ def euler_jacobian(rotation: Rotation, step: float = 1e-7) -> np.ndarray:
     return J
 
 
-def inertial_attitude(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg: float, height_m: float) -> Rotation:
+def inertial_attitude(phi: np.ndarray, dv: np.ndarray, period_s: float, place: Place) -> Rotation:
     """C_nb at the end of the window from its step increments phi, dv (M, 3) (rad, m/s, body at each
     step's start; ``strapdown.combine``) over steps of ``period_s``: the method of the module docstring."""
     m = len(phi)
     bodies = chained_turns(Rotation.from_rotvec(phi).as_matrix())   # C_b^b0 at the start of each step
     v_b0 = np.cumsum(np.einsum("kij,kj->ki", bodies[:-1], dv), axis=0)
-    w_ie = earth_rate_ned_vector(lat_deg)
-    f_n = np.array([0.0, 0.0, -normal_gravity(lat_deg, height_m)])
+    w_ie, f_n = place.earth_rate_ned_rad_s, -place.gravity_ned_m_s2
     mid = (np.arange(m) + 0.5) * period_s
     v_n0 = np.cumsum(Rotation.from_rotvec(np.outer(mid, w_ie)).apply(f_n) * period_s, axis=0)
     # the relation holds for any linear combination of the velocities at the same times: their
@@ -117,30 +116,28 @@ class CoarseAlignment:
         return self.J_f @ accel_cov @ self.J_f.T + self.J_w @ gyro_cov @ self.J_w.T
 
 
-def coarse_align(f_b: np.ndarray, w_b: np.ndarray, window_s: float, samples: int, lat_deg: float,
-                 height_m: float) -> CoarseAlignment:
+def coarse_align(f_b: np.ndarray, w_b: np.ndarray, window_s: float, samples: int, place: Place) -> CoarseAlignment:
     """Coarse attitude from the window's mean specific force and rate, with its error Jacobians."""
-    if abs(lat_deg) > 89.0:
-        raise InputError(f"`lat_deg`: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
+    if abs(place.lat_deg) > 89.0:
+        raise InputError(f"`lat_deg`: {place.lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
                          "to find north by")
-    attitude = attitude_from_vectors(f_b, w_b, lat_deg, height_m)
+    attitude = attitude_from_vectors(f_b, w_b, place)
     J_f, J_w = np.empty((3, 3)), np.empty((3, 3))
     for J, vec, step, which in ((J_f, f_b, 1e-4, 0), (J_w, w_b, 1e-9, 1)):
         for i in range(3):
             d = np.zeros(3)
             d[i] = step
             args = (f_b + d, w_b) if which == 0 else (f_b, w_b + d)
-            plus = attitude_error(attitude_from_vectors(*args, lat_deg, height_m), attitude)
+            plus = attitude_error(attitude_from_vectors(*args, place), attitude)
             args = (f_b - d, w_b) if which == 0 else (f_b, w_b - d)
-            minus = attitude_error(attitude_from_vectors(*args, lat_deg, height_m), attitude)
+            minus = attitude_error(attitude_from_vectors(*args, place), attitude)
             # attitude_error(computed, reference) is phi of computed against the reference: the
             # error a sensor error of +d causes
             J[:, i] = (plus - minus) / (2 * step)
     return CoarseAlignment(attitude, window_s, samples, J_f, J_w)
 
 
-def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_deg: float, height_m: float,
-                          gyro_noise_rad: float, accel_noise_m_s: float, velocity_wander_m_s: float = 0.0,
+def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, place: Place, gyro_noise_rad: float, accel_noise_m_s: float, velocity_wander_m_s: float = 0.0,
                           draws: int = 128) -> CoarseAlignment:
     """The inertial-frame coarse alignment (module docstring) with its error model.
 
@@ -153,10 +150,10 @@ def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, lat_
     function (their sample covariance; the disturbance as a white velocity, whose increments are
     its differences).
     """
-    if abs(lat_deg) > 89.0:
-        raise InputError(f"`lat_deg`: {lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
+    if abs(place.lat_deg) > 89.0:
+        raise InputError(f"`lat_deg`: {place.lat_deg:g}: within 1 deg of a pole the Earth rate has no horizontal part "
                          "to find north by")
-    args = (period_s, lat_deg, height_m)
+    args = (period_s, place)
     attitude = inertial_attitude(phi, dv, *args)
     J_f, J_w = np.empty((3, 3)), np.empty((3, 3))
     for J, step, gyro in ((J_f, 1e-4, False), (J_w, 1e-9, True)):

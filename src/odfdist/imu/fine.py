@@ -91,8 +91,7 @@ def run_filter(prepared: Prepared, name: str, gain: str, progress=None, loop: st
     closed = loop == "closed"
     if closed:
         phi, dv_b0 = prepared.increments
-        nav = Strapdown(prepared.coarse.attitude, prepared.mechanization.period_s, prepared.lat_deg,
-                        prepared.options.height_m)
+        nav = Strapdown(prepared.coarse.attitude, prepared.mechanization.period_s, prepared.place)
         turns = Rotation.from_rotvec(phi).as_matrix()
         attitudes = np.empty((setup.steps + 1, 3, 3))
         attitudes[0] = nav.attitude

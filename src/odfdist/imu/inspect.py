@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import InputError
-from ..model.earth import check_latitude
+from ..model.earth import Place, check_latitude
 from .allan import NoiseReport, measure_noise
 from .grade import Grade
 from .log import ImuLog, crop_log
@@ -43,8 +43,8 @@ from .physics import (
 class Inspection:
     """What the log says before any filter runs: its noise (Allan), its disturbance, the whole log's
     mean rate (rad/s) and specific force (m/s^2) over window_s (its length, s), what the gyros can
-    do, the latitude used (deg; where it came from, and its 1 sigma from the gyros where they
-    measure it), the grade the filter uses (figures: each one's value and source; grade_source: given,
+    do, the place (its latitude given or measured by the gyros: where it came from, and its 1 sigma
+    from the gyros where they measure it, deg), the grade the filter uses (figures: each one's value and source; grade_source: given,
     or the line saying which preset the log shows), the warnings."""
 
     noise: NoiseReport
@@ -53,13 +53,17 @@ class Inspection:
     f_mean_m_s2: np.ndarray
     window_s: float
     gyro: GyroReading
-    lat_deg: float
+    place: Place
     lat_source: str
     lat_sigma_deg: float | None
     grade: Grade
     figures: dict
     warnings: tuple[LogWarning, ...]
     grade_source: str = "given"   # or why the log's own grade was taken (no --grade: physics.grade_from_log)
+
+    @property
+    def lat_deg(self) -> float:
+        return self.place.lat_deg
 
     @property
     def level_only(self) -> bool:
@@ -182,8 +186,9 @@ def inspect_log(log: ImuLog, options: AlignmentOptions, test: MotionTest | None 
                          f"bias of at least {reading.least_bias_rad_s / DEG_H:.4g} deg/h, the grade says "
                          f"{grade.gyro_bias_deg_h:.4g} deg/h): the grade does not describe this sensor; give `grade` mems "
                          "or a TOML with its figures")
-    check_gravity(f_mean, lat, options.height_m, grade, grade.vrw_m_s_rt_s, window, warnings)
-    return Inspection(noise, motion, w_mean, f_mean, window, reading, float(lat), lat_source, lat_sigma, grade,
+    place = Place(float(lat), options.lon_deg, options.height_m)
+    check_gravity(f_mean, place, grade, grade.vrw_m_s_rt_s, window, warnings)
+    return Inspection(noise, motion, w_mean, f_mean, window, reading, place, lat_source, lat_sigma, grade,
                       figures, tuple(warnings), grade_source)
 
 

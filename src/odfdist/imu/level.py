@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..model.earth import EARTH_RATE_RAD_S, earth_rate_ned_vector
+from ..model.earth import EARTH_RATE_RAD_S
 from .fine import angle_error_deg
 from .inspect import Inspection
 from .log import ImuLog
@@ -60,7 +60,7 @@ def level_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspecti
     level_sigma = np.sqrt(np.diag(J @ J.T) * f_var)
     noise_cov = np.eye(3) * grade.arw_rad_rt_s ** 2 / T
     lat = inspection.lat_deg
-    w_n = earth_rate_ned_vector(lat)
+    w_n = inspection.place.earth_rate_ned_rad_s
     if options.heading_deg is None:
         biases, horizontal_sd, lengths = [], [], []
         for span in (log, *other_spans):

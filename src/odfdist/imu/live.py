@@ -42,7 +42,7 @@ class LiveMechanization:
         self.period_s = prepared.mechanization.period_s
         # the fine part mechanized again from the coarse attitude, as prepare_alignment's mechanize
         # does (continuing from its stored attitudes would not: they went through Rotation)
-        self.nav = Strapdown(prepared.coarse.attitude, self.period_s, prepared.lat_deg, options.height_m)
+        self.nav = Strapdown(prepared.coarse.attitude, self.period_s, prepared.place)
         self.attitudes = [self.nav.attitude]
         self.velocity = [np.zeros(3)]
         self.time_s = list(log.time_s[n_coarse:])

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from ..model.earth import EARTH_RATE_RAD_S, normal_gravity
+from ..model.earth import EARTH_RATE_RAD_S, Place
 from .strapdown import chained_turns, detrended
 
 DEG = math.pi / 180.0
@@ -159,18 +159,18 @@ def check_latitude_given(lat_deg: float, measured: tuple[float, float], option: 
         warnings.append(LogWarning("latitude", f"{option} {lat_deg:g}: {text}"))
 
 
-def check_gravity(f_mean_m_s2: np.ndarray, lat_deg: float, height_m: float, grade, vrw_m_s_rt_s: float,
+def check_gravity(f_mean_m_s2: np.ndarray, place: Place, grade, vrw_m_s_rt_s: float,
                   window_s: float, warnings: list[LogWarning]) -> None:
     """The specific force's magnitude against normal gravity at the place (tolerance: 5 sigma of the grade's
     bias and the measured noise, plus what the Earth's gravity anomalies reach)."""
     measured = float(np.linalg.norm(f_mean_m_s2))
-    expected = normal_gravity(lat_deg, height_m)
+    expected = place.gravity_m_s2
     sigma = math.sqrt(grade.accel_bias_m_s2 ** 2 + vrw_m_s_rt_s ** 2 / window_s)
     if abs(measured - expected) > 5 * sigma + GRAVITY_ANOMALY_M_S2:
         warnings.append(LogWarning(
             "gravity",
-            f"the accelerometers read {measured:.5f} m/s^2 at rest; normal gravity at {hemisphere(lat_deg)}, "
-            f"{height_m:g} m is {expected:.5f} m/s^2 ({abs(measured - expected) / UG:.0f} ug apart): check `lat_deg`, "
+            f"the accelerometers read {measured:.5f} m/s^2 at rest; normal gravity at {hemisphere(place.lat_deg)}, "
+            f"{place.height_m:g} m is {expected:.5f} m/s^2 ({abs(measured - expected) / UG:.0f} ug apart): check `lat_deg`, "
             "`height_m` and the accelerometers' scale"))
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import InputError
 from ..model.alignment import STATE_NAMES
 from ..model.discretize import discretize
-from ..model.earth import EARTH_RATE_RAD_S, normal_gravity
+from ..model.earth import EARTH_RATE_RAD_S, Place
 from ..model.scenario import Scenario, load_scenario
 from ..model.sensors import SensorModel
 from ..model.setup import AlignmentSetup
@@ -40,7 +40,6 @@ class Prepared:
     mechanization: Mechanization
     setup: AlignmentSetup
     z: np.ndarray
-    gravity_m_s2: float
     increments: tuple[np.ndarray, np.ndarray]
     inspection: Inspection
     zupt_sigma_m_s: float
@@ -58,8 +57,17 @@ class Prepared:
         return float(self.log.time_s[0] + self.coarse.window_s)
 
     @property
+    def place(self) -> Place:
+        """Where the IMU stands (its gravity and Earth rate), as the inspection found it."""
+        return self.inspection.place
+
+    @property
     def lat_deg(self) -> float:
         return self.inspection.lat_deg
+
+    @property
+    def gravity_m_s2(self) -> float:
+        return self.inspection.place.gravity_m_s2
 
     @property
     def grade(self) -> Grade:
@@ -134,32 +142,30 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
     theta, dv, dt = sample_increments(log)
     inspection = inspection or inspect_log(log, options)
     refuse_level_only(inspection, log.source)
-    grade, lat = inspection.grade, inspection.lat_deg
+    grade, place = inspection.grade, inspection.place
     warnings = list(inspection.warnings)
     if inspection.coarse_method(options.coarse) == "inertial":
         n_coarse -= n_coarse % per
         phi_c, dv_c = combine(theta[:n_coarse], dv[:n_coarse], per)
-        coarse = inertial_coarse_align(phi_c, dv_c, period, lat, options.height_m,
-                                       grade.arw_rad_rt_s * np.sqrt(period), grade.vrw_m_s_rt_s * np.sqrt(period),
-                                       inspection.motion.rms_velocity_m_s)
+        coarse = inertial_coarse_align(phi_c, dv_c, period, place, grade.arw_rad_rt_s * np.sqrt(period),
+                                       grade.vrw_m_s_rt_s * np.sqrt(period), inspection.motion.rms_velocity_m_s)
     else:
         window = float(dt[:n_coarse].sum())
         f_mean = dv[:n_coarse].sum(axis=0) / window
         w_mean = theta[:n_coarse].sum(axis=0) / window
-        coarse = coarse_align(f_mean, w_mean, window, n_coarse, lat, options.height_m)
+        coarse = coarse_align(f_mean, w_mean, window, n_coarse, place)
     check_roll(float(coarse.euler_deg[0]), warnings, log.axes)
     phi, dv_b0 = combine(theta[n_coarse:], dv[n_coarse:], per)
     if planned_steps is not None:
         phi, dv_b0 = phi[:planned_steps], dv_b0[:planned_steps]
-    mech = mechanize(coarse.attitude, phi, dv_b0, period, lat, options.height_m)
-    gravity = normal_gravity(lat, options.height_m)
+    mech = mechanize(coarse.attitude, phi, dv_b0, period, place)
     steps = len(phi) if planned_steps is None else planned_steps
     # measurement k: the mechanized velocity at step k, in the model's measurement order (vE, uN)
     z = mech.velocity[:len(phi)][:, [1, 0]]
     if options.zupt_sigma_m_s is None and options.model_window == "coarse":
         # the velocity's disturbance measured on the coarse window, mechanized from the coarse attitude
         phi_w, dv_w = combine(theta[:n_coarse], dv[:n_coarse], per)
-        z_w = mechanize(coarse.attitude, phi_w, dv_w, period, lat, options.height_m).velocity[:len(phi_w)][:, [1, 0]]
+        z_w = mechanize(coarse.attitude, phi_w, dv_w, period, place).velocity[:len(phi_w)][:, [1, 0]]
         zupt = zupt_noise(z_w, period, grade.vrw_m_s_rt_s * np.sqrt(period))
         zupt_source = "coarse window (mechanized velocity)"
     elif options.zupt_sigma_m_s is None:
@@ -175,11 +181,11 @@ def prepare_alignment(log: ImuLog, options: AlignmentOptions, inspection: Inspec
                          "levels it with `heading_deg`")
     sigma0 = np.sqrt(np.diag(P0))
     nav_sigma = {s: float(max(sigma0[STATE_NAMES.index(s)], zupt)) for s in ("uN", "vE", "phiN", "phiE", "phiD")}
-    scenario = alignment_scenario(grade, lat, gravity, 1.0 / period, zupt, nav_sigma)
+    scenario = alignment_scenario(grade, place.lat_deg, place.gravity_m_s2, 1.0 / period, zupt, nav_sigma)
     system = scenario.system()
     scaled = system.scaled()
     S = system.state_scale
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, period)
     setup = AlignmentSetup(scenario, system, scaled, model, P0 / np.outer(S, S), 1.0 / period, steps)
-    return Prepared(log, options, coarse, coarse_sigma_deg, mech, setup, z, gravity, (phi, dv_b0), inspection, zupt,
+    return Prepared(log, options, coarse, coarse_sigma_deg, mech, setup, z, (phi, dv_b0), inspection, zupt,
                     zupt_source, tuple(warnings), still)

@@ -29,18 +29,19 @@ def estimate_fields(prepared: Prepared, x: np.ndarray, P: np.ndarray, k: int,
 
 def context_fields(prepared: Prepared) -> dict:
     """What the alignment was run on: the log, the place, the grade, the coarse alignment, the limits."""
-    log, o, c = prepared.log, prepared.options, prepared.coarse.euler_deg
+    log, c = prepared.log, prepared.coarse.euler_deg
     return {"coarse": {"roll_deg": float(c[0]), "pitch_deg": float(c[1]), "heading_deg": float(c[2]),
                        "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, prepared.coarse_sigma_deg))),
                        "window_s": prepared.coarse.window_s},
             "limits_deg": static_limits_deg(prepared), "gyrocompass": prepared.grade.can_gyrocompass(prepared.lat_deg),
             **log_fields(log),
-            "place": {"lat_deg": prepared.lat_deg, "lon_deg": o.lon_deg, "height_m": o.height_m,
+            "place": {"lat_deg": prepared.place.lat_deg, "lon_deg": prepared.place.lon_deg,
+                      "height_m": prepared.place.height_m,
                       "lat_source": prepared.inspection.lat_source},
             "grade": prepared.grade.name, "grade_source": prepared.inspection.grade_source,
             "still": prepared.still.to_dict() if prepared.still is not None else None,
             "filter_steps": prepared.steps,
-            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": o.loop, "alignment_mode": "gyrocompass",
+            "filter_rate_hz": 1 / prepared.mechanization.period_s, "alignment": prepared.options.loop, "alignment_mode": "gyrocompass",
             "coarse_method": prepared.coarse.method,
             **inspection_fields(prepared.inspection),
             "zupt_sigma_m_s": {"value": prepared.zupt_sigma_m_s, "source": prepared.zupt_source},

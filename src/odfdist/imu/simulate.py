@@ -35,7 +35,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 from ..model.checks import check_int, check_number, output_folder
-from ..model.earth import check_latitude, earth_rate_ned_vector, normal_gravity
+from ..model.earth import Place, check_latitude
 from .grade import Grade
 from .log import SENSOR_TYPES, TRUTH_SUFFIX, WRITABLE_FORMATS, ImuLog, from_frd
 
@@ -63,15 +63,19 @@ class StationaryTrajectory:
         check_number(self.heading_deg, "`heading_deg`", minimum=-360, maximum=360)
 
     @property
+    def place(self) -> Place:
+        return Place(self.lat_deg, self.lon_deg, self.height_m)
+
+    @property
     def attitude(self) -> Rotation:
         """C_nb, body -> NED."""
         return Rotation.from_euler("ZYX", [self.heading_deg, self.pitch_deg, self.roll_deg], degrees=True)
 
     def ideal_rates(self) -> tuple[np.ndarray, np.ndarray]:
         """(w_b rad/s, f_b m/s^2), (3,) each: what perfect sensors read."""
-        to_body = self.attitude.inv()
-        w_b = to_body.apply(earth_rate_ned_vector(self.lat_deg))
-        f_b = to_body.apply(np.array([0.0, 0.0, -normal_gravity(self.lat_deg, self.height_m)]))
+        to_body, place = self.attitude.inv(), self.place
+        w_b = to_body.apply(place.earth_rate_ned_rad_s)
+        f_b = to_body.apply(-place.gravity_ned_m_s2)
         return w_b, f_b
 
 
@@ -164,8 +168,7 @@ def disturbed_readings(trajectory: StationaryTrajectory, disturbance: Disturbanc
     w_dot = (rates(t + h)[1] - rates(t - h)[1]) / (2 * h)
     C = Rotation.from_euler("ZYX", e[:, ::-1])
     r = np.array(disturbance.lever_arm_m, dtype=float)
-    w_ie = earth_rate_ned_vector(trajectory.lat_deg)
-    g_n = np.array([0.0, 0.0, normal_gravity(trajectory.lat_deg, trajectory.height_m)])
+    w_ie, g_n = trajectory.place.earth_rate_ned_rad_s, trajectory.place.gravity_ned_m_s2
     wxr = np.cross(w, r)
     v = C.apply(wxr)
     a = C.apply(np.cross(w_dot, r) + np.cross(w, wxr))
@@ -245,7 +248,7 @@ def simulate_stationary(trajectory: StationaryTrajectory, grade: Grade, duration
         if sensor_type == "increment":
             # the exact rotation between sampled attitudes (inertial: the Earth's turn included) and the
             # body-frame velocity change; increments over the preceding interval
-            body_i = Rotation.from_rotvec(np.outer(t, earth_rate_ned_vector(trajectory.lat_deg))) * C
+            body_i = Rotation.from_rotvec(np.outer(t, trajectory.place.earth_rate_ned_rad_s)) * C
             turn = (body_i[:-1].inv() * body_i[1:]).as_rotvec()
             mean_f = 0.5 * (f_b[:-1] + f_b[1:])
             w_b = np.vstack([turn[:1], turn]) / dt

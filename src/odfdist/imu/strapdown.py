@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from ..model.earth import earth_rate_ned_vector, normal_gravity
+from ..model.earth import Place
 from .log import ImuLog
 
 
@@ -110,12 +110,12 @@ class Strapdown:
     error model has no state for.  ``correct`` applies a closed-loop reset.
     """
 
-    def __init__(self, start: Rotation, period_s: float, lat_deg: float, height_m: float) -> None:
+    def __init__(self, start: Rotation, period_s: float, place: Place) -> None:
         self.attitude = start.as_matrix()
         self.velocity = np.zeros(3)
         self.period_s = period_s
-        self.w_ie = earth_rate_ned_vector(lat_deg)
-        self.g_n = np.array([0.0, 0.0, normal_gravity(lat_deg, height_m)])
+        self.w_ie = place.earth_rate_ned_rad_s
+        self.g_n = place.gravity_ned_m_s2
         self.earth_turn = Rotation.from_rotvec(-self.w_ie * period_s).as_matrix()
 
     def advance(self, body_turn: np.ndarray, dv_b0: np.ndarray) -> None:
@@ -136,11 +136,10 @@ class Strapdown:
         self.velocity = self.velocity - np.r_[velocity_error_ne, 0.0]
 
 
-def mechanize(start: Rotation, phi: np.ndarray, dv_b0: np.ndarray, period_s: float, lat_deg: float,
-              height_m: float) -> Mechanization:
+def mechanize(start: Rotation, phi: np.ndarray, dv_b0: np.ndarray, period_s: float, place: Place) -> Mechanization:
     """The strapdown equations of the module docstring over M intervals (feed-forward: no correction)."""
     m = len(phi)
-    nav = Strapdown(start, period_s, lat_deg, height_m)
+    nav = Strapdown(start, period_s, place)
     turns = Rotation.from_rotvec(phi).as_matrix()
     attitudes = np.empty((m + 1, 3, 3))
     velocity = np.zeros((m + 1, 3))

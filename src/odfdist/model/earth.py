@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from fractions import Fraction
 
 from ..errors import InputError
@@ -68,3 +69,35 @@ def earth_rate_ned_vector(lat_deg: float, earth_rate_rad_s: float = EARTH_RATE_R
 
     omega_n, omega_d = earth_rate_ned(lat_deg, earth_rate_rad_s)
     return np.array([omega_n, 0.0, omega_d])
+
+
+@dataclass(frozen=True)
+class Place:
+    """Where an IMU stands: geodetic latitude ``lat_deg`` (strictly between -90 and 90), longitude
+    ``lon_deg`` and height ``height_m`` above the WGS-84 ellipsoid, with what a sensor at rest there
+    measures, computed once: ``gravity_m_s2`` (normal gravity, :func:`normal_gravity`), and as
+    fresh (3,) arrays ``gravity_ned_m_s2`` = (0, 0, g) and ``earth_rate_ned_rad_s`` =
+    (Omega cos L, 0, -Omega sin L) (paper, after eq. 2-1)."""
+
+    lat_deg: float
+    lon_deg: float = 0.0
+    height_m: float = 0.0
+    gravity_m_s2: float = field(init=False, repr=False)
+    _earth_rate: tuple[float, float] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "lat_deg", check_latitude(self.lat_deg, "`lat_deg`"))
+        object.__setattr__(self, "gravity_m_s2", normal_gravity(self.lat_deg, self.height_m))
+        object.__setattr__(self, "_earth_rate", earth_rate_ned(self.lat_deg))
+
+    @property
+    def gravity_ned_m_s2(self):
+        import numpy as np
+
+        return np.array([0.0, 0.0, self.gravity_m_s2])
+
+    @property
+    def earth_rate_ned_rad_s(self):
+        import numpy as np
+
+        return np.array([self._earth_rate[0], 0.0, self._earth_rate[1]])
