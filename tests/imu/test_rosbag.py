@@ -63,15 +63,18 @@ def test_a_bag_aligns_as_the_same_samples_in_csv(capsys, sim, name, storage):
 def test_a_distributed_run_reads_the_bag_its_topic_names(sim):
     """launch --imu BAG --topic: the source and coordinator read the bag through ImuSpec: the same
     measurements as the csv of the same samples."""
+    from odfdist.imu.align import AlignmentOptions
+    from odfdist.imu.log import LogSource
     from odfdist.runtime.spec import ImuSpec
 
     folder, csv, log = sim
     bag = write_rosbag(log, folder / "launch.mcap", topic="/sensors/imu")
-    from_bag = ImuSpec(str(bag), 45.0, 10.0, 100.0, topic="/sensors/imu").prepare(10.0)
-    from_csv = ImuSpec(str(csv), 45.0, 10.0, 100.0, axes="flu").prepare(10.0)
+    options = AlignmentOptions(45.0, 10.0, 100.0, None)
+    from_bag = ImuSpec(LogSource(str(bag), topic="/sensors/imu"), options).prepare()
+    from_csv = ImuSpec(LogSource(str(csv), axes="flu"), options).prepare()
     np.testing.assert_allclose(from_bag.z, from_csv.z, rtol=0, atol=1e-12)
     with pytest.raises(InputError, match="'/imu/data' is not in this bag"):
-        ImuSpec(str(bag), 45.0, 10.0, 100.0, topic="/imu/data").prepare(10.0)
+        ImuSpec(LogSource(str(bag), topic="/imu/data"), options).prepare()
 
 
 def test_a_ned_frame_is_read_as_frd_and_axes_override_it(sim):

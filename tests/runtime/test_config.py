@@ -56,3 +56,27 @@ def test_session_config_sets_endpoints_and_mode(service):
 def test_bad_configuration_arguments_name_the_value(kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         session_config("subsystem", **kwargs)
+
+
+def test_an_imu_spec_travels_as_json_and_comes_back_the_same(tmp_path):
+    """launch writes the run's specification, the coordinator and the source read it: the IMU part's
+    log source and alignment options (the grade's figures included) survive the trip unchanged, and a
+    table that is not theirs is refused naming it."""
+    import json
+
+    from odfdist.errors import InputError
+    from odfdist.imu.align import AlignmentOptions
+    from odfdist.imu.grade import PRESETS
+    from odfdist.imu.log import LogSource
+    from odfdist.runtime.spec import ImuSpec
+
+    spec = ImuSpec(LogSource(str(tmp_path / "imu.csv"), "csv", axes="flu", start_s=2.0),
+                   AlignmentOptions(None, 10.0, 100.0, PRESETS["tactical"], rate_hz=5.0, coarse_s=30.0, noise="grade"))
+    back = ImuSpec.from_dict(json.loads(json.dumps(spec.to_dict())))
+    assert back == spec and back.options.grade == PRESETS["tactical"]
+    bad = spec.to_dict()
+    bad["options"]["grade"]["gyro_bias_deg_h"] = -1.0
+    with pytest.raises(InputError, match=r"^imu: options: grade: gyro_bias_deg_h: -1"):
+        ImuSpec.from_dict(bad)
+    with pytest.raises(InputError, match=r"^imu: \{'path': 'x'\} is not an IMU specification"):
+        ImuSpec.from_dict({"path": "x"})

@@ -75,12 +75,33 @@ def result_json(prep, run, name: str, gain: str) -> dict:
 FILTER_LABEL = {"odf": "ODF", "kalman": "Kalman filter", "ordinary": "ordinary decomposed", "federated": "federated"}
 
 
+def log_source(args, path: str | None = None):
+    """Where the options say the log is and how to read it (imu.log.LogSource)."""
+    from ..imu.log import LogSource
+
+    return LogSource(args.imu_path if path is None else path, args.format, args.sensor_type, args.axes, args.topic,
+                     getattr(args, "start_s", None), getattr(args, "end_s", None))
+
+
 def read_args_log(args):
     """The log the options name, read, its axes turned to FRD, cropped to --start-s .. --end-s."""
-    from ..imu.log import crop_log, read_log
+    return log_source(args).read()
 
-    log = read_log(args.imu_path, args.format, args.sensor_type, args.axes, args.topic)
-    return crop_log(log, getattr(args, "start_s", None), getattr(args, "end_s", None))
+
+def alignment_options(args, lat: float | str, lon: float, height: float, **fixed):
+    """The alignment's options from the command line (align's and launch --imu's: one builder);
+    ``lat`` may be ``auto``; ``fixed``: options a command sets itself (launch: the model window)."""
+    from ..imu.align import AlignmentOptions
+    from ..imu.gradesource import load_grade
+
+    given = {"loop": getattr(args, "loop", None), "heading_deg": getattr(args, "heading_deg", None),
+             "heading_sigma_deg": getattr(args, "heading_sigma_deg", None),
+             "model_window": getattr(args, "model_window", None)}
+    return AlignmentOptions(
+        lat_deg=None if lat == "auto" else lat, lon_deg=lon, height_m=height,
+        grade=load_grade(args.grade) if args.grade is not None else None, rate_hz=args.rate_hz,
+        coarse_s=args.coarse_s, zupt_sigma_m_s=args.zupt_sigma_m_s, noise=args.noise, coarse=args.coarse,
+        **{**{k: v for k, v in given.items() if v is not None}, **fixed})
 
 
 def warn(warnings) -> None:
@@ -89,27 +110,13 @@ def warn(warnings) -> None:
 
 
 def cmd_align(args) -> int:
-    from ..imu.align import (
-        AlignmentOptions,
-        context_fields,
-        inspect_still,
-        nis_summary,
-        prepare_alignment,
-        run_filter,
-        summarize,
-    )
-    from ..imu.gradesource import load_grade
+    from ..imu.align import context_fields, inspect_still, nis_summary, prepare_alignment, run_filter, summarize
     from ..imu.physics import LogWarning
 
     t0 = time.perf_counter()
     log = read_args_log(args)
     lat, lon, height, place_note = place_from(args, log)
-    grade = load_grade(args.grade) if args.grade is not None else None
-    options = AlignmentOptions(
-        lat_deg=None if lat == "auto" else lat, lon_deg=lon, height_m=height, grade=grade, rate_hz=args.rate_hz,
-        coarse_s=args.coarse_s, zupt_sigma_m_s=args.zupt_sigma_m_s, noise=args.noise, coarse=args.coarse,
-        loop=args.loop, heading_deg=args.heading_deg, heading_sigma_deg=args.heading_sigma_deg,
-        model_window=args.model_window)
+    options = alignment_options(args, lat, lon, height)
     # a log that moves: its still span, unless the user cut it (imu.inspect.inspect_still)
     log, still, inspection = inspect_still(log, options, args.start_s is None and args.end_s is None)
     if inspection.level_only:

@@ -52,9 +52,9 @@ def imu_spec(args) -> ImuSpec | None:
     """--imu PATH (or a live STREAM) and its options; the place from the options, else from the log's own truth."""
     if args.imu is None:
         return None
-    from ..imu.log import read_log
+    from ..imu.log import LogSource, read_log
     from ..ros2 import is_stream, parse_stream
-    from .align import place_from
+    from .align import alignment_options, log_source, place_from
 
     if is_stream(args.imu):
         parse_stream(args.imu, "--imu", args.ros_keys, args.ros_domain)
@@ -68,18 +68,14 @@ def imu_spec(args) -> ImuSpec | None:
         if steps < 10:
             raise UsageError(f"--duration-s {args.duration_s:g}: a live run needs the coarse window (--coarse-s "
                              f"{args.coarse_s:g}) and at least 10 filter steps after it")
-        lat = args.lat_deg
-        return ImuSpec("", None if lat == "auto" else lat, args.lon_deg, args.height_m, "csv", None, args.grade,
-                       args.coarse_s, args.zupt_sigma_m_s, None, args.noise, args.coarse, model_window="coarse",
-                       steps=steps, stream=args.imu)
+        return ImuSpec(LogSource("", "csv"), alignment_options(args, args.lat_deg, args.lon_deg, args.height_m,
+                                                                model_window="coarse"), steps=steps, stream=args.imu)
 
     lat, lon, height = args.lat_deg, args.lon_deg, args.height_m
     if None in (lat, lon, height):   # the place from the log's own truth (it is read again to align)
         lat, lon, height, _ = place_from(args, read_log(args.imu, args.format, args.sensor_type, args.axes,
                                                                 args.topic))
-    return ImuSpec(args.imu, None if lat == "auto" else lat, lon, height, args.format, args.sensor_type, args.grade,
-                   args.coarse_s, args.zupt_sigma_m_s, args.axes, args.noise, args.coarse, args.start_s, args.end_s,
-                   args.topic, args.model_window)
+    return ImuSpec(log_source(args, args.imu), alignment_options(args, lat, lon, height))
 
 
 def run_spec(args, decomposition: str | None = None) -> RunSpec:

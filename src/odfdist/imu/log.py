@@ -43,6 +43,7 @@ from __future__ import annotations
 import csv
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -399,3 +400,28 @@ def check_log(log: ImuLog) -> None:
         what = "mean specific force" if log.sensor_type == "rate" else "mean velocity increment / interval"
         raise InputError(f"{src}: {what} is {magnitude:.6g} m/s^2, far from gravity (about 9.8 m/s^2) for a "
                          f"vehicle standing still{hint}")
+
+
+@dataclass(frozen=True)
+class LogSource:
+    """Where a log comes from and how it is read: ``path``, ``fmt`` (auto, csv, gnss-ins-sim,
+    psins, rosbag), ``sensor_type`` (rate, increment; None: the format's own), ``axes`` (frd, flu,
+    rfu; None: the format's own), a bag's ``topic``, and the part ``start_s`` .. ``end_s`` kept (the
+    log's own time, s; None: that end).  :meth:`read` reads, checks and crops it (read_log,
+    crop_log)."""
+
+    path: str
+    fmt: str = "auto"
+    sensor_type: str | None = None
+    axes: str | None = None
+    topic: str | None = None
+    start_s: float | None = None
+    end_s: float | None = None
+
+    @property
+    def cut(self) -> bool:
+        """Whether the user cut the log (then a motion inside the cut is refused, not skipped)."""
+        return self.start_s is not None or self.end_s is not None
+
+    def read(self) -> ImuLog:
+        return crop_log(read_log(self.path, self.fmt, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)

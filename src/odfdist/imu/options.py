@@ -4,7 +4,7 @@ splits into the coarse window and the filter steps."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -12,7 +12,7 @@ from ..errors import InputError
 from ..model.alignment import STATE_NAMES
 from ..model.checks import check_number
 from ..model.earth import check_latitude
-from .grade import Grade
+from .grade import Grade, grade_from_mapping
 from .log import ImuLog
 from .strapdown import samples_per_step
 
@@ -91,6 +91,23 @@ class AlignmentOptions:
             check_number(self.heading_deg, "`heading_deg`", minimum=-360, maximum=360)
         check_number(self.heading_sigma_deg, "`heading_sigma_deg`", minimum=0, strict=True)
 
+
+    def to_dict(self) -> dict:
+        """The options as plain values (the grade's figures as a table), for a run's specification."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "options") -> "AlignmentOptions":
+        """The options :meth:`to_dict` wrote; a table that is not theirs refused naming its fields."""
+        known = {f.name for f in fields(cls)}
+        if not isinstance(data, dict) or set(data) - known or not {"lat_deg", "lon_deg", "height_m"} <= set(data):
+            raise InputError(f"{source}: {data!r} is not a table of alignment options (fields {sorted(known)})")
+        grade = data.get("grade")
+        if grade is not None:   # checked as a grade's TOML table is
+            if not isinstance(grade, dict):
+                raise InputError(f"{source}: grade {grade!r} is not a table of a grade's figures")
+            grade = grade_from_mapping({k: v for k, v in grade.items() if v is not None}, f"{source}: grade")
+        return cls(**{**data, "grade": grade})
 
 NOISE_UNITS = {
     "quantization": (("m/s", 1.0), ("deg", 1 / DEG)),

@@ -444,7 +444,7 @@ def _start_services(spec: LaunchSpec, cluster: Cluster, links: "LinkKeys", log_d
     source_argv = ["source", "--speed", repr(spec.speed), "--window", str(spec.window)]
     if live:
         # the source records the stream from now on; the model comes from its spool's coarse window
-        run = replace(run, imu=replace(run.imu, path=str(log_dir / "stream.csv")))
+        run = replace(run, imu=run.imu.with_path(str(log_dir / "stream.csv")))
         source = start("source", [*source_argv, *live_source_options(spec, run)])
         wait_for_coarse_window(run, source, spec, on_notice)
         links.neighbours = check_run_plan(replace(spec, run=run))
@@ -518,7 +518,7 @@ def live_source_options(spec: LaunchSpec, run) -> list[str]:
     imu = run.imu
     return ["--live", imu.stream, "--spool", imu.path, "--ros-keys", run.ros_keys, "--ros-domain", str(run.ros_domain),
             *(["--axes", spec.stream_axes] if spec.stream_axes else []), "--stream-timeout-s", repr(spec.stream_timeout_s),
-            "--config-timeout-s", repr(imu.coarse_s + run.ready_timeout_s + 60.0)]
+            "--config-timeout-s", repr(imu.options.coarse_s + run.ready_timeout_s + 60.0)]
 
 
 def spool_span_s(path: Path) -> float | None:
@@ -555,7 +555,7 @@ def wait_for_coarse_window(run, source: Proc, spec: LaunchSpec, on_notice) -> No
     """Until the spool holds the coarse window and 10 filter steps: the stream's first samples, from
     which the run's model is built.  A stream that never comes, or stops, fails with one line."""
     imu = run.imu
-    needed_s = imu.coarse_s + 10.0 / run.rate_hz + 0.5
+    needed_s = imu.options.coarse_s + 10.0 / run.rate_hz + 0.5
     start = time.monotonic()
     last_span, last_change, next_notice = None, start, start + 5.0
     arrivals_said, next_arrivals = None, start   # what the stream refused, said as it changes (every 2 s at most)

@@ -130,9 +130,9 @@ class ImuMeasurements:
     """z_k = the mechanized (vE, uN) of an IMU log at filter step k; t_s its time in the log."""
 
     def __init__(self, config: RunConfig) -> None:
-        self.prepared = ImuSpec.from_dict(config.imu, "config.imu").prepare(config.rate_hz)
+        self.prepared = ImuSpec.from_dict(config.imu, "config.imu").prepare()
         if self.prepared.steps != config.steps:
-            raise ServiceError(f"the IMU log {config.imu.get('path')!r} gives {self.prepared.steps} steps here, "
+            raise ServiceError(f"the IMU log {self.prepared.log.source!r} gives {self.prepared.steps} steps here, "
                                f"the coordinator's {config.steps}: not the same file")
 
     def get(self, k: int) -> tuple[float, np.ndarray]:
@@ -290,7 +290,7 @@ class LiveImuMeasurements:
 
         spec = ImuSpec.from_dict(config.imu, "config.imu")
         self.recorder = recorder
-        self.prepared = spec.prepare(config.rate_hz)
+        self.prepared = spec.prepare()
         if self.prepared.setup.steps != config.steps:
             raise ServiceError(f"the stream's spool gives {self.prepared.setup.steps} steps here, the coordinator's "
                                f"{config.steps}: not the same spool")

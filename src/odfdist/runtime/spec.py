@@ -149,70 +149,68 @@ class DashboardSpec:
 
 @dataclass(frozen=True)
 class ImuSpec:
-    """An IMU log to align over the distributed runtime: the log (path, --format, --sensor-type,
-    --axes, a bag's --topic, the part --start-s to --end-s), the place (deg, m; lat_deg None: from the gyros), the
-    grade (preset or TOML path), where the noise comes from (log, grade), the coarse method and
-    window (s) and the zero-velocity measurement's 1 sigma (m/s; None: from the log).  The filter
-    rate is the RunSpec's rate_hz; the distributed fine alignment is feed-forward.
+    """An IMU log to align over the distributed runtime: where the log comes from and how it is read
+    (imu.log.LogSource: path, format, sensor type, axes, a bag's topic, the part kept) and the
+    alignment's options (imu.options.AlignmentOptions: the place, the grade with its figures, the
+    noise's source, the coarse method and window, the zero-velocity 1 sigma, the filter rate, which
+    is the RunSpec's rate_hz); the distributed fine alignment is feed-forward.
 
-    A live stream's run: ``path`` is the stream's spool (a csv log the source writes as samples
-    arrive), ``steps`` the fine alignment's planned length in filter steps and ``model_window``
-    ``coarse`` (the model from the coarse window, :func:`odfdist.imu.align.model_part`); ``stream``
-    names where it comes from (``ros2:/imu/data``)."""
+    A live stream's run: ``source.path`` is the stream's spool (a csv log the source writes as
+    samples arrive), ``steps`` the fine alignment's planned length in filter steps and the options'
+    ``model_window`` ``coarse`` (the model from the coarse window,
+    :func:`odfdist.imu.align.model_part`); ``stream`` names where it comes from (``ros2:/imu/data``)."""
 
-    path: str
-    lat_deg: float | None
-    lon_deg: float
-    height_m: float
-    format: str = "auto"
-    sensor_type: str | None = None
-    grade: str | None = None     # None: the preset the log shows (imu.physics.grade_from_log)
-    coarse_s: float = 60.0
-    zupt_sigma_m_s: float | None = None
-    axes: str | None = None
-    noise: str = "log"
-    coarse: str = "auto"
-    start_s: float | None = None
-    end_s: float | None = None
-    topic: str | None = None
-    model_window: str = "log"
+    source: Any        # imu.log.LogSource (the numerics' type; imported where used)
+    options: Any       # imu.options.AlignmentOptions
     steps: int | None = None
     stream: str | None = None
 
     def __post_init__(self) -> None:
         if self.steps is not None:
             check_int(self.steps, "steps", minimum=10)
-            if self.model_window != "coarse":
+            if self.options.model_window != "coarse":
                 raise InputError("imu: a live stream's run takes its model from the coarse window (model_window coarse)")
 
     @property
     def live(self) -> bool:
         return self.steps is not None
 
+    @property
+    def path(self) -> str:
+        return self.source.path
+
+    def with_path(self, path: str) -> "ImuSpec":
+        """The same, its log at ``path`` (a live stream's spool, placed by launch)."""
+        return replace(self, source=replace(self.source, path=path))
+
     def to_dict(self) -> dict:
-        return {k: v for k, v in asdict(self).items() if v is not None}
+        return {"source": {k: v for k, v in asdict(self.source).items() if v is not None},
+                "options": self.options.to_dict(), "steps": self.steps, "stream": self.stream}
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "imu") -> "ImuSpec":
+        from ..imu.log import LogSource
+        from ..imu.options import AlignmentOptions
+
         known = {f.name for f in fields(cls)}
-        if not isinstance(data, dict) or set(data) - known or not {"path", "lon_deg", "height_m"} <= set(data):
+        if not isinstance(data, dict) or set(data) - known or not {"source", "options"} <= set(data) \
+                or not isinstance(data["source"], dict) or "path" not in data["source"]:
             raise InputError(f"{source}: {data!r} is not an IMU specification (fields {sorted(known)})")
-        return cls(**{"lat_deg": None, **data})
+        try:
+            log_source = LogSource(**data["source"])
+        except TypeError as exc:
+            raise InputError(f"{source}: source {data['source']!r}: {exc}") from None
+        return cls(log_source, AlignmentOptions.from_dict(data["options"], f"{source}: options"),
+                   data.get("steps"), data.get("stream"))
 
-    def prepare(self, rate_hz: float):
+    def prepare(self):
         """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
-        from ..imu.align import AlignmentOptions, inspect_still, prepare_alignment
-        from ..imu.gradesource import load_grade
-        from ..imu.log import crop_log, read_log
+        from ..imu.align import inspect_still, prepare_alignment
 
-        log = crop_log(read_log(self.path, self.format, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)
-        options = AlignmentOptions(
-            lat_deg=self.lat_deg, lon_deg=self.lon_deg, height_m=self.height_m,
-            grade=load_grade(self.grade) if self.grade else None, rate_hz=rate_hz, coarse_s=self.coarse_s,
-            zupt_sigma_m_s=self.zupt_sigma_m_s, noise=self.noise, coarse=self.coarse, model_window=self.model_window)
+        log = self.source.read()
         # a log that stops and goes: the still span align uses too
-        log, still, inspection = inspect_still(log, options, self.start_s is None and self.end_s is None and not self.live)
-        return prepare_alignment(log, options, inspection, planned_steps=self.steps, still=still)
+        log, still, inspection = inspect_still(log, self.options, not self.source.cut and not self.live)
+        return prepare_alignment(log, self.options, inspection, planned_steps=self.steps, still=still)
 
 
 @dataclass(frozen=True)
@@ -286,6 +284,9 @@ class RunSpec:
             run_steps(self.duration_s, self.rate_hz, duration_name="--duration-s", rate_name="--rate-hz")
         else:
             check_number(self.rate_hz, "--rate-hz", minimum=0, strict=True)
+            if self.imu.options.rate_hz != self.rate_hz:
+                raise InputError(f"imu: the alignment's filter rate {self.imu.options.rate_hz:g} Hz is not the run's "
+                                 f"--rate-hz {self.rate_hz:g}")
         if self.mode not in MODES:
             raise InputError(f"--mode: {self.mode!r} is not one of {list(MODES)}")
         check_int(self.seed, "--seed", minimum=0, maximum=MAX_SEED)
@@ -353,7 +354,7 @@ class RunSpec:
         from .runconfig import RunConfig
 
         if self.imu is not None:
-            prep = prepared if prepared is not None else self.imu.prepare(self.rate_hz)
+            prep = prepared if prepared is not None else self.imu.prepare()
             setup = prep.setup
             return RunConfig(setup.system, setup.P0, self.subsystem_states(), self.mode, setup.rate_hz, setup.steps,
                              self.seed, setup.scenario.name, self.imu.to_dict())

@@ -91,7 +91,7 @@ class AttitudeTracker:
         self.due = None
         self.next_publish_s = time.monotonic() + ATTITUDE_EVERY_S
 
-    def settle_live(self, step: int, received_z: list, rate_hz: float, timeout_s: float = LIVE_SETTLE_S) -> str | None:
+    def settle_live(self, step: int, received_z: list, timeout_s: float = LIVE_SETTLE_S) -> str | None:
         """A live run's end: wait for the stream's samples of the last step, then prepare the whole
         spool as align does (the same numbers as the run's own mechanization: tested), for the
         report.  Returns why it cannot (None: done)."""
@@ -102,7 +102,7 @@ class AttitudeTracker:
             if time.monotonic() > deadline:
                 return f"the stream's samples of the last step {step} did not arrive within {timeout_s:g} s of the run's end"
             time.sleep(0.05)
-        self.prepared = replace(self.spec.imu, steps=step).prepare(rate_hz)
+        self.prepared = replace(self.spec.imu, steps=step).prepare()
         if not np.array_equal(self.prepared.z, np.array(received_z[:step])):
             return "the stream's spool does not give the measurements the source sent"
         return None

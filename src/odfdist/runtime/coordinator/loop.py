@@ -65,7 +65,7 @@ def run_coordinator(session, options: ServiceOptions, spec: RunSpec, stop_event:
     run that failed (the report says why).
     """
     if spec.imu is not None and prepared is None:
-        prepared = spec.imu.prepare(spec.rate_hz)
+        prepared = spec.imu.prepare()
     from ..reference import CentralizedError, CentralizedProcess
 
     config = spec.config(prepared)
@@ -202,7 +202,7 @@ def main(options: ServiceOptions, spec: RunSpec) -> int:
 
     return_large_arrays()   # the set-up's large temporaries do not stay resident for the run
     server = None
-    prepared = spec.imu.prepare(spec.rate_hz) if spec.imu is not None else None
+    prepared = spec.imu.prepare() if spec.imu is not None else None
     with open_service("coordinator", options) as (session, stop):
         state = None
         if spec.dashboard is not None:

@@ -365,7 +365,7 @@ class Coordinator:
         if self.phase is not Phase.COMPLETED:
             return
         if self.attitude is not None:
-            failure = self.attitude.settle_live(self.step, self.steps.received_z, self.config.rate_hz)
+            failure = self.attitude.settle_live(self.step, self.steps.received_z)
             if failure:
                 self._fail(time.monotonic(), failure)
                 return
