@@ -5,7 +5,7 @@ argument or input file exits with status 2 and one line naming the option or fie
 value; a run that fails exits with status 1 and says why; nothing else is expected to
 escape (anything that does is a bug, and keeps its traceback).
 
-The commands live by concern: :mod:`.align` (align, imu-sim), :mod:`.analysis` (analyze, sweep,
+The commands live by concern: :mod:`.align`, :mod:`.noise`, :mod:`.imusim`, :mod:`.analysis` (analyze, sweep,
 gains, claims),
 :mod:`.simulate`, :mod:`.distributed` (launch, the services, make-certs), :mod:`.bench`.
 """
@@ -19,7 +19,7 @@ from importlib import metadata
 from typing import Sequence
 
 from ..errors import InputError, OdfdistError
-from . import align, analysis, bench, distributed, simulate
+from . import align, analysis, bench, distributed, imusim, noise, simulate
 from .common import UsageError
 from .flags import as_flags
 
@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"odfdist {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     align.add_commands(sub)
+    noise.add_commands(sub)
+    imusim.add_commands(sub)
     analysis.add_commands(sub)
     simulate.add_commands(sub)
     distributed.add_commands(sub)

@@ -110,6 +110,31 @@ def alignment_matrices_exact(
     return A, C
 
 
+def _positive_values(table: Mapping[str, float], names, field: str, what: str) -> list[float]:
+    """table[name] for each of ``names``, each a finite number > 0, or an error naming the field."""
+    out = []
+    for name in names:
+        if name not in table:
+            raise InputError(f"{field}: no value for {what} {name!r}")
+        value = table[name]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not np.isfinite(value):
+            raise InputError(f"{field}.{name}: {value!r} must be a positive number")
+        out.append(float(value))
+    return out
+
+
+def _noise_inputs(sensors: Mapping[str, SensorModel], nav_noise_psd: Mapping[str, float]) -> tuple[list[str], list[float]]:
+    """The states a white noise drives, one noise each (the sensor states, then the navigation
+    states of ``nav_noise_psd``), and each noise's PSD."""
+    for name, value in nav_noise_psd.items():
+        if name not in NAVIGATION_STATES:
+            raise InputError(f"nav_noise_psd.{name}: not a navigation state {list(NAVIGATION_STATES)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0 or not np.isfinite(value):
+            raise InputError(f"nav_noise_psd.{name}: {value!r} must be a finite number >= 0")
+    return (list(SENSOR_STATES) + list(nav_noise_psd),
+            [sensors[s].q for s in SENSOR_STATES] + [float(nav_noise_psd[s]) for s in nav_noise_psd])
+
+
 def build_alignment_model(
     sensors: Mapping[str, SensorModel],
     *,
@@ -157,37 +182,17 @@ def build_alignment_model(
     A_exact, C_exact = alignment_matrices_exact(alphas, omega_n, omega_d, g_exact)
 
     idx = {s: i for i, s in enumerate(STATE_NAMES)}
-    nav_noise = dict(nav_noise_psd or {})
-    for name, value in nav_noise.items():
-        if name not in NAVIGATION_STATES:
-            raise InputError(f"nav_noise_psd.{name}: not a navigation state {list(NAVIGATION_STATES)}")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0 or not np.isfinite(value):
-            raise InputError(f"nav_noise_psd.{name}: {value!r} must be a finite number >= 0")
-    driven = list(SENSOR_STATES) + list(nav_noise)
+    driven, q = _noise_inputs(sensors, nav_noise_psd or {})
     p = len(driven)
     G_exact = [[Fraction(0)] * p for _ in range(10)]
     for col, state in enumerate(driven):
         G_exact[idx[state]][col] = Fraction(1)
-    q = [sensors[s].q for s in SENSOR_STATES] + [float(nav_noise[s]) for s in nav_noise]
     Q_exact = [[Fraction(q[i]) if i == j else Fraction(0) for j in range(p)] for i in range(p)]
 
-    R = np.zeros((2, 2))
-    for row, name in enumerate(MEASUREMENT_NAMES):
-        if name not in measurement_noise_psd:
-            raise InputError(f"measurement_noise_psd: no value for measurement {name!r}")
-        value = measurement_noise_psd[name]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not np.isfinite(value):
-            raise InputError(f"measurement_noise_psd.{name}: {value!r} must be a positive number")
-        R[row, row] = float(value)
-
+    R = np.diag(_positive_values(measurement_noise_psd, MEASUREMENT_NAMES, "measurement_noise_psd", "measurement"))
     scale = np.empty(10)
-    for name in NAVIGATION_STATES:
-        if name not in nav_sigma:
-            raise InputError(f"nav_sigma: no value for state {name!r}")
-        value = nav_sigma[name]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0 or not np.isfinite(value):
-            raise InputError(f"nav_sigma.{name}: {value!r} must be a positive number")
-        scale[idx[name]] = float(value)
+    scale[[idx[name] for name in NAVIGATION_STATES]] = _positive_values(nav_sigma, NAVIGATION_STATES, "nav_sigma",
+                                                                         "state")
     for sensor in SENSOR_STATES:
         scale[idx[sensor]] = sensors[sensor].sigma
 
