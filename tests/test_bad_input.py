@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from odfdist.cli import main
-from odfdist.cli.distributed import launch_summary
+from odfdist.cli.launchsummary import launch_summary
 
 from .model.test_general import TOML as CARTS
 

@@ -13,15 +13,9 @@ from scipy.spatial.transform import Rotation
 from odfdist.cli import main
 from odfdist.errors import InputError
 from odfdist.imu.grade import PRESETS
-from odfdist.imu.physics import (
-    DEG,
-    SPEED_LIMIT_M_S,
-    RestNoise,
-    _spreads,
-    find_motion,
-    rest_limits,
-    still_spans,
-)
+from odfdist.imu.physics import find_motion, still_spans
+from odfdist.imu.rest import SPEED_LIMIT_M_S, RestNoise, _spreads, rest_limits
+from odfdist.model.units import DEG
 from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary, write_log
 from odfdist.imu.strapdown import chained_turns, detrended
 

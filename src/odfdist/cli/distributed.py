@@ -25,10 +25,10 @@ from .common import (
     add_ros_options,
     add_system_option,
     emit,
-    fmt,
     output_dir,
     progress_bar,
 )
+from .launchsummary import launch_summary
 
 #: the run options of add_run_options, by argparse dest
 RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz", "mode", "decomposition", "seed", "ready_timeout_s",
@@ -177,162 +177,6 @@ def cmd_launch(args) -> int:
     return 130 if report.get("ended_early") else 0   # 128 + SIGINT: the run was cut short, its answer printed
 
 
-def launch_summary(report: dict) -> str:
-    """The text launch prints for a report."""
-    lat = report["latency_ms"]
-    where = f"logs and report kept in {report['log_dir']}" if report["log_dir"] else \
-        "logs removed (a temporary folder; --log-dir DIR keeps them)"
-    lines = [
-        f"distributed ODF run {report['run_id']}: {report['steps']} steps at {report['rate_hz']:g} Hz "
-        f"({report['steps'] / report['rate_hz']:g} s of data), {report['mode']} gains"
-        + (f" ({report.get('design', 'paper')} design)" if report["mode"] == "fixed" else "") + ", "
-        f"{len(report['subsystems'])} subsystem processes ({report['wall_s']:.1f} s)",
-        f"contracted distributed estimate vs the centralized filter on the same measurements: largest difference "
-        f"{fmt(report['max_rel_diff'], '.3g')} of the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in "
-        "scaled units, each state divided by its initial 1 sigma)",
-        f"per-step latency (measurement published to contracted estimate): median {fmt(lat['median'], '.3f')} ms, "
-        f"p99 {fmt(lat['p99'], '.3f')} ms" + (f" ({report['window']} measurements in flight, so the wait in the queue "
-                                              "is included; --window 1 for one step's own)"
-                                              if report.get("window", 1) > 1 else "")
-        + f"; {report['steps'] / max(report['wall_s'], 1e-9):.0f} steps per second" + latency_parts_text(report),
-        f"traffic: {report['messages']} messages in {report['puts']} puts, "
-        f"{report['bytes']} bytes ({report['messages_per_step']:.1f} messages, "
-        f"{report['puts_per_step']:.1f} puts, {report['bytes_per_step']:.0f} bytes "
-        "per step)",
-    ]
-    if report.get("ended_early"):
-        lines.insert(0, f"{report['ended_early']}: the answer below is the alignment of what arrived")
-    check = report["check"]
-    lines[1 + bool(report.get("ended_early"))] = (f"contracted distributed estimate vs the centralized filter on the same measurements ({check['kind']}, "
-                f"{check['steps_checked']} steps checked): largest difference {fmt(report['max_rel_diff'], '.3g')} of "
-                f"the estimate's size ({fmt(report['max_abs_diff'], '.3g')} in scaled units, each state divided by its "
-                "initial 1 sigma)") if check["steps_checked"] else \
-        "contracted distributed estimate not compared with the centralized filter (--check off)"
-    lines += speedup_lines(report["speedup"])
-    memory = [v for k, v in report["memory_mb"].items() if isinstance(k, int) or str(k).isdigit()]
-    now = [v for k, v in report.get("memory_now_mb", {}).items() if (isinstance(k, int) or str(k).isdigit())
-           and v is not None]
-    if memory:
-        lines.append(f"memory (peak resident): subsystems {min(memory):.0f} to {max(memory):.0f} MB each, coordinator "
-                     f"{report['memory_mb']['coordinator']:.0f} MB"
-                     + (f"; at the end {min(now):.0f} to {max(now):.0f} MB each" if now else ""))
-    subs = report["subsystems"]
-    for sub in subs if len(subs) <= 4 else subs[:2]:
-        what = "gain" if report["mode"] == "fixed" else "set-up"
-        gain = "" if sub["gain_time_s"] is None else f", {what} {sub['gain_time_s'] * 1e3:.2f} ms"
-        states = sub["states"] if len(sub["states"]) <= 12 else sub["states"][:3] + ["...", sub["states"][-1]]
-        lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}{gain}, {len(sub['states'])} states "
-                     f"{', '.join(states)}")
-    if len(subs) > 4:
-        lines.append(f"  ... and {len(subs) - 2} more subsystems (--json for each)")
-    if report["restarts"] or report["recoveries"]:
-        restarts = ", ".join(f"{name} {count}x" for name, count in report["restarts"].items()) or "none"
-        lines.append(f"restarts: {restarts}; paused for " + (", ".join(
-            f"{r['service']} {r['paused_s']:.2f} s at step {r['step']}" for r in report["recoveries"]) or "nothing"))
-    if sum(report["rejected"].values()):
-        lines.append(f"messages rejected: {report['rejected']}")
-    if "roll_deg" in report:
-        lines[1:1] = alignment_lines(report)
-    lines.append(where)
-    return "\n".join(lines)
-
-
-def latency_parts_text(report: dict) -> str:
-    """Lock-step: where the step's latency goes (each part's median), else nothing (with measurements
-    queued the first part holds their wait)."""
-    parts = report.get("latency_parts_ms") or {}
-    if report.get("window", 1) != 1 or not all(isinstance(v, float) for v in parts.values()) or len(parts) != 3:
-        return ""
-    return (f"\n  of it, each part's median: {parts['to_last_estimate']:.3f} ms until the last estimate left its "
-            f"subsystem (the measurement's trip and that subsystem's step), {parts['estimate_trip']:.3f} ms that "
-            f"estimate's trip to the coordinator's loop, {parts['coordinator']:.3f} ms the coordinator's own work")
-
-
-def speedup_lines(sp: dict) -> list[str]:
-    """The coordinator's speedup report as text: gain synthesis and step, side by side."""
-    lines = []
-    g, st, cores = sp["gain_synthesis"], sp["step"], sp["cores"]
-    if g is not None:
-        lines.append(f"gain synthesis: centralized ARE {fmt(g['full_s'], '.4g')} s (its own process, "
-                     f"{cores['centralized']} BLAS threads) against the {cores['distributed']['subsystems']} subsystems' "
-                     f"own solves: {fmt(g['end_to_end_s'], '.4g')} s end to end (request out to every gain back and "
-                     f"contracted), slowest solve {fmt(g['critical_s'], '.4g')} s CPU: speedup "
-                     f"{fmt(g['speedup_end_to_end'], '.1f')} end to end, {fmt(g['speedup_critical'], '.1f')} critical path"
-                     + ("" if not g.get("suboptimality") or "trace_ratio" not in g["suboptimality"] else
-                        f"; the run's {g['design']} gain against the optimal filter: trace ratio "
-                        f"{g['suboptimality']['trace_ratio']:.5f}, worst state {g['suboptimality']['worst_state']} "
-                        f"{g['suboptimality']['worst_state_ratio']:.4f} (1 sigma, actual)"))
-    elif sp.get("gain_synthesis_note"):
-        lines.append(f"gain synthesis: {sp['gain_synthesis_note']}")
-    lines.append(f"step: centralized {fmt(st['full_ms'], '.4g')} ms ({st['full_what'] or 'not timed'}, "
-                 f"{cores['centralized']} BLAS threads; {st['full_steps_timed']} steps timed after the run) against "
-                 f"the slowest subsystem's own step arithmetic {fmt(st['critical_ms'], '.4g')} ms (one BLAS thread, "
-                 f"timed after the run too, in its CPU time): {fmt(st['speedup_critical'], '.3g')} on the critical path (the cost model "
-                 f"(n / n_i)^{st.get('cost_model_power')}: {fmt(st.get('cost_model'), '.3g')})")
-    computes = [c for c in st.get("subsystem_compute_ms") or [] if c is not None]
-    puts = [c for c in st.get("subsystem_put_ms") or [] if c is not None]
-    if computes:
-        lines.append(f"  in the run (a subsystem's thread CPU a step, median, slowest): its own step with the "
-                     f"encoding {max(computes):.4g} ms, and {fmt(max(puts) if puts else None, '.4g')} ms in "
-                     "Zenoh's puts")
-    if st.get("verdict"):
-        lines.append(f"  {st['verdict']}; what distributing it costs:")
-    if st["speedup_latency"] is not None:
-        lines.append(f"  latency, lock-step (one measurement's trip to the contracted estimate, median): "
-                     f"{fmt(st['latency_ms'], '.4g')} ms: speedup {fmt(st['speedup_latency'], '.3g')}")
-    else:
-        lines.append(f"  latency: not compared ({st['latency_note']})")
-    if st.get("throughput_note"):
-        lines.append(f"  throughput: {fmt(st['steps_per_s'], '.4g')} steps per second, {st['throughput_note']}")
-    else:
-        lines.append(f"  throughput ({st['latency_window']} measurement{'s' if st['latency_window'] > 1 else ''} in "
-                     f"flight): {fmt(st['steps_per_s'], '.4g')} steps per second, {fmt(st['wall_per_step_ms'], '.4g')} "
-                     f"ms a step: speedup {fmt(st['speedup_throughput'], '.3g')}; the bound on this machine's "
-                     f"{cores['machine']} cores from the subsystems' own compute: {fmt(st['compute_bound'], '.3g')}")
-    lines += cpu_lines(st, cores["machine"])
-    return lines
-
-
-def cpu_lines(st: dict, cores: int) -> list[str]:
-    """Where the step's CPU went, process by process, and the bound it sets (runreport.cpu_fields)."""
-    per = st.get("process_cpu_ms") or {}
-    if st.get("all_processes_cpu_ms") is None:
-        return []
-    subsystems = [v for k, v in per.items() if k.startswith("subsystem-")]
-    return [f"  CPU a step while stepping (every thread): all processes {st['all_processes_cpu_ms']:.3g} ms "
-            f"({fmt(st['cpu_over_full_step'], '.3g')}x the centralized step), the cores "
-            f"{fmt(100 * st['cores_busy'] if st['cores_busy'] is not None else None, '.0f')} % busy: coordinator "
-            f"{per['coordinator']:.3g} ms, source {per['source']:.3g} ms, subsystems {min(subsystems):.3g} to "
-            f"{max(subsystems):.3g} ms each; the bound they set on {cores} cores: {fmt(st['cpu_bound'], '.3g')}"]
-
-
-def alignment_lines(report: dict) -> list[str]:
-    """An IMU run's answer: attitude with its actual 1 sigma, biases, beside the Kalman filter."""
-    lines = []
-    for label, r in ((f"ODF ({report['gain']}, distributed)", report),
-                     ("Kalman filter (same measurements)", report["kalman"])):
-        s = r["sigma_deg"]
-        lines.append(f"{label}: roll {r['roll_deg']:.4f} +- {s['roll']:.4f}, pitch {r['pitch_deg']:.4f} +- "
-                     f"{s['pitch']:.4f}, heading {r['heading_deg']:.3f} +- {s['heading']:.3f} deg (1 sigma, actual)"
-                     + ("; error " + ", ".join(f"{v:+.4f}" for v in r["truth_error_deg"].values()) + " deg"
-                        if "truth_error_deg" in r else ""))
-    g, a = report["gyro_drift_ned_deg_h"], report["accel_bias_ne_ug"]
-    lim = report["limits_deg"]
-    lines.append(f"gyro drift NED {g[0]:+.5f}, {g[1]:+.5f}, {g[2]:+.5f} deg/h; accel bias NE {a[0]:+.1f}, "
-                 f"{a[1]:+.1f} ug; static limits: level {lim['level']:.4f}, heading {lim['heading']:.4f} deg"
-                 + ("" if report["gyrocompass"] else " (this grade cannot gyrocompass)"))
-    if "figures" in report:   # what the log said (align's lines), and its warnings on stderr
-        from .align import noise_line, warn
-
-        lines.extend(noise_line(report).splitlines())
-        z = report["zupt_sigma_m_s"]
-        lines.append(f"coarse method {report['coarse_method']}; zero-velocity measurement 1 sigma {z['value']:.3g} m/s "
-                     f"({z['source']})")
-        warn(report.get("warnings", []))
-    return lines
-
-
-# ---------------------------------------------------------------- make-certs
 def write_key_rings(out, run_id: str, subsystems: int) -> None:
     """keys-<service>.json: each service's own links' keys (linkkeys), derived from a fresh master
     that is not kept; every pair of subsystems gets a link (make-certs does not know the
@@ -445,6 +289,12 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_commands(sub) -> None:
+    add_launch_command(sub)
+    add_service_commands(sub)
+    add_make_certs_command(sub)
+
+
+def add_launch_command(sub) -> None:
     p = sub.add_parser("launch", formatter_class=Formatter, epilog=STATES_HELP,
                        help="the whole distributed run: router, source, subsystems, coordinator",
                        description="The distributed ODF on this machine: a Zenoh router, the measurement source, "
@@ -479,6 +329,9 @@ def add_commands(sub) -> None:
     p.add_argument("--max-restarts", type=int, default=5, help="restarts per service with --restart")
     p.set_defaults(func=cmd_launch)
 
+
+def add_service_commands(sub) -> None:
+    """The services launch starts, each a command of its own (for a deployment across hosts)."""
     p = sub.add_parser("router", formatter_class=Formatter, help="a Zenoh router (a Python session in router mode)",
                        description="A Zenoh router for the run's services (zenohd -c services/router.json5 does "
                                    "the same).")
@@ -530,6 +383,8 @@ def add_commands(sub) -> None:
                    help="keep this coordinator's state here every step; a restarted coordinator resumes from it")
     p.set_defaults(func=lambda args, parser=p: cmd_coordinator(args, parser))
 
+
+def add_make_certs_command(sub) -> None:
     p = sub.add_parser("make-certs", formatter_class=Formatter,
                        help="a test CA, router certificate, credentials and TLS/ACL Zenoh configurations",
                        description="A private CA, the router's certificate, random passwords, and Zenoh "

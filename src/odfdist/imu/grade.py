@@ -33,9 +33,8 @@ from pathlib import Path
 from ..errors import InputError
 from ..model.checks import check_number
 from ..model.earth import EARTH_RATE_RAD_S
+from ..model.units import DEG, UG
 
-DEG = math.pi / 180.0
-UG = 9.80665e-6          # 1 micro-g in m/s^2
 KEYS = ("gyro_bias_deg_h", "gyro_arw_deg_rt_h", "accel_bias_ug", "accel_vrw_ug_rt_hz")
 OPTIONAL = ("gyro_bias_tau_s", "accel_bias_tau_s", "name")
 

@@ -34,9 +34,9 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..model.checks import check_number
-from .grade import PRESETS, UG, Grade
+from ..model.units import DEG, UG
+from .grade import PRESETS, Grade
 
-DEG = math.pi / 180.0
 NUMBER_KEYS = ("accelerometer_noise_density", "accelerometer_random_walk", "gyroscope_noise_density",
                "gyroscope_random_walk", "update_rate")
 BIAS_KEYS = ("gyro_bias_deg_h", "accel_bias_ug")   # odfdist's own, beside Kalibr's

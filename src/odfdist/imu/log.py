@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..model.units import DEG
 from .samples import AXES, TO_FRD, ImuLog, Truth, from_frd, to_frd
 
 # the samples' types re-exported: every reader's caller imports them here
@@ -63,7 +64,6 @@ WRITABLE_FORMATS = ("csv", "gnss-ins-sim", "psins", "rosbag")
 SENSOR_TYPES = ("rate", "increment")
 CSV_COLUMNS = ("time", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
 SAMPLING_TOLERANCE = 0.05     # an interval off the median by more than this fraction is an error
-DEG = math.pi / 180.0
 STANDARD_GRAVITY = 9.80665
 
 #: unit -> factor to SI, by (sensor, sensor type)

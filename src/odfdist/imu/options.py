@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-import numpy as np
 
 from ..errors import InputError
 from ..model.alignment import STATE_NAMES
 from ..model.checks import check_number
 from ..model.earth import check_latitude
+from ..model.units import DEG, DEG_H, UG
 from .grade import Grade, grade_from_mapping
 from .log import ImuLog
 from .strapdown import samples_per_step
@@ -24,9 +24,6 @@ VELOCITY = [STATE_NAMES.index(s) for s in ("uN", "vE")]
 GYRO = [STATE_NAMES.index(s) for s in ("epsN", "epsE", "epsD")]
 ACCEL = [STATE_NAMES.index(s) for s in ("nablaN", "nablaE")]
 GAINS = ("time-varying", "fixed")
-DEG = np.pi / 180.0
-DEG_H = DEG / 3600.0
-UG = 9.80665e-6
 
 
 NOISE_SOURCES = ("log", "grade", "message")

@@ -36,10 +36,10 @@ from scipy.spatial.transform import Rotation
 from ..errors import InputError
 from ..model.checks import check_int, check_number, output_folder
 from ..model.earth import Place, check_latitude
+from ..model.units import DEG
 from .grade import Grade
 from .log import SENSOR_TYPES, TRUTH_SUFFIX, WRITABLE_FORMATS, ImuLog, from_frd
 
-DEG = np.pi / 180.0
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,15 @@ two: angles are in rad, gyro drifts in rad/s, times in s in both.
 
 from __future__ import annotations
 
+import math
+
 from ..errors import InputError
 
 FT_TO_M = 0.3048
+#: rad per degree; rad/s per deg/h; m/s^2 per micro-g (standard gravity's millionth)
+DEG = math.pi / 180.0
+DEG_H = DEG / 3600.0
+UG = 9.80665e-6
 
 #: unit system name -> metres per length unit
 LENGTH_UNIT_M = {"ft": FT_TO_M, "si": 1.0}
