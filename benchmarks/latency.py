@@ -20,7 +20,7 @@ each side blocking on the subscriber's own channel and answering at once with th
 got; *checked*, the same threads and channels but every message a real frame, encoded and
 tagged by its sender and its tag checked and decoded by its receiver (the cheapest receive
 path that keeps today's integrity: no callback, no hand-off); *service*,
-through :class:`odfdist.runtime.service.Service` as every service receives (Zenoh's callback
+through :class:`odfdist.runtime.transport.service.Service` as every service receives (Zenoh's callback
 thread decodes the frame and checks its tag, then hands it to the main loop) and sends
 (encoded, tagged); and *hops*, that path taken apart with an INS subsystem step on each side:
 encode, tag, put, delivery (the far callback starting, after the put), decode, wake-up (the
@@ -82,7 +82,7 @@ def hop_loop(session, listen: str, answer: str, sender: str, rounds: int, start:
     import numpy as np
     import zenoh
 
-    from odfdist.runtime import wire
+    from odfdist.runtime.transport import wire
 
     sub_filter, m = ins_subsystem()
     z = np.zeros(m)
@@ -143,9 +143,9 @@ def echo(endpoint: str, how: str) -> None:
     """The far end: answer every ping with a pong (run as a child process)."""
     import zenoh
 
-    from odfdist.runtime import wire
-    from odfdist.runtime.service import Received, Service
-    from odfdist.runtime.zconfig import session_config
+    from odfdist.runtime.transport import wire
+    from odfdist.runtime.transport.service import Received, Service
+    from odfdist.runtime.transport.zconfig import session_config
 
     with zenoh.open(session_config("subsystem", connect=[endpoint])) as session:
         if how == "hops":
@@ -186,7 +186,7 @@ def round_trip_ms(samples: int = 2000) -> dict:
     side blocking on its subscriber's own channel, answering at once); *checked*, the same with
     every message encoded and tagged by its sender, checked and decoded by its receiver, in the
     receiving thread; *service*, through
-    :class:`odfdist.runtime.service.Service` as every service receives and sends; and *hops*, the
+    :class:`odfdist.runtime.transport.service.Service` as every service receives and sends; and *hops*, the
     same path taken apart (each hop's median, ms, both directions pooled; delivery is from one
     process's sending to the other's callback starting, less the encoding, the tag and the put),
     with an INS subsystem step on each side as in a lock-step run."""
@@ -195,10 +195,10 @@ def round_trip_ms(samples: int = 2000) -> dict:
     import numpy as np
     import zenoh
 
-    from odfdist.runtime import wire
-    from odfdist.runtime.launch import free_port, wait_for_port
-    from odfdist.runtime.service import Received, Service
-    from odfdist.runtime.zconfig import session_config
+    from odfdist.runtime.transport import wire
+    from odfdist.runtime.run.launch import free_port, wait_for_port
+    from odfdist.runtime.transport.service import Received, Service
+    from odfdist.runtime.transport.zconfig import session_config
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

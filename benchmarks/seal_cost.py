@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from odfdist.runtime import wire
-from odfdist.runtime.keys import Keys
-from odfdist.runtime.linkkeys import key_rings, run_links
+from odfdist.runtime.transport import wire
+from odfdist.runtime.transport.keys import Keys
+from odfdist.runtime.transport.linkkeys import key_rings, run_links
 
 RUN = "bench"
 MASTER = bytes(range(32))

@@ -35,9 +35,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from odfdist.runtime.events import LatencyEvent, parse_event
-from odfdist.runtime.launch import child_processes, launch
-from odfdist.runtime.spec import LaunchSpec, RunSpec
+from odfdist.runtime.run.events import LatencyEvent, parse_event
+from odfdist.runtime.run.launch import child_processes, launch
+from odfdist.runtime.run.spec import LaunchSpec, RunSpec
 
 FLAT = 0.10                     # last tenth within 10 % of the second tenth
 P99_FACTOR = 1.5                # the windows' p99 latency: last tenth's within this factor of the second tenth's
@@ -149,7 +149,7 @@ def soak(run: RunSpec, steps: int, every: int, label: str) -> dict:
     keeps its logs and says why)."""
     import shutil
 
-    from odfdist.runtime.launch import LaunchError
+    from odfdist.runtime.run.launch import LaunchError
 
     tmp = Path(tempfile.mkdtemp(prefix="odfdist-soak-"))
     log_dir = tmp / "logs"

@@ -22,13 +22,13 @@ from collections import Counter
 import numpy as np
 
 from odfdist.errors import OdfdistError
-from odfdist.runtime import wire
-from odfdist.runtime.coordinator import Coordinator
-from odfdist.runtime.keys import Keys
-from odfdist.runtime.runconfig import SubsystemSetup, subsystem_configs
-from odfdist.runtime.service import RecordedPuts, Received, Service
-from odfdist.runtime.spec import RunSpec
-from odfdist.runtime.steptrace import StepTrace
+from odfdist.runtime.transport import wire
+from odfdist.runtime.services.coordinator import Coordinator
+from odfdist.runtime.transport.keys import Keys
+from odfdist.runtime.run.runconfig import SubsystemSetup, subsystem_configs
+from odfdist.runtime.transport.service import RecordedPuts, Received, Service
+from odfdist.runtime.run.spec import RunSpec
+from odfdist.runtime.transport.steptrace import StepTrace
 
 RUN = "bench"
 KEY = b"k" * 32     # one shared run key: every message sealed and opened, as in a run
@@ -56,7 +56,7 @@ def opened(payload: bytes, expect) -> list[wire.Message]:
 
 
 def main() -> None:
-    from odfdist.runtime.subsystem import SubsystemService
+    from odfdist.runtime.services.subsystem import SubsystemService
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--system", default=None, help="a linear system (chain:n=N,k=K, a TOML); default the paper scenario")

@@ -3,7 +3,7 @@
     python benchmarks/timeline.py [--duration-s 60] [--mode time-varying] [--subsystems 2] [--json]
 
 Runs ``odfdist launch --window 1`` (lock-step: one measurement in flight) with every service
-recording its events (runtime/steptrace.py: each message's encoding, Zenoh callback, check and
+recording its events (runtime/transport/steptrace.py: each message's encoding, Zenoh callback, check and
 decode, and hand-off to the main loop; each put; the subsystems' and the coordinator's own
 milestones), then prints, for the middle 80 % of the steps, the median time of every event
 after the source encoded the step's measurement z_k (the moment the run's latency counts
@@ -23,7 +23,7 @@ import tempfile
 from bisect import bisect_right
 from pathlib import Path
 
-from odfdist.runtime.steptrace import TRACE_ENV
+from odfdist.runtime.transport.steptrace import TRACE_ENV
 
 
 def run(duration_s: float, mode: str, subsystems: int, folder: Path) -> dict:

@@ -1,4 +1,4 @@
-"""Benchmark: what each process setting of runtime/tuning.py buys the parallel ODF gain synthesis.
+"""Benchmark: what each process setting of runtime/services/tuning.py buys the parallel ODF gain synthesis.
 
     python benchmarks/tuning.py [--n 800] [--subsystems 8] [--rounds 7] [--json]
 
@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 from odfdist.bench.synthesis import SubsystemRequest, WorkerPool, chain_case, warmed
-from odfdist.runtime.tuning import blas_threads
+from odfdist.runtime.services.tuning import blas_threads
 
 
 def main() -> None:

@@ -60,7 +60,7 @@ def resolved_imports(path: Path) -> set[str]:
             target = ".".join(base + ([node.module] if node.module else []))
             if not target.startswith("odfdist"):
                 continue
-            for alias in node.names:   # ``from . import wire`` imports the module odfdist.runtime.wire
+            for alias in node.names:   # ``from . import wire`` imports the module odfdist.runtime.transport.wire
                 sub = f"{target}.{alias.name}"
                 out.add(sub if (SRC.parent / sub.replace(".", "/")).with_suffix(".py").exists()
                         or (SRC.parent / sub.replace(".", "/") / "__init__.py").exists() else target)
@@ -121,3 +121,23 @@ def test_the_numerics_name_parameters_not_flags_and_the_cli_knows_each():
                 assert not re.search(r"--[a-z]", text), f"{path.relative_to(SRC)}:{line}: a flag in {text!r}"
                 for name in re.findall(r"`([a-z][a-z0-9_]*)`", text):
                     assert name in FLAGS, f"{path.relative_to(SRC)}:{line}: `{name}` has no flag in cli.flags"
+
+
+def test_the_runtime_is_layered_transport_run_services_launch():
+    """runtime/transport (keys, wire, sessions) imports neither the run nor the services; the run's
+    description (run/spec, runconfig, events) imports no service; the services never import launch,
+    which sits on top of them all."""
+    rank = {"transport": 0, "run": 1, "services": 2}
+    for path in (SRC / "runtime").rglob("*.py"):
+        mine = module_name(path).split(".")
+        if len(mine) < 3:
+            continue
+        top = mine[2]
+        for module in resolved_imports(path):
+            other = module.split(".")
+            if other[:2] != ["odfdist", "runtime"] or len(other) < 3 or other[2] == top:
+                continue
+            if module == "odfdist.runtime.run.launch":
+                assert False, f"{module_name(path)} imports launch"
+            if module_name(path) != "odfdist.runtime.run.launch":
+                assert rank[other[2]] < rank[top], f"{module_name(path)} imports {module}: an arrow up"

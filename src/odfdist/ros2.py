@@ -1,7 +1,7 @@
 """ROS 2 on Zenoh without a ROS install: the sensor_msgs/msg/Imu message as CDR, the rmw_zenoh
 key expressions, attachment and liveliness tokens, and the frames ROS expects.
 
-Nothing here opens a Zenoh session (that is :mod:`odfdist.runtime.rostopic`); this module is
+Nothing here opens a Zenoh session (that is :mod:`odfdist.runtime.transport.rostopic`); this module is
 the format, tested against rosbags' own CDR serializer.
 
 Key schemes (``--ros-keys``):

@@ -65,7 +65,7 @@ def test_a_distributed_run_reads_the_bag_its_topic_names(sim):
     measurements as the csv of the same samples."""
     from odfdist.imu.align import AlignmentOptions
     from odfdist.imu.log import LogSource
-    from odfdist.runtime.spec import ImuSpec
+    from odfdist.runtime.run.spec import ImuSpec
 
     folder, csv, log = sim
     bag = write_rosbag(log, folder / "launch.mcap", topic="/sensors/imu")

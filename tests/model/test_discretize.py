@@ -58,7 +58,7 @@ def test_the_doubling_gives_van_loans_integrals(dt):
     (unstable and oscillating modes), an integrator (A = 0: Qd = W dt, M = dt I exactly) and a
     400-state chain, which discretize itself treats by doubling."""
     from odfdist.model.discretize import DOUBLING_FROM_N, integrals_by_doubling
-    from odfdist.runtime.spec import RunSpec
+    from odfdist.runtime.run.spec import RunSpec
 
     rng = np.random.default_rng(7)
     A = rng.normal(size=(12, 12)) / 3

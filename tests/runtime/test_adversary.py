@@ -12,10 +12,10 @@ import time
 import msgpack
 import numpy as np
 
-from odfdist.runtime import wire
-from odfdist.runtime.keys import Keys
-from odfdist.runtime.launch import child_processes
-from odfdist.runtime.zconfig import session_config
+from odfdist.runtime.transport import wire
+from odfdist.runtime.transport.keys import Keys
+from odfdist.runtime.run.launch import child_processes
+from odfdist.runtime.transport.zconfig import session_config
 
 
 def rss_mb(pid: int) -> float:

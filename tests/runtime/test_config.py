@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from odfdist.runtime.keys import Keys, check_run_id
-from odfdist.runtime.zconfig import SERVICE_CONFIGS, config_template, session_config
+from odfdist.runtime.transport.keys import Keys, check_run_id
+from odfdist.runtime.transport.zconfig import SERVICE_CONFIGS, config_template, session_config
 
 
 def test_keys_live_under_the_run():
@@ -68,7 +68,7 @@ def test_an_imu_spec_travels_as_json_and_comes_back_the_same(tmp_path):
     from odfdist.imu.align import AlignmentOptions
     from odfdist.imu.grade import PRESETS
     from odfdist.imu.log import LogSource
-    from odfdist.runtime.spec import ImuSpec
+    from odfdist.runtime.run.spec import ImuSpec
 
     spec = ImuSpec(LogSource(str(tmp_path / "imu.csv"), "csv", axes="flu", start_s=2.0),
                    AlignmentOptions(None, 10.0, 100.0, PRESETS["tactical"], rate_hz=5.0, coarse_s=30.0, noise="grade"))

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from odfdist.filters.distributed import CentralizedReference, build_plan
-from odfdist.runtime import wire
-from odfdist.runtime.coordinator import NUDGE_S, CheckKind, Coordinator, NullDashboard, Phase
-from odfdist.runtime.keys import Keys, subsystem_name
-from odfdist.runtime.service import LivelinessChange, Received
-from odfdist.runtime.spec import RunSpec
-from odfdist.runtime.steptrace import StepTrace
+from odfdist.runtime.transport import wire
+from odfdist.runtime.services.coordinator import NUDGE_S, CheckKind, Coordinator, NullDashboard, Phase
+from odfdist.runtime.transport.keys import Keys, subsystem_name
+from odfdist.runtime.transport.service import LivelinessChange, Received
+from odfdist.runtime.run.spec import RunSpec
+from odfdist.runtime.transport.steptrace import StepTrace
 
 
 class FakeTransport:
@@ -283,7 +283,7 @@ def test_the_report_holds_the_final_estimate_by_state_name():
 
 
 def test_the_state_survives_a_restart_and_refuses_damage_and_finished_runs(tmp_path):
-    from odfdist.runtime.service import ServiceError
+    from odfdist.runtime.transport.service import ServiceError
 
     def fresh():
         transport = FakeTransport()
@@ -325,7 +325,7 @@ def test_a_steps_latency_splits_at_the_estimate_that_arrived_last(monkeypatch):
     """The latency's three parts are the intervals the last-arriving estimate marks: from the
     measurement's publishing to that estimate's sending, its trip to the main loop, then the
     coordinator's own work; they sum to the latency (times in ns, the hosts' clock)."""
-    import odfdist.runtime.coordinator.steps as coordinator_module
+    import odfdist.runtime.services.coordinator.steps as coordinator_module
 
     clock = [0]
     monkeypatch.setattr(coordinator_module.time, "time_ns", lambda: clock[0])
@@ -427,7 +427,7 @@ def test_the_after_run_check_finds_a_contracted_estimate_off_the_centralized_one
 
 
 def test_the_check_log_holds_every_row_and_a_resumed_coordinator_keeps_the_steps_before_it(tmp_path):
-    from odfdist.runtime.coordinator.check import CheckLog
+    from odfdist.runtime.services.coordinator.check import CheckLog
 
     rng = np.random.default_rng(0)
     rows = [(rng.normal(size=3), rng.normal(size=5)) for _ in range(2500)]   # more than one chunk

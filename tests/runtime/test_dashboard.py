@@ -9,7 +9,7 @@ import urllib.request
 
 import pytest
 
-from odfdist.runtime.launch import free_port
+from odfdist.runtime.run.launch import free_port
 
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 if not (CHROMIUM and CHROMEDRIVER):
@@ -101,7 +101,7 @@ def test_the_state_is_strict_json_where_a_value_is_unknown():
     JSON.parse takes no NaN."""
     import json as json_module
 
-    from odfdist.runtime.dashboard import DashboardState
+    from odfdist.runtime.services.dashboard import DashboardState
 
     state = DashboardState(run_id="r", mode="fixed", steps=10, rate_hz=10.0, state_names=["a", "b"],
                            measurement_names=["z"], state_units={}, subsystems={}, bench_path=None)

@@ -10,11 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from odfdist.runtime import launch as launch_module
-from odfdist.runtime import wire
-from odfdist.runtime.keys import sender_fits
-from odfdist.runtime.launch import child_processes
-from odfdist.runtime.spec import LaunchSpec, RunSpec
+from odfdist.runtime.run import launch as launch_module
+from odfdist.runtime.transport import wire
+from odfdist.runtime.transport.keys import sender_fits
+from odfdist.runtime.run.launch import child_processes
+from odfdist.runtime.run.spec import LaunchSpec, RunSpec
 
 KEY = bytes(range(32))
 
@@ -143,7 +143,7 @@ def test_a_subsystem_alive_but_making_no_progress_is_restarted_under_restart(tmp
 def test_a_query_refusal_is_acted_on_only_when_it_verifies():
     """The coordinator's refusal of a query (a subsystem index the run lacks) is tagged under the run's
     key; a refusal anyone else sends is not taken as the coordinator's."""
-    from odfdist.runtime.service import Service, refusal_payload
+    from odfdist.runtime.transport.service import Service, refusal_payload
 
     svc = Service("subsystem-5", "r", session=None, key=KEY)
     text = "--index: 5 is not a subsystem of run 'r' (it has 2: 1 .. 2)"

@@ -133,9 +133,9 @@ def test_launch_prints_the_dashboard_address_for_any_port_and_removes_its_tempor
 
 
 def test_the_progress_reader_follows_the_coordinator_log(tmp_path):
-    from odfdist.runtime.launch import Proc, Progress
+    from odfdist.runtime.run.launch import Proc, Progress
 
-    from odfdist.runtime.events import DashboardEvent, ProgressEvent, event_line
+    from odfdist.runtime.run.events import DashboardEvent, ProgressEvent, event_line
 
     log = tmp_path / "coordinator.log"
     second = event_line(ProgressEvent(4, 10, "running"))

@@ -11,11 +11,11 @@ import time
 import numpy as np
 import pytest
 
-from odfdist.runtime import wire
-from odfdist.runtime.keys import Keys
-from odfdist.runtime.launch import LaunchSpec, check_run_plan, child_processes
-from odfdist.runtime.linkkeys import KeyRing, key_rings, link_key, run_links
-from odfdist.runtime.spec import RunSpec
+from odfdist.runtime.transport import wire
+from odfdist.runtime.transport.keys import Keys
+from odfdist.runtime.run.launch import LaunchSpec, check_run_plan, child_processes
+from odfdist.runtime.transport.linkkeys import KeyRing, key_rings, link_key, run_links
+from odfdist.runtime.run.spec import RunSpec
 
 MASTER = bytes(range(32))
 CHAIN = "chain:n=60,k=3"   # three subsystems in a row: 1-2 and 2-3 exchange, 1 and 3 do not
@@ -90,7 +90,7 @@ def test_a_compromised_subsystem_cannot_forge_on_other_links():
 
 def test_a_key_ring_file_is_its_service_own(tmp_path, monkeypatch):
     from odfdist.errors import InputError
-    from odfdist.runtime.spec import service_key
+    from odfdist.runtime.transport.options import service_key
 
     _, ring = rings()
     path = tmp_path / "keys-subsystem-1.json"
@@ -112,7 +112,7 @@ def test_a_live_run_rejects_a_compromised_subsystems_forgeries(router, tmp_path)
     and the coordinator's stop, again and again; the run completes exact, the forgeries rejected."""
     import zenoh
 
-    from odfdist.runtime.zconfig import session_config
+    from odfdist.runtime.transport.zconfig import session_config
 
     endpoint, _ = router
     run = "lkadv"

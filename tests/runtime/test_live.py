@@ -20,7 +20,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from odfdist.imu.gradesource import load_grade  # noqa: E402
 from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary  # noqa: E402
 from odfdist.ros2 import IMU_TYPE, Attachment, RosTopic, ned_orientation  # noqa: E402
-from odfdist.runtime.zconfig import session_config  # noqa: E402
+from odfdist.runtime.transport.zconfig import session_config  # noqa: E402
 
 COARSE_S, DURATION_S, SEED = 20.0, 36.0, 2
 PLACE = ["--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"]
@@ -130,7 +130,7 @@ def test_gaps_and_payloads_that_are_not_imu_are_named(router):
     """A subscription reports a gap in rmw_zenoh's sequence numbers (never filling it) and counts a
     payload that is not a sensor_msgs/Imu with its reason, acting on neither."""
     from odfdist.ros2 import ImuMessage, parse_stream
-    from odfdist.runtime.rostopic import ImuStream, RosPublisher
+    from odfdist.runtime.transport.rostopic import ImuStream, RosPublisher
 
     endpoint, _ = router
     stream = parse_stream("ros2:/imu/gappy", "--imu")

@@ -13,9 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from odfdist.runtime import wire
-from odfdist.runtime.keys import Keys
-from odfdist.runtime.zconfig import session_config
+from odfdist.runtime.transport import wire
+from odfdist.runtime.transport.keys import Keys
+from odfdist.runtime.transport.zconfig import session_config
 
 from .test_launch import processes_with
 
@@ -205,7 +205,7 @@ def test_ten_thousand_malformed_messages_do_not_crash_or_corrupt_a_live_run(rout
         while not all(t.pub.matching_status.matching for t in targets):  # the subscribers are known
             assert time.monotonic() < deadline, "the run's subscribers never matched the injecting publishers"
             time.sleep(0.05)
-        from odfdist.runtime.linkkeys import key_rings, run_links
+        from odfdist.runtime.transport.linkkeys import key_rings, run_links
 
         rings = key_rings(KEY, "bad1", run_links(2, {1: {2}, 2: {1}}))
         senders = {keys.exchange(1, 2): "subsystem-2", keys.measurement: "source", keys.exchange(2, 1): "subsystem-1"}
@@ -240,7 +240,7 @@ def test_router_crash_pauses_the_run_and_it_resumes_exactly(tmp_path):
     proc = start_launch("rcrash", tmp_path, "--duration-s", "40", "--speed", "5", "--restart",
                         "--zenoh-mode", "client")
     pid_of("rcrash", "subsystem --run-id rcrash")  # the run is up
-    from odfdist.runtime.launch import child_processes
+    from odfdist.runtime.run.launch import child_processes
     router_pid = next((p for p, cmd in child_processes(proc.pid).items() if " router --listen " in cmd), None)
     assert router_pid is not None
     time.sleep(2.0)

@@ -1,4 +1,4 @@
-"""The benchmark-only step timeline (runtime/steptrace.py, benchmarks/timeline.py): nothing recorded
+"""The benchmark-only step timeline (runtime/transport/steptrace.py, benchmarks/timeline.py): nothing recorded
 unless asked, bounded when asked, and on a live lock-step run (real processes, real Zenoh) a
 timeline whose every message is encoded, delivered, checked and taken in that order and whose
 step completes after the estimates it contracts."""
@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from odfdist.errors import InputError
-from odfdist.runtime import steptrace
-from odfdist.runtime.steptrace import TRACE_ENV, StepTrace
+from odfdist.runtime.transport import steptrace
+from odfdist.runtime.transport.steptrace import TRACE_ENV, StepTrace
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -6,10 +6,10 @@ import pytest
 
 from odfdist.filters.distributed import build_subsystem, plan_parts
 from odfdist.filters.gains import solve_or_explain
-from odfdist.runtime import wire
-from odfdist.runtime.runconfig import SubsystemSetup, subsystem_configs
-from odfdist.runtime.spec import RunSpec
-from odfdist.runtime.subsystem import solve_gain
+from odfdist.runtime.transport import wire
+from odfdist.runtime.run.runconfig import SubsystemSetup, subsystem_configs
+from odfdist.runtime.run.spec import RunSpec
+from odfdist.runtime.services.subsystem import solve_gain
 
 
 def received(parts, config, index):
@@ -69,10 +69,10 @@ def test_a_configuration_whose_blocks_do_not_fit_is_rejected_naming_the_field():
 SUBSYSTEM_LIFE = """
 import json, sys
 import numpy as np
-import odfdist.cli, odfdist.runtime.subsystem
-from odfdist.runtime import wire
-from odfdist.runtime.runconfig import SubsystemSetup
-from odfdist.runtime.subsystem import prepare_own_gain, solve_gain
+import odfdist.cli, odfdist.runtime.services.subsystem
+from odfdist.runtime.transport import wire
+from odfdist.runtime.run.runconfig import SubsystemSetup
+from odfdist.runtime.services.subsystem import prepare_own_gain, solve_gain
 
 setup = SubsystemSetup.from_message(wire.decode(open(sys.argv[1], "rb").read(), run="r"))
 f = setup.filter
@@ -118,8 +118,8 @@ def test_a_subsystem_loads_scipy_only_to_solve_a_small_are(system, mode, lapack,
 def two_subsystems():
     """The paper scenario's two time-varying subsystem services, each on a Service whose puts are
     recorded, and a source's Service to encode measurements."""
-    from odfdist.runtime.service import RecordedPuts, Service
-    from odfdist.runtime.subsystem import SubsystemService
+    from odfdist.runtime.transport.service import RecordedPuts, Service
+    from odfdist.runtime.services.subsystem import SubsystemService
 
     config = RunSpec(mode="time-varying", duration_s=10.0).config()
     parts = plan_parts(config.system.scaled(), config.subsystems, "time-varying", config.rate_hz)
@@ -147,7 +147,7 @@ def test_estimates_wait_for_a_bundle_only_while_measurements_are_queued():
     """Lock-step (no next measurement here): the estimate goes out at once, before the exchanges.
     Queued measurements: the estimates of BUNDLE_STEPS steps go out as one bundle, whose messages
     are each step's estimate; the exchanges go out every step, alone."""
-    from odfdist.runtime.subsystem import BUNDLE_STEPS
+    from odfdist.runtime.services.subsystem import BUNDLE_STEPS
 
     config, subs = two_subsystems()
     rng = np.random.default_rng(1)

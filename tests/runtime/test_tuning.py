@@ -1,4 +1,4 @@
-"""Process settings for timed work (runtime/tuning.py): each does what it says, and no more."""
+"""Process settings for timed work (runtime/services/tuning.py): each does what it says, and no more."""
 
 import os
 import subprocess
@@ -8,7 +8,7 @@ import threading
 import pytest
 from threadpoolctl import threadpool_info
 
-from odfdist.runtime.tuning import (
+from odfdist.runtime.services.tuning import (
     batch_scheduling,
     blas_threads,
     heap_for_large_arrays,
@@ -47,7 +47,7 @@ def test_batch_scheduling_applies_to_the_calling_thread_only():
 @linux_only
 def test_pin_to_cpu_in_a_child_process():
     cpu = max(os.sched_getaffinity(0))
-    code = ("import os; from odfdist.runtime.tuning import pin_to_cpu, heap_for_large_arrays; "
+    code = ("import os; from odfdist.runtime.services.tuning import pin_to_cpu, heap_for_large_arrays; "
             f"pin_to_cpu({cpu}); print(sorted(os.sched_getaffinity(0)), heap_for_large_arrays())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == [f"[{cpu}]", "True"]

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from odfdist.runtime import wire
+from odfdist.runtime.transport import wire
 
 
 def exchange(**override):
@@ -261,7 +261,7 @@ def test_a_bundle_is_its_documented_layout_and_gives_back_each_message():
 def test_no_message_is_taken_for_a_bundle(body, key):
     """Whatever the seal (none, the shared key, a key ring), a message's first byte is never the
     bundle's mark: the receiver cannot mistake one for the other."""
-    from odfdist.runtime.linkkeys import key_rings, run_links
+    from odfdist.runtime.transport.linkkeys import key_rings, run_links
 
     if key == "ring":
         key = key_rings(bytes(range(32)), "run1", run_links(2, {1: {2}, 2: {1}}))["source"]

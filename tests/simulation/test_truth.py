@@ -6,7 +6,7 @@ import pytest
 
 from odfdist.errors import InputError
 from odfdist.model.discretize import discretize
-from odfdist.runtime.spec import RunSpec
+from odfdist.runtime.run.spec import RunSpec
 from odfdist.simulation.truth import TruthSimulator
 
 

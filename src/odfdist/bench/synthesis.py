@@ -25,7 +25,7 @@ Each timing is the minimum, median and maximum over ``repeats``, every timed run
 ``WARMUPS`` untimed ones of the same path, the sequential and parallel ODF in alternating
 rounds; ratios use medians and sit beside the cubic-cost model (n^3 against max n_i^3 for
 the critical path, against sum n_i^3 for the sequential ODF).  The process settings of
-:mod:`odfdist.runtime.tuning` apply unless ``tuned=False`` (``--untuned``).
+:mod:`odfdist.runtime.services.tuning` apply unless ``tuned=False`` (``--untuned``).
 """
 
 from __future__ import annotations
@@ -53,10 +53,10 @@ from ..model.chain import chain_decompositions, oscillator_chain
 from ..model.discretize import discretize
 from ..model.scenario import load_scenario
 from ..model.system import LinearStochasticSystem
-from ..runtime import wire
-from ..runtime.service import Received
-from ..runtime.spec import RUN_KEY_ENV
-from ..runtime.tuning import blas_threads, heap_for_large_arrays
+from ..runtime.transport import wire
+from ..runtime.transport.service import Received
+from ..runtime.transport.options import RUN_KEY_ENV
+from ..runtime.services.tuning import blas_threads, heap_for_large_arrays
 
 log = logging.getLogger("odfdist")
 
@@ -182,10 +182,10 @@ class WorkerPool:
     def __init__(self, k: int, log_dir: Path, zenoh_mode: str | None = None, tuned: bool = True) -> None:
         import zenoh
 
-        from ..runtime.keys import Keys, subsystem_name
-        from ..runtime.launch import ONE_BLAS_THREAD, Cluster, free_port, wait_for_port
-        from ..runtime.service import Service
-        from ..runtime.zconfig import session_config
+        from ..runtime.transport.keys import Keys, subsystem_name
+        from ..runtime.run.launch import ONE_BLAS_THREAD, Cluster, free_port, wait_for_port
+        from ..runtime.transport.service import Service
+        from ..runtime.transport.zconfig import session_config
 
         self.k = k
         self.run = f"b{secrets.token_hex(5)}"

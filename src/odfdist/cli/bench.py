@@ -85,6 +85,6 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default="out/bench", help="where bench.json and speedup.png go")
     p.add_argument("--zenoh-mode", choices=["peer", "client"], default=None, help="the workers' Zenoh mode")
     p.add_argument("--untuned", action="store_true",
-                   help="leave out the process settings of runtime/tuning.py (for comparison)")
+                   help="leave out the process settings of runtime/services/tuning.py (for comparison)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)

@@ -6,17 +6,9 @@ import argparse
 import sys
 
 from ..model.checks import check_int
-from ..runtime.spec import (
-    LOG_LEVELS,
-    DashboardSpec,
-    ImuSpec,
-    LaunchSpec,
-    RunSpec,
-    ServiceOptions,
-    parse_check,
-    service_key,
-)
-from ..runtime.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
+from ..runtime.run.spec import DashboardSpec, ImuSpec, LaunchSpec, RunSpec, parse_check
+from ..runtime.transport.options import LOG_LEVELS, ServiceOptions, service_key
+from ..runtime.transport.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
     STATES_HELP,
     Formatter,
@@ -115,7 +107,7 @@ def decomposition_for(args) -> str:
 
 # ---------------------------------------------------------------- services
 def cmd_router(args) -> int:
-    from ..runtime import router
+    from ..runtime.services import router
 
     listen = split_endpoints(args.listen)
     check_endpoints("--listen", listen)
@@ -123,7 +115,7 @@ def cmd_router(args) -> int:
 
 
 def cmd_source(args) -> int:
-    from ..runtime import source
+    from ..runtime.services import source
 
     recorded = source.read_recorded(args.from_file) if args.from_file else None
     live = None
@@ -135,14 +127,14 @@ def cmd_source(args) -> int:
 
 
 def cmd_subsystem(args) -> int:
-    from ..runtime import subsystem
+    from ..runtime.services import subsystem
 
     return subsystem.main(service_options(args, f"subsystem-{args.index}"), subsystem.SubsystemSpec(args.index, args.gains_only,
                                                                           args.tuning == "on", args.cpu))
 
 
 def cmd_coordinator(args, parser: argparse.ArgumentParser) -> int:
-    from ..runtime import coordinator
+    from ..runtime.services import coordinator
 
     options = service_options(args, "coordinator")
     if args.spec:
@@ -169,7 +161,7 @@ def launch_spec(args) -> LaunchSpec:
 
 
 def cmd_launch(args) -> int:
-    from ..runtime.launch import launch
+    from ..runtime.run.launch import launch
 
     spec = launch_spec(args)
     report = launch(spec, on_step=progress_bar("run"), on_notice=lambda line: print(line, file=sys.stderr))
@@ -184,7 +176,7 @@ def write_key_rings(out, run_id: str, subsystems: int) -> None:
     import os
     import secrets
 
-    from ..runtime.linkkeys import key_rings, run_links
+    from ..runtime.transport.linkkeys import key_rings, run_links
 
     for name, ring in key_rings(secrets.token_bytes(32), run_id, run_links(subsystems)).items():
         path = out / f"keys-{name}.json"
@@ -196,8 +188,8 @@ def write_key_rings(out, run_id: str, subsystems: int) -> None:
 def cmd_make_certs(args) -> int:
     from pathlib import Path
 
-    from ..runtime.keys import check_run_id
-    from ..runtime.security import make_test_pki, secure_configs
+    from ..runtime.transport.keys import check_run_id
+    from ..runtime.transport.security import make_test_pki, secure_configs
 
     check_run_id(args.run_id, "--run-id")
     for option, endpoint in (("--listen", args.listen), ("--connect", args.connect)):
@@ -366,7 +358,7 @@ def add_service_commands(sub) -> None:
     p.add_argument("--gains-only", action="store_true",
                    help="join no run: solve the gain requests of odfdist bench (the same solve as a run's gain phase)")
     p.add_argument("--tuning", choices=["on", "off"], default="off",
-                   help="large temporaries on the C heap, SCHED_BATCH for the solving thread (runtime/tuning.py)")
+                   help="large temporaries on the C heap, SCHED_BATCH for the solving thread (runtime/services/tuning.py)")
     p.add_argument("--cpu", type=int, default=None, help="run on this CPU only (Linux affinity)")
     p.set_defaults(func=cmd_subsystem)
 

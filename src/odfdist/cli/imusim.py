@@ -68,10 +68,10 @@ def publish(args) -> int:
     from ..imu.log import read_log
     from ..model.checks import check_number
     from ..ros2 import parse_stream
-    from ..runtime.rostopic import publish_log
-    from ..runtime.service import open_service
-    from ..runtime.spec import ServiceOptions
-    from ..runtime.zconfig import split_endpoints
+    from ..runtime.transport.rostopic import publish_log
+    from ..runtime.transport.service import open_service
+    from ..runtime.transport.options import ServiceOptions
+    from ..runtime.transport.zconfig import split_endpoints
 
     stream = parse_stream(args.publish, "--publish", args.ros_keys, args.ros_domain)
     check_number(args.speed, "--speed", minimum=0)
