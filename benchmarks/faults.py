@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from odfdist.runtime.run.launch import child_processes as children
+from odfdist.runtime.run.processes import child_processes as children
 
 
 def run(name: str, kill: str | None, extra=(), env=None) -> dict:

@@ -196,7 +196,7 @@ def round_trip_ms(samples: int = 2000) -> dict:
     import zenoh
 
     from odfdist.runtime.transport import wire
-    from odfdist.runtime.run.launch import free_port, wait_for_port
+    from odfdist.runtime.run.processes import free_port, wait_for_port
     from odfdist.runtime.transport.service import Received, Service
     from odfdist.runtime.transport.zconfig import session_config
 

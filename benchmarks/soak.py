@@ -36,7 +36,8 @@ import time
 from pathlib import Path
 
 from odfdist.runtime.run.events import LatencyEvent, parse_event
-from odfdist.runtime.run.launch import child_processes, launch
+from odfdist.runtime.run.launch import launch
+from odfdist.runtime.run.processes import child_processes
 from odfdist.runtime.run.spec import LaunchSpec, RunSpec
 
 FLAT = 0.10                     # last tenth within 10 % of the second tenth

@@ -26,7 +26,8 @@ from odfdist.runtime.transport import wire
 from odfdist.runtime.services.coordinator import Coordinator
 from odfdist.runtime.transport.keys import Keys
 from odfdist.runtime.run.runconfig import SubsystemSetup, subsystem_configs
-from odfdist.runtime.transport.service import RecordedPuts, Received, Service
+from odfdist.runtime.transport.faults import RecordedPuts
+from odfdist.runtime.transport.service import Received, Service
 from odfdist.runtime.run.spec import RunSpec
 from odfdist.runtime.transport.steptrace import StepTrace
 

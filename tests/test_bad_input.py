@@ -197,7 +197,7 @@ def test_a_subsystem_killed_without_restart_is_named_with_the_signal(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "odfdist", "launch", "--duration-s", "600", "--speed", "1",
                              "--run-id", "killme", "--log-dir", str(tmp_path)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    from odfdist.runtime.run.launch import child_processes
+    from odfdist.runtime.run.processes import child_processes
 
     deadline = time.monotonic() + 60
     victim = None

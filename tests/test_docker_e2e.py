@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from odfdist.runtime.run.launch import free_port
+from odfdist.runtime.run.processes import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKER = ROOT / "docker"

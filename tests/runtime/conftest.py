@@ -1,6 +1,6 @@
 import pytest
 
-from odfdist.runtime.run.launch import Cluster, free_port, wait_for_port
+from odfdist.runtime.run.processes import Cluster, free_port, wait_for_port
 
 
 @pytest.fixture

@@ -14,7 +14,7 @@ import numpy as np
 
 from odfdist.runtime.transport import wire
 from odfdist.runtime.transport.keys import Keys
-from odfdist.runtime.run.launch import child_processes
+from odfdist.runtime.run.processes import child_processes
 from odfdist.runtime.transport.zconfig import session_config
 
 

@@ -9,7 +9,7 @@ import urllib.request
 
 import pytest
 
-from odfdist.runtime.run.launch import free_port
+from odfdist.runtime.run.processes import free_port
 
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 if not (CHROMIUM and CHROMEDRIVER):

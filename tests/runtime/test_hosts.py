@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from odfdist.runtime.run.launch import Cluster
+from odfdist.runtime.run.processes import Cluster
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
                                 reason="needs root and iproute2 for network namespaces")

@@ -13,7 +13,7 @@ import pytest
 from odfdist.runtime.run import launch as launch_module
 from odfdist.runtime.transport import wire
 from odfdist.runtime.transport.keys import sender_fits
-from odfdist.runtime.run.launch import child_processes
+from odfdist.runtime.run.processes import child_processes
 from odfdist.runtime.run.spec import LaunchSpec, RunSpec
 
 KEY = bytes(range(32))

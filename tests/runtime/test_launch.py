@@ -133,7 +133,8 @@ def test_launch_prints_the_dashboard_address_for_any_port_and_removes_its_tempor
 
 
 def test_the_progress_reader_follows_the_coordinator_log(tmp_path):
-    from odfdist.runtime.run.launch import Proc, Progress
+    from odfdist.runtime.run.launch import Progress
+    from odfdist.runtime.run.processes import Proc
 
     from odfdist.runtime.run.events import DashboardEvent, ProgressEvent, event_line
 

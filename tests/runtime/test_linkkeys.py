@@ -13,7 +13,8 @@ import pytest
 
 from odfdist.runtime.transport import wire
 from odfdist.runtime.transport.keys import Keys
-from odfdist.runtime.run.launch import LaunchSpec, check_run_plan, child_processes
+from odfdist.runtime.run.launch import LaunchSpec, check_run_plan
+from odfdist.runtime.run.processes import child_processes
 from odfdist.runtime.transport.linkkeys import KeyRing, key_rings, link_key, run_links
 from odfdist.runtime.run.spec import RunSpec
 

@@ -240,7 +240,7 @@ def test_router_crash_pauses_the_run_and_it_resumes_exactly(tmp_path):
     proc = start_launch("rcrash", tmp_path, "--duration-s", "40", "--speed", "5", "--restart",
                         "--zenoh-mode", "client")
     pid_of("rcrash", "subsystem --run-id rcrash")  # the run is up
-    from odfdist.runtime.run.launch import child_processes
+    from odfdist.runtime.run.processes import child_processes
     router_pid = next((p for p, cmd in child_processes(proc.pid).items() if " router --listen " in cmd), None)
     assert router_pid is not None
     time.sleep(2.0)

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from odfdist.cli import main
-from odfdist.runtime.run.launch import Cluster, free_port, wait_for_port
+from odfdist.runtime.run.processes import Cluster, free_port, wait_for_port
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 

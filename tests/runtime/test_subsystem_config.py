@@ -9,7 +9,7 @@ from odfdist.filters.gains import solve_or_explain
 from odfdist.runtime.transport import wire
 from odfdist.runtime.run.runconfig import SubsystemSetup, subsystem_configs
 from odfdist.runtime.run.spec import RunSpec
-from odfdist.runtime.services.subsystem import solve_gain
+from odfdist.runtime.services.subsystemgains import solve_gain
 
 
 def received(parts, config, index):
@@ -72,7 +72,7 @@ import numpy as np
 import odfdist.cli, odfdist.runtime.services.subsystem
 from odfdist.runtime.transport import wire
 from odfdist.runtime.run.runconfig import SubsystemSetup
-from odfdist.runtime.services.subsystem import prepare_own_gain, solve_gain
+from odfdist.runtime.services.subsystemgains import prepare_own_gain, solve_gain
 
 setup = SubsystemSetup.from_message(wire.decode(open(sys.argv[1], "rb").read(), run="r"))
 f = setup.filter
@@ -118,7 +118,8 @@ def test_a_subsystem_loads_scipy_only_to_solve_a_small_are(system, mode, lapack,
 def two_subsystems():
     """The paper scenario's two time-varying subsystem services, each on a Service whose puts are
     recorded, and a source's Service to encode measurements."""
-    from odfdist.runtime.transport.service import RecordedPuts, Service
+    from odfdist.runtime.transport.faults import RecordedPuts
+    from odfdist.runtime.transport.service import Service
     from odfdist.runtime.services.subsystem import SubsystemService
 
     config = RunSpec(mode="time-varying", duration_s=10.0).config()

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..transport.keys import subsystem_name
-from ..transport.service import max_rss_mb, rss_mb
+from ..transport.processstats import max_rss_mb, rss_mb
 from ..run.spec import check_label
 
 

@@ -37,7 +37,8 @@ from ...model.discretize import discretize
 from ...simulation.truth import TruthSimulator
 from ..transport import wire
 from ..run.runconfig import RunConfig
-from ..transport.service import Received, Service, ServiceError, SteppingCpu, max_rss_mb, open_service, rss_mb
+from ..transport.processstats import SteppingCpu, max_rss_mb, rss_mb
+from ..transport.service import Received, Service, ServiceError, open_service
 from ..run.spec import ImuSpec
 from ..transport.options import ServiceOptions
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from ...errors import InputError
 from ..run.runconfig import RunConfig
-from ..transport.service import Reservoir
+from ..transport.processstats import Reservoir
 
 
 @dataclass

@@ -13,7 +13,6 @@ import logging
 import math
 import os
 import queue
-import random
 import signal
 import sys
 import threading
@@ -27,6 +26,7 @@ from ...errors import OdfdistError
 from . import wire
 from .keys import Keys, sender_fits
 from .options import ServiceOptions
+from .faults import FaultInjector
 from .steptrace import StepTrace
 
 log = logging.getLogger("odfdist")
@@ -76,64 +76,6 @@ InboxItem = Received | LivelinessChange
 
 class ServiceError(OdfdistError):
     """A service cannot go on; the message says why (exit status 1)."""
-
-
-class FaultInjector:
-    """Test-only network faults on a service's outgoing messages, from the environment.
-
-    ODFDIST_FAULT_DROP, ODFDIST_FAULT_DUPLICATE, ODFDIST_FAULT_DELAY: ``type=probability`` lists
-    (``exchange=0.05,estimate=0.02``); a delayed message is sent after the next one (reordering).
-    ODFDIST_FAULT_SEED seeds the draws (with the service name).  Unset: no faults.
-    """
-
-    def __init__(self, service: str) -> None:
-        import random
-
-        def parse(var: str) -> dict[str, float]:
-            out = {}
-            for item in filter(None, (p.strip() for p in os.environ.get(var, "").split(","))):
-                kind, _, prob = item.partition("=")
-                try:
-                    out[kind] = float(prob)
-                except ValueError:
-                    raise ServiceError(f"{var}: {item!r} is not TYPE=PROBABILITY") from None
-            return out
-
-        self.drop = parse("ODFDIST_FAULT_DROP")
-        self.duplicate = parse("ODFDIST_FAULT_DUPLICATE")
-        self.delay = parse("ODFDIST_FAULT_DELAY")
-        self.active = bool(self.drop or self.duplicate or self.delay)
-        self.rng = random.Random(f"{os.environ.get('ODFDIST_FAULT_SEED', '0')}/{service}")
-        self.held: list[tuple] = []
-        self.counts = Counter()
-
-    def plan(self, msg_type: str) -> str:
-        """'send', 'drop', 'duplicate' or 'delay' for one outgoing message."""
-        for action, table in (("drop", self.drop), ("duplicate", self.duplicate), ("delay", self.delay)):
-            if self.rng.random() < table.get(msg_type, 0.0):
-                self.counts[action] += 1
-                return action
-        return "send"
-
-
-class RecordedPuts:
-    """Stands for a Zenoh session where a service runs in process (benchmarks/step_compute.py, the
-    tests): its publishers keep every put, ``puts`` [(key, payload)], and nothing is sent."""
-
-    def __init__(self) -> None:
-        self.puts: list[tuple[str, bytes]] = []
-
-    def declare_publisher(self, key: str, **_) -> "_RecordingPublisher":
-        return _RecordingPublisher(key, self.puts)
-
-
-@dataclass(frozen=True)
-class _RecordingPublisher:
-    key: str
-    puts: list
-
-    def put(self, payload) -> None:
-        self.puts.append((self.key, bytes(payload)))
 
 
 class Service:
@@ -468,81 +410,3 @@ def open_service(service: str, options: ServiceOptions, *, log_name: str | None 
                                        f"within {ROUTER_WAIT_S:g} s: is the router running there?")
                 time.sleep(0.05)
         yield session, stop
-
-
-def _proc_status_mb(field: str) -> float | None:
-    """A memory figure of /proc/self/status (kB there), MB; None off Linux."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as status:
-            for line in status:
-                if line.startswith(field + ":"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return None
-
-
-def max_rss_mb() -> float:
-    """This process's peak resident memory, MB: VmHWM, which starts afresh with the program
-    (getrusage's ru_maxrss is kept across exec, so a service started by a big launch process
-    would report launch's peak), else getrusage where there is no /proc."""
-    peak = _proc_status_mb("VmHWM")
-    if peak is not None:
-        return peak
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-def rss_mb() -> float | None:
-    """This process's resident memory now, MB (VmRSS; None off Linux)."""
-    return _proc_status_mb("VmRSS")
-
-
-class Reservoir:
-    """A uniform sample of at most ``capacity`` of every value added (reservoir sampling, Vitter's
-    algorithm R; every value while fewer have come): bounded memory for per-step figures however
-    long the run.  ``samples`` is the sample, ``seen`` how many values were added."""
-
-    def __init__(self, capacity: int, samples=(), seen: int = 0) -> None:
-        self.capacity = capacity
-        self.samples: list[float] = list(samples)
-        self.seen = seen
-        self._rng = random.Random(0)   # a draw a step: the standard library's costs a third of numpy's
-
-    def add(self, value: float) -> None:
-        self.seen += 1
-        if len(self.samples) < self.capacity:
-            self.samples.append(value)
-        else:
-            j = self._rng.randrange(self.seen)
-            if j < self.capacity:
-                self.samples[j] = value
-
-
-class SteppingCpu:
-    """This process's CPU time (every thread: its loop, Zenoh's, the callbacks'), s, while it steps:
-    from :meth:`begin` (its first step) to the last :meth:`mark`, with the steps done in between, so
-    that the report can put every process's CPU a step side by side (runreport.cpu_fields)."""
-
-    def __init__(self) -> None:
-        self.first_s: float | None = None
-        self.last_s = 0.0
-        self.from_step = 0   # the run's steps done when this process began (a restarted one's are more)
-        self.steps = 0
-
-    def begin(self, done: int) -> None:
-        """The first step begins, ``done`` of the run's steps done before it (later calls: nothing)."""
-        if self.first_s is None:
-            self.first_s = self.last_s = time.process_time()
-            self.from_step = done
-
-    def mark(self, done: int) -> None:
-        """``done`` of the run's steps are done now."""
-        if self.first_s is not None:
-            self.last_s, self.steps = time.process_time(), done - self.from_step
-
-    def figures(self) -> dict:
-        """{"stepping_cpu_s", "stepping_steps"} for a service's final status."""
-        return {"stepping_cpu_s": self.last_s - self.first_s if self.first_s is not None else None,
-                "stepping_steps": self.steps}

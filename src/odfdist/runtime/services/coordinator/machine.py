@@ -24,7 +24,8 @@ from ..gainphase import GainEvent, GainOutcome, GainPhase
 from ...transport.keys import Keys, sender_index
 from ...run.runconfig import RunConfig
 from ..savedstate import StateFile
-from ...transport.service import LivelinessChange, Received, Rejected, SteppingCpu
+from ...transport.processstats import SteppingCpu
+from ...transport.service import LivelinessChange, Received, Rejected
 from ...run.spec import RunSpec
 from ..steprecords import check_record_size
 from ...transport.steptrace import StepTrace
