@@ -41,7 +41,7 @@ from odfdist.runtime.run.processes import child_processes
 from odfdist.runtime.run.spec import LaunchSpec, RunSpec
 
 FLAT = 0.10                     # last tenth within 10 % of the second tenth
-P99_FACTOR = 1.5                # the windows' p99 latency: last tenth's within this factor of the second tenth's
+P99_FACTOR = 1.5                # the windows' p99 (and median) latency: last tenth's within this factor of the second tenth's
 LOG_BYTES_PER_WINDOW = 8192     # progress lines only: about 60 bytes, twice a second
 EXACT = 1e-9
 
@@ -129,13 +129,14 @@ def verdict(samples: list[dict], windows: list[dict], report: dict) -> dict:
             growth <= LOG_BYTES_PER_WINDOW
         checks[name] = {"ok": ok, "rss_mb_second_tenth": rss2, "rss_mb_last_tenth": rss10, "fds_second_tenth": fd2,
                         "fds_last_tenth": fd10, "log_bytes_end": logs[-1], "log_growth_max_per_window": growth}
-    p99 = [w["p99_ms"] for w in windows]
-    if len(p99) >= 10:
-        second, last = tenths(p99)
-        checks["p99_latency"] = {"ok": last <= P99_FACTOR * second, "second_tenth_ms": second, "last_tenth_ms": last,
-                                 "windows": len(p99)}
-    else:
-        checks["p99_latency"] = {"ok": False, "why": f"{len(p99)} latency windows (at least 10 needed)"}
+    for check, key in (("median_latency", "median_ms"), ("p99_latency", "p99_ms")):
+        series = [w[key] for w in windows]
+        if len(series) >= 10:
+            second, last = tenths(series)
+            checks[check] = {"ok": last <= P99_FACTOR * second, "second_tenth_ms": second, "last_tenth_ms": last,
+                             "windows": len(series)}
+        else:
+            checks[check] = {"ok": False, "why": f"{len(series)} latency windows (at least 10 needed)"}
     rel = report.get("max_rel_diff")
     every = report["check"]["every"]
     wanted = report["steps"] if every == "every" else -(-report["steps"] // int(every))
@@ -180,7 +181,7 @@ def table(result: dict) -> str:
     for name, c in result["verdict"]["checks"].items():
         if "why" in c:
             lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: {c['why']}")
-        elif name == "p99_latency":
+        elif name in ("median_latency", "p99_latency"):
             lines.append(f"  {name:<14} {'ok' if c['ok'] else 'FAIL'}: second tenth {c['second_tenth_ms']:.3f} ms, "
                          f"last tenth {c['last_tenth_ms']:.3f} ms ({c['windows']} windows)")
         elif name == "exact":
