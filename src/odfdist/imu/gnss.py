@@ -1,0 +1,186 @@
+"""A GNSS log beside an IMU log: position and NED velocity over time, with their 1 sigma, checked.
+
+The csv (time on the IMU's clock) has the header ``time (s), lat (deg), lon (deg), height (m),
+vel_n (m/s), vel_e (m/s), vel_d (m/s)`` and optionally ``sigma_pos (m)`` and ``sigma_vel (m/s)``
+(each row's 1 sigma, per axis); without them every row takes the figures given
+(``sigma_pos_m``, ``sigma_vel_m_s``) or DEFAULT_SIGMA_POS_M and DEFAULT_SIGMA_VEL_M_S.
+
+What a receiver's log gets wrong is refused in one line naming the row, its time and the value:
+a row without a fix (a position or velocity not a number), stamps out of order or repeated, a
+gap longer than GAP_FACTOR intervals, and a position that moves other than its velocity says
+(over one interval: a jump; over spans of CONSISTENCY_SPAN_S: a velocity that is not the
+position's derivative), in metres north, east, down by the meridian and prime-vertical radii of
+WGS-84, beyond CONSISTENCY_SIGMAS of what the two sigmas allow (:func:`check_consistency`).
+
+The first part of alignment in motion aided by GNSS (not yet wired to a command).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.earth import WGS84_A_M, WGS84_E2
+
+COLUMNS = ("time (s)", "lat (deg)", "lon (deg)", "height (m)", "vel_n (m/s)", "vel_e (m/s)", "vel_d (m/s)")
+SIGMA_COLUMNS = ("sigma_pos (m)", "sigma_vel (m/s)")
+DEFAULT_SIGMA_POS_M = 2.5       # a single-frequency receiver's horizontal 1 sigma, m
+DEFAULT_SIGMA_VEL_M_S = 0.1     # its Doppler velocity's 1 sigma, m/s
+GAP_FACTOR = 5.0                # an interval this many times the median one is a gap
+CONSISTENCY_SIGMAS = 6.0        # a position step beyond this many sigmas of its velocity's is a jump
+
+
+def principal_radii_m(lat_deg: np.ndarray, height_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M + h, N + h), m: the meridian and prime-vertical radii of curvature of WGS-84 at the
+    latitudes (deg), plus the heights (m) (Groves, Principles of GNSS, Inertial and Multisensor
+    Integrated Navigation Systems, eqs. 2.105, 2.106)."""
+    s2 = np.sin(np.radians(lat_deg)) ** 2
+    root = np.sqrt(1.0 - WGS84_E2 * s2)
+    return WGS84_A_M * (1.0 - WGS84_E2) / root ** 3 + height_m, WGS84_A_M / root + height_m
+
+
+@dataclass(frozen=True)
+class GnssLog:
+    """time_s (N,) s on the IMU's clock; lat_deg, lon_deg (N,) deg; height_m (N,) m; vel_ned_m_s
+    (N, 3); sigma_pos_m, sigma_vel_m_s (N,) each row's 1 sigma per axis (from the log, or the
+    figures given: ``sigma_source``)."""
+
+    source: str
+    time_s: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    height_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    sigma_pos_m: np.ndarray
+    sigma_vel_m_s: np.ndarray
+    sigma_source: str
+
+    @property
+    def fixes(self) -> int:
+        return len(self.time_s)
+
+    def displacement_ned_m(self) -> np.ndarray:
+        """(N - 1, 3) m: each interval's position change north, east, down (at the mean latitude and
+        height of its ends)."""
+        lat_mid = 0.5 * (self.lat_deg[1:] + self.lat_deg[:-1])
+        h_mid = 0.5 * (self.height_m[1:] + self.height_m[:-1])
+        m_h, n_h = principal_radii_m(lat_mid, h_mid)
+        return np.column_stack([np.radians(np.diff(self.lat_deg)) * m_h,
+                                np.radians(np.diff(self.lon_deg)) * n_h * np.cos(np.radians(lat_mid)),
+                                -np.diff(self.height_m)])
+
+
+def read_gnss_csv(path: str | Path, sigma_pos_m: float | None = None, sigma_vel_m_s: float | None = None) -> GnssLog:
+    """Read and check a GNSS csv (the module docstring); the sigmas given replace the defaults
+    where the log has no sigma columns (and are refused where it has)."""
+    p = Path(path)
+    try:
+        with p.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"GNSS log: cannot read {str(path)!r} ({exc})") from None
+    if not rows:
+        raise InputError(f"GNSS log {p}: empty")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"GNSS log {p}: no column {missing[0]!r}; the header needs {', '.join(COLUMNS)}")
+    unknown = [h for h in header if h not in COLUMNS + SIGMA_COLUMNS]
+    if unknown:
+        raise InputError(f"GNSS log {p}: unknown column {unknown[0]!r}; known: {', '.join(COLUMNS + SIGMA_COLUMNS)}")
+    body = rows[1:]
+    if len(body) < 2:
+        raise InputError(f"GNSS log {p}: {len(body)} fix(es); at least 2 needed")
+    table = np.full((len(body), len(header)), np.nan)
+    for r, row in enumerate(body):
+        if len(row) != len(header):
+            raise InputError(f"GNSS log {p}: row {r + 2} has {len(row)} fields, the header {len(header)}")
+        for c, text in enumerate(row):
+            try:
+                table[r, c] = float(text) if text.strip() else math.nan
+            except ValueError:
+                raise InputError(f"GNSS log {p}: row {r + 2}, {header[c]}: {text!r} is not a number") from None
+    col = {h: table[:, i] for i, h in enumerate(header)}
+    t = col["time (s)"]
+    for r in range(len(body)):
+        bad = [h for h in COLUMNS if not math.isfinite(col[h][r])]
+        if bad:
+            raise InputError(f"GNSS log {p}: row {r + 2} (t = {t[r]:g} s): no fix ({bad[0]} is "
+                             f"{body[r][header.index(bad[0])].strip() or 'empty'})")
+    dt = np.diff(t)
+    back = np.flatnonzero(dt <= 0)
+    if back.size:
+        r = int(back[0]) + 1
+        raise InputError(f"GNSS log {p}: row {r + 2}: time {t[r]:g} s after {t[r - 1]:g} s (stamps out of order "
+                         "or repeated)")
+    median = float(np.median(dt))
+    gaps = np.flatnonzero(dt > GAP_FACTOR * median)
+    if gaps.size:
+        r = int(gaps[0])
+        raise InputError(f"GNSS log {p}: a gap of {dt[r]:g} s from {t[r]:g} s (the fixes come every {median:g} s)")
+    bad_lat = np.flatnonzero(np.abs(col["lat (deg)"]) >= 90.0)
+    if bad_lat.size:
+        r = int(bad_lat[0])
+        raise InputError(f"GNSS log {p}: row {r + 2}, lat (deg): {col['lat (deg)'][r]:g} must lie strictly between "
+                         "-90 and 90")
+    has_sigmas = [c for c in SIGMA_COLUMNS if c in header]
+    if has_sigmas and (sigma_pos_m is not None or sigma_vel_m_s is not None):
+        raise InputError(f"sigma_pos_m, sigma_vel_m_s: the log {p} has its own {has_sigmas[0]} column; give one of them")
+    pos_given = DEFAULT_SIGMA_POS_M if sigma_pos_m is None else sigma_pos_m
+    vel_given = DEFAULT_SIGMA_VEL_M_S if sigma_vel_m_s is None else sigma_vel_m_s
+    for name, value in (("sigma_pos_m", pos_given), ("sigma_vel_m_s", vel_given)):
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"{name}: {value!r} must be a positive number")
+    n = len(t)
+    sig_pos = col.get("sigma_pos (m)", np.full(n, pos_given))
+    sig_vel = col.get("sigma_vel (m/s)", np.full(n, vel_given))
+    for name, values in (("sigma_pos (m)", sig_pos), ("sigma_vel (m/s)", sig_vel)):
+        bad = np.flatnonzero(~(values > 0))
+        if bad.size:
+            r = int(bad[0])
+            raise InputError(f"GNSS log {p}: row {r + 2}, {name}: {values[r]:g} must be > 0")
+    source = "the log's columns" if has_sigmas else ("given" if sigma_pos_m is not None or sigma_vel_m_s is not None
+                                                     else "defaults")
+    log = GnssLog(str(p), t, col["lat (deg)"], col["lon (deg)"], col["height (m)"],
+                  np.column_stack([col["vel_n (m/s)"], col["vel_e (m/s)"], col["vel_d (m/s)"]]), sig_pos, sig_vel,
+                  source)
+    check_consistency(log)
+    return log
+
+
+CONSISTENCY_SPAN_S = 10.0       # ... over single intervals and over spans this long (a velocity off by a bias shows there)
+
+
+def check_consistency(log: GnssLog) -> None:
+    """The position's change over each interval, and over each span of about CONSISTENCY_SPAN_S,
+    against the velocity's (the trapezoid of its fixes), per axis, within CONSISTENCY_SIGMAS of
+    sqrt(sigma_pos(start)^2 + sigma_pos(end)^2 + (sigma_vel dt / 2)^2 summed over the span's
+    intervals) plus what a changing acceleration may leave (half the velocities' change times the
+    interval, summed); else refused naming the span and the axis.  One interval finds a jump;
+    a span finds a velocity that is not the position's derivative (a bias the position's noise
+    hides over one interval)."""
+    dt = np.diff(log.time_s)
+    step = log.displacement_ned_m()
+    v = log.vel_ned_m_s
+    predicted = 0.5 * (v[1:] + v[:-1]) * dt[:, None]
+    slack = 0.5 * np.abs(v[1:] - v[:-1]) * dt[:, None]
+    vel_var = (0.25 * (log.sigma_vel_m_s[1:] ** 2 + log.sigma_vel_m_s[:-1] ** 2) * dt ** 2)[:, None]
+    cum = lambda x: np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])  # noqa: E731
+    steps, preds, slacks, var_v = cum(step), cum(predicted), cum(slack), cum(vel_var)
+    stride_span = max(1, int(round(CONSISTENCY_SPAN_S / float(np.median(dt)))))
+    for stride in sorted({1, min(stride_span, len(dt))}):
+        i = np.arange(len(log.time_s) - stride)
+        j = i + stride
+        moved, said = steps[j] - steps[i], preds[j] - preds[i]
+        sig = np.sqrt(log.sigma_pos_m[i] ** 2 + log.sigma_pos_m[j] ** 2 + (var_v[j] - var_v[i]).T).T
+        off = np.abs(moved - said) - (CONSISTENCY_SIGMAS * sig + slacks[j] - slacks[i])
+        if np.any(off > 0):
+            r, axis = np.unravel_index(int(np.argmax(off)), off.shape)
+            raise InputError(f"GNSS log {log.source}: from {log.time_s[i[r]]:g} to {log.time_s[j[r]]:g} s the position "
+                             f"moves {moved[r, axis]:.3g} m {'north east down'.split()[axis]}, its velocity says "
+                             f"{said[r, axis]:.3g} m (a jump, or a velocity that is not the position's derivative)")
