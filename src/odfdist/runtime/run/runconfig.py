@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...decomposition.overlapping import decompose
 from ...errors import InputError
 from ...filters.distributed import check_mode
+from ...model.partition import partition_states
 from ...model.system import LinearStochasticSystem
 from ..transport import wire
 
@@ -49,7 +49,9 @@ class RunConfig:
             raise InputError(f"design: {self.design!r} is not one of {list(DESIGNS)}")
         if not isinstance(self.check_every, int) or self.check_every < 0:
             raise InputError(f"check_every: {self.check_every!r} must be an integer >= 0")
-        decompose(self.system, self.subsystems)  # raises DecompositionError naming the problem
+        # the decomposition's checks without its expansion (n~ x n~ matrices no receiver uses):
+        # raises DecompositionError naming the problem
+        partition_states(self.system, self.subsystems)
 
     @property
     def n_subsystems(self) -> int:
