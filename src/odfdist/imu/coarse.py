@@ -137,7 +137,8 @@ def coarse_align(f_b: np.ndarray, w_b: np.ndarray, window_s: float, samples: int
     return CoarseAlignment(attitude, window_s, samples, J_f, J_w)
 
 
-def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, place: Place, gyro_noise_rad: float, accel_noise_m_s: float, velocity_wander_m_s: float = 0.0,
+def inertial_coarse_align(phi: np.ndarray, dv: np.ndarray, period_s: float, place: Place, gyro_noise_rad: float,
+                          accel_noise_m_s: float, velocity_wander_m_s: float = 0.0,
                           draws: int = 128) -> CoarseAlignment:
     """The inertial-frame coarse alignment (module docstring) with its error model.
 

@@ -33,6 +33,7 @@ DEFAULT_SIGMA_POS_M = 2.5       # a single-frequency receiver's horizontal 1 sig
 DEFAULT_SIGMA_VEL_M_S = 0.1     # its Doppler velocity's 1 sigma, m/s
 GAP_FACTOR = 5.0                # an interval this many times the median one is a gap
 CONSISTENCY_SIGMAS = 6.0        # a position step beyond this many sigmas of its velocity's is a jump
+CONSISTENCY_SPAN_S = 10.0       # ... over single intervals and over spans this long (a velocity off by a bias shows there)
 
 
 def principal_radii_m(lat_deg: np.ndarray, height_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,9 +154,6 @@ def read_gnss_csv(path: str | Path, sigma_pos_m: float | None = None, sigma_vel_
     return log
 
 
-CONSISTENCY_SPAN_S = 10.0       # ... over single intervals and over spans this long (a velocity off by a bias shows there)
-
-
 def check_consistency(log: GnssLog) -> None:
     """The position's change over each interval, and over each span of about CONSISTENCY_SPAN_S,
     against the velocity's (the trapezoid of its fixes), per axis, within CONSISTENCY_SIGMAS of
@@ -165,20 +163,23 @@ def check_consistency(log: GnssLog) -> None:
     a span finds a velocity that is not the position's derivative (a bias the position's noise
     hides over one interval)."""
     dt = np.diff(log.time_s)
-    step = log.displacement_ned_m()
     v = log.vel_ned_m_s
-    predicted = 0.5 * (v[1:] + v[:-1]) * dt[:, None]
-    slack = 0.5 * np.abs(v[1:] - v[:-1]) * dt[:, None]
-    vel_var = (0.25 * (log.sigma_vel_m_s[1:] ** 2 + log.sigma_vel_m_s[:-1] ** 2) * dt ** 2)[:, None]
-    cum = lambda x: np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])  # noqa: E731
-    steps, preds, slacks, var_v = cum(step), cum(predicted), cum(slack), cum(vel_var)
+
+    def running(per_interval: np.ndarray) -> np.ndarray:
+        """Its sums from fix 0 to each fix (fix 0: zero): a span's sum is a difference of two."""
+        return np.concatenate([np.zeros((1, *per_interval.shape[1:])), np.cumsum(per_interval, axis=0)])
+
+    moved_to = running(log.displacement_ned_m())
+    said_to = running(0.5 * (v[1:] + v[:-1]) * dt[:, None])               # the trapezoid of the velocity
+    slack_to = running(0.5 * np.abs(v[1:] - v[:-1]) * dt[:, None])
+    vel_var_to = running(0.25 * (log.sigma_vel_m_s[1:] ** 2 + log.sigma_vel_m_s[:-1] ** 2) * dt ** 2)
     stride_span = max(1, int(round(CONSISTENCY_SPAN_S / float(np.median(dt)))))
     for stride in sorted({1, min(stride_span, len(dt))}):
         i = np.arange(len(log.time_s) - stride)
         j = i + stride
-        moved, said = steps[j] - steps[i], preds[j] - preds[i]
-        sig = np.sqrt(log.sigma_pos_m[i] ** 2 + log.sigma_pos_m[j] ** 2 + (var_v[j] - var_v[i]).T).T
-        off = np.abs(moved - said) - (CONSISTENCY_SIGMAS * sig + slacks[j] - slacks[i])
+        moved, said = moved_to[j] - moved_to[i], said_to[j] - said_to[i]
+        sigma = np.sqrt(log.sigma_pos_m[i] ** 2 + log.sigma_pos_m[j] ** 2 + vel_var_to[j] - vel_var_to[i])
+        off = np.abs(moved - said) - (CONSISTENCY_SIGMAS * sigma[:, None] + slack_to[j] - slack_to[i])
         if np.any(off > 0):
             r, axis = np.unravel_index(int(np.argmax(off)), off.shape)
             raise InputError(f"GNSS log {log.source}: from {log.time_s[i[r]]:g} to {log.time_s[j[r]]:g} s the position "

@@ -88,7 +88,6 @@ class AlignmentOptions:
             check_number(self.heading_deg, "`heading_deg`", minimum=-360, maximum=360)
         check_number(self.heading_sigma_deg, "`heading_sigma_deg`", minimum=0, strict=True)
 
-
     def to_dict(self) -> dict:
         """The options as plain values (the grade's figures as a table), for a run's specification."""
         return asdict(self)

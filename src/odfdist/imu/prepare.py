@@ -67,7 +67,7 @@ class Prepared:
 
     @property
     def gravity_m_s2(self) -> float:
-        return self.inspection.place.gravity_m_s2
+        return self.place.gravity_m_s2
 
     @property
     def grade(self) -> Grade:

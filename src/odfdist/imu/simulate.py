@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +63,9 @@ class StationaryTrajectory:
         check_number(self.pitch_deg, "`pitch_deg`", minimum=-89, maximum=89)
         check_number(self.heading_deg, "`heading_deg`", minimum=-360, maximum=360)
 
-    @property
+    @cached_property
     def place(self) -> Place:
+        """Where it stands, with its gravity and Earth rate (computed once per trajectory)."""
         return Place(self.lat_deg, self.lon_deg, self.height_m)
 
     @property
