@@ -78,3 +78,28 @@ def test_the_doubling_gives_van_loans_integrals(dt):
     # 2 s is about 10 squarings of the chain's fastest mode: rounding grows with them, in both methods
     assert np.abs(model.Qd - Qd).max() <= 1e-12 * np.abs(Qd).max()
     assert np.abs(model.M - zoh_integral(scaled.A, dt)).max() <= 1e-12 * np.abs(model.M).max()
+
+
+@pytest.mark.parametrize("dt", [0.1, 2.0])
+def test_the_truth_models_exponential_free_doubling_equals_the_exponentials(dt):
+    """truth_model (what the source simulates from) takes Phi by its Taylor series over the first
+    interval and squarings, no exponential: equal to scipy's expm(A dt) and to Van Loan's Qd to
+    rounding, on a 400-state chain (doubled) and a random 12-state system (Van Loan itself)."""
+    from odfdist.model.discretize import DOUBLING_FROM_N, noise_by_doubling, truth_model
+    from odfdist.runtime.run.spec import RunSpec
+
+    scaled = RunSpec(system="chain:n=400,k=8", duration_s=1, rate_hz=10).config().system.scaled()
+    assert scaled.n_states >= DOUBLING_FROM_N
+    model = truth_model(scaled.A, scaled.W, scaled.C, scaled.R, dt)
+    Phi, Qd = van_loan(scaled.A, scaled.W, dt)
+    # rounding grows with the squarings (about 10 at 2 s), in both methods
+    assert np.abs(model.Phi - scipy.linalg.expm(scaled.A * dt)).max() <= 1e-12 * np.abs(Phi).max()
+    assert np.abs(model.Qd - Qd).max() <= 1e-12 * np.abs(Qd).max()
+    assert model.M.shape == (0, 0) and np.array_equal(model.Rd, scaled.R / dt)
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(12, 12)) / 3
+    G = rng.normal(size=(12, 12))
+    Phi2, Qd2 = noise_by_doubling(A, G @ G.T, dt)
+    Phi1, Qd1 = van_loan(A, G @ G.T, dt)
+    assert np.abs(Phi2 - Phi1).max() <= 1e-13 * np.abs(Phi1).max()
+    assert np.abs(Qd2 - Qd1).max() <= 1e-13 * np.abs(Qd1).max()

@@ -64,11 +64,7 @@ def integrals_by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float) -> t
       M(2h) = M(h) + Phi(h) M(h), Phi(2h) = Phi(h)^2, with Phi(h) = e^(A h).
     """
     A = np.asarray(A, dtype=float)
-    if not dt_s > 0:
-        raise InputError(f"dt_s: {dt_s!r} must be > 0")
-    norm = float(np.abs(A).sum(axis=0).max()) * dt_s
-    doublings = max(0, int(np.ceil(np.log2(max(4.0 * norm, 1e-300)))))
-    h = dt_s / 2.0 ** doublings
+    h, doublings = _doubling_interval(A, dt_s)
     n = A.shape[0]
     Phi = expm(A * h)   # first, so that its temporaries are gone before the series' arrays exist
     term_m = np.eye(n)
@@ -92,6 +88,45 @@ def integrals_by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float) -> t
         M = M + Phi @ M
         Phi = Phi @ Phi
     return (None if Qd is None else 0.5 * (Qd + Qd.T)), M
+
+
+def _doubling_interval(A: np.ndarray, dt_s: float) -> tuple[float, int]:
+    """(h, j): the first interval h = dt / 2^j, s, with 2 h |A|_1 <= 1/2, and the doublings j."""
+    if not dt_s > 0:
+        raise InputError(f"dt_s: {dt_s!r} must be > 0")
+    norm = float(np.abs(A).sum(axis=0).max()) * dt_s
+    doublings = max(0, int(np.ceil(np.log2(max(4.0 * norm, 1e-300)))))
+    return dt_s / 2.0 ** doublings, doublings
+
+
+def noise_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Qd), both (n, n), by the scaling and doubling of :func:`integrals_by_doubling` with no
+    exponential at all: Phi(h) = sum_k (A h)^k / k! over the same first interval (TAYLOR_TERMS terms,
+    the first neglected one below 1e-19 of the first), Phi(2h) = Phi(h)^2.  Equal to expm(A dt) and
+    Van Loan's Qd to rounding; what a truth simulation needs, in a handful of n x n arrays (scipy's
+    expm of an 800-state A holds about nine of them at once, 44 MB)."""
+    A = np.asarray(A, dtype=float)
+    h, doublings = _doubling_interval(A, dt_s)
+    n = A.shape[0]
+    Phi = np.eye(n)
+    term_p = np.eye(n)
+    term_q = 0.5 * (np.asarray(W, dtype=float) + np.asarray(W, dtype=float).T)
+    Qd = h * term_q
+    for k in range(1, TAYLOR_TERMS):
+        term_p = A @ term_p
+        term_p *= h / k
+        Phi += term_p
+        AX = A @ term_q
+        term_q = AX + AX.T
+        term_q *= h / (k + 1)
+        Qd += h * term_q
+    del term_p, term_q, AX
+    for _ in range(doublings):
+        Qd += (Phi @ Qd) @ Phi.T     # Qd(2h) = Qd(h) + Phi(h) Qd(h) Phi(h)^T
+        Phi = Phi @ Phi
+    Qd += Qd.T
+    Qd *= 0.5
+    return Phi, Qd
 
 
 def zoh_integral(A: np.ndarray, dt_s: float) -> np.ndarray:
@@ -130,6 +165,19 @@ def discretize(A, W, C, R, dt_s: float) -> DiscreteModel:
         Qd, M = integrals_by_doubling(A, W, dt_s)
         Phi = expm(A * dt_s)
     return DiscreteModel(Phi=Phi, Qd=Qd, M=M, C=np.asarray(C, dtype=float),
+                         Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
+
+
+def truth_model(A, W, C, R, dt_s: float) -> DiscreteModel:
+    """Phi and Qd alone (M left empty, (0, 0)): what a truth simulation draws from, in n x n
+    products only at any size (:func:`noise_by_doubling`); below DOUBLING_FROM_N states the same as
+    :func:`discretize`."""
+    A = np.asarray(A, dtype=float)
+    if A.shape[0] < DOUBLING_FROM_N:
+        Phi, Qd = van_loan(A, W, dt_s)
+    else:
+        Phi, Qd = noise_by_doubling(A, W, dt_s)
+    return DiscreteModel(Phi=Phi, Qd=Qd, M=np.zeros((0, 0)), C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
 
 

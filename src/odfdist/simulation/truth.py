@@ -17,8 +17,12 @@ from ..model.discretize import DiscreteModel
 
 def psd_sqrt(M: np.ndarray) -> np.ndarray:
     """A factor L with L L^T = M for a symmetric positive semidefinite M (eigenvalues clipped at 0)."""
-    w, V = np.linalg.eigh(0.5 * (M + M.T))
-    return V * np.sqrt(np.clip(w, 0.0, None))[None, :]
+    S = M + M.T
+    S *= 0.5
+    w, V = np.linalg.eigh(S)
+    del S
+    V *= np.sqrt(np.clip(w, 0.0, None))[None, :]   # in place: one n x n array fewer at large n
+    return V
 
 
 class TruthSimulator:

@@ -33,7 +33,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...model.checks import check_int, check_number
-from ...model.discretize import discretize
+from ...model.discretize import truth_model
 from ...simulation.truth import TruthSimulator
 from ..transport import wire
 from ..run.runconfig import RunConfig
@@ -89,7 +89,9 @@ class SimulatedMeasurements:
 
     def __init__(self, config: RunConfig) -> None:
         scaled = config.system.scaled()
-        model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / config.rate_hz)
+        # Phi and Qd alone, without an exponential's temporaries: the source's peak memory at large n
+        model = truth_model(scaled.A, scaled.W, scaled.C, scaled.R, 1.0 / config.rate_hz)
+        del scaled
         self.truth = TruthSimulator(model, config.P0, 1, config.seed)
         self.N = config.system.measurement_scale
         self.rate_hz = config.rate_hz
