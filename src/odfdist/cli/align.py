@@ -111,6 +111,10 @@ def cmd_align(args) -> int:
     from ..imu.align import context_fields, inspect_still, nis_summary, prepare_alignment, run_filter, summarize
     from ..imu.physics import LogWarning
 
+    if args.gnss is not None:
+        from .aligngnss import cmd_align_gnss
+
+        return cmd_align_gnss(args)
     t0 = time.perf_counter()
     log = read_args_log(args)
     lat, lon, height, place_note = place_from(args, log)
@@ -459,4 +463,12 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default=None, help="write the history, innovations (CSV), the attitude-error, innovations "
                                                "and Allan plots (PNG) here")
     p.add_argument("--json", action="store_true", help="print JSON")
+    g = p.add_argument_group("in motion, aided by GNSS")
+    g.add_argument("--gnss", default=None, metavar="GNSS_CSV",
+                   help="align in motion on this GNSS log (csv: time (s), lat (deg), lon (deg), height (m), vel_n, vel_e, "
+                        "vel_d (m/s), optional sigma_pos (m), sigma_vel (m/s)); needs --grade")
+    g.add_argument("--gnss-sigma", default=None, metavar="POS,VEL",
+                   help="the receiver's 1 sigma, m and m/s, where the log has no sigma columns")
+    g.add_argument("--lever-arm-m", default="0,0,0", help="the GNSS antenna from the IMU, body FRD, m")
+    g.add_argument("--gnss-latency-s", type=float, default=0.0, help="how late the GNSS time tags are, s")
     p.set_defaults(func=cmd_align)

@@ -202,3 +202,14 @@ def fmt(value: float | None, spec: str, undefined: str = "undefined") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return undefined
     return format(value, spec)
+
+
+def numbers(text: str, count: int, option: str) -> tuple[float, ...]:
+    """'0.2,0.3,0.05' -> three floats, for the imu-sim vector options."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{option}: {text!r} is not {count} comma-separated numbers") from None
+    if len(values) != count:
+        raise UsageError(f"{option}: {text!r} is not {count} comma-separated numbers")
+    return values

@@ -20,7 +20,9 @@ FLAGS = {
     "rate_hz": "--rate-hz", "roll_deg": "--roll-deg", "seed": "--seed", "sensor_type": "--sensor-type",
     "start_s": "--start-s", "sway_deg": "--sway-deg", "sway_period_s": "--sway-period-s", "system": "--system",
     "topic": "--topic", "vibration_band_hz": "--vibration-band-hz", "vibration_m_s2": "--vibration-m-s2",
-    "zupt_sigma_m_s": "--zupt-sigma-m-s",
+    "zupt_sigma_m_s": "--zupt-sigma-m-s", "gnss": "--gnss", "sigma_pos_m": "--gnss-sigma",
+    "sigma_vel_m_s": "--gnss-sigma", "gnss_rate_hz": "--gnss-rate-hz", "latency_s": "--gnss-latency-s",
+    "profile": "--drive", "segments": "--drive",
 }
 _QUOTED = re.compile(r"`([a-z][a-z0-9_]*)`")
 

@@ -8,23 +8,16 @@ import time
 
 from ..imu.log import AXES, SENSOR_TYPES, WRITABLE_FORMATS
 from .align import CONVENTIONS
-from .common import Formatter, UsageError, emit
-
-
-def numbers(text: str, count: int, option: str) -> tuple[float, ...]:
-    """'0.2,0.3,0.05' -> three floats, for the imu-sim vector options."""
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise UsageError(f"{option}: {text!r} is not {count} comma-separated numbers") from None
-    if len(values) != count:
-        raise UsageError(f"{option}: {text!r} is not {count} comma-separated numbers")
-    return values
+from .common import Formatter, UsageError, emit, numbers
 
 
 def cmd_imu_sim(args) -> int:
     from ..imu.simulate import write_log
 
+    if args.drive is not None:
+        from .aligngnss import cmd_imu_sim_drive
+
+        return cmd_imu_sim_drive(args)
     if args.publish is not None:
         return publish(args)
     if args.out is None:
@@ -143,5 +136,10 @@ def add_commands(sub) -> None:
     p.add_argument("--lever-arm-m", default="0,0,0", help="from the sway centre to the IMU, body FRD, m")
     p.add_argument("--vibration-m-s2", type=float, default=0.0, help="rms band-limited vibration per sample, m/s^2")
     p.add_argument("--vibration-band-hz", default="8,30", help="the vibration's band, Hz")
+    p.add_argument("--drive", choices=["car", "figure-eight", "straight"], default=None,
+                   help="a driven log instead (csv, body FRD rates) and its GNSS log beside it (OUT.gnss.csv)")
+    p.add_argument("--gnss-rate-hz", type=float, default=5.0, help="with --drive: the GNSS log's rate, Hz")
+    p.add_argument("--gnss-sigma", default="1,0.05", metavar="POS,VEL",
+                   help="with --drive: the GNSS noise, 1 sigma, m and m/s")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_imu_sim)

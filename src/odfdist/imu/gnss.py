@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..model.earth import WGS84_A_M, WGS84_E2
+from ..model.earth import principal_radii_m
 
 COLUMNS = ("time (s)", "lat (deg)", "lon (deg)", "height (m)", "vel_n (m/s)", "vel_e (m/s)", "vel_d (m/s)")
 SIGMA_COLUMNS = ("sigma_pos (m)", "sigma_vel (m/s)")
@@ -34,15 +34,6 @@ DEFAULT_SIGMA_VEL_M_S = 0.1     # its Doppler velocity's 1 sigma, m/s
 GAP_FACTOR = 5.0                # an interval this many times the median one is a gap
 CONSISTENCY_SIGMAS = 6.0        # a position step beyond this many sigmas of its velocity's is a jump
 CONSISTENCY_SPAN_S = 10.0       # ... over single intervals and over spans this long (a velocity off by a bias shows there)
-
-
-def principal_radii_m(lat_deg: np.ndarray, height_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(M + h, N + h), m: the meridian and prime-vertical radii of curvature of WGS-84 at the
-    latitudes (deg), plus the heights (m) (Groves, Principles of GNSS, Inertial and Multisensor
-    Integrated Navigation Systems, eqs. 2.105, 2.106)."""
-    s2 = np.sin(np.radians(lat_deg)) ** 2
-    root = np.sqrt(1.0 - WGS84_E2 * s2)
-    return WGS84_A_M * (1.0 - WGS84_E2) / root ** 3 + height_m, WGS84_A_M / root + height_m
 
 
 @dataclass(frozen=True)
@@ -185,3 +176,12 @@ def check_consistency(log: GnssLog) -> None:
             raise InputError(f"GNSS log {log.source}: from {log.time_s[i[r]]:g} to {log.time_s[j[r]]:g} s the position "
                              f"moves {moved[r, axis]:.3g} m {'north east down'.split()[axis]}, its velocity says "
                              f"{said[r, axis]:.3g} m (a jump, or a velocity that is not the position's derivative)")
+
+
+def write_gnss_csv(log: GnssLog, path: str | Path) -> Path:
+    """Write ``log`` as the csv :func:`read_gnss_csv` reads, its sigma columns included."""
+    path = Path(path)
+    table = np.column_stack([log.time_s, log.lat_deg, log.lon_deg, log.height_m, log.vel_ned_m_s,
+                             log.sigma_pos_m, log.sigma_vel_m_s])
+    np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS + SIGMA_COLUMNS), comments="", fmt="%.12f")
+    return path

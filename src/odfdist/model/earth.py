@@ -57,9 +57,17 @@ def normal_gravity(lat_deg: float, height_m: float = 0.0) -> float:
     ``height_m`` above the ellipsoid: Somigliana's formula with the second-order height
     correction (TR8350.2 eq. 4-3).  Includes the centrifugal part: it is what an
     accelerometer at rest measures (up)."""
-    s2 = math.sin(math.radians(check_latitude(lat_deg))) ** 2
-    gamma = WGS84_GAMMA_E * (1 + WGS84_K * s2) / math.sqrt(1 - WGS84_E2 * s2)
-    h = float(height_m)
+    return float(normal_gravity_along(math.radians(check_latitude(lat_deg)), float(height_m)))
+
+
+def normal_gravity_along(lat_rad, height_m):
+    """:func:`normal_gravity` of arrays (or floats) of latitudes, rad, and heights, m, unchecked: a
+    trajectory's gravity, m/s^2."""
+    import numpy as np
+
+    s2 = np.sin(lat_rad) ** 2
+    gamma = WGS84_GAMMA_E * (1 + WGS84_K * s2) / np.sqrt(1 - WGS84_E2 * s2)
+    h = height_m
     return gamma * (1 - 2 / WGS84_A_M * (1 + WGS84_F + WGS84_M - 2 * WGS84_F * s2) * h + 3 * h * h / WGS84_A_M ** 2)
 
 
@@ -101,3 +109,14 @@ class Place:
         import numpy as np
 
         return np.array([self._earth_rate[0], 0.0, self._earth_rate[1]])
+
+
+def principal_radii_m(lat_deg, height_m):
+    """(M + h, N + h), m, arrays or floats: the meridian and prime-vertical radii of curvature of WGS-84 at the
+    latitudes (deg), plus the heights (m) (Groves, Principles of GNSS, Inertial and Multisensor
+    Integrated Navigation Systems, eqs. 2.105, 2.106)."""
+    import numpy as np
+
+    s2 = np.sin(np.radians(lat_deg)) ** 2
+    root = np.sqrt(1.0 - WGS84_E2 * s2)
+    return WGS84_A_M * (1.0 - WGS84_E2) / root ** 3 + height_m, WGS84_A_M / root + height_m

@@ -1,0 +1,130 @@
+"""``align IMU_LOG --gnss GNSS_LOG``: alignment in motion aided by GNSS (imu.aided), and ``imu-sim
+--drive``: a driven IMU log with its GNSS log beside it."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .common import UsageError, emit, numbers
+
+
+def cmd_align_gnss(args) -> int:
+    from ..imu.aided import KNOWN_DEG, AidedOptions, align_in_motion
+    from ..imu.gnss import check_consistency, read_gnss_csv
+    from ..imu.gradesource import load_grade
+    from ..imu.log import LogSource
+
+    t0 = time.perf_counter()
+    if args.grade is None:
+        raise UsageError("--grade: give the sensor's grade with --gnss (its bias and noise figures are the "
+                         "filter's model): navigation, tactical, mems, consumer or a TOML file")
+    for option in ("lat_deg", "lon_deg", "height_m", "heading_deg"):
+        if getattr(args, option, None) is not None:
+            raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place and heading come from the GNSS "
+                             "and the motion; leave it out")
+    sigma = numbers(args.gnss_sigma, 2, "--gnss-sigma") if args.gnss_sigma else (None, None)
+    gnss = read_gnss_csv(args.gnss, *sigma)
+    check_consistency(gnss)
+    log = LogSource(args.imu_path, args.format, args.sensor_type, args.axes, args.topic, args.start_s, args.end_s).read()
+    options = AidedOptions(load_grade(args.grade), args.rate_hz, numbers(args.lever_arm_m, 3, "--lever-arm-m"),
+                           args.gnss_latency_s)
+    result = align_in_motion(log, gnss, options)
+    payload = aided_fields(result, options)
+    truth = log.truth
+    if truth.has_attitude:
+        payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
+        err = np.array([payload["roll_deg"] - truth.roll_deg, payload["pitch_deg"] - truth.pitch_deg,
+                        (payload["heading_deg"] - truth.heading_deg + 180.0) % 360.0 - 180.0])
+        payload["truth_error_deg"] = dict(zip(("roll", "pitch", "heading"), map(float, err)))
+    payload["source"] = log.source
+    payload["gnss"] = {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
+                       "sigma_source": gnss.sigma_source}
+    if args.out:
+        payload["files"] = [str(write_history(args.out, result))]
+    payload["wall_s"] = time.perf_counter() - t0
+    emit(args, payload, aided_text(payload, KNOWN_DEG))
+    return 0
+
+
+def aided_fields(result, options) -> dict:
+    """The answer at the logs' end, the static alignment's keys where they mean the same, plus the
+    position, velocity, both biases and the moments heading converged."""
+    from ..model.units import DEG, UG
+
+    from ..imu.navigation import euler_deg
+
+    e, s = result.euler_deg[-1], result.sigma_deg[-1]
+    c = result.coarse
+    coarse = euler_deg(c.attitude)
+    return {"filter": "kalman", "alignment_mode": "in motion, GNSS-aided",
+            "roll_deg": float(e[0]), "pitch_deg": float(e[1]), "heading_deg": float(e[2]),
+            "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, s))),
+            "gyro_bias_deg_h": (result.gyro_bias_rad_s / DEG * 3600).tolist(),
+            "gyro_bias_sigma_deg_h": (result.gyro_bias_sigma_rad_s / DEG * 3600).tolist(),
+            "accel_bias_ug": (result.accel_bias_m_s2 / UG).tolist(),
+            "accel_bias_sigma_ug": (result.accel_bias_sigma_m_s2 / UG).tolist(),
+            "position": dict(zip(("lat_deg", "lon_deg", "height_m"), map(float, result.position))),
+            "position_sigma_m": result.position_sigma_m.tolist(),
+            "velocity_ned_m_s": result.velocity_m_s.tolist(), "velocity_sigma_m_s": result.velocity_sigma_m_s.tolist(),
+            "coarse": {"roll_deg": float(coarse[0]), "pitch_deg": float(coarse[1]), "heading_deg": float(coarse[2]),
+                       "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, c.sigma_deg))),
+                       "window_s": [c.start_s, c.end_s], "velocity_change_m_s": c.dv_m_s},
+            "heading_claimed_from_s": c.end_s, "heading_known_1deg_s": result.heading_known_s,
+            "heading_at_final_sigma_s": result.heading_final_s,
+            "grade": options.grade.name, "filter_rate_hz": options.rate_hz,
+            "lever_arm_m": list(options.lever_arm_m), "gnss_latency_s": options.latency_s}
+
+
+def aided_text(p: dict, known_deg: float) -> str:
+    s = p["sigma_deg"]
+    lines = [f"in-motion alignment, GNSS-aided ({p['gnss']['fixes_used']} fixes), grade {p['grade']}:",
+             f"  roll    {p['roll_deg']:9.4f} deg  +- {s['roll']:.4f} (1 sigma)",
+             f"  pitch   {p['pitch_deg']:9.4f} deg  +- {s['pitch']:.4f}",
+             f"  heading {p['heading_deg']:9.4f} deg  +- {s['heading']:.4f}",
+             f"  heading claimed from t = {p['heading_claimed_from_s']:.1f} s (the vehicle's first velocity change); "
+             + (f"known to {known_deg:g} deg at t = {p['heading_known_1deg_s']:.1f} s"
+                if p["heading_known_1deg_s"] is not None else f"never known to {known_deg:g} deg"),
+             "  position {lat_deg:.7f} deg, {lon_deg:.7f} deg, {height_m:.2f} m".format(**p["position"]),
+             "  gyro bias " + ", ".join(f"{b:.3f}" for b in p["gyro_bias_deg_h"]) + " deg/h (body FRD)",
+             "  accel bias " + ", ".join(f"{b:.0f}" for b in p["accel_bias_ug"]) + " ug (body FRD)"]
+    if "truth_error_deg" in p:
+        e = p["truth_error_deg"]
+        lines.append(f"  error against truth: roll {e['roll']:.4f}, pitch {e['pitch']:.4f}, heading {e['heading']:.4f} deg")
+    return "\n".join(lines)
+
+
+def write_history(out: str, result) -> str:
+    """The attitude and its 1 sigma at every filter step, csv, in folder ``out``."""
+    from .common import output_dir
+
+    folder = output_dir(out)
+    path = folder / "history.csv"
+    np.savetxt(path, np.column_stack([result.time_s, result.euler_deg, result.sigma_deg]), delimiter=",",
+               header="time (s),roll (deg),pitch (deg),heading (deg),sigma_roll (deg),sigma_pitch (deg),"
+                      "sigma_heading (deg)", comments="", fmt="%.9g")
+    return str(path)
+
+
+def cmd_imu_sim_drive(args) -> int:
+    from ..imu.drive import drive_truth, profile, simulate_drive, write_drive
+    from ..imu.gradesource import load_grade
+
+    if args.out is None:
+        raise UsageError("imu-sim --drive: give the IMU csv to write (OUT)")
+    if args.format not in ("csv", "auto"):
+        raise UsageError(f"--format {args.format}: imu-sim --drive writes csv")
+    grade = load_grade(args.grade)
+    pos, vel = numbers(args.gnss_sigma, 2, "--gnss-sigma")
+    truth = drive_truth(profile(args.drive), args.rate_hz, args.lat_deg, args.lon_deg, args.height_m, args.heading_deg)
+    drive = simulate_drive(truth, grade, args.seed, args.gnss_rate_hz, pos, vel)
+    imu_path, gnss_path = write_drive(drive, args.out, grade, args.seed, args.drive)
+    end = truth.euler_deg[-1]
+    payload = {"path": str(imu_path), "gnss_path": str(gnss_path), "profile": args.drive, "samples": len(truth.time_s),
+               "duration_s": float(truth.time_s[-1]), "rate_hz": args.rate_hz, "gnss_rate_hz": args.gnss_rate_hz,
+               "grade": grade.name, "seed": args.seed}
+    emit(args, payload, f"wrote {imu_path} ({len(truth.time_s)} samples, {truth.time_s[-1]:.0f} s of a {args.drive} drive, "
+                        f"grade {grade.name}) and {gnss_path} ({args.gnss_rate_hz:g} Hz); truth at the end: roll "
+                        f"{end[0]:.4f}, pitch {end[1]:.4f}, heading {end[2]:.4f} deg")
+    return 0

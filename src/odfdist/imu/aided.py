@@ -1,0 +1,321 @@
+"""Alignment in motion aided by GNSS: coarse attitude from the vehicle's own accelerations, then a
+closed-loop 15-state error-state Kalman filter on GNSS position and velocity.
+
+**Coarse, in motion** (the inertial-frame method with the GNSS velocity; Wu and Pan, "Velocity/
+position integration formula", IEEE TAES 49(2), 2013).  With n0 and b0 the navigation and body
+frames at the window's start frozen in inertial space, C_nb(t) = C_n0^n(t) C_b0^n0 C_b^b0(t), and
+the velocity equation integrated from the window's start gives, for every t in the window,
+
+    beta(t) = C_n^n0(t) v(t) - v(0) + int C_n^n0 (w_ie x v - g_n) ds  =  C_b0^n0 alpha(t),
+    alpha(t) = int C_b^b0 f^b ds,
+
+C_b^b0 from the gyros, C_n^n0 from w_in along the GNSS track, v from the GNSS velocity.  C_b0^n0 is
+the rotation that best maps the alphas onto the betas (Wahba's problem, scipy's
+``Rotation.align_vectors``).  At rest every beta is gravity's, so only roll and pitch are found;
+heading needs the velocity to change: the window is the first COARSE_WINDOW_S span over which the
+horizontal GNSS velocity changed by COARSE_DV_M_S.  Before it, heading is not claimed.  Its
+expected error, from the grade's biases and the GNSS's velocity sigma over the window's velocity
+change dv and length W: heading ~ sqrt((b_a W / dv)^2 + (rt2 sigma_v / dv)^2 + (b_g W)^2), roll and
+pitch ~ sqrt((b_a / g)^2 + (rt2 sigma_v / (g W))^2); the fine filter starts from these, no lower
+than COARSE_FLOOR_DEG (the approximations of the window's integrals).
+
+**Fine** (Groves, *Principles of GNSS, Inertial, and Multisensor Integrated Navigation Systems*,
+2nd ed., 2013, section 14.2.4, in the local navigation frame; Titterton and Weston, 2nd ed.,
+section 12.3).  Error states, each the estimate minus the truth: the attitude error psi (C_true =
+exp([psi x]) C_nb), velocity dv (NED), position dp (N, E, D, m), gyro and accelerometer bias errors.
+
+    dpsi/dt = -w_in x psi + dw_in + C_nb db_g - C_nb n_g
+    ddv/dt  = f_n x psi - (2 w_ie + w_en) x dv - (2 dw_ie + dw_en) x v + dg - C_nb db_a + C_nb n_a
+    ddp/dt  = dv
+
+with dw_en from dv (the transport rate's derivative), dw_ie from the latitude error dp_N / (M + h),
+dg_D = 2 g / R dp_D, and the biases random constants (or Gauss-Markov where the grade says).  The
+specific force f_n and the rates change as the vehicle moves, so the model is time-varying: it is
+rebuilt every step from the navigation solution.  A GNSS fix (its time tag minus ``latency_s``, at
+the filter step nearest it, its position carried over the difference by its velocity) measures
+
+    z_p = p_ins + C_nb l - p_gnss = dp + [(C_nb l) x] psi + noise,
+    z_v = v_ins + C_nb (w_ib x l) - v_gnss = dv + [(C_nb (w_ib x l)) x] psi + noise
+
+(l the antenna's lever arm, body FRD, m).  Each update is fed back into the navigation
+(:meth:`.navigation.Navigator.correct`).  The 1 sigma reported is this filter's own covariance: it
+is the filter used, not a decomposition of it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError
+from ..model.checks import check_number
+from .gnss import GnssLog
+from .grade import Grade
+from .navigation import Frame, Navigator, rotation_matrix, skew
+from .samples import ImuLog
+from .strapdown import combine, sample_increments
+
+COARSE_WINDOW_S = 10.0    # the coarse window's length, s
+COARSE_DV_M_S = 3.0       # ... over which the horizontal GNSS velocity must change this much, m/s
+COARSE_FLOOR_DEG = (0.5, 0.5, 2.0)   # the fine filter's initial roll, pitch, heading sigma at least, deg
+KNOWN_DEG = 1.0           # heading "known" once its 1 sigma is below this, deg
+NEAR_FINAL = 1.25         # ... and "at its final sigma" once it stays within this factor of it
+STATES = 15
+
+
+@dataclass(frozen=True)
+class AidedOptions:
+    """rate_hz: the filter's rate, Hz (a whole divisor of the IMU's); lever_arm_m (3,) the GNSS
+    antenna from the IMU, body FRD, m; latency_s: how late the GNSS time tags are, s."""
+
+    grade: Grade
+    rate_hz: float = 10.0
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    latency_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_number(self.rate_hz, "`rate_hz`", minimum=0, strict=True)
+        check_number(self.latency_s, "`latency_s`", minimum=0)
+        if len(self.lever_arm_m) != 3 or not all(math.isfinite(float(v)) for v in self.lever_arm_m):
+            raise InputError(f"`lever_arm_m`: {self.lever_arm_m!r} must be three finite numbers (m)")
+
+
+@dataclass(frozen=True)
+class Coarse:
+    """The coarse solution at step ``step`` (the window's end): C_nb (3, 3), sigma_deg (3,) roll,
+    pitch, heading expected; start_s, end_s the window; dv_m_s its horizontal velocity change."""
+
+    step: int
+    attitude: np.ndarray
+    sigma_deg: np.ndarray
+    start_s: float
+    end_s: float
+    dv_m_s: float
+
+
+@dataclass(frozen=True)
+class AidedResult:
+    """time_s (M,) the filter steps from the coarse window's end; euler_deg, sigma_deg (M, 3) roll,
+    pitch, heading and their 1 sigma; at the end: position (lat_deg, lon_deg, height_m), velocity
+    (3,) m/s NED with sigma, the bias estimates with sigma (rad/s, m/s^2); the coarse solution; the
+    moments heading's sigma fell below KNOWN_DEG and reached its final value (None: never);
+    heading_claimed_s: from when heading is claimed (the coarse window's end); fixes used."""
+
+    time_s: np.ndarray
+    euler_deg: np.ndarray
+    sigma_deg: np.ndarray
+    position: tuple[float, float, float]
+    position_sigma_m: np.ndarray
+    velocity_m_s: np.ndarray
+    velocity_sigma_m_s: np.ndarray
+    gyro_bias_rad_s: np.ndarray
+    gyro_bias_sigma_rad_s: np.ndarray
+    accel_bias_m_s2: np.ndarray
+    accel_bias_sigma_m_s2: np.ndarray
+    coarse: Coarse
+    heading_known_s: float | None
+    heading_final_s: float | None
+    fixes_used: int
+
+
+def _steps(imu: ImuLog, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(phi (M, 3), dv_b0 (M, 3), t (M + 1,) the steps' times, T): the IMU's increments by filter step."""
+    dt = imu.dt_s
+    per = int(round(1.0 / (rate_hz * dt)))
+    if per < 1 or abs(per * rate_hz * dt - 1.0) > 1e-6:
+        raise InputError(f"`rate_hz`: {rate_hz} Hz must divide the IMU's rate {1.0 / dt:g} Hz")
+    theta, dv, _ = sample_increments(imu)
+    phi, dv_b0 = combine(theta, dv, per)
+    return phi, dv_b0, imu.time_s[0] + np.arange(len(phi) + 1) * per * dt, per * dt
+
+
+def _gnss_at(gnss: GnssLog, t: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lat_rad, h) and v (3,) NED interpolated from the GNSS log at times t (clamped at its ends)."""
+    tg = gnss.time_s - latency_s
+    lat = np.radians(np.interp(t, tg, gnss.lat_deg))
+    h = np.interp(t, tg, gnss.height_m)
+    v = np.column_stack([np.interp(t, tg, gnss.vel_ned_m_s[:, i]) for i in range(3)])
+    return np.column_stack([lat, h]), v
+
+
+def coarse_in_motion(phi: np.ndarray, dv_b0: np.ndarray, t: np.ndarray, T: float, gnss: GnssLog,
+                     grade: Grade, latency_s: float = 0.0) -> Coarse:
+    """The module docstring's coarse alignment over the first window in which the horizontal
+    velocity changes by COARSE_DV_M_S; InputError where there is none."""
+    place, v = _gnss_at(gnss, t, latency_s)
+    span = int(round(COARSE_WINDOW_S / T))
+    if len(t) <= span:
+        raise InputError(f"`gnss`: the logs overlap {t[-1] - t[0]:.1f} s, shorter than the coarse window "
+                         f"({COARSE_WINDOW_S:g} s)")
+    change = np.linalg.norm(v[span:, :2] - v[:-span, :2], axis=1)
+    moved = np.flatnonzero(change >= COARSE_DV_M_S)
+    if not len(moved):
+        raise InputError(f"`gnss`: the vehicle's horizontal velocity never changed by {COARSE_DV_M_S:g} m/s "
+                         f"within {COARSE_WINDOW_S:g} s (at most {change.max():.2f} m/s): heading needs motion; "
+                         "standing still, align without `gnss`")
+    s, c = int(moved[0]), int(moved[0]) + span
+    C_b_b0, C_n_n0 = np.eye(3), np.eye(3)
+    alpha, beta = np.zeros(3), np.zeros(3)
+    alphas, betas = [], []
+    for k in range(s, c):
+        frame = Frame.at(place[k, 0], place[k, 1], v[k])
+        alpha = alpha + C_b_b0 @ dv_b0[k]
+        w_in = frame.w_ie + frame.w_en
+        C_next = C_n_n0 @ rotation_matrix(w_in * T)
+        # the integral of C_n^n0 (w_ie x v - g) by the trapezoid over the step
+        integrand = (C_n_n0 @ (np.cross(frame.w_ie, v[k]) - frame.g_n)
+                     + C_next @ (np.cross(frame.w_ie, v[k + 1]) - frame.g_n))
+        beta = beta + 0.5 * T * integrand
+        C_b_b0 = C_b_b0 @ rotation_matrix(phi[k])
+        C_n_n0 = C_next
+        alphas.append(alpha.copy())
+        betas.append(C_n_n0 @ v[k + 1] - v[s] + beta)
+    R, _ = Rotation.align_vectors(np.array(betas), np.array(alphas))
+    attitude = C_n_n0.T @ R.as_matrix() @ C_b_b0
+    dv = float(change[s])
+    g = float(np.linalg.norm(Frame.at(place[c, 0], place[c, 1], v[c]).g_n))
+    sigma_v = float(np.median(gnss.sigma_vel_m_s))
+    tilt = math.hypot(grade.accel_bias_m_s2 / g, math.sqrt(2) * sigma_v / (g * COARSE_WINDOW_S))
+    heading = math.sqrt((grade.accel_bias_m_s2 * COARSE_WINDOW_S / dv) ** 2 + (math.sqrt(2) * sigma_v / dv) ** 2
+                        + (grade.gyro_bias_rad_s * COARSE_WINDOW_S) ** 2)
+    sigma = np.maximum(np.degrees([tilt, tilt, heading]), COARSE_FLOOR_DEG)
+    return Coarse(c, attitude, sigma, float(t[s]), float(t[c]), dv)
+
+
+def euler_sigma_deg(attitude: np.ndarray, P_psi: np.ndarray) -> np.ndarray:
+    """(3,) 1 sigma of roll, pitch, heading, deg, for an attitude error psi of covariance P_psi (3, 3),
+    rad^2, through the Euler angles' Jacobian (by differences)."""
+    base = Rotation.from_matrix(attitude).as_euler("ZYX")[::-1]
+    J = np.empty((3, 3))
+    eps = 1e-6
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = eps
+        d = Rotation.from_matrix(rotation_matrix(e) @ attitude).as_euler("ZYX")[::-1] - base
+        J[:, i] = (d + np.pi) % (2 * np.pi) - np.pi
+    J /= eps
+    return np.degrees(np.sqrt(np.diag(J @ P_psi @ J.T)))
+
+
+def error_model(nav: Navigator, f_n: np.ndarray, grade: Grade) -> tuple[np.ndarray, np.ndarray]:
+    """(F (15, 15), Qc (15, 15)): the module docstring's continuous error model at the navigation
+    solution, with f_n (3,) m/s^2 the specific force in NED over the step."""
+    fr = nav.frame
+    C = nav.attitude
+    v = nav.velocity
+    F = np.zeros((STATES, STATES))
+    lat = nav.lat_rad
+    d_en_dv = np.array([[0.0, 1.0 / fr.n_h, 0.0], [-1.0 / fr.m_h, 0.0, 0.0], [0.0, -fr.tan_lat / fr.n_h, 0.0]])
+    d_ie_dp = np.zeros((3, 3))
+    d_ie_dp[:, 0] = np.linalg.norm(fr.w_ie) * np.array([-math.sin(lat), 0.0, -math.cos(lat)]) / fr.m_h
+    F[0:3, 0:3] = -skew(fr.w_ie + fr.w_en)
+    F[0:3, 3:6] = d_en_dv
+    F[0:3, 6:9] = d_ie_dp
+    F[0:3, 9:12] = C
+    F[3:6, 0:3] = skew(f_n)
+    F[3:6, 3:6] = -skew(2.0 * fr.w_ie + fr.w_en) + skew(v) @ d_en_dv
+    F[3:6, 6:9] = 2.0 * skew(v) @ d_ie_dp
+    F[5, 8] = 2.0 * fr.g_n[2] / math.sqrt(fr.m_h * fr.n_h)
+    F[3:6, 12:15] = -C
+    F[6:9, 3:6] = np.eye(3)
+    Qc = np.zeros((STATES, STATES))
+    Qc[0:3, 0:3] = grade.arw_rad_rt_s ** 2 * np.eye(3)
+    Qc[3:6, 3:6] = grade.vrw_m_s_rt_s ** 2 * np.eye(3)
+    for block, sigma, tau in ((slice(9, 12), grade.gyro_bias_rad_s, grade.gyro_bias_tau_s),
+                              (slice(12, 15), grade.accel_bias_m_s2, grade.accel_bias_tau_s)):
+        if tau is not None:
+            F[block, block] = -np.eye(3) / tau
+            Qc[block, block] = 2.0 * sigma ** 2 / tau * np.eye(3)
+    return F, Qc
+
+
+def _initial_covariance(coarse: Coarse, gnss: GnssLog, grade: Grade) -> np.ndarray:
+    sigma_att = np.radians(coarse.sigma_deg)
+    # roll, pitch, heading sigmas as an n-frame attitude error (level: north, east, down axes)
+    P = np.zeros((STATES, STATES))
+    P[0:3, 0:3] = np.diag(sigma_att ** 2)
+    P[3:6, 3:6] = np.median(gnss.sigma_vel_m_s) ** 2 * 2.0 * np.eye(3)
+    P[6:9, 6:9] = np.median(gnss.sigma_pos_m) ** 2 * 2.0 * np.eye(3)
+    P[9:12, 9:12] = grade.gyro_bias_rad_s ** 2 * np.eye(3)
+    P[12:15, 12:15] = grade.accel_bias_m_s2 ** 2 * np.eye(3)
+    return P
+
+
+def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedResult:
+    """Coarse in motion, then the fine filter to the logs' end (the module docstring)."""
+    phi, dv_b0, t, T = _steps(imu, options.rate_hz)
+    grade = options.grade
+    coarse = coarse_in_motion(phi, dv_b0, t, T, gnss, grade, options.latency_s)
+    c = coarse.step
+    place, v = _gnss_at(gnss, t[c:c + 1], options.latency_s)
+    lon = math.radians(float(np.interp(t[c], gnss.time_s - options.latency_s, gnss.lon_deg)))
+    nav = Navigator(coarse.attitude, v[0], place[0, 0], lon, place[0, 1], T)
+    P = _initial_covariance(coarse, gnss, grade)
+    lever = np.asarray(options.lever_arm_m, dtype=float)
+    fix_time = gnss.time_s - options.latency_s
+    next_fix = int(np.searchsorted(fix_time, t[c] + 0.5 * T))
+    I15 = np.eye(STATES)
+    times, eulers, sigmas = [], [], []
+    used = 0
+    for k in range(c, len(phi)):
+        C0 = nav.attitude
+        nav.advance(phi[k], dv_b0[k])
+        f_n = C0 @ (dv_b0[k] / T - nav.accel_bias)
+        F, Qc = error_model(nav, f_n, grade)
+        FT = F * T
+        Phi = I15 + FT + 0.5 * FT @ FT
+        Qd = Qc * T + 0.5 * (F @ Qc + Qc @ F.T) * T * T
+        P = Phi @ P @ Phi.T + Qd
+        # the fixes whose (latency-corrected) time falls in this step's half-interval around t[k + 1]
+        while next_fix < gnss.fixes and fix_time[next_fix] <= t[k + 1] + 0.5 * T:
+            P, x = _update(nav, P, gnss, next_fix, t[k + 1] - fix_time[next_fix], lever, phi[k] / T)
+            nav.correct(x)
+            next_fix += 1
+            used += 1
+        times.append(t[k + 1])
+        eulers.append(nav.euler_deg())
+        sigmas.append(euler_sigma_deg(nav.attitude, P[0:3, 0:3]))
+    sigmas_a = np.array(sigmas)
+    times_a = np.array(times)
+    final = sigmas_a[-1, 2]
+    known = np.flatnonzero(sigmas_a[:, 2] <= KNOWN_DEG)
+    above = np.flatnonzero(sigmas_a[:, 2] > NEAR_FINAL * final)
+    at_final = times_a[above[-1] + 1] if len(above) and above[-1] + 1 < len(times_a) else (
+        times_a[0] if not len(above) else None)
+    sd = np.sqrt(np.diag(P))
+    return AidedResult(times_a, np.array(eulers), sigmas_a,
+                       (math.degrees(nav.lat_rad), math.degrees(nav.lon_rad), nav.height_m), sd[6:9],
+                       nav.velocity.copy(), sd[3:6], nav.gyro_bias.copy(), sd[9:12], nav.accel_bias.copy(), sd[12:15],
+                       coarse, float(times_a[known[0]]) if len(known) else None,
+                       float(at_final) if at_final is not None else None, used)
+
+
+def _update(nav: Navigator, P: np.ndarray, gnss: GnssLog, i: int, ahead_s: float, lever: np.ndarray,
+            w_ib: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The GNSS fix i (carried ``ahead_s`` s by its velocity to the step's time) as position and
+    velocity measurements: (P after, x the error estimate to feed back)."""
+    fr = nav.frame
+    C = nav.attitude
+    arm_n = C @ lever
+    arm_v = C @ np.cross(w_ib, lever)
+    lat_g = math.radians(gnss.lat_deg[i])
+    lon_g = math.radians(gnss.lon_deg[i])
+    v_g = gnss.vel_ned_m_s[i]
+    p_ins = np.array([(nav.lat_rad - lat_g) * fr.m_h, (nav.lon_rad - lon_g) * fr.n_h * math.cos(nav.lat_rad),
+                      -(nav.height_m - gnss.height_m[i])])
+    z = np.concatenate([p_ins + arm_n - v_g * ahead_s, nav.velocity + arm_v - v_g])
+    H = np.zeros((6, STATES))
+    H[0:3, 0:3] = skew(arm_n)
+    H[0:3, 6:9] = np.eye(3)
+    H[3:6, 0:3] = skew(arm_v)
+    H[3:6, 3:6] = np.eye(3)
+    R = np.diag(np.r_[np.full(3, gnss.sigma_pos_m[i] ** 2), np.full(3, gnss.sigma_vel_m_s[i] ** 2)])
+    S = H @ P @ H.T + R
+    K = np.linalg.solve(S, H @ P).T          # K = P H^T S^-1
+    x = K @ z
+    I_KH = np.eye(STATES) - K @ H
+    P = I_KH @ P @ I_KH.T + K @ R @ K.T      # Joseph form: symmetric, positive
+    return 0.5 * (P + P.T), x

@@ -1,0 +1,138 @@
+"""Alignment in motion aided by GNSS (imu.drive, imu.navigation, imu.aided): the simulated drive's
+readings against python-ins' independent differentiation of the same trajectory, the strapdown
+against the trajectory it integrates, and the filter's answer against the truth within its own
+1 sigma, over seeds, for the issue's MEMS IMU and a navigation-grade one."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from odfdist.errors import InputError
+from odfdist.imu.aided import AidedOptions, align_in_motion
+from odfdist.imu.drive import Segment, drive_truth, profile, simulate_drive
+from odfdist.imu.grade import Grade
+from odfdist.imu.navigation import Navigator
+from odfdist.imu.samples import ImuLog
+from odfdist.imu.strapdown import combine, sample_increments
+
+MEMS = Grade("mems-drive", 30.0, 0.15, 1000.0, 100.0)        # the issue's: tens of deg/h, 0.15 deg/rt-h, 1 mg
+NAVIGATION = Grade("navigation", 0.0035, 0.002, 25.0, 5.0)
+
+
+@pytest.fixture(scope="module")
+def car():
+    return drive_truth(profile("car"), 100.0, 45.0, 10.0, 100.0, 30.0)
+
+
+def heading_wrapped(e):
+    e = np.array(e, dtype=float)
+    e[..., 2] = (e[..., 2] + 180.0) % 360.0 - 180.0
+    return e
+
+
+def test_the_drives_readings_equal_python_ins_differentiation_of_its_trajectory(car):
+    """pyins.sim.generate_imu differentiates the trajectory (positions, velocities, attitude) by
+    splines: its gyro equals ours to 1e-9 rad/s and its accelerometer to 3e-4 m/s^2 (its splines'
+    own smoothing; the Coriolis term is 7.7e-4 here, the transport rate's 3.5e-5 per axis at most,
+    gravity 9.8) away from the instants the controls change."""
+    import pyins.sim
+
+    lla = np.column_stack([car.lat_deg, car.lon_deg, car.height_m])
+    _, imu = pyins.sim.generate_imu(car.time_s, lla, car.euler_deg, car.vel_ned_m_s, sensor_type="rate")
+    bounds = np.concatenate([[0.0], np.cumsum([s.duration_s for s in profile("car")])])
+    far = np.all(np.abs(car.time_s[:, None] - bounds[None, :]) > 0.15, axis=1)
+    far[:10] = far[-10:] = False
+    gyro = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()
+    accel = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()
+    assert np.abs(gyro - car.gyro_rad_s)[far].max() < 1e-9
+    assert np.abs(accel - car.accel_m_s2)[far].max() < 3e-4
+    # and the drive does what its profile says: 90 deg right, 90 left, 48 right (slalom nets zero), then 90 more
+    assert car.euler_deg[-1, 2] == pytest.approx((30.0 + 90 - 90 + 90) % 360, abs=1e-9)
+
+
+def test_the_strapdown_follows_the_trajectory_it_integrates(car):
+    """Perfect readings through the navigation equations: after five minutes of the car's drive the
+    attitude within 1e-4 deg, the velocity 0.02 m/s, the position 0.3 m of the truth (what is left is
+    the trapezoid of a rate that jumps where the controls change)."""
+    log = ImuLog(car.time_s, car.gyro_rad_s, car.accel_m_s2, "rate", "drive", "csv")
+    theta, dv, _ = sample_increments(log)
+    phi, dv_b0 = combine(theta, dv, 10)
+    start = np.array([[np.cos(np.radians(30.0)), -np.sin(np.radians(30.0)), 0.0],
+                      [np.sin(np.radians(30.0)), np.cos(np.radians(30.0)), 0.0], [0.0, 0.0, 1.0]])
+    nav = Navigator(start, car.vel_ned_m_s[0], np.radians(45.0), np.radians(10.0), 100.0, 0.1)
+    for k in range(len(phi)):
+        nav.advance(phi[k], dv_b0[k])
+    end = 10 * len(phi)
+    assert np.abs(heading_wrapped(nav.euler_deg() - car.euler_deg[end])).max() < 1e-4
+    assert np.abs(nav.velocity - car.vel_ned_m_s[end]).max() < 0.02
+    north = np.radians(np.degrees(nav.lat_rad) - car.lat_deg[end]) * 6.37e6
+    east = np.radians(np.degrees(nav.lon_rad) - car.lon_deg[end]) * 6.39e6 * np.cos(np.radians(45.0))
+    assert abs(north) < 0.3 and abs(east) < 0.3 and abs(nav.height_m - 100.0) < 0.3
+
+
+def _errors(truth, grade, seeds):
+    out = []
+    for seed in seeds:
+        sim = simulate_drive(truth, grade, seed)
+        result = align_in_motion(sim.imu, sim.gnss, AidedOptions(grade))
+        out.append((heading_wrapped(result.euler_deg[-1] - truth.euler_deg[-1]), result.sigma_deg[-1], result))
+    return out
+
+
+def test_a_mems_car_drive_aligns_within_its_own_sigma_over_seeds(car):
+    """The issue's MEMS IMU (30 deg/h, 0.15 deg/rt-h, 1 mg) and 5 Hz GNSS (1 m, 0.05 m/s) on a five-minute
+    car drive: heading 1 sigma <= 0.5 deg; over six seeds the squared errors over the filter's own
+    variances (roll, pitch, heading) sum to a chi-square with 18 degrees of freedom: inside its
+    0.1 % and 99.9 % quantiles (neither optimistic nor needlessly pessimistic)."""
+    runs = _errors(car, MEMS, range(6))
+    for error, sigma, result in runs:
+        assert sigma[2] <= 0.5
+        assert np.all(np.abs(error) <= 3.0 * sigma)
+        assert result.coarse.end_s >= 20.0     # the car stands for 20 s: heading not claimed before it moves
+    nees = sum(float(np.sum((error / sigma) ** 2)) for error, sigma, _ in runs)
+    dof = 3 * len(runs)
+    assert scipy.stats.chi2.ppf(0.001, dof) <= nees <= scipy.stats.chi2.ppf(0.999, dof)
+
+
+def test_a_navigation_grade_drive_finds_heading_to_a_tenth_of_a_degree(car):
+    """The same drive with a navigation-grade IMU: heading 1 sigma <= 0.1 deg, the errors within 3 sigma."""
+    for error, sigma, _ in _errors(car, NAVIGATION, range(2)):
+        assert sigma[2] <= 0.1
+        assert np.all(np.abs(error) <= 3.0 * sigma)
+
+
+def test_heading_is_not_claimed_standing_still_and_fades_driving_straight():
+    """A MEMS IMU that never moves: refused in one line (heading needs motion); driving straight at
+    constant speed after a start, the heading's sigma grows again (unobservable without
+    accelerations), while roll and pitch stay known."""
+    still = drive_truth((Segment(60.0),), 100.0, 45.0)
+    sim = simulate_drive(still, MEMS, 1)
+    with pytest.raises(InputError, match="heading needs motion"):
+        align_in_motion(sim.imu, sim.gnss, AidedOptions(MEMS))
+    straight = drive_truth(profile("straight"), 100.0, 45.0, 10.0, 100.0, 75.0)
+    result = align_in_motion(simulate_drive(straight, MEMS, 2).imu, simulate_drive(straight, MEMS, 2).gnss,
+                             AidedOptions(MEMS))
+    after_start = np.searchsorted(result.time_s, 20.0)
+    assert result.sigma_deg[-1, 2] > 3.0 * result.sigma_deg[after_start:, 2].min()
+    assert result.sigma_deg[-1, :2].max() < 0.2
+
+
+def test_imu_sim_drive_then_align_gnss_from_the_command_line(tmp_path):
+    """The two commands a user runs: a simulated drive written as csv logs, aligned with --gnss; the
+    JSON's attitude within 3 sigma of the truth file's."""
+    imu = tmp_path / "drive.csv"
+    run = [sys.executable, "-m", "odfdist"]
+    subprocess.run(run + ["imu-sim", str(imu), "--drive", "figure-eight", "--grade", "tactical", "--seed", "3"],
+                   check=True, capture_output=True)
+    out = subprocess.run(run + ["align", str(imu), "--gnss", str(imu) + ".gnss.csv", "--grade", "tactical", "--json"],
+                         check=True, capture_output=True, text=True)
+    payload = json.loads(out.stdout)
+    truth = json.loads((tmp_path / "drive.csv.truth.json").read_text())
+    for i, name in enumerate(("roll", "pitch", "heading")):
+        error = (payload[f"{name}_deg"] - truth[f"{name}_deg"] + 180.0) % 360.0 - 180.0
+        assert abs(error) <= 3.0 * payload["sigma_deg"][name]
+    assert payload["heading_claimed_from_s"] >= 10.0 and payload["gnss"]["fixes_used"] > 0
