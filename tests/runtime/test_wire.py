@@ -115,12 +115,12 @@ def raw_frame(offset, fmt, value, data=None):
 @pytest.mark.parametrize("payload, kwargs, reason", [
     (b"\xc1\xc1\xc1", {}, "malformed"),
     (msgpack.packb([1, 2, 3]), {}, "malformed"),
-    (raw_envelope(v=2), {}, "version"),
+    (raw_envelope(v=wire.SCHEMA_VERSION + 1), {}, "version"),
     (raw_envelope(type="gossip"), {}, "type"),
     (exchange(), {"expect": wire.Measurement}, "type"),
     (checkpoint(), {"expect": wire.Measurement}, "type"),
     (raw_envelope(v=True), {}, "version"),
-    (raw_envelope(v=1.0), {}, "version"),
+    (raw_envelope(v=float(wire.SCHEMA_VERSION)), {}, "version"),
     (raw_envelope(step=2**64 - 1), {}, "field"),
     (exchange(), {"run": "other-run"}, "run"),
     (checkpoint(), {"run": "other-run"}, "run"),
@@ -303,3 +303,38 @@ def test_arbitrary_bytes_behind_the_mark_only_ever_raise_wire_error(data):
     except wire.WireError:
         return
     assert 1 <= len(parts) <= wire.BUNDLE_MAX and all(len(p) <= 256 for p in parts)
+
+
+def test_a_large_sparse_array_travels_as_its_non_zeros_and_comes_back_equal():
+    """A system's matrix of SPARSE_FROM elements or more, under SPARSE_SHARE non-zero, travels as its
+    flat indices and values (a 400 x 400 banded matrix: 3.6 % of its dense bytes); decoded, equal to
+    the original bit for bit; a dense one and a small one travel dense as before."""
+    from odfdist.runtime.transport.wire.schema import decode_array, encode_array
+
+    band = np.diag(np.arange(1.0, 401.0)) + np.diag(np.full(399, -0.5), 1)
+    sparse = encode_array(band)
+    assert set(sparse) == {"shape", "dtype", "index", "data"}
+    assert len(sparse["data"]) + len(sparse["index"]) < 0.04 * band.nbytes
+    assert np.array_equal(decode_array("A", sparse), band)
+    dense = np.random.default_rng(1).normal(size=(100, 100))
+    assert "index" not in encode_array(dense) and "index" not in encode_array(np.eye(10))
+    assert np.array_equal(decode_array("B", encode_array(dense)), dense)
+
+
+@pytest.mark.parametrize("change, text", [
+    (lambda e: {**e, "index": e["index"][::-1][:8] + e["index"][8:]}, "increasing"),
+    (lambda e: {**e, "index": np.array([0, 10**7], "<i8").tobytes(), "data": e["data"][:16]}, "increasing"),
+    (lambda e: {**e, "shape": [1 << 14, 1 << 14]}, "more than"),
+    (lambda e: {**e, "index": e["index"][:-8]}, "one int64 per float"),
+    (lambda e: {**e, "index": "0,1"}, "one int64 per float"),
+    (lambda e: {**e, "extra": 1}, "not an array object"),
+])
+def test_a_malformed_sparse_array_is_rejected_before_any_array_is_made(change, text):
+    """Indices out of order or range, a dense size past SPARSE_MAX_ELEMENTS (a forged shape cannot
+    make a receiver allocate), an index that does not match the values, an extra key: WireError."""
+    from odfdist.runtime.transport.wire.schema import decode_array, encode_array
+
+    good = encode_array(np.diag(np.arange(1.0, 101.0)))
+    assert "index" in good
+    with pytest.raises(wire.WireError, match=text):
+        decode_array("A", change(good))

@@ -191,6 +191,8 @@ class LinearStochasticSystem:
         covariantly (K_s = S^-1 K N), so numerics can run here and be mapped back.
         """
         S, N = self.state_scale, self.measurement_scale
+        if np.all(S == 1.0) and np.all(N == 1.0):
+            return self   # already in these coordinates (the same numbers): no copy of a large system
         return LinearStochasticSystem(
             A=self.A * S[None, :] / S[:, None],
             G=self.G / S[:, None],

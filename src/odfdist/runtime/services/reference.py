@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import OdfdistError
+from ..transport import wire
 
 TIMED_STEPS = 200        # centralized steps timed after the run (fewer if the run was shorter)
 TIMED_BUDGET_S = 20.0    # ... and no longer than this
@@ -120,9 +121,12 @@ def _serve(conn, system, P0, mode: str, rate_hz: float) -> None:
 
 
 def _main(conn, system, P0, mode, rate_hz, cores) -> None:
+    """system, P0: as wire.encode_system and wire.encode_array write them (a large sparse system's
+    matrices pickled dense would be the coordinator's peak memory)."""
     from .tuning import blas_threads
 
     try:
+        system, P0 = wire.decode_system(system), np.array(wire.decode_array("P0", P0))
         with blas_threads(cores):   # every core, whatever the services' environment says
             _serve(conn, system, P0, mode, rate_hz)
     except (EOFError, KeyboardInterrupt, BrokenPipeError):
@@ -137,7 +141,8 @@ class CentralizedProcess:
         self.conn, child = ctx.Pipe()
         self.cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         self.process = ctx.Process(target=_main, name="odfdist-centralized", daemon=True,
-                                   args=(child, config.system, config.P0, config.mode, config.rate_hz, self.cores))
+                                   args=(child, wire.encode_system(config.system), wire.encode_array(config.P0),
+                                         config.mode, config.rate_hz, self.cores))
         self.process.start()
         child.close()
 

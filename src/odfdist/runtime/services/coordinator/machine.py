@@ -115,11 +115,13 @@ class NullDashboard:
         pass
 
 
-def plan_run(config: RunConfig, scaled) -> tuple[dict, list]:
+def plan_run(config: RunConfig, scaled, covariance: bool = True) -> tuple[dict, list]:
     """The run's decomposition and solves (filters.distributed.plan_parts) and every subsystem's
     filter as it will run: its configuration is served from them, and the next states are
-    assembled from the estimates each publishes with its exchanges."""
-    parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz)
+    assembled from the estimates each publishes with its exchanges.  covariance: the full model's
+    Qd too (the estimate's actual covariance beside the run); without it Phi and M alone, the same
+    numbers, and none of the noise integral's n x n arrays."""
+    parts = plan_parts(scaled, config.subsystems, config.mode, config.rate_hz, noise=covariance)
     return parts, [build_subsystem(parts, i, config.P0) for i in range(config.n_subsystems)]
 
 
@@ -141,14 +143,14 @@ class Coordinator:
         self.dashboard = dashboard if dashboard is not None else NullDashboard()
         scaled = config.system.scaled()
         self.S = config.system.state_scale
-        self.parts, self.filters = plan_run(config, scaled)
+        # the estimate's actual error covariance as the run goes: an IMU run's attitude 1 sigma, the
+        # dashboard's bands; either keeps the centralized trajectory beside the run
+        covariance_in_run = self.dashboard.active or prepared is not None
+        self.parts, self.filters = plan_run(config, scaled, covariance=covariance_in_run)
         parts, self.dec = self.parts, self.parts["decomposition"]
         self.gains = GainPhase(config, self.dec, parts) if config.mode == "fixed" else None
         self.K_fixed = self.gains.K_fixed if self.gains is not None else None
         self.N = config.system.measurement_scale
-        # the estimate's actual error covariance as the run goes: an IMU run's attitude 1 sigma, the
-        # dashboard's bands; either keeps the centralized trajectory beside the run
-        covariance_in_run = self.dashboard.active or prepared is not None
         self.check = CheckKind.of(config.check_every, covariance_in_run)
         self.steps = StepAssembler(config, parts, NextStates.of(self.filters), self.K_fixed, self.check,
                                    track_covariance=covariance_in_run, keep_measurements=prepared is not None,

@@ -15,10 +15,14 @@ import numpy as np
 
 from ....errors import InputError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2   # 2: an array may travel sparse (SPARSE_KEYS)
 ENVELOPE_KEYS = ("v", "type", "run", "step", "sender", "t_ns", "body")
 ENVELOPE_SET = frozenset(ENVELOPE_KEYS)
 ARRAY_KEYS = frozenset(("shape", "dtype", "data"))
+SPARSE_KEYS = frozenset(("shape", "dtype", "index", "data"))   # data: the non-zeros at the flat indices
+SPARSE_FROM = 4096            # arrays of this many elements or more travel sparse where under SPARSE_SHARE is non-zero
+SPARSE_SHARE = 0.25
+SPARSE_MAX_ELEMENTS = 1 << 26   # a sparse array's dense size at most (512 MB of floats): its shape cannot make a receiver allocate more
 MAX_STEP = 2**53   # steps beyond this are absurd (and lose precision in JSON reports)
 STEP_WINDOW = 256  # receivers reject messages for steps further ahead of their own (bounded buffers)
 
@@ -190,13 +194,41 @@ SCHEMAS: dict[str, dict[str, Any]] = {name: _fields(cls) for name, cls in BODY_T
 
 # ------------------------------------------------------------------ arrays
 def encode_array(a) -> dict:
+    """An array as a wire object: dense (shape, dtype, data: the floats in C order), or sparse (shape,
+    dtype, index: the non-zeros' flat indices as little-endian int64, increasing; data: their
+    values) where it has SPARSE_FROM elements or more and under SPARSE_SHARE of them non-zero (a
+    large system's matrices: a chain's are under 1 % non-zero)."""
     arr = np.ascontiguousarray(np.asarray(a, dtype="<f8"))
+    if arr.size >= SPARSE_FROM and arr.size <= SPARSE_MAX_ELEMENTS:
+        flat = arr.reshape(-1)
+        index = np.flatnonzero(flat)
+        if len(index) < SPARSE_SHARE * arr.size:
+            return {"shape": list(arr.shape), "dtype": "<f8", "index": index.astype("<i8").tobytes(),
+                    "data": flat[index].tobytes()}
     return {"shape": list(arr.shape), "dtype": "<f8", "data": arr.tobytes()}
 
 
+def _decode_sparse(field: str, dims: list, index: Any, data: bytes) -> np.ndarray:
+    """The dense array of a sparse wire object, every index checked before any array is made."""
+    count = math.prod(dims)
+    if count > SPARSE_MAX_ELEMENTS:
+        raise WireError("shape", f"{field}: sparse shape {dims} holds {count} elements, more than {SPARSE_MAX_ELEMENTS}")
+    if not isinstance(index, bytes) or len(index) != len(data) or len(data) % 8:
+        size = len(index) if isinstance(index, bytes) else _short(index)
+        raise WireError("shape", f"{field}: index of {size} bytes for {len(data)} data bytes "
+                                 "(expected one int64 per float)")
+    flat_index = np.frombuffer(index, dtype="<i8")
+    if len(flat_index) and (flat_index[0] < 0 or flat_index[-1] >= count or np.any(np.diff(flat_index) <= 0)):
+        raise WireError("shape", f"{field}: sparse indices not increasing within 0 .. {count - 1}")
+    arr = np.zeros(count)
+    arr[flat_index] = np.frombuffer(data, dtype="<f8")
+    return arr.reshape(dims)
+
+
 def decode_array(field: str, value: Any, shape: tuple | None = None) -> np.ndarray:
-    if type(value) is not dict or len(value) != 3 or not ARRAY_KEYS.issuperset(value):
-        raise WireError("field", f"{field}: not an array object (shape, dtype, data), got {_short(value)}")
+    keys = ARRAY_KEYS if type(value) is dict and "index" not in value else SPARSE_KEYS
+    if type(value) is not dict or len(value) != len(keys) or not keys.issuperset(value):
+        raise WireError("field", f"{field}: not an array object (shape, dtype, [index,] data), got {_short(value)}")
     dims, dtype, data = value["shape"], value["dtype"], value["data"]
     if type(dims) is not list or not all(type(d) is int and d >= 0 for d in dims):
         raise WireError("shape", f"{field}.shape: {_short(dims)} is not a list of non-negative ints")
@@ -204,12 +236,15 @@ def decode_array(field: str, value: Any, shape: tuple | None = None) -> np.ndarr
         raise WireError("dtype", f"{field}.dtype: {_short(dtype)}, expected '<f8'")
     if not isinstance(data, bytes):
         raise WireError("field", f"{field}.data: not bytes")
-    count = math.prod(dims)
-    if len(data) != 8 * count:
-        raise WireError("shape", f"{field}: {len(data)} data bytes for shape {dims} (expected {8 * count})")
     if shape is not None and tuple(dims) != tuple(shape):
         raise WireError("shape", f"{field}: shape {tuple(dims)}, expected {tuple(shape)}")
-    arr = np.frombuffer(data, dtype="<f8").reshape(dims)
+    if keys is SPARSE_KEYS:
+        arr = _decode_sparse(field, dims, value["index"], data)
+    else:
+        count = math.prod(dims)
+        if len(data) != 8 * count:
+            raise WireError("shape", f"{field}: {len(data)} data bytes for shape {dims} (expected {8 * count})")
+        arr = np.frombuffer(data, dtype="<f8").reshape(dims)
     if not np.isfinite(arr).all():
         raise WireError("nonfinite", f"{field}: contains NaN or Inf")
     return arr
