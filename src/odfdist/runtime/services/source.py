@@ -37,7 +37,7 @@ from ...model.discretize import truth_model
 from ...simulation.truth import TruthSimulator
 from ..transport import wire
 from ..run.runconfig import RunConfig
-from ..transport.processstats import SteppingCpu, max_rss_mb, release_free_memory, rss_mb
+from ..transport.processstats import SteppingCpu, max_rss_mb, rss_mb
 from ..transport.service import Received, Service, ServiceError, open_service
 from ..run.spec import ImuSpec
 from ..transport.options import ServiceOptions
@@ -360,7 +360,6 @@ def _run_source(session, options: ServiceOptions, spec: SourceSpec, stop_event: 
     token = svc.declare_alive()
     config = RunConfig.from_message(svc.fetch_config(options.config_timeout_s))
     store = measurement_source(config, spec.recorded, recorder)
-    release_free_memory()   # the simulator's set-up temporaries
     svc.send_status(wire.ServiceState.READY, {"steps": config.steps})
     last_ready = time.monotonic()
     log.info("ready: %d steps at %g Hz", config.steps, config.rate_hz)

@@ -84,19 +84,3 @@ class SteppingCpu:
         return {"stepping_cpu_s": self.last_s - self.first_s if self.first_s is not None else None,
                 "stepping_steps": self.steps}
 
-
-def release_free_memory() -> None:
-    """Hand the heap's free pages back to the system (glibc's malloc_trim; nothing elsewhere): a
-    service calls it once its set-up is done, whose large temporaries, freed, would otherwise stay
-    resident between what it keeps (at n = 800 a coordinator's set-up leaves a few tens of MB so)."""
-    import ctypes
-    import ctypes.util
-
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name) if name else None
-        trim = getattr(libc, "malloc_trim", None)
-    except OSError:
-        return
-    if trim is not None:
-        trim(0)

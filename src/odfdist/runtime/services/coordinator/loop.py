@@ -26,7 +26,6 @@ from pathlib import Path
 from ...transport import wire
 from ...run.events import DashboardEvent, ProgressEvent, emit
 from ...transport.keys import receivers_of, subsystem_name
-from ...transport.processstats import release_free_memory
 from ...transport.service import LivelinessChange, Received, Service, ServiceError, open_service
 from ...run.spec import RunSpec
 from ...transport.options import ServiceOptions
@@ -116,7 +115,6 @@ def coordinate(ctx: RunContext) -> int:
                   (ctx.session.declare_queryable(svc.keys.subsystem_config()), replies.subsystem_config),
                   (ctx.session.declare_queryable(svc.keys.checkpoint("*")), replies.checkpoint)]
     _declare(ctx, coord)
-    release_free_memory()   # the set-up's temporaries, before the run's own arrays are made
     token = svc.declare_alive()
     coord.begin(time.monotonic(), resumed)
     _step_loop(ctx, coord, queryables)
