@@ -136,3 +136,127 @@ def test_imu_sim_drive_then_align_gnss_from_the_command_line(tmp_path):
         error = (payload[f"{name}_deg"] - truth[f"{name}_deg"] + 180.0) % 360.0 - 180.0
         assert abs(error) <= 3.0 * payload["sigma_deg"][name]
     assert payload["heading_claimed_from_s"] >= 10.0 and payload["gnss"]["fixes_used"] > 0
+
+
+def test_the_moving_base_decomposition_overlaps_in_attitude_and_velocity():
+    """The ODF's subsystems (imu.aidedodf.SUBSYSTEMS): attitude with the gyro biases and velocity,
+    navigation with attitude, velocity, position and the accelerometer biases; the velocity fixes
+    go to both, the position fixes (attitude through the lever arm, position) to the second."""
+    from odfdist.imu.aidedodf import MEASUREMENT_NAMES, OdfGains
+
+    dec = OdfGains(np.eye(15)).dec
+    first, second = (set(s.state_names) for s in dec.subsystems)
+    assert first & second == {f"{b}_{a}" for b in ("psi", "dv") for a in "ned"}
+    assert {"bg_x", "bg_y", "bg_z"} <= first - second and {"ba_x", "dp_n"} <= second - first
+    assert [s.measurement_names for s in dec.subsystems] == [MEASUREMENT_NAMES[3:], MEASUREMENT_NAMES]
+
+
+def test_the_odf_of_one_subsystem_holding_every_state_is_the_kalman_filter():
+    """The ODF's machinery (each subsystem's block recursion, the contraction of eq. 3-13) with one
+    subsystem of all 15 states gives the Kalman gain, step after step, to rounding: random error
+    models, noise, measurement matrices and a covariance recursion of 30 steps."""
+    from odfdist.imu.aidedodf import STATE_NAMES, KalmanGains, OdfGains, discrete
+
+    rng = np.random.default_rng(4)
+    G = rng.normal(size=(15, 15))
+    P = G @ G.T
+    odf, kalman = OdfGains(P, (STATE_NAMES,)), KalmanGains()
+    for _ in range(30):
+        F = rng.normal(size=(15, 15)) * 0.1
+        Qc = np.diag(rng.uniform(0.1, 1.0, 15))
+        Phi, Qd = discrete(F, Qc, 0.1)
+        P = Phi @ P @ Phi.T + Qd
+        odf.predict(F, Qc, 0.1)
+        H = rng.normal(size=(6, 15))
+        R = np.diag(rng.uniform(0.5, 2.0, 6))
+        K_odf, K = odf.gain(P, H, R), kalman.gain(P, H, R)
+        np.testing.assert_allclose(K_odf, K, rtol=0, atol=1e-9 * np.abs(K).max())
+        I_KH = np.eye(15) - K @ H
+        P = I_KH @ P @ I_KH.T + K @ R @ K.T
+
+
+def test_the_odf_in_motion_is_honest_and_no_better_than_the_kalman_filter(car):
+    """The ODF's gain (two overlapping subsystems) on the MEMS car drive: its 1 sigma is its gain's
+    actual covariance, so the errors over four seeds sit inside its chi-square band, it is no smaller
+    than the Kalman filter's on the same logs (the Kalman gain is the optimal one; 2 % for the two
+    runs' different linearization points), and its heading sigma still meets the issue's 0.5 deg."""
+    nees = 0.0
+    for seed in range(4):
+        sim = simulate_drive(car, MEMS, seed)
+        odf = align_in_motion(sim.imu, sim.gnss, AidedOptions(MEMS, filter="odf"))
+        kalman = align_in_motion(sim.imu, sim.gnss, AidedOptions(MEMS))
+        error = heading_wrapped(odf.euler_deg[-1] - car.euler_deg[-1])
+        nees += float(np.sum((error / odf.sigma_deg[-1]) ** 2))
+        assert np.all(odf.sigma_deg[-1] >= 0.98 * kalman.sigma_deg[-1])
+        assert odf.sigma_deg[-1, 2] <= 0.5
+    assert scipy.stats.chi2.ppf(0.001, 12) <= nees <= scipy.stats.chi2.ppf(0.999, 12)
+
+
+@pytest.fixture(scope="module")
+def tactical_drive():
+    truth = drive_truth(profile("figure-eight"), 100.0, 45.0, 10.0, 100.0, 30.0)
+    return simulate_drive(truth, Grade("tactical", 1.0, 0.125, 1000.0, 50.0), 5)
+
+
+@pytest.mark.parametrize("suffix", [".mcap", ".bag"])
+def test_a_bags_navsatfix_and_velocity_align_as_the_csv_does(tmp_path, tactical_drive, suffix):
+    """The drive written by rosbags as one bag (Imu on /imu/data in FLU, NavSatFix with its
+    diagonal covariance on /fix, TwistWithCovarianceStamped in ENU on /fix_velocity; rosbag2 MCAP
+    and ROS 1) read back as GNSS on the IMU's clock: the same fixes, velocities and sigmas as the
+    simulation's to rounding, and the same alignment."""
+    pytest.importorskip("rosbags")
+    from odfdist.imu.drive import write_drive
+    from odfdist.imu.gnssbag import read_gnss_rosbag
+    from odfdist.imu.rosbag import read_rosbag
+
+    path = write_drive(tactical_drive, tmp_path / f"drive{suffix}", Grade("tactical", 1.0, 0.125, 1000.0, 50.0), 5,
+                       "figure-eight", "rosbag")[0]
+    imu = read_rosbag(path)
+    gnss = read_gnss_rosbag(path, imu.epoch_ns)
+    want = tactical_drive.gnss
+    assert gnss.fixes == want.fixes and gnss.sigma_source.startswith("the messages'")
+    np.testing.assert_allclose(gnss.time_s, want.time_s, rtol=0, atol=2e-9)
+    np.testing.assert_allclose(gnss.vel_ned_m_s, want.vel_ned_m_s, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.c_[gnss.lat_deg, gnss.lon_deg], np.c_[want.lat_deg, want.lon_deg], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(gnss.sigma_pos_m, want.sigma_pos_m, rtol=1e-12)
+    grade = Grade("tactical", 1.0, 0.125, 1000.0, 50.0)
+    from_bag = align_in_motion(imu, gnss, AidedOptions(grade))
+    direct = align_in_motion(tactical_drive.imu, want, AidedOptions(grade))
+    np.testing.assert_allclose(from_bag.euler_deg[-1], direct.euler_deg[-1], rtol=0, atol=1e-5)
+
+
+def test_a_bag_without_a_fix_or_with_two_velocity_topics_is_refused_in_one_line(tmp_path, tactical_drive):
+    """A NavSatFix with status -1 (STATUS_NO_FIX) names its message and time; a bag with two
+    velocity topics and none named lists them; GNSS from a bag needs the IMU's clock."""
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from odfdist.imu.gnssbag import read_gnss_rosbag, write_gnss_messages
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    gnss = tactical_drive.gnss
+    folder = tmp_path / "two"
+    with Writer(folder, version=9) as writer:
+        write_gnss_messages(writer, store, gnss, 10**18, False)
+        write_gnss_messages(writer, store, gnss, 10**18, False, "/fix2", "/vel2")
+    with pytest.raises(InputError, match="holds 2 NavSatFix topics"):
+        read_gnss_rosbag(folder, 10**18)
+    with pytest.raises(InputError, match="'/nonesuch' is not a velocity topic"):
+        read_gnss_rosbag(folder, 10**18, "/fix", "/nonesuch")
+    with pytest.raises(InputError, match="same clock"):
+        read_gnss_rosbag(folder, None, "/fix", "/fix_velocity")
+    Fix = store.types["sensor_msgs/msg/NavSatFix"]
+    Status, Header, Time = (store.types[t] for t in ("sensor_msgs/msg/NavSatStatus", "std_msgs/msg/Header",
+                                                     "builtin_interfaces/msg/Time"))
+    lost = tmp_path / "lost"
+    with Writer(lost, version=9) as writer:
+        write_gnss_messages(writer, store, gnss, 10**18, False, "/fix_good")
+        conn = writer.add_connection("/fix", "sensor_msgs/msg/NavSatFix", typestore=store)
+        for k in range(5):
+            msg = Fix(header=Header(stamp=Time(sec=10**9 + k, nanosec=0), frame_id="gnss"),
+                      status=Status(status=-1 if k == 3 else 0, service=1), latitude=45.0, longitude=10.0,
+                      altitude=100.0, position_covariance=np.zeros(9), position_covariance_type=0)
+            writer.write(conn, 10**18 + k * 10**9, store.serialize_cdr(msg, "sensor_msgs/msg/NavSatFix"))
+    with pytest.raises(InputError, match=r"message 3 \(t = 3 s\): no fix \(status -1\)"):
+        read_gnss_rosbag(lost, 10**18, "/fix", "/fix_velocity")

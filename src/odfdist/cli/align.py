@@ -466,7 +466,10 @@ def add_commands(sub) -> None:
     g = p.add_argument_group("in motion, aided by GNSS")
     g.add_argument("--gnss", default=None, metavar="GNSS_CSV",
                    help="align in motion on this GNSS log (csv: time (s), lat (deg), lon (deg), height (m), vel_n, vel_e, "
-                        "vel_d (m/s), optional sigma_pos (m), sigma_vel (m/s)); needs --grade")
+                        "vel_d (m/s), optional sigma_pos (m), sigma_vel (m/s); or a ROS bag with NavSatFix and a velocity "
+                        "topic, on the IMU bag's clock); needs --grade")
+    g.add_argument("--gnss-topics", default=None, metavar="FIX,VELOCITY",
+                   help="a bag's NavSatFix and TwistWithCovarianceStamped/TwistStamped topics (default: its only ones)")
     g.add_argument("--gnss-sigma", default=None, metavar="POS,VEL",
                    help="the receiver's 1 sigma, m and m/s, where the log has no sigma columns")
     g.add_argument("--lever-arm-m", default="0,0,0", help="the GNSS antenna from the IMU, body FRD, m")

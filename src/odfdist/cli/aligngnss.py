@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -11,8 +13,10 @@ from .common import UsageError, emit, numbers
 
 
 def cmd_align_gnss(args) -> int:
-    from ..imu.aided import KNOWN_DEG, AidedOptions, align_in_motion
-    from ..imu.gnss import check_consistency, read_gnss_csv
+    from ..imu.aided import FILTERS, KNOWN_DEG, AidedOptions, align_in_motion
+    from ..imu.gnss import read_gnss_csv
+    from ..imu.gnssbag import read_gnss_rosbag
+    from ..imu.rosbag import is_bag
     from ..imu.gradesource import load_grade
     from ..imu.log import LogSource
 
@@ -25,13 +29,25 @@ def cmd_align_gnss(args) -> int:
             raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place and heading come from the GNSS "
                              "and the motion; leave it out")
     sigma = numbers(args.gnss_sigma, 2, "--gnss-sigma") if args.gnss_sigma else (None, None)
-    gnss = read_gnss_csv(args.gnss, *sigma)
-    check_consistency(gnss)
+    if args.filter not in FILTERS:
+        raise UsageError(f"--filter {args.filter}: in motion the filter is one of {', '.join(FILTERS)}")
     log = LogSource(args.imu_path, args.format, args.sensor_type, args.axes, args.topic, args.start_s, args.end_s).read()
+    if is_bag(Path(args.gnss)):
+        topics = args.gnss_topics.split(",") if args.gnss_topics else [None, None]
+        if len(topics) != 2:
+            raise UsageError(f"--gnss-topics: {args.gnss_topics!r} is not FIX,VELOCITY")
+        gnss = read_gnss_rosbag(args.gnss, log.epoch_ns, *(t or None for t in topics), *sigma)
+    else:
+        gnss = read_gnss_csv(args.gnss, *sigma)
     options = AidedOptions(load_grade(args.grade), args.rate_hz, numbers(args.lever_arm_m, 3, "--lever-arm-m"),
-                           args.gnss_latency_s)
+                           args.gnss_latency_s, args.filter)
     result = align_in_motion(log, gnss, options)
     payload = aided_fields(result, options)
+    if args.filter != "kalman":   # the optimal filter on the same logs, the reference the ODF is judged by
+        kalman = aided_fields(align_in_motion(log, gnss, replace(options, filter="kalman")),
+                              replace(options, filter="kalman"))
+        payload["kalman"] = {k: kalman[k] for k in ("roll_deg", "pitch_deg", "heading_deg", "sigma_deg",
+                                                    "heading_known_1deg_s")}
     truth = log.truth
     if truth.has_attitude:
         payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
@@ -58,7 +74,7 @@ def aided_fields(result, options) -> dict:
     e, s = result.euler_deg[-1], result.sigma_deg[-1]
     c = result.coarse
     coarse = euler_deg(c.attitude)
-    return {"filter": "kalman", "alignment_mode": "in motion, GNSS-aided",
+    return {"filter": options.filter, "alignment_mode": "in motion, GNSS-aided",
             "roll_deg": float(e[0]), "pitch_deg": float(e[1]), "heading_deg": float(e[2]),
             "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, s))),
             "gyro_bias_deg_h": (result.gyro_bias_rad_s / DEG * 3600).tolist(),
@@ -79,8 +95,10 @@ def aided_fields(result, options) -> dict:
 
 def aided_text(p: dict, known_deg: float) -> str:
     s = p["sigma_deg"]
-    lines = [f"in-motion alignment, GNSS-aided ({p['gnss']['fixes_used']} fixes), grade {p['grade']}:",
-             f"  roll    {p['roll_deg']:9.4f} deg  +- {s['roll']:.4f} (1 sigma)",
+    label = {"odf": "ODF", "kalman": "Kalman filter"}[p["filter"]]
+    lines = [f"in-motion alignment, GNSS-aided ({p['gnss']['fixes_used']} fixes), grade {p['grade']}, {label} "
+             "(1 sigma: the actual error covariance of its gain):",
+             f"  roll    {p['roll_deg']:9.4f} deg  +- {s['roll']:.4f}",
              f"  pitch   {p['pitch_deg']:9.4f} deg  +- {s['pitch']:.4f}",
              f"  heading {p['heading_deg']:9.4f} deg  +- {s['heading']:.4f}",
              f"  heading claimed from t = {p['heading_claimed_from_s']:.1f} s (the vehicle's first velocity change); "
@@ -89,6 +107,10 @@ def aided_text(p: dict, known_deg: float) -> str:
              "  position {lat_deg:.7f} deg, {lon_deg:.7f} deg, {height_m:.2f} m".format(**p["position"]),
              "  gyro bias " + ", ".join(f"{b:.3f}" for b in p["gyro_bias_deg_h"]) + " deg/h (body FRD)",
              "  accel bias " + ", ".join(f"{b:.0f}" for b in p["accel_bias_ug"]) + " ug (body FRD)"]
+    if "kalman" in p:
+        k, ks = p["kalman"], p["kalman"]["sigma_deg"]
+        lines.append(f"  Kalman filter (same logs): roll {k['roll_deg']:.4f} +- {ks['roll']:.4f}, pitch {k['pitch_deg']:.4f} "
+                     f"+- {ks['pitch']:.4f}, heading {k['heading_deg']:.4f} +- {ks['heading']:.4f} deg")
     if "truth_error_deg" in p:
         e = p["truth_error_deg"]
         lines.append(f"  error against truth: roll {e['roll']:.4f}, pitch {e['pitch']:.4f}, heading {e['heading']:.4f} deg")
@@ -113,18 +135,20 @@ def cmd_imu_sim_drive(args) -> int:
 
     if args.out is None:
         raise UsageError("imu-sim --drive: give the IMU csv to write (OUT)")
-    if args.format not in ("csv", "auto"):
-        raise UsageError(f"--format {args.format}: imu-sim --drive writes csv")
+    if args.format not in ("csv", "rosbag"):
+        raise UsageError(f"--format {args.format}: imu-sim --drive writes csv (and OUT.gnss.csv) or rosbag (one bag)")
     grade = load_grade(args.grade)
     pos, vel = numbers(args.gnss_sigma, 2, "--gnss-sigma")
     truth = drive_truth(profile(args.drive), args.rate_hz, args.lat_deg, args.lon_deg, args.height_m, args.heading_deg)
     drive = simulate_drive(truth, grade, args.seed, args.gnss_rate_hz, pos, vel)
-    imu_path, gnss_path = write_drive(drive, args.out, grade, args.seed, args.drive)
+    imu_path, gnss_path = write_drive(drive, args.out, grade, args.seed, args.drive, args.format)
     end = truth.euler_deg[-1]
     payload = {"path": str(imu_path), "gnss_path": str(gnss_path), "profile": args.drive, "samples": len(truth.time_s),
                "duration_s": float(truth.time_s[-1]), "rate_hz": args.rate_hz, "gnss_rate_hz": args.gnss_rate_hz,
                "grade": grade.name, "seed": args.seed}
-    emit(args, payload, f"wrote {imu_path} ({len(truth.time_s)} samples, {truth.time_s[-1]:.0f} s of a {args.drive} drive, "
-                        f"grade {grade.name}) and {gnss_path} ({args.gnss_rate_hz:g} Hz); truth at the end: roll "
+    where = (f"{imu_path}: /imu/data, and the GNSS at {args.gnss_rate_hz:g} Hz on /fix and /fix_velocity"
+             if args.format == "rosbag" else f"{imu_path} and {gnss_path} (GNSS, {args.gnss_rate_hz:g} Hz)")
+    emit(args, payload, f"wrote {where}: {len(truth.time_s)} IMU samples, {truth.time_s[-1]:.0f} s of a {args.drive} "
+                        f"drive, grade {grade.name}; truth at the end: roll "
                         f"{end[0]:.4f}, pitch {end[1]:.4f}, heading {end[2]:.4f} deg")
     return 0

@@ -22,7 +22,7 @@ FLAGS = {
     "topic": "--topic", "vibration_band_hz": "--vibration-band-hz", "vibration_m_s2": "--vibration-m-s2",
     "zupt_sigma_m_s": "--zupt-sigma-m-s", "gnss": "--gnss", "sigma_pos_m": "--gnss-sigma",
     "sigma_vel_m_s": "--gnss-sigma", "gnss_rate_hz": "--gnss-rate-hz", "latency_s": "--gnss-latency-s",
-    "profile": "--drive", "segments": "--drive",
+    "profile": "--drive", "segments": "--drive", "gnss_topics": "--gnss-topics",
 }
 _QUOTED = re.compile(r"`([a-z][a-z0-9_]*)`")
 

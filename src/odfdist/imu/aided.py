@@ -54,6 +54,7 @@ from ..errors import InputError
 from ..model.checks import check_number
 from .gnss import GnssLog
 from .grade import Grade
+from .aidedodf import GainSource, discrete, gain_source
 from .navigation import Frame, Navigator, rotation_matrix, skew
 from .samples import ImuLog
 from .strapdown import combine, sample_increments
@@ -64,6 +65,7 @@ COARSE_FLOOR_DEG = (0.5, 0.5, 2.0)   # the fine filter's initial roll, pitch, he
 KNOWN_DEG = 1.0           # heading "known" once its 1 sigma is below this, deg
 NEAR_FINAL = 1.25         # ... and "at its final sigma" once it stays within this factor of it
 STATES = 15
+FILTERS = ("kalman", "odf")
 
 
 @dataclass(frozen=True)
@@ -75,8 +77,11 @@ class AidedOptions:
     rate_hz: float = 10.0
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency_s: float = 0.0
+    filter: str = "kalman"     # whose gain: the Kalman filter's or the ODF's (imu.aidedodf)
 
     def __post_init__(self) -> None:
+        if self.filter not in FILTERS:
+            raise InputError(f"`filter`: {self.filter!r}: in motion the filter is one of {list(FILTERS)}")
         check_number(self.rate_hz, "`rate_hz`", minimum=0, strict=True)
         check_number(self.latency_s, "`latency_s`", minimum=0)
         if len(self.lever_arm_m) != 3 or not all(math.isfinite(float(v)) for v in self.lever_arm_m):
@@ -254,10 +259,10 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
     lon = math.radians(float(np.interp(t[c], gnss.time_s - options.latency_s, gnss.lon_deg)))
     nav = Navigator(coarse.attitude, v[0], place[0, 0], lon, place[0, 1], T)
     P = _initial_covariance(coarse, gnss, grade)
+    gains = gain_source(options.filter, P)
     lever = np.asarray(options.lever_arm_m, dtype=float)
     fix_time = gnss.time_s - options.latency_s
     next_fix = int(np.searchsorted(fix_time, t[c] + 0.5 * T))
-    I15 = np.eye(STATES)
     times, eulers, sigmas = [], [], []
     used = 0
     for k in range(c, len(phi)):
@@ -265,13 +270,12 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
         nav.advance(phi[k], dv_b0[k])
         f_n = C0 @ (dv_b0[k] / T - nav.accel_bias)
         F, Qc = error_model(nav, f_n, grade)
-        FT = F * T
-        Phi = I15 + FT + 0.5 * FT @ FT
-        Qd = Qc * T + 0.5 * (F @ Qc + Qc @ F.T) * T * T
-        P = Phi @ P @ Phi.T + Qd
+        Phi, Qd = discrete(F, Qc, T)
+        P = Phi @ P @ Phi.T + Qd           # the actual covariance of the estimate, whichever gain
+        gains.predict(F, Qc, T)
         # the fixes whose (latency-corrected) time falls in this step's half-interval around t[k + 1]
         while next_fix < gnss.fixes and fix_time[next_fix] <= t[k + 1] + 0.5 * T:
-            P, x = _update(nav, P, gnss, next_fix, t[k + 1] - fix_time[next_fix], lever, phi[k] / T)
+            P, x = _update(nav, P, gains, gnss, next_fix, t[k + 1] - fix_time[next_fix], lever, phi[k] / T)
             nav.correct(x)
             next_fix += 1
             used += 1
@@ -293,10 +297,11 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
                        float(at_final) if at_final is not None else None, used)
 
 
-def _update(nav: Navigator, P: np.ndarray, gnss: GnssLog, i: int, ahead_s: float, lever: np.ndarray,
-            w_ib: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _update(nav: Navigator, P: np.ndarray, gains: GainSource, gnss: GnssLog, i: int, ahead_s: float,
+            lever: np.ndarray, w_ib: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The GNSS fix i (carried ``ahead_s`` s by its velocity to the step's time) as position and
-    velocity measurements: (P after, x the error estimate to feed back)."""
+    velocity measurements, with the gain ``gains`` gives: (P after, the actual covariance; x the
+    error estimate to feed back)."""
     fr = nav.frame
     C = nav.attitude
     arm_n = C @ lever
@@ -313,9 +318,8 @@ def _update(nav: Navigator, P: np.ndarray, gnss: GnssLog, i: int, ahead_s: float
     H[3:6, 0:3] = skew(arm_v)
     H[3:6, 3:6] = np.eye(3)
     R = np.diag(np.r_[np.full(3, gnss.sigma_pos_m[i] ** 2), np.full(3, gnss.sigma_vel_m_s[i] ** 2)])
-    S = H @ P @ H.T + R
-    K = np.linalg.solve(S, H @ P).T          # K = P H^T S^-1
+    K = gains.gain(P, H, R)                  # Kalman: P H^T (H P H^T + R)^-1; ODF: eq. 3-13
     x = K @ z
     I_KH = np.eye(STATES) - K @ H
-    P = I_KH @ P @ I_KH.T + K @ R @ K.T      # Joseph form: symmetric, positive
+    P = I_KH @ P @ I_KH.T + K @ R @ K.T      # Joseph form: the actual covariance for any gain
     return 0.5 * (P + P.T), x

@@ -188,10 +188,11 @@ def simulate_drive(truth: DriveTruth, grade: Grade, seed: int, gnss_rate_hz: flo
     return SimulatedDrive(imu, gnss, truth, gyro_bias[0], accel_bias[0])
 
 
-def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_name: str):
-    """Write the drive's IMU csv at ``out`` (body FRD rates), its GNSS csv at ``<out>.gnss.csv`` and its
-    truth (the attitude at the last sample, the start's place, the trajectory's name) at
-    ``<out>.truth.json``; returns the two logs' paths."""
+def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_name: str, fmt: str = "csv"):
+    """Write the drive's IMU csv at ``out`` (body FRD rates) and its GNSS csv at ``<out>.gnss.csv``, or
+    (``fmt`` rosbag) one bag at ``out`` (.bag, .mcap, .db3) with the IMU on /imu/data (FLU), the
+    fixes on /fix and the velocity on /fix_velocity; its truth (the attitude at the last sample, the
+    start's place, the trajectory's name) at ``<out>.truth.json``; returns the two logs' paths."""
     import json
     from pathlib import Path
 
@@ -202,10 +203,22 @@ def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_nam
     out = Path(out)
     output_folder(out.parent if str(out.parent) else Path("."), "`out`")
     imu = drive.imu
-    header = "time (s),gyro_x (rad/s),gyro_y (rad/s),gyro_z (rad/s),accel_x (m/s^2),accel_y (m/s^2),accel_z (m/s^2)"
-    np.savetxt(out, np.column_stack([imu.time_s, imu.gyro, imu.accel]), delimiter=",", header=header, comments="",
-               fmt="%.17g")
-    gnss_path = write_gnss_csv(drive.gnss, Path(str(out) + GNSS_SUFFIX))
+    if fmt == "rosbag":
+        from .gnssbag import write_gnss_messages
+        from .rosbag import BAG_SUFFIXES, WRITE_EPOCH_NS, write_rosbag
+
+        if out.suffix.lower() not in BAG_SUFFIXES:
+            raise InputError(f"`out`: {str(out)!r}: a ROS bag is written as .bag (ROS 1), .mcap or .db3 (rosbag2)")
+        write_rosbag(imu, out, extra=lambda writer, store, ros1: write_gnss_messages(
+            writer, store, drive.gnss, WRITE_EPOCH_NS, ros1))
+        gnss_path = out
+    elif fmt == "csv":
+        header = "time (s),gyro_x (rad/s),gyro_y (rad/s),gyro_z (rad/s),accel_x (m/s^2),accel_y (m/s^2),accel_z (m/s^2)"
+        np.savetxt(out, np.column_stack([imu.time_s, imu.gyro, imu.accel]), delimiter=",", header=header, comments="",
+                   fmt="%.17g")
+        gnss_path = write_gnss_csv(drive.gnss, Path(str(out) + GNSS_SUFFIX))
+    else:
+        raise InputError(f"`fmt`: {fmt!r}: a drive is written as csv or rosbag")
     t = imu.truth
     truth = {"roll_deg": t.roll_deg, "pitch_deg": t.pitch_deg, "heading_deg": t.heading_deg, "lat_deg": t.lat_deg,
              "lon_deg": t.lon_deg, "height_m": t.height_m, "grade": grade.name, "seed": seed, "profile": profile_name,

@@ -104,30 +104,11 @@ def read_gnss_csv(path: str | Path, sigma_pos_m: float | None = None, sigma_vel_
         if bad:
             raise InputError(f"GNSS log {p}: row {r + 2} (t = {t[r]:g} s): no fix ({bad[0]} is "
                              f"{body[r][header.index(bad[0])].strip() or 'empty'})")
-    dt = np.diff(t)
-    back = np.flatnonzero(dt <= 0)
-    if back.size:
-        r = int(back[0]) + 1
-        raise InputError(f"GNSS log {p}: row {r + 2}: time {t[r]:g} s after {t[r - 1]:g} s (stamps out of order "
-                         "or repeated)")
-    median = float(np.median(dt))
-    gaps = np.flatnonzero(dt > GAP_FACTOR * median)
-    if gaps.size:
-        r = int(gaps[0])
-        raise InputError(f"GNSS log {p}: a gap of {dt[r]:g} s from {t[r]:g} s (the fixes come every {median:g} s)")
-    bad_lat = np.flatnonzero(np.abs(col["lat (deg)"]) >= 90.0)
-    if bad_lat.size:
-        r = int(bad_lat[0])
-        raise InputError(f"GNSS log {p}: row {r + 2}, lat (deg): {col['lat (deg)'][r]:g} must lie strictly between "
-                         "-90 and 90")
+    check_fix_times(f"GNSS log {p}", t, col["lat (deg)"], lambda r: f"row {r + 2}")
     has_sigmas = [c for c in SIGMA_COLUMNS if c in header]
     if has_sigmas and (sigma_pos_m is not None or sigma_vel_m_s is not None):
         raise InputError(f"sigma_pos_m, sigma_vel_m_s: the log {p} has its own {has_sigmas[0]} column; give one of them")
-    pos_given = DEFAULT_SIGMA_POS_M if sigma_pos_m is None else sigma_pos_m
-    vel_given = DEFAULT_SIGMA_VEL_M_S if sigma_vel_m_s is None else sigma_vel_m_s
-    for name, value in (("sigma_pos_m", pos_given), ("sigma_vel_m_s", vel_given)):
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(f"{name}: {value!r} must be a positive number")
+    pos_given, vel_given = given_sigmas(sigma_pos_m, sigma_vel_m_s)
     n = len(t)
     sig_pos = col.get("sigma_pos (m)", np.full(n, pos_given))
     sig_vel = col.get("sigma_vel (m/s)", np.full(n, vel_given))
@@ -143,6 +124,36 @@ def read_gnss_csv(path: str | Path, sigma_pos_m: float | None = None, sigma_vel_
                   source)
     check_consistency(log)
     return log
+
+
+def check_fix_times(source: str, t: np.ndarray, lat_deg: np.ndarray, where) -> None:
+    """Stamps increasing, no gap of GAP_FACTOR intervals, latitudes inside the poles; ``where(r)``
+    names fix r in the error (a csv's row, a bag's message)."""
+    dt = np.diff(t)
+    back = np.flatnonzero(dt <= 0)
+    if back.size:
+        r = int(back[0]) + 1
+        raise InputError(f"{source}: {where(r)}: time {t[r]:g} s after {t[r - 1]:g} s (stamps out of order "
+                         "or repeated)")
+    median = float(np.median(dt))
+    gaps = np.flatnonzero(dt > GAP_FACTOR * median)
+    if gaps.size:
+        r = int(gaps[0])
+        raise InputError(f"{source}: a gap of {dt[r]:g} s from {t[r]:g} s (the fixes come every {median:g} s)")
+    bad_lat = np.flatnonzero(np.abs(lat_deg) >= 90.0)
+    if bad_lat.size:
+        r = int(bad_lat[0])
+        raise InputError(f"{source}: {where(r)}, lat (deg): {lat_deg[r]:g} must lie strictly between -90 and 90")
+
+
+def given_sigmas(sigma_pos_m: float | None, sigma_vel_m_s: float | None) -> tuple[float, float]:
+    """The sigmas given, or the defaults; each checked positive."""
+    pos_given = DEFAULT_SIGMA_POS_M if sigma_pos_m is None else sigma_pos_m
+    vel_given = DEFAULT_SIGMA_VEL_M_S if sigma_vel_m_s is None else sigma_vel_m_s
+    for name, value in (("sigma_pos_m", pos_given), ("sigma_vel_m_s", vel_given)):
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"{name}: {value!r} must be a positive number")
+    return pos_given, vel_given
 
 
 def check_consistency(log: GnssLog) -> None:

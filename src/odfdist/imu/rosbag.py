@@ -167,7 +167,7 @@ def read_rosbag(path: Path, topic: str | None = None, axes: str | None = None) -
     log = ImuLog(time_s, to_frd(gyro, axes), to_frd(accel, axes), "rate", f"{source} {name}", "rosbag",
                  notes=tuple(notes), frame=f"{frame_id or '(empty frame_id)'} as {axes.upper()}",
                  declared_noise=None if declared.gyro is None and declared.accel is None else declared, topic=name,
-                 axes=axes)
+                 axes=axes, epoch_ns=int(stamp_ns[0]))
     return log
 
 
@@ -176,11 +176,12 @@ WRITE_EPOCH_NS = 1_767_225_600 * 1_000_000_000
 
 
 def write_rosbag(log: ImuLog, path: str | Path, topic: str = "/imu/data", frame_id: str = "imu_link",
-                 storage: str | None = None, epoch_ns: int = WRITE_EPOCH_NS) -> Path:
+                 storage: str | None = None, epoch_ns: int = WRITE_EPOCH_NS, extra=None) -> Path:
     """``log`` as a bag of sensor_msgs/msg/Imu (rates; body FLU unless ``frame_id`` ends in _ned),
     written by rosbags: ``.bag`` ROS 1, ``.mcap`` or ``.db3`` a rosbag2 file (``storage`` mcap or
     sqlite3 names a rosbag2 folder instead); the header stamps (and receive times) are the log's
-    time after ``epoch_ns``."""
+    time after ``epoch_ns``.  extra: ``extra(writer, typestore, ros1)`` adds other topics (a
+    drive's GNSS, :func:`.gnssbag.write_gnss_messages`)."""
     _rosbags()
     from rosbags.typesys import Stores, get_typestore
 
@@ -215,6 +216,8 @@ def write_rosbag(log: ImuLog, path: str | Path, topic: str = "/imu/data", frame_
             conn = writer.add_connection(topic, IMU_TYPE, typestore=store)
             for t_ns, data in messages():
                 writer.write(conn, t_ns, data)
+            if extra is not None:
+                extra(writer, store, True)
         return out
     from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 
@@ -225,6 +228,8 @@ def write_rosbag(log: ImuLog, path: str | Path, topic: str = "/imu/data", frame_
         conn = writer.add_connection(topic, IMU_TYPE, typestore=store)
         for t_ns, data in messages():
             writer.write(conn, t_ns, data)
+        if extra is not None:
+            extra(writer, store, False)
     if storage:
         return folder
     written = next(p for p in folder.iterdir() if p.suffix in (".mcap", ".db3"))

@@ -66,6 +66,7 @@ class ImuLog:
     declared_noise: Any = None
     topic: str | None = None
     axes: str = "frd"     # the body axes the samples were read in, before they were turned into FRD
+    epoch_ns: int | None = None   # a bag's: the stamp (ns) of time 0, the clock other topics are read on
 
     @property
     def dt_s(self) -> float:

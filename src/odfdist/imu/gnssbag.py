@@ -1,0 +1,139 @@
+"""GNSS in ROS bags: ``sensor_msgs/msg/NavSatFix`` and a velocity topic
+(``geometry_msgs/msg/TwistWithCovarianceStamped`` or ``TwistStamped``) read into a
+:class:`~.gnss.GnssLog`, and written from one beside a drive's IMU messages.
+
+What the messages mean here (REP-103, sensor_msgs/NavSatFix's own comments):
+
+* NavSatFix: latitude, longitude (deg), altitude (m above the WGS-84 ellipsoid); a
+  ``status.status`` below 0 (STATUS_NO_FIX) is a fix missing, refused in one line as a csv row
+  without one; ``position_covariance`` (ENU, m^2, row-major) used where its type is not
+  COVARIANCE_TYPE_UNKNOWN: the fix's 1 sigma is the root of its diagonal's mean.
+* The velocity: ``twist.linear`` in the world frame of REP-103, east-north-up (what
+  nmea_navsat_driver publishes), turned to NED; TwistWithCovarianceStamped's covariance (6 x 6,
+  linear part first) used where non-zero. Taken at each fix's stamp by linear interpolation
+  between the velocity messages around it (fixes outside the velocity's span are left out).
+* Time: the header stamps, on the IMU log's clock: seconds from its time 0 (``epoch_ns``, the
+  stamp of the bag's first Imu message), so both topics must come from one clock.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .gnss import GnssLog, check_consistency, check_fix_times, given_sigmas
+from .rosbag import _rosbags
+
+FIX_TYPE = "sensor_msgs/msg/NavSatFix"
+VELOCITY_TYPES = ("geometry_msgs/msg/TwistWithCovarianceStamped", "geometry_msgs/msg/TwistStamped")
+
+
+def _topic(source: str, reader, types: tuple[str, ...], topic: str | None, what: str) -> tuple[str, str]:
+    """(topic, its type): the one named, or the bag's only one of ``types``."""
+    found = {c.topic: c.msgtype for c in reader.connections if c.msgtype in types}
+    listing = ", ".join(f"{t} ({m})" for t, m in sorted(found.items())) or "none"
+    if topic is None:
+        if len(found) == 1:
+            return next(iter(found.items()))
+        raise InputError(f"`gnss_topics`: {source} holds {len(found)} {what} topics ({listing}): name one")
+    if topic not in found:
+        raise InputError(f"`gnss_topics`: {topic!r} is not a {what} topic of {source}; its {what} topics: {listing}")
+    return topic, found[topic]
+
+
+def _stamp(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def read_gnss_rosbag(path: str | Path, epoch_ns: int | None, fix_topic: str | None = None,
+                     velocity_topic: str | None = None, sigma_pos_m: float | None = None,
+                     sigma_vel_m_s: float | None = None) -> GnssLog:
+    """The bag's fixes and velocities as a GNSS log on the IMU's clock (module docstring); epoch_ns:
+    the IMU log's time 0 (an :class:`~.samples.ImuLog` read from a bag has it; None: refused)."""
+    if epoch_ns is None:
+        raise InputError(f"`gnss`: {path}: a bag's GNSS stamps need the IMU log from a bag on the same clock")
+    AnyReader, AnyReaderError, Stores, get_typestore = _rosbags()
+    source = str(path)
+    fixes, velocities = [], []
+    try:
+        with AnyReader([Path(path)], default_typestore=get_typestore(Stores.LATEST)) as reader:
+            fix_name, _ = _topic(source, reader, (FIX_TYPE,), fix_topic, "NavSatFix")
+            vel_name, vel_type = _topic(source, reader, VELOCITY_TYPES, velocity_topic, "velocity")
+            conns = [c for c in reader.connections if c.topic in (fix_name, vel_name)]
+            for conn, _, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic == fix_name:
+                    cov = np.asarray(msg.position_covariance, dtype=float)
+                    fixes.append((_stamp(msg), int(msg.status.status), msg.latitude, msg.longitude, msg.altitude,
+                                  float(np.sqrt(np.mean(cov[[0, 4, 8]]))) if msg.position_covariance_type > 0
+                                  else np.nan))
+                else:
+                    twist = msg.twist.twist if vel_type == VELOCITY_TYPES[0] else msg.twist
+                    cov = np.asarray(msg.twist.covariance, dtype=float) if vel_type == VELOCITY_TYPES[0] else np.zeros(36)
+                    lin = twist.linear
+                    velocities.append((_stamp(msg), lin.y, lin.x, -lin.z,    # ENU -> NED
+                                       float(np.sqrt(np.mean(cov[[0, 7, 14]]))) if np.any(cov[[0, 7, 14]] > 0)
+                                       else np.nan))
+    except InputError:
+        raise
+    except (AnyReaderError, OSError, KeyError, ValueError, AttributeError) as exc:
+        raise InputError(f"`gnss`: {source}: cannot read it as a ROS bag: {exc}") from None
+    for k, fix in enumerate(fixes):
+        if fix[1] < 0:
+            raise InputError(f"`gnss`: {source} {fix_name}: message {k} (t = {(fix[0] - epoch_ns) * 1e-9:g} s): no fix "
+                             f"(status {fix[1]})")
+    if len(fixes) < 2 or len(velocities) < 2:
+        raise InputError(f"`gnss`: {source}: {len(fixes)} fixes on {fix_name} and {len(velocities)} velocities on "
+                         f"{vel_name}; at least 2 of each needed")
+    f = np.array(fixes, dtype=float)
+    v = np.array(velocities, dtype=float)
+    t_fix = (np.array([x[0] for x in fixes], dtype=np.int64) - epoch_ns) * 1e-9
+    t_vel = (np.array([x[0] for x in velocities], dtype=np.int64) - epoch_ns) * 1e-9
+    where = lambda r: f"{fix_name} message {r}"   # noqa: E731
+    check_fix_times(f"`gnss`: {source}", t_fix, f[:, 2], where)
+    check_fix_times(f"`gnss`: {source}", t_vel, np.zeros(len(t_vel)), lambda r: f"{vel_name} message {r}")
+    inside = (t_fix >= t_vel[0]) & (t_fix <= t_vel[-1])
+    vel = np.column_stack([np.interp(t_fix[inside], t_vel, v[:, i]) for i in (1, 2, 3)])
+    pos_given, vel_given = given_sigmas(sigma_pos_m, sigma_vel_m_s)
+    declared_pos, declared_vel = f[inside, 5], np.interp(t_fix[inside], t_vel, v[:, 4])
+    sig_pos = np.where(np.isfinite(declared_pos), declared_pos, pos_given)
+    sig_vel = np.where(np.isfinite(declared_vel), declared_vel, vel_given)
+    declared = [name for name, d in (("position_covariance", declared_pos), ("twist covariance", declared_vel))
+                if np.isfinite(d).any()]
+    log = GnssLog(f"{source} {fix_name} {vel_name}", t_fix[inside], f[inside, 2], f[inside, 3], f[inside, 4], vel,
+                  sig_pos, sig_vel, ("the messages' " + " and ".join(declared)) if declared else
+                  ("given" if sigma_pos_m is not None or sigma_vel_m_s is not None else "defaults"))
+    check_consistency(log)
+    return log
+
+
+def write_gnss_messages(writer, store, log: GnssLog, epoch_ns: int, ros1: bool,
+                        fix_topic: str = "/fix", velocity_topic: str = "/fix_velocity") -> None:
+    """Add ``log`` to an open rosbags writer as NavSatFix (diagonal covariance known) and
+    TwistWithCovarianceStamped (ENU) messages, stamped ``epoch_ns`` + its times."""
+    Fix, Status = store.types[FIX_TYPE], store.types["sensor_msgs/msg/NavSatStatus"]
+    Twist, TwistCov = store.types["geometry_msgs/msg/Twist"], store.types["geometry_msgs/msg/TwistWithCovariance"]
+    Stamped, Vector3 = store.types[VELOCITY_TYPES[0]], store.types["geometry_msgs/msg/Vector3"]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    fix_conn = writer.add_connection(fix_topic, FIX_TYPE, typestore=store)
+    vel_conn = writer.add_connection(velocity_topic, VELOCITY_TYPES[0], typestore=store)
+    serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    for k in range(log.fixes):
+        t_ns = epoch_ns + int(round(log.time_s[k] * 1e9))
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        header = (Header(seq=k, stamp=Time(sec=sec, nanosec=nsec), frame_id="gnss") if ros1 else
+                  Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="gnss"))
+        fix = Fix(header=header, status=Status(status=0, service=1), latitude=float(log.lat_deg[k]),
+                  longitude=float(log.lon_deg[k]), altitude=float(log.height_m[k]),
+                  position_covariance=np.diag(np.full(3, log.sigma_pos_m[k] ** 2)).reshape(-1),
+                  position_covariance_type=2)
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = np.eye(3) * log.sigma_vel_m_s[k] ** 2
+        v = log.vel_ned_m_s[k]
+        twist = Stamped(header=header, twist=TwistCov(
+            twist=Twist(linear=Vector3(x=float(v[1]), y=float(v[0]), z=float(-v[2])),
+                        angular=Vector3(x=0.0, y=0.0, z=0.0)), covariance=cov.reshape(-1)))
+        writer.write(fix_conn, t_ns, serialize(fix, FIX_TYPE))
+        writer.write(vel_conn, t_ns, serialize(twist, VELOCITY_TYPES[0]))
