@@ -128,14 +128,19 @@ def test_imu_sim_drive_then_align_gnss_from_the_command_line(tmp_path):
     run = [sys.executable, "-m", "odfdist"]
     subprocess.run(run + ["imu-sim", str(imu), "--drive", "figure-eight", "--grade", "tactical", "--seed", "3"],
                    check=True, capture_output=True)
-    out = subprocess.run(run + ["align", str(imu), "--gnss", str(imu) + ".gnss.csv", "--grade", "tactical", "--json"],
-                         check=True, capture_output=True, text=True)
+    out = subprocess.run(run + ["align", str(imu), "--gnss", str(imu) + ".gnss.csv", "--grade", "tactical", "--json",
+                                "--out", str(tmp_path / "out")], check=True, capture_output=True, text=True)
     payload = json.loads(out.stdout)
     truth = json.loads((tmp_path / "drive.csv.truth.json").read_text())
     for i, name in enumerate(("roll", "pitch", "heading")):
         error = (payload[f"{name}_deg"] - truth[f"{name}_deg"] + 180.0) % 360.0 - 180.0
         assert abs(error) <= 3.0 * payload["sigma_deg"][name]
     assert payload["heading_claimed_from_s"] >= 10.0 and payload["gnss"]["fixes_used"] > 0
+    assert payload["filter"] == "odf" and payload["kalman"]["sigma_deg"]["heading"] <= payload["sigma_deg"]["heading"]
+    history = np.loadtxt(tmp_path / "out" / "history.csv", delimiter=",", skiprows=1)
+    assert history.shape[1] == 7 and np.allclose(history[-1, 4:], [payload["sigma_deg"][k] for k in
+                                                                   ("roll", "pitch", "heading")], rtol=1e-6)
+    assert (tmp_path / "out" / "history.png").stat().st_size > 10_000
 
 
 def test_the_moving_base_decomposition_overlaps_in_attitude_and_velocity():

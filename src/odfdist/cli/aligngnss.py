@@ -58,7 +58,7 @@ def cmd_align_gnss(args) -> int:
     payload["gnss"] = {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
                        "sigma_source": gnss.sigma_source}
     if args.out:
-        payload["files"] = [str(write_history(args.out, result))]
+        payload["files"] = write_history(args.out, result, gnss)
     payload["wall_s"] = time.perf_counter() - t0
     emit(args, payload, aided_text(payload, KNOWN_DEG))
     return 0
@@ -117,8 +117,16 @@ def aided_text(p: dict, known_deg: float) -> str:
     return "\n".join(lines)
 
 
-def write_history(out: str, result) -> str:
-    """The attitude and its 1 sigma at every filter step, csv, in folder ``out``."""
+def write_history(out: str, result, gnss) -> list[str]:
+    """In folder ``out``: the attitude and its 1 sigma at every filter step (history.csv) and their
+    figure (history.png: each angle's 3 sigma against time, log scale, with the GNSS speed beside
+    it and the moments heading was claimed and known to KNOWN_DEG marked)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..imu.aided import KNOWN_DEG
     from .common import output_dir
 
     folder = output_dir(out)
@@ -126,7 +134,25 @@ def write_history(out: str, result) -> str:
     np.savetxt(path, np.column_stack([result.time_s, result.euler_deg, result.sigma_deg]), delimiter=",",
                header="time (s),roll (deg),pitch (deg),heading (deg),sigma_roll (deg),sigma_pitch (deg),"
                       "sigma_heading (deg)", comments="", fmt="%.9g")
-    return str(path)
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for i, name in enumerate(("roll", "pitch", "heading")):
+        ax.semilogy(result.time_s, 3.0 * result.sigma_deg[:, i], lw=1.2, label=f"{name}: 3 sigma")
+    ax.axvline(result.coarse.end_s, color="k", ls="--", lw=0.8, label="heading claimed (coarse, in motion)")
+    if result.heading_known_s is not None:
+        ax.axvline(result.heading_known_s, color="k", ls=":", lw=0.8, label=f"heading 1 sigma < {KNOWN_DEG:g} deg")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("attitude 3 sigma (deg), the actual covariance")
+    ax.grid(alpha=0.3, which="both")
+    speed = ax.twinx()
+    speed.plot(gnss.time_s, np.hypot(gnss.vel_ned_m_s[:, 0], gnss.vel_ned_m_s[:, 1]), color="0.6", lw=0.8)
+    speed.set_ylabel("GNSS horizontal speed (m/s): the motion", color="0.4")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"in-motion alignment ({result.filter_name}): attitude 3 sigma and the motion", fontsize=9)
+    fig.tight_layout()
+    figure = folder / "history.png"
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+    return [str(path), str(figure)]
 
 
 def cmd_imu_sim_drive(args) -> int:

@@ -107,7 +107,8 @@ class AidedResult:
     pitch, heading and their 1 sigma; at the end: position (lat_deg, lon_deg, height_m), velocity
     (3,) m/s NED with sigma, the bias estimates with sigma (rad/s, m/s^2); the coarse solution; the
     moments heading's sigma fell below KNOWN_DEG and reached its final value (None: never);
-    heading_claimed_s: from when heading is claimed (the coarse window's end); fixes used."""
+    heading is claimed from the coarse window's end (``coarse.end_s``); the fixes used; the filter
+    whose gain it is."""
 
     time_s: np.ndarray
     euler_deg: np.ndarray
@@ -124,6 +125,7 @@ class AidedResult:
     heading_known_s: float | None
     heading_final_s: float | None
     fixes_used: int
+    filter_name: str = "kalman"
 
 
 def _steps(imu: ImuLog, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -294,7 +296,7 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
                        (math.degrees(nav.lat_rad), math.degrees(nav.lon_rad), nav.height_m), sd[6:9],
                        nav.velocity.copy(), sd[3:6], nav.gyro_bias.copy(), sd[9:12], nav.accel_bias.copy(), sd[12:15],
                        coarse, float(times_a[known[0]]) if len(known) else None,
-                       float(at_final) if at_final is not None else None, used)
+                       float(at_final) if at_final is not None else None, used, options.filter)
 
 
 def _update(nav: Navigator, P: np.ndarray, gains: GainSource, gnss: GnssLog, i: int, ahead_s: float,
