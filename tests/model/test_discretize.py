@@ -74,8 +74,8 @@ def test_the_doubling_gives_van_loans_integrals(dt):
     assert scaled.n_states >= DOUBLING_FROM_N
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, dt)
     Phi, Qd = van_loan(scaled.A, scaled.W, dt)
-    np.testing.assert_allclose(model.Phi, Phi, rtol=0, atol=1e-14 * np.abs(Phi).max())
     # 2 s is about 10 squarings of the chain's fastest mode: rounding grows with them, in both methods
+    np.testing.assert_allclose(model.Phi, Phi, rtol=0, atol=1e-12 * np.abs(Phi).max())
     assert np.abs(model.Qd - Qd).max() <= 1e-12 * np.abs(Qd).max()
     assert np.abs(model.M - zoh_integral(scaled.A, dt)).max() <= 1e-12 * np.abs(model.M).max()
 

@@ -475,3 +475,30 @@ def test_the_report_gives_every_process_cpu_a_step_and_never_trusts_a_bad_figure
         run.deliver(wire.Status(wire.ServiceState.DONE, 1, {"stepping_cpu_s": bad, "stepping_steps": 4}), 0, names[1])
         step = run.coord.report((0, 0, 0), {})["speedup"]["step"]
         assert step["process_cpu_ms"][names[1]] is None and step["all_processes_cpu_ms"] is None
+
+
+COORDINATOR_SETUP = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from tests.runtime.test_coordinator import FakeTransport
+from odfdist.runtime.run.spec import RunSpec
+from odfdist.runtime.services.coordinator import Coordinator
+spec = RunSpec(system="chain:n=400,k=8", mode="fixed", check_every=10, duration_s=1.0)
+Coordinator(FakeTransport(), spec.config(), spec)
+print(json.dumps(sorted(m for m in sys.modules if m.startswith("scipy.linalg"))))
+"""
+
+
+def test_a_large_fixed_mode_coordinator_loads_no_scipy_linalg():
+    """The coordinator of a large system in fixed mode (its decomposition, the full model's Phi and
+    M by doubling, every subsystem's gain by the doubling algorithm) in numpy alone: scipy.linalg and
+    the BLAS it brings are 29 MB of resident memory, most of what kept it above 150 MB at n = 800."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", COORDINATOR_SETUP, str(root)], capture_output=True, text=True,
+                         check=True, cwd=root).stdout
+    assert json.loads(out) == []

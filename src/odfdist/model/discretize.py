@@ -45,49 +45,12 @@ def van_loan(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.
     return Phi, 0.5 * (Qd + Qd.T)
 
 
-#: from this many states the noise and input integrals are taken by doubling (n x n products), not
-#: from an exponential of the 2n x 2n Van Loan block: at n = 800 that block's exponential holds about
-#: ten 20 MB temporaries at once, the doubling a handful of 5 MB ones
+#: from this many states the exponential and the noise and input integrals are taken by scaling and
+#: doubling (n x n products, numpy alone), not from scipy's exponentials: at n = 800 the 2n x 2n Van
+#: Loan block's exponential holds about ten 20 MB temporaries at once, the doubling a handful of 5 MB
+#: ones, and a process that never loads scipy.linalg (a coordinator) keeps its BLAS out of memory
 DOUBLING_FROM_N = 128
-TAYLOR_TERMS = 14    # of the integrals over the first, short interval h (2 h |A|_1 <= 1/2)
-
-
-def integrals_by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float) -> tuple[np.ndarray | None, np.ndarray]:
-    """(Qd, M), both (n, n): Qd = int_0^dt e^(A s) W e^(A^T s) ds (None for W None: M alone) and
-    M = int_0^dt e^(A s) ds, by scaling and doubling (the same integrals as Van Loan's
-    exponentials, to rounding):
-
-    * on h = dt / 2^j with 2 h |A|_1 <= 1/2, their Taylor series, TAYLOR_TERMS terms each:
-      Qd(h) = sum_k h^(k+1) / (k+1)! L^k(W) with L(X) = A X + X A^T (symmetric, so one product a
-      term), M(h) = sum_k h^(k+1) / (k+1)! A^k (the first neglected term is below 1e-17 of the first);
-    * j doublings, exact identities of the integrals: Qd(2h) = Qd(h) + Phi(h) Qd(h) Phi(h)^T,
-      M(2h) = M(h) + Phi(h) M(h), Phi(2h) = Phi(h)^2, with Phi(h) = e^(A h).
-    """
-    A = np.asarray(A, dtype=float)
-    h, doublings = _doubling_interval(A, dt_s)
-    n = A.shape[0]
-    Phi = expm(A * h)   # first, so that its temporaries are gone before the series' arrays exist
-    term_m = np.eye(n)
-    M = h * term_m
-    term_q = Qd = None
-    if W is not None:
-        W = np.asarray(W, dtype=float)
-        term_q = 0.5 * (W + W.T)
-        Qd = h * term_q
-    for k in range(1, TAYLOR_TERMS):
-        term_m = (A @ term_m) * (h / (k + 1))
-        M += h * term_m
-        if Qd is not None:
-            AX = A @ term_q
-            term_q = (AX + AX.T) * (h / (k + 1))
-            Qd += h * term_q
-    del term_q, term_m
-    for _ in range(doublings):
-        if Qd is not None:
-            Qd = Qd + Phi @ Qd @ Phi.T
-        M = M + Phi @ M
-        Phi = Phi @ Phi
-    return (None if Qd is None else 0.5 * (Qd + Qd.T)), M
+TAYLOR_TERMS = 14    # of the series over the first, short interval h (2 h |A|_1 <= 1/2)
 
 
 def _doubling_interval(A: np.ndarray, dt_s: float) -> tuple[float, int]:
@@ -99,33 +62,63 @@ def _doubling_interval(A: np.ndarray, dt_s: float) -> tuple[float, int]:
     return dt_s / 2.0 ** doublings, doublings
 
 
-def noise_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Qd), both (n, n), by the scaling and doubling of :func:`integrals_by_doubling` with no
-    exponential at all: Phi(h) = sum_k (A h)^k / k! over the same first interval (TAYLOR_TERMS terms,
-    the first neglected one below 1e-19 of the first), Phi(2h) = Phi(h)^2.  Equal to expm(A dt) and
-    Van Loan's Qd to rounding; what a truth simulation needs, in a handful of n x n arrays (scipy's
-    expm of an 800-state A holds about nine of them at once, 44 MB)."""
+def by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float, integral: bool = True
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(Phi, Qd, M), each (n, n): Phi = e^(A dt), Qd = int_0^dt e^(A s) W e^(A^T s) ds (None for W
+    None) and M = int_0^dt e^(A s) ds (None without ``integral``), by scaling and doubling, no
+    exponential (the same matrices as scipy's expm and Van Loan's, to rounding that grows with the
+    doublings):
+
+    * on h = dt / 2^j with 2 h |A|_1 <= 1/2, their Taylor series, TAYLOR_TERMS terms each (the
+      first neglected term below 1e-19 of the first):
+      Phi(h) = sum_k (A h)^k / k!, Qd(h) = sum_k h^(k+1) / (k+1)! L^k(W) with L(X) = A X + X A^T
+      (symmetric, so one product a term), M(h) = sum_k h^(k+1) / (k+1)! A^k;
+    * j doublings, exact identities of the integrals: Qd(2h) = Qd(h) + Phi(h) Qd(h) Phi(h)^T,
+      M(2h) = M(h) + Phi(h) M(h), Phi(2h) = Phi(h)^2.
+    """
     A = np.asarray(A, dtype=float)
     h, doublings = _doubling_interval(A, dt_s)
     n = A.shape[0]
     Phi = np.eye(n)
-    term_p = np.eye(n)
-    term_q = 0.5 * (np.asarray(W, dtype=float) + np.asarray(W, dtype=float).T)
-    Qd = h * term_q
+    term = np.eye(n)              # (A h)^k / k!
+    M = h * np.eye(n) if integral else None
+    term_q = Qd = None
+    if W is not None:
+        term_q = 0.5 * (np.asarray(W, dtype=float) + np.asarray(W, dtype=float).T)
+        Qd = h * term_q
     for k in range(1, TAYLOR_TERMS):
-        term_p = A @ term_p
-        term_p *= h / k
-        Phi += term_p
-        AX = A @ term_q
-        term_q = AX + AX.T
-        term_q *= h / (k + 1)
-        Qd += h * term_q
-    del term_p, term_q, AX
+        term = A @ term
+        term *= h / k
+        Phi += term
+        if M is not None:
+            M += term * (h / (k + 1))   # h^(k+1) A^k / (k+1)! = h (A h)^k / k! / (k + 1)
+        if Qd is not None:
+            AX = A @ term_q
+            term_q = AX + AX.T
+            term_q *= h / (k + 1)
+            Qd += h * term_q
+    del term, term_q
     for _ in range(doublings):
-        Qd += (Phi @ Qd) @ Phi.T     # Qd(2h) = Qd(h) + Phi(h) Qd(h) Phi(h)^T
+        if Qd is not None:
+            Qd += (Phi @ Qd) @ Phi.T
+        if M is not None:
+            M += Phi @ M
         Phi = Phi @ Phi
-    Qd += Qd.T
-    Qd *= 0.5
+    if Qd is not None:
+        Qd += Qd.T
+        Qd *= 0.5
+    return Phi, Qd, M
+
+
+def integrals_by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float) -> tuple[np.ndarray | None, np.ndarray]:
+    """(Qd, M) of :func:`by_doubling`."""
+    _, Qd, M = by_doubling(A, W, dt_s)
+    return Qd, M
+
+
+def noise_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Qd) of :func:`by_doubling`, no input integral: what a truth simulation needs."""
+    Phi, Qd, _ = by_doubling(A, W, dt_s, integral=False)
     return Phi, Qd
 
 
@@ -156,14 +149,13 @@ class DiscreteModel:
 
 def discretize(A, W, C, R, dt_s: float) -> DiscreteModel:
     """The exact discrete model: Van Loan's exponentials, or from DOUBLING_FROM_N states the same
-    integrals by doubling (:func:`integrals_by_doubling`, n x n products only)."""
+    matrices by doubling (:func:`by_doubling`, n x n products only)."""
     A = np.asarray(A, dtype=float)
     if A.shape[0] < DOUBLING_FROM_N:
         Phi, Qd = van_loan(A, W, dt_s)
         M = zoh_integral(A, dt_s)
     else:
-        Qd, M = integrals_by_doubling(A, W, dt_s)
-        Phi = expm(A * dt_s)
+        Phi, Qd, M = by_doubling(A, W, dt_s)
     return DiscreteModel(Phi=Phi, Qd=Qd, M=M, C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
 
@@ -186,11 +178,9 @@ def discretize_transition(A, C, R, dt_s: float, integral: bool) -> DiscreteModel
     Qd is left empty (0, 0) and so is M without ``integral``: the noise discretization (a
     2n x 2n exponential) is the dear part of :func:`discretize` at large n."""
     A = np.asarray(A, dtype=float)
-    if not integral:
-        M = np.zeros((0, 0))
-    elif A.shape[0] < DOUBLING_FROM_N:
-        M = zoh_integral(A, dt_s)
-    else:   # the doubling's M, as discretize gives it at this size
-        M = integrals_by_doubling(A, None, dt_s)[1]
-    return DiscreteModel(Phi=expm(A * dt_s), Qd=np.zeros((0, 0)), M=M, C=np.asarray(C, dtype=float),
-                         Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
+    if A.shape[0] >= DOUBLING_FROM_N:   # as discretize gives them at this size, numpy alone
+        Phi, _, M = by_doubling(A, None, dt_s, integral)
+    else:
+        Phi, M = expm(A * dt_s), zoh_integral(A, dt_s) if integral else None
+    return DiscreteModel(Phi=Phi, Qd=np.zeros((0, 0)), M=np.zeros((0, 0)) if M is None else M,
+                         C=np.asarray(C, dtype=float), Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
