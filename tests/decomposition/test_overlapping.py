@@ -111,3 +111,13 @@ def test_ordinary_decomposition_is_disjoint(paper, paper_system):
 def test_bad_decompositions_say_why(paper_system, cover, match):
     with pytest.raises(DecompositionError, match=match):
         decompose(paper_system, cover)
+
+
+def test_the_numpy_block_diagonal_is_scipys():
+    """decomposition.overlapping.block_diagonal (numpy alone, so that a coordinator loads no
+    scipy.linalg) equals scipy.linalg.block_diag on blocks of mixed shapes, empty ones included."""
+    from odfdist.decomposition.overlapping import block_diagonal
+
+    rng = np.random.default_rng(2)
+    blocks = [rng.normal(size=(2, 3)), np.zeros((0, 2)), rng.normal(size=(4, 1)), rng.normal(size=(3, 3))]
+    np.testing.assert_array_equal(block_diagonal(blocks), block_diag(*blocks))

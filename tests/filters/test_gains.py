@@ -36,14 +36,9 @@ def test_optimal_gain_actual_covariance_equals_riccati_covariance(paper_system, 
 def test_contracted_gain_equals_explicit_v_blockdiag_u(paper, paper_system, designs, name):
     d = designs[name]
     dec = decompose(paper_system, paper.decomposition_states(name))
-    blocks = [s.solution.K for s in d.subsystems]
-    n_tilde = sum(b.shape[0] for b in blocks)
-    m_tilde = sum(b.shape[1] for b in blocks)
-    Kd = np.zeros((n_tilde, m_tilde))
-    r = c = 0
-    for b in blocks:
-        Kd[r:r + b.shape[0], c:c + b.shape[1]] = b
-        r, c = r + b.shape[0], c + b.shape[1]
+    import scipy.linalg
+
+    Kd = scipy.linalg.block_diag(*[s.solution.K for s in d.subsystems])   # the explicit product, by scipy
     np.testing.assert_allclose(d.K, dec.V @ Kd @ dec.U, rtol=1e-14, atol=0)
 
 
