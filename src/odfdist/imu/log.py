@@ -41,6 +41,7 @@ increments read as rates).
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from dataclasses import dataclass
@@ -79,10 +80,12 @@ MAX_SAMPLE_INTERVAL_S = 0.5   # no strapdown IMU samples slower than 2 Hz: a lon
 
 # ---------------------------------------------------------------- reading
 def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None, axes: str | None = None,
-             topic: str | None = None) -> ImuLog:
+             topic: str | None = None, growing: bool = False) -> ImuLog:
     """Read and check one IMU log; ``sensor_type`` None: the format's own (csv: rate); ``axes``: the
     body axes of a csv log (frd, flu, rfu; None: frd) or of a bag's messages (None: from their
-    frame_id), turned into FRD here; ``topic``: a bag's Imu topic (None: its only one)."""
+    frame_id), turned into FRD here; ``topic``: a bag's Imu topic (None: its only one); ``growing``:
+    a csv still being written (a live stream's spool): only its whole lines are read, the last one
+    being half written."""
     if axes is not None and axes not in AXES:
         raise InputError(f"`axes`: {axes!r} is not one of {list(AXES)}")
     if fmt not in FORMATS:
@@ -109,7 +112,7 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
     elif fmt == "psins":
         log = _read_psins(p, sensor_type)
     else:
-        log = _read_csv(p, sensor_type or "rate")
+        log = _read_csv(p, sensor_type or "rate", growing)
     if axes not in (None, "frd"):
         if fmt != "csv":
             raise InputError(f"`axes`: {axes}: a {fmt} log has its own axes (docs/guide/alignment.md: conventions); `axes` is for csv")
@@ -222,15 +225,18 @@ def _is_float(text: str) -> bool:
         return False
 
 
-def _read_header_csv(path: Path) -> tuple[list[str], np.ndarray]:
+def _read_header_csv(path: Path, growing: bool = False) -> tuple[list[str], np.ndarray]:
     source = str(path)
     try:
         with open(path, newline="", encoding="utf-8") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            if header is None:
-                raise InputError(f"{source}: empty file")
-            table = _numeric_table(source, path, reader, len(header), 2)
+            text = f.read()
+        if growing:   # the lines up to the last newline: the one after it is still being written
+            text = text[:text.rfind("\n") + 1]
+        reader = csv.reader(io.StringIO(text, newline=""))
+        header = next(reader, None)
+        if header is None:
+            raise InputError(f"{source}: empty file")
+        table = _numeric_table(source, path, reader, len(header), 2)
     except OSError as exc:
         raise InputError(f"IMU log: cannot read {source!r}: {exc.strerror}") from None
     except UnicodeDecodeError:
@@ -255,10 +261,10 @@ def _columns(source: str, header: list[str], table: np.ndarray, wanted: tuple[st
     return out
 
 
-def _read_csv(path: Path, sensor_type: str) -> ImuLog:
+def _read_csv(path: Path, sensor_type: str, growing: bool = False) -> ImuLog:
     if path.is_dir():
         raise InputError(f"IMU log: {str(path)!r} is a folder; `fmt` csv reads a file")
-    header, table = _read_header_csv(path)
+    header, table = _read_header_csv(path, growing)
     cols = _columns(str(path), header, table, CSV_COLUMNS, sensor_type)
     _check_finite(str(path), table, header)
     return ImuLog(cols["time"], np.column_stack([cols[c] for c in CSV_COLUMNS[1:4]]),
@@ -423,5 +429,7 @@ class LogSource:
         """Whether the user cut the log (then a motion inside the cut is refused, not skipped)."""
         return self.start_s is not None or self.end_s is not None
 
-    def read(self) -> ImuLog:
-        return crop_log(read_log(self.path, self.fmt, self.sensor_type, self.axes, self.topic), self.start_s, self.end_s)
+    def read(self, growing: bool = False) -> ImuLog:
+        """The log read, checked and cropped; ``growing``: a live stream's spool (read_log)."""
+        return crop_log(read_log(self.path, self.fmt, self.sensor_type, self.axes, self.topic, growing),
+                        self.start_s, self.end_s)

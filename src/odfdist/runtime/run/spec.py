@@ -120,7 +120,7 @@ class ImuSpec:
         """The log read, coarse-aligned and mechanized, and the model: imu.align.Prepared."""
         from ...imu.align import inspect_still, prepare_alignment
 
-        log = self.source.read()
+        log = self.source.read(growing=self.live)   # a live spool's last line may be half written
         # a log that stops and goes: the still span align uses too
         log, still, inspection = inspect_still(log, self.options, not self.source.cut and not self.live)
         return prepare_alignment(log, self.options, inspection, planned_steps=self.steps, still=still)
