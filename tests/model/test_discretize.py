@@ -57,7 +57,7 @@ def test_the_doubling_gives_van_loans_integrals(dt):
     only): the same integrals as Van Loan's 2n x 2n exponentials, to rounding, for a random system
     (unstable and oscillating modes), an integrator (A = 0: Qd = W dt, M = dt I exactly) and a
     400-state chain, which discretize itself treats by doubling."""
-    from odfdist.model.discretize import DOUBLING_FROM_N, integrals_by_doubling
+    from odfdist.model.discretize import DOUBLING_FROM_N, by_doubling
     from odfdist.runtime.run.spec import RunSpec
 
     rng = np.random.default_rng(7)
@@ -66,10 +66,10 @@ def test_the_doubling_gives_van_loans_integrals(dt):
     W = G @ G.T
     for a, w in ((A, W), (np.zeros((3, 3)), np.diag([1.0, 2.0, 3.0]))):
         _, Qd = van_loan(a, w, dt)
-        Qd2, M2 = integrals_by_doubling(a, w, dt)
+        _, Qd2, M2 = by_doubling(a, w, dt)
         assert np.abs(Qd2 - Qd).max() <= 1e-13 * np.abs(Qd).max()
         assert np.abs(M2 - zoh_integral(a, dt)).max() <= 1e-13 * np.abs(M2).max()
-    np.testing.assert_array_equal(integrals_by_doubling(np.zeros((3, 3)), np.eye(3), dt)[0], dt * np.eye(3))
+    np.testing.assert_array_equal(by_doubling(np.zeros((3, 3)), np.eye(3), dt)[1], dt * np.eye(3))
     scaled = RunSpec(system="chain:n=400,k=8", duration_s=1, rate_hz=10).config().system.scaled()
     assert scaled.n_states >= DOUBLING_FROM_N
     model = discretize(scaled.A, scaled.W, scaled.C, scaled.R, dt)
@@ -85,7 +85,7 @@ def test_the_truth_models_exponential_free_doubling_equals_the_exponentials(dt):
     """truth_model (what the source simulates from) takes Phi by its Taylor series over the first
     interval and squarings, no exponential: equal to scipy's expm(A dt) and to Van Loan's Qd to
     rounding, on a 400-state chain (doubled) and a random 12-state system (Van Loan itself)."""
-    from odfdist.model.discretize import DOUBLING_FROM_N, noise_by_doubling, truth_model
+    from odfdist.model.discretize import DOUBLING_FROM_N, by_doubling, truth_model
     from odfdist.runtime.run.spec import RunSpec
 
     scaled = RunSpec(system="chain:n=400,k=8", duration_s=1, rate_hz=10).config().system.scaled()
@@ -99,7 +99,7 @@ def test_the_truth_models_exponential_free_doubling_equals_the_exponentials(dt):
     rng = np.random.default_rng(3)
     A = rng.normal(size=(12, 12)) / 3
     G = rng.normal(size=(12, 12))
-    Phi2, Qd2 = noise_by_doubling(A, G @ G.T, dt)
+    Phi2, Qd2, _ = by_doubling(A, G @ G.T, dt, integral=False)
     Phi1, Qd1 = van_loan(A, G @ G.T, dt)
     assert np.abs(Phi2 - Phi1).max() <= 1e-13 * np.abs(Phi1).max()
     assert np.abs(Qd2 - Qd1).max() <= 1e-13 * np.abs(Qd1).max()

@@ -84,7 +84,8 @@ def by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float, integral: bool
     M = h * np.eye(n) if integral else None
     term_q = Qd = None
     if W is not None:
-        term_q = 0.5 * (np.asarray(W, dtype=float) + np.asarray(W, dtype=float).T)
+        W = np.asarray(W, dtype=float)
+        term_q = 0.5 * (W + W.T)
         Qd = h * term_q
     for k in range(1, TAYLOR_TERMS):
         term = A @ term
@@ -108,18 +109,6 @@ def by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float, integral: bool
         Qd += Qd.T
         Qd *= 0.5
     return Phi, Qd, M
-
-
-def integrals_by_doubling(A: np.ndarray, W: np.ndarray | None, dt_s: float) -> tuple[np.ndarray | None, np.ndarray]:
-    """(Qd, M) of :func:`by_doubling`."""
-    _, Qd, M = by_doubling(A, W, dt_s)
-    return Qd, M
-
-
-def noise_by_doubling(A: np.ndarray, W: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Qd) of :func:`by_doubling`, no input integral: what a truth simulation needs."""
-    Phi, Qd, _ = by_doubling(A, W, dt_s, integral=False)
-    return Phi, Qd
 
 
 def zoh_integral(A: np.ndarray, dt_s: float) -> np.ndarray:
@@ -162,13 +151,13 @@ def discretize(A, W, C, R, dt_s: float) -> DiscreteModel:
 
 def truth_model(A, W, C, R, dt_s: float) -> DiscreteModel:
     """Phi and Qd alone (M left empty, (0, 0)): what a truth simulation draws from, in n x n
-    products only at any size (:func:`noise_by_doubling`); below DOUBLING_FROM_N states the same as
-    :func:`discretize`."""
+    products only at any size (:func:`by_doubling` without the input integral); below
+    DOUBLING_FROM_N states the same as :func:`discretize`."""
     A = np.asarray(A, dtype=float)
     if A.shape[0] < DOUBLING_FROM_N:
         Phi, Qd = van_loan(A, W, dt_s)
     else:
-        Phi, Qd = noise_by_doubling(A, W, dt_s)
+        Phi, Qd, _ = by_doubling(A, W, dt_s, integral=False)
     return DiscreteModel(Phi=Phi, Qd=Qd, M=np.zeros((0, 0)), C=np.asarray(C, dtype=float),
                          Rd=np.asarray(R, dtype=float) / dt_s, dt_s=float(dt_s))
 

@@ -83,4 +83,3 @@ class SteppingCpu:
         """{"stepping_cpu_s", "stepping_steps"} for a service's final status."""
         return {"stepping_cpu_s": self.last_s - self.first_s if self.first_s is not None else None,
                 "stepping_steps": self.steps}
-
