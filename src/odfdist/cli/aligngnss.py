@@ -44,8 +44,8 @@ def cmd_align_gnss(args) -> int:
     result = align_in_motion(log, gnss, options)
     payload = aided_fields(result, options)
     if args.filter != "kalman":   # the optimal filter on the same logs, the reference the ODF is judged by
-        kalman = aided_fields(align_in_motion(log, gnss, replace(options, filter="kalman")),
-                              replace(options, filter="kalman"))
+        optimal = replace(options, filter="kalman")
+        kalman = aided_fields(align_in_motion(log, gnss, optimal), optimal)
         payload["kalman"] = {k: kalman[k] for k in ("roll_deg", "pitch_deg", "heading_deg", "sigma_deg",
                                                     "heading_known_1deg_s")}
     truth = log.truth
@@ -69,11 +69,13 @@ def aided_fields(result, options) -> dict:
     position, velocity, both biases and the moments heading converged."""
     from ..model.units import DEG, UG
 
-    from ..imu.navigation import euler_deg
+    from scipy.spatial.transform import Rotation
+
+    from ..imu.coarse import euler_deg
 
     e, s = result.euler_deg[-1], result.sigma_deg[-1]
     c = result.coarse
-    coarse = euler_deg(c.attitude)
+    coarse = euler_deg(Rotation.from_matrix(c.attitude))
     return {"filter": options.filter, "alignment_mode": "in motion, GNSS-aided",
             "roll_deg": float(e[0]), "pitch_deg": float(e[1]), "heading_deg": float(e[2]),
             "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, s))),

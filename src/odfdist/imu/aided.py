@@ -55,6 +55,7 @@ from ..model.checks import check_number
 from .gnss import GnssLog
 from .grade import Grade
 from .aidedodf import GainSource, discrete, gain_source
+from .coarse import euler_deg, euler_jacobian
 from .navigation import Frame, Navigator, rotation_matrix, skew
 from .samples import ImuLog
 from .strapdown import combine, sample_increments
@@ -106,7 +107,8 @@ class AidedResult:
     """time_s (M,) the filter steps from the coarse window's end; euler_deg, sigma_deg (M, 3) roll,
     pitch, heading and their 1 sigma; at the end: position (lat_deg, lon_deg, height_m), velocity
     (3,) m/s NED with sigma, the bias estimates with sigma (rad/s, m/s^2); the coarse solution; the
-    moments heading's sigma fell below KNOWN_DEG and reached its final value (None: never);
+    moments heading's sigma fell below KNOWN_DEG (None: never) and came within NEAR_FINAL of its
+    final value to stay;
     heading is claimed from the coarse window's end (``coarse.end_s``); the fixes used; the filter
     whose gain it is."""
 
@@ -123,7 +125,7 @@ class AidedResult:
     accel_bias_sigma_m_s2: np.ndarray
     coarse: Coarse
     heading_known_s: float | None
-    heading_final_s: float | None
+    heading_final_s: float
     fixes_used: int
     filter_name: str = "kalman"
 
@@ -192,21 +194,6 @@ def coarse_in_motion(phi: np.ndarray, dv_b0: np.ndarray, t: np.ndarray, T: float
     return Coarse(c, attitude, sigma, float(t[s]), float(t[c]), dv)
 
 
-def euler_sigma_deg(attitude: np.ndarray, P_psi: np.ndarray) -> np.ndarray:
-    """(3,) 1 sigma of roll, pitch, heading, deg, for an attitude error psi of covariance P_psi (3, 3),
-    rad^2, through the Euler angles' Jacobian (by differences)."""
-    base = Rotation.from_matrix(attitude).as_euler("ZYX")[::-1]
-    J = np.empty((3, 3))
-    eps = 1e-6
-    for i in range(3):
-        e = np.zeros(3)
-        e[i] = eps
-        d = Rotation.from_matrix(rotation_matrix(e) @ attitude).as_euler("ZYX")[::-1] - base
-        J[:, i] = (d + np.pi) % (2 * np.pi) - np.pi
-    J /= eps
-    return np.degrees(np.sqrt(np.diag(J @ P_psi @ J.T)))
-
-
 def error_model(nav: Navigator, f_n: np.ndarray, grade: Grade) -> tuple[np.ndarray, np.ndarray]:
     """(F (15, 15), Qc (15, 15)): the module docstring's continuous error model at the navigation
     solution, with f_n (3,) m/s^2 the specific force in NED over the step."""
@@ -258,12 +245,12 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
     coarse = coarse_in_motion(phi, dv_b0, t, T, gnss, grade, options.latency_s)
     c = coarse.step
     place, v = _gnss_at(gnss, t[c:c + 1], options.latency_s)
-    lon = math.radians(float(np.interp(t[c], gnss.time_s - options.latency_s, gnss.lon_deg)))
+    fix_time = gnss.time_s - options.latency_s
+    lon = math.radians(float(np.interp(t[c], fix_time, gnss.lon_deg)))
     nav = Navigator(coarse.attitude, v[0], place[0, 0], lon, place[0, 1], T)
     P = _initial_covariance(coarse, gnss, grade)
     gains = gain_source(options.filter, P)
     lever = np.asarray(options.lever_arm_m, dtype=float)
-    fix_time = gnss.time_s - options.latency_s
     next_fix = int(np.searchsorted(fix_time, t[c] + 0.5 * T))
     times, eulers, sigmas = [], [], []
     used = 0
@@ -282,21 +269,22 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
             next_fix += 1
             used += 1
         times.append(t[k + 1])
-        eulers.append(nav.euler_deg())
-        sigmas.append(euler_sigma_deg(nav.attitude, P[0:3, 0:3]))
+        attitude = Rotation.from_matrix(nav.attitude)
+        eulers.append(euler_deg(attitude))
+        J = euler_jacobian(attitude)   # the attitude error psi as roll, pitch, heading errors (rad/rad)
+        sigmas.append(np.degrees(np.sqrt(np.diag(J @ P[0:3, 0:3] @ J.T))))
     sigmas_a = np.array(sigmas)
     times_a = np.array(times)
-    final = sigmas_a[-1, 2]
     known = np.flatnonzero(sigmas_a[:, 2] <= KNOWN_DEG)
-    above = np.flatnonzero(sigmas_a[:, 2] > NEAR_FINAL * final)
-    at_final = times_a[above[-1] + 1] if len(above) and above[-1] + 1 < len(times_a) else (
-        times_a[0] if not len(above) else None)
+    # the last step still above NEAR_FINAL x the final sigma; the final step itself never is
+    above = np.flatnonzero(sigmas_a[:, 2] > NEAR_FINAL * sigmas_a[-1, 2])
+    at_final = times_a[above[-1] + 1 if len(above) else 0]
     sd = np.sqrt(np.diag(P))
     return AidedResult(times_a, np.array(eulers), sigmas_a,
                        (math.degrees(nav.lat_rad), math.degrees(nav.lon_rad), nav.height_m), sd[6:9],
                        nav.velocity.copy(), sd[3:6], nav.gyro_bias.copy(), sd[9:12], nav.accel_bias.copy(), sd[12:15],
-                       coarse, float(times_a[known[0]]) if len(known) else None,
-                       float(at_final) if at_final is not None else None, used, options.filter)
+                       coarse, float(times_a[known[0]]) if len(known) else None, float(at_final), used,
+                       options.filter)
 
 
 def _update(nav: Navigator, P: np.ndarray, gains: GainSource, gnss: GnssLog, i: int, ahead_s: float,

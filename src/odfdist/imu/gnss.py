@@ -126,9 +126,9 @@ def read_gnss_csv(path: str | Path, sigma_pos_m: float | None = None, sigma_vel_
     return log
 
 
-def check_fix_times(source: str, t: np.ndarray, lat_deg: np.ndarray, where) -> None:
-    """Stamps increasing, no gap of GAP_FACTOR intervals, latitudes inside the poles; ``where(r)``
-    names fix r in the error (a csv's row, a bag's message)."""
+def check_fix_times(source: str, t: np.ndarray, lat_deg: np.ndarray | None, where) -> None:
+    """Stamps increasing, no gap of GAP_FACTOR intervals, latitudes (None: none, a velocity topic's
+    stamps) inside the poles; ``where(r)`` names fix r in the error (a csv's row, a bag's message)."""
     dt = np.diff(t)
     back = np.flatnonzero(dt <= 0)
     if back.size:
@@ -140,8 +140,8 @@ def check_fix_times(source: str, t: np.ndarray, lat_deg: np.ndarray, where) -> N
     if gaps.size:
         r = int(gaps[0])
         raise InputError(f"{source}: a gap of {dt[r]:g} s from {t[r]:g} s (the fixes come every {median:g} s)")
-    bad_lat = np.flatnonzero(np.abs(lat_deg) >= 90.0)
-    if bad_lat.size:
+    bad_lat = np.flatnonzero(np.abs(lat_deg) >= 90.0) if lat_deg is not None else ()
+    if len(bad_lat):
         r = int(bad_lat[0])
         raise InputError(f"{source}: {where(r)}, lat (deg): {lat_deg[r]:g} must lie strictly between -90 and 90")
 

@@ -93,7 +93,7 @@ def read_gnss_rosbag(path: str | Path, epoch_ns: int | None, fix_topic: str | No
     t_vel = (np.array([x[0] for x in velocities], dtype=np.int64) - epoch_ns) * 1e-9
     where = lambda r: f"{fix_name} message {r}"   # noqa: E731
     check_fix_times(f"`gnss`: {source}", t_fix, f[:, 2], where)
-    check_fix_times(f"`gnss`: {source}", t_vel, np.zeros(len(t_vel)), lambda r: f"{vel_name} message {r}")
+    check_fix_times(f"`gnss`: {source}", t_vel, None, lambda r: f"{vel_name} message {r}")
     inside = (t_fix >= t_vel[0]) & (t_fix <= t_vel[-1])
     vel = np.column_stack([np.interp(t_fix[inside], t_vel, v[:, i]) for i in (1, 2, 3)])
     pos_given, vel_given = given_sigmas(sigma_pos_m, sigma_vel_m_s)

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..model.earth import EARTH_RATE_RAD_S, normal_gravity_along, principal_radii_m
+from .coarse import euler_deg
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -110,11 +111,5 @@ class Navigator:
         self.frame = Frame.at(self.lat_rad, self.height_m, self.velocity)
 
     def euler_deg(self) -> np.ndarray:
-        """(3,) roll, pitch, heading in [0, 360), deg."""
-        return euler_deg(self.attitude)
-
-
-def euler_deg(attitude: np.ndarray) -> np.ndarray:
-    """(3,) roll, pitch, heading in [0, 360), deg, of C_nb (3, 3) (ZYX Euler angles)."""
-    yaw, pitch, roll = Rotation.from_matrix(attitude).as_euler("ZYX", degrees=True)
-    return np.array([roll, pitch, yaw % 360.0])
+        """(3,) roll, pitch, heading in [0, 360), deg (:func:`.coarse.euler_deg`)."""
+        return euler_deg(Rotation.from_matrix(self.attitude))
