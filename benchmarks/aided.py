@@ -13,6 +13,7 @@ import numpy as np
 
 from odfdist.imu.aided import AidedOptions, align_in_motion
 from odfdist.imu.drive import Segment, drive_truth, profile, simulate_drive
+from odfdist.imu.fine import angle_error_deg
 from odfdist.imu.grade import Grade
 
 GRADES = {"mems (30 deg/h, 0.15 deg/rt-h, 1 mg)": Grade("mems-drive", 30.0, 0.15, 1000.0, 100.0),
@@ -26,8 +27,7 @@ def main(seeds: int, filter_name: str = "kalman") -> None:
         for seed in range(seeds):
             sim = simulate_drive(car, grade, seed)
             r = align_in_motion(sim.imu, sim.gnss, AidedOptions(grade, filter=filter_name))
-            e = r.euler_deg[-1] - car.euler_deg[-1]
-            e[2] = (e[2] + 180.0) % 360.0 - 180.0
+            e = angle_error_deg(r.euler_deg[-1], car.euler_deg[-1])
             inside += bool(np.all(np.abs(e) <= 3.0 * r.sigma_deg[-1]))
             heading_sigma.append(r.sigma_deg[-1, 2])
         print(f"{filter_name}, {name}: {inside} of {seeds} drives inside 3 sigma (roll, pitch and heading); heading 1 sigma "

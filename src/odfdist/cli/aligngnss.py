@@ -14,6 +14,7 @@ from .common import UsageError, emit, numbers
 
 def cmd_align_gnss(args) -> int:
     from ..imu.aided import FILTERS, KNOWN_DEG, AidedOptions, align_in_motion
+    from ..imu.fine import angle_error_deg
     from ..imu.gnss import read_gnss_csv
     from ..imu.gnssbag import read_gnss_rosbag
     from ..imu.rosbag import is_bag
@@ -51,8 +52,8 @@ def cmd_align_gnss(args) -> int:
     truth = log.truth
     if truth.has_attitude:
         payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
-        err = np.array([payload["roll_deg"] - truth.roll_deg, payload["pitch_deg"] - truth.pitch_deg,
-                        (payload["heading_deg"] - truth.heading_deg + 180.0) % 360.0 - 180.0])
+        err = angle_error_deg([payload["roll_deg"], payload["pitch_deg"], payload["heading_deg"]],
+                              [truth.roll_deg, truth.pitch_deg, truth.heading_deg])
         payload["truth_error_deg"] = dict(zip(("roll", "pitch", "heading"), map(float, err)))
     payload["source"] = log.source
     payload["gnss"] = {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
