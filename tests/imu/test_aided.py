@@ -147,9 +147,9 @@ def test_the_moving_base_decomposition_overlaps_in_attitude_and_velocity():
     """The ODF's subsystems (imu.aidedodf.SUBSYSTEMS): attitude with the gyro biases and velocity,
     navigation with attitude, velocity, position and the accelerometer biases; the velocity fixes
     go to both, the position fixes (attitude through the lever arm, position) to the second."""
-    from odfdist.imu.aidedodf import MEASUREMENT_NAMES, OdfGains
+    from odfdist.imu.aidedodf import MEASUREMENT_NAMES, OdfStructure
 
-    dec = OdfGains(np.eye(15)).dec
+    dec = OdfStructure().dec
     first, second = (set(s.state_names) for s in dec.subsystems)
     assert first & second == {f"{b}_{a}" for b in ("psi", "dv") for a in "ned"}
     assert {"bg_x", "bg_y", "bg_z"} <= first - second and {"ba_x", "dp_n"} <= second - first

@@ -389,6 +389,21 @@ def write_outputs(out, prep, histories, limits, truth, runs=None) -> list:
     return paths
 
 
+def add_gnss_options(p: argparse.ArgumentParser) -> None:
+    """--gnss and its options: alignment in motion (align, and launch's moving-base run)."""
+    g = p.add_argument_group("in motion, aided by GNSS")
+    g.add_argument("--gnss", default=None, metavar="GNSS_CSV",
+                   help="align in motion on this GNSS log (csv: time (s), lat (deg), lon (deg), height (m), vel_n, vel_e, "
+                        "vel_d (m/s), optional sigma_pos (m), sigma_vel (m/s); or a ROS bag with NavSatFix and a velocity "
+                        "topic, on the IMU bag's clock); needs --grade")
+    g.add_argument("--gnss-topics", default=None, metavar="FIX,VELOCITY",
+                   help="a bag's NavSatFix and TwistWithCovarianceStamped/TwistStamped topics (default: its only ones)")
+    g.add_argument("--gnss-sigma", default=None, metavar="POS,VEL",
+                   help="the receiver's 1 sigma, m and m/s, where the log has no sigma columns")
+    g.add_argument("--lever-arm-m", default="0,0,0", help="the GNSS antenna from the IMU, body FRD, m")
+    g.add_argument("--gnss-latency-s", type=float, default=0.0, help="how late the GNSS time tags are, s")
+
+
 def add_imu_options(p: argparse.ArgumentParser, required_place: bool = False) -> None:
     p.add_argument("--lat-deg", type=latitude_arg, default=None, required=required_place,
                    help="latitude of the place, deg, or auto (from the gyros' Earth rate; default: the log's own, "
@@ -463,15 +478,5 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default=None, help="write the history, innovations (CSV), the attitude-error, innovations "
                                                "and Allan plots (PNG) here")
     p.add_argument("--json", action="store_true", help="print JSON")
-    g = p.add_argument_group("in motion, aided by GNSS")
-    g.add_argument("--gnss", default=None, metavar="GNSS_CSV",
-                   help="align in motion on this GNSS log (csv: time (s), lat (deg), lon (deg), height (m), vel_n, vel_e, "
-                        "vel_d (m/s), optional sigma_pos (m), sigma_vel (m/s); or a ROS bag with NavSatFix and a velocity "
-                        "topic, on the IMU bag's clock); needs --grade")
-    g.add_argument("--gnss-topics", default=None, metavar="FIX,VELOCITY",
-                   help="a bag's NavSatFix and TwistWithCovarianceStamped/TwistStamped topics (default: its only ones)")
-    g.add_argument("--gnss-sigma", default=None, metavar="POS,VEL",
-                   help="the receiver's 1 sigma, m and m/s, where the log has no sigma columns")
-    g.add_argument("--lever-arm-m", default="0,0,0", help="the GNSS antenna from the IMU, body FRD, m")
-    g.add_argument("--gnss-latency-s", type=float, default=0.0, help="how late the GNSS time tags are, s")
+    add_gnss_options(p)
     p.set_defaults(func=cmd_align)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
@@ -14,10 +13,7 @@ from .common import UsageError, emit, numbers
 
 def cmd_align_gnss(args) -> int:
     from ..imu.aided import FILTERS, KNOWN_DEG, AidedOptions, align_in_motion
-    from ..imu.fine import angle_error_deg
-    from ..imu.gnss import read_gnss_csv
-    from ..imu.gnssbag import read_gnss_rosbag
-    from ..imu.rosbag import is_bag
+    from ..imu.aidedreport import aided_fields, truth_fields
     from ..imu.gradesource import load_grade
     from ..imu.log import LogSource
 
@@ -29,17 +25,10 @@ def cmd_align_gnss(args) -> int:
         if getattr(args, option, None) is not None:
             raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place and heading come from the GNSS "
                              "and the motion; leave it out")
-    sigma = numbers(args.gnss_sigma, 2, "--gnss-sigma") if args.gnss_sigma else (None, None)
     if args.filter not in FILTERS:
         raise UsageError(f"--filter {args.filter}: in motion the filter is one of {', '.join(FILTERS)}")
     log = LogSource(args.imu_path, args.format, args.sensor_type, args.axes, args.topic, args.start_s, args.end_s).read()
-    if is_bag(Path(args.gnss)):
-        topics = args.gnss_topics.split(",") if args.gnss_topics else [None, None]
-        if len(topics) != 2:
-            raise UsageError(f"--gnss-topics: {args.gnss_topics!r} is not FIX,VELOCITY")
-        gnss = read_gnss_rosbag(args.gnss, log.epoch_ns, *(t or None for t in topics), *sigma)
-    else:
-        gnss = read_gnss_csv(args.gnss, *sigma)
+    gnss = gnss_source(args).read(log.epoch_ns)
     options = AidedOptions(load_grade(args.grade), args.rate_hz, numbers(args.lever_arm_m, 3, "--lever-arm-m"),
                            args.gnss_latency_s, args.filter)
     result = align_in_motion(log, gnss, options)
@@ -49,12 +38,7 @@ def cmd_align_gnss(args) -> int:
         kalman = aided_fields(align_in_motion(log, gnss, optimal), optimal)
         payload["kalman"] = {k: kalman[k] for k in ("roll_deg", "pitch_deg", "heading_deg", "sigma_deg",
                                                     "heading_known_1deg_s")}
-    truth = log.truth
-    if truth.has_attitude:
-        payload["truth_deg"] = {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg}
-        err = angle_error_deg([payload["roll_deg"], payload["pitch_deg"], payload["heading_deg"]],
-                              [truth.roll_deg, truth.pitch_deg, truth.heading_deg])
-        payload["truth_error_deg"] = dict(zip(("roll", "pitch", "heading"), map(float, err)))
+    payload.update(truth_fields(log.truth, payload))
     payload["source"] = log.source
     payload["gnss"] = {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
                        "sigma_source": gnss.sigma_source}
@@ -65,35 +49,15 @@ def cmd_align_gnss(args) -> int:
     return 0
 
 
-def aided_fields(result, options) -> dict:
-    """The answer at the logs' end, the static alignment's keys where they mean the same, plus the
-    position, velocity, both biases and the moments heading converged."""
-    from ..model.units import DEG, UG
+def gnss_source(args):
+    """--gnss and its options as an imu.gnssbag.GnssSource."""
+    from ..imu.gnssbag import GnssSource
 
-    from scipy.spatial.transform import Rotation
-
-    from ..imu.coarse import euler_deg
-
-    e, s = result.euler_deg[-1], result.sigma_deg[-1]
-    c = result.coarse
-    coarse = euler_deg(Rotation.from_matrix(c.attitude))
-    return {"filter": options.filter, "alignment_mode": "in motion, GNSS-aided",
-            "roll_deg": float(e[0]), "pitch_deg": float(e[1]), "heading_deg": float(e[2]),
-            "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, s))),
-            "gyro_bias_deg_h": (result.gyro_bias_rad_s / DEG * 3600).tolist(),
-            "gyro_bias_sigma_deg_h": (result.gyro_bias_sigma_rad_s / DEG * 3600).tolist(),
-            "accel_bias_ug": (result.accel_bias_m_s2 / UG).tolist(),
-            "accel_bias_sigma_ug": (result.accel_bias_sigma_m_s2 / UG).tolist(),
-            "position": dict(zip(("lat_deg", "lon_deg", "height_m"), map(float, result.position))),
-            "position_sigma_m": result.position_sigma_m.tolist(),
-            "velocity_ned_m_s": result.velocity_m_s.tolist(), "velocity_sigma_m_s": result.velocity_sigma_m_s.tolist(),
-            "coarse": {"roll_deg": float(coarse[0]), "pitch_deg": float(coarse[1]), "heading_deg": float(coarse[2]),
-                       "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, c.sigma_deg))),
-                       "window_s": [c.start_s, c.end_s], "velocity_change_m_s": c.dv_m_s},
-            "heading_claimed_from_s": c.end_s, "heading_known_1deg_s": result.heading_known_s,
-            "heading_at_final_sigma_s": result.heading_final_s,
-            "grade": options.grade.name, "filter_rate_hz": options.rate_hz,
-            "lever_arm_m": list(options.lever_arm_m), "gnss_latency_s": options.latency_s}
+    sigma = numbers(args.gnss_sigma, 2, "--gnss-sigma") if args.gnss_sigma else (None, None)
+    topics = args.gnss_topics.split(",") if args.gnss_topics else [None, None]
+    if len(topics) != 2:
+        raise UsageError(f"--gnss-topics: {args.gnss_topics!r} is not FIX,VELOCITY")
+    return GnssSource(args.gnss, *(t or None for t in topics), *sigma)
 
 
 def aided_text(p: dict, known_deg: float) -> str:

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ..model.checks import check_int
-from ..runtime.run.spec import DashboardSpec, ImuSpec, LaunchSpec, RunSpec, parse_check
+from ..runtime.run.spec import DashboardSpec, ImuSpec, LaunchSpec, MotionSpec, RunSpec, parse_check
 from ..runtime.transport.options import LOG_LEVELS, ServiceOptions, service_key
 from ..runtime.transport.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
@@ -27,7 +27,8 @@ RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz",
                "step_timeout_s", "recover_timeout_s", "dashboard", "dashboard_host", "dashboard_hold_s",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
                "zupt_sigma_m_s", "axes", "topic", "noise", "coarse", "start_s", "end_s", "publish_attitude", "ros_keys",
-               "ros_domain", "model_window", "latency_window")
+               "ros_domain", "model_window", "latency_window", "gnss", "gnss_topics", "gnss_sigma", "lever_arm_m",
+               "gnss_latency_s")
 
 
 # ---------------------------------------------------------------- options to specs
@@ -70,7 +71,45 @@ def imu_spec(args) -> ImuSpec | None:
     return ImuSpec(log_source(args, args.imu), alignment_options(args, lat, lon, height))
 
 
+#: options of a simulated or static run that a moving-base run does not take (dest, default)
+NOT_IN_MOTION = (("scenario", "paper"), ("system", None), ("design", "paper"), ("duration_s", 600.0), ("mode", None),
+                 ("decomposition", "odf"), ("seed", 1), ("dashboard", None), ("publish_attitude", None),
+                 ("subsystems", None), ("speed", 0.0), ("state_dir", None), ("coarse_s", 60.0))
+
+
+def motion_spec(args) -> MotionSpec | None:
+    """--imu IMU --gnss GNSS: a moving-base run (its grade required, the place from the GNSS)."""
+    if getattr(args, "gnss", None) is None:
+        return None
+    from ..ros2 import is_stream
+    from .aligngnss import gnss_source
+    from .align import log_source
+    from .common import numbers
+
+    if args.imu is None or is_stream(args.imu):
+        raise UsageError(f"--gnss {args.gnss}: give the recorded IMU log with --imu IMU_PATH (a moving-base run "
+                         "aligns recorded logs)")
+    if args.grade is None:
+        raise UsageError("--grade: give the sensor's grade with --gnss (its bias and noise figures are the "
+                         "filter's model): navigation, tactical, mems, consumer or a TOML file")
+    for option in ("lat_deg", "lon_deg", "height_m"):
+        if getattr(args, option) is not None:
+            raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place comes from the GNSS; leave it out")
+    given = [f"--{dest.replace('_', '-')} {getattr(args, dest)}" for dest, default in NOT_IN_MOTION
+             if getattr(args, dest, default) != default]
+    if given:
+        raise UsageError(f"{', '.join(given)}: not for a moving-base run (--gnss): its subsystems are the ODF's two "
+                         "of the moving-base model, its gains their own Kalman recursions, its length the logs'")
+    return MotionSpec(log_source(args, args.imu), gnss_source(args), args.grade,
+                      numbers(args.lever_arm_m, 3, "--lever-arm-m"), args.gnss_latency_s)
+
+
 def run_spec(args, decomposition: str | None = None) -> RunSpec:
+    motion = motion_spec(args)
+    if motion is not None:
+        return RunSpec(rate_hz=args.rate_hz, mode="time-varying", check_every=parse_check(args.check),
+                       ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
+                       report_path=getattr(args, "report", None), motion=motion)
     dashboard = None
     if args.dashboard is not None:
         dashboard = DashboardSpec(args.dashboard, args.dashboard_host, args.dashboard_hold_s, args.bench_json)
@@ -130,7 +169,7 @@ def cmd_subsystem(args) -> int:
     from ..runtime.services import subsystem
 
     return subsystem.main(service_options(args, f"subsystem-{args.index}"), subsystem.SubsystemSpec(args.index, args.gains_only,
-                                                                          args.tuning == "on", args.cpu))
+                                                                          args.tuning == "on", args.cpu, args.motion))
 
 
 def cmd_coordinator(args, parser: argparse.ArgumentParser) -> int:
@@ -266,7 +305,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="the coordinator logs the latency percentiles of every this many steps (0: never)")
     p.add_argument("--bench-json", default=None,
                    help="benchmark results to show (default: out/bench/bench.json, else docs/bench/bench.json)")
-    from .align import add_alignment_options, add_imu_options
+    from .align import add_alignment_options, add_gnss_options, add_imu_options
 
     p.add_argument("--imu", default=None, metavar="IMU_PATH",
                    help="align this IMU log instead of simulating the scenario (as odfdist align does; the run's "
@@ -278,6 +317,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     add_ros_options(p)
     add_imu_options(p)
     add_alignment_options(p, distributed=True)
+    add_gnss_options(p)
 
 
 def add_commands(sub) -> None:
@@ -360,6 +400,8 @@ def add_service_commands(sub) -> None:
     p.add_argument("--tuning", choices=["on", "off"], default="off",
                    help="large temporaries on the C heap, SCHED_BATCH for the solving thread (runtime/services/tuning.py)")
     p.add_argument("--cpu", type=int, default=None, help="run on this CPU only (Linux affinity)")
+    p.add_argument("--motion", action="store_true",
+                   help="a subsystem of a moving-base run (launch --imu IMU --gnss GNSS): answer its GNSS epochs")
     p.set_defaults(func=cmd_subsystem)
 
     p = sub.add_parser("coordinator", formatter_class=Formatter,

@@ -8,6 +8,8 @@ from .common import fmt
 
 def launch_summary(report: dict) -> str:
     """The text launch prints for a report."""
+    if report.get("kind") == "motion":
+        return motion_summary(report)
     lat = report["latency_ms"]
     where = f"logs and report kept in {report['log_dir']}" if report["log_dir"] else \
         "logs removed (a temporary folder; --log-dir DIR keeps them)"
@@ -162,3 +164,47 @@ def alignment_lines(report: dict) -> list[str]:
 
 
 # ---------------------------------------------------------------- make-certs
+
+
+def motion_summary(report: dict) -> str:
+    """A moving-base run's text: the attitude with its 1 sigma, the check, where the time went."""
+    s, t, rt = report["sigma_deg"], report["timing"], report["timing"]["round_trip_ms"]
+    k, ks = report["kalman"], report["kalman"]["sigma_deg"]
+    subs = report["subsystems"]
+    lines = [
+        f"distributed ODF in motion, run {report['run_id']}: {report['steps']} GNSS epochs, {len(subs)} subsystem "
+        f"processes, grade {report['grade']} (1 sigma: the actual error covariance of the ODF's gain):",
+        f"  roll    {report['roll_deg']:9.4f} deg  +- {s['roll']:.4f}",
+        f"  pitch   {report['pitch_deg']:9.4f} deg  +- {s['pitch']:.4f}",
+        f"  heading {report['heading_deg']:9.4f} deg  +- {s['heading']:.4f}",
+        f"  heading claimed from t = {report['heading_claimed_from_s']:.1f} s; "
+        + (f"known to 1 deg at t = {report['heading_known_1deg_s']:.1f} s" if report["heading_known_1deg_s"]
+           is not None else "never known to 1 deg"),
+        f"  Kalman filter (same logs, in process): roll {k['roll_deg']:.4f} +- {ks['roll']:.4f}, pitch "
+        f"{k['pitch_deg']:.4f} +- {ks['pitch']:.4f}, heading {k['heading_deg']:.4f} +- {ks['heading']:.4f} deg",
+        f"the subsystems' contracted gains vs the ODF in process on the same logs ({report['steps']} epochs): "
+        f"largest difference {fmt(report['gain_max_rel_diff'], '.3g')} of the gain's size; attitude and 1 sigma "
+        f"histories {fmt(report['history_max_rel_diff'], '.3g')}",
+        f"time: {t['distributed_s']:.2f} s distributed, {t['odf_in_process_s']:.2f} s the ODF in process, "
+        f"{t['kalman_in_process_s']:.2f} s the Kalman filter in process (speedup "
+        f"{t['speedup_vs_odf_in_process']:.2f}x); an epoch's round trip median {rt['median']:.3f} ms, p99 "
+        f"{rt['p99']:.3f} ms; {t['nudges']} nudges, {t['restarts_served']} restarts served",
+        f"where it went: the subsystems' arithmetic is {t['odf_arith_ms_per_epoch']:.3f} ms an epoch in one process "
+        f"and {fmt(t['slowest_subsystem_ms_per_epoch'], '.3f')} ms for the slowest in its own, so distributing "
+        f"saves at most the difference, against one round trip an epoch (the mechanization needs each fix's "
+        "correction before the next step: the epochs cannot overlap)",
+    ]
+    if "truth_error_deg" in report:
+        e = report["truth_error_deg"]
+        lines.insert(6, f"  error against truth: roll {e['roll']:.4f}, pitch {e['pitch']:.4f}, heading "
+                        f"{e['heading']:.4f} deg")
+    if report.get("restarts"):
+        lines.append("restarts: " + ", ".join(f"{name} {count}x" for name, count in report["restarts"].items())
+                     + " (each sent its own covariance again with the epoch it missed)")
+    for sub in subs:
+        cpu = sub["epoch_cpu_ms_median"]
+        lines.append(f"  subsystem {sub['index']}: pid {sub['pid']}, {len(sub['states'])} states, "
+                     f"{fmt(cpu, '.3f')} ms CPU an epoch (median)")
+    where = f"logs and report kept in {report['log_dir']}" if report.get("log_dir") else \
+        "logs removed (a temporary folder; --log-dir DIR keeps them)"
+    return "\n".join(lines + [where])

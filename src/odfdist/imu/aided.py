@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -194,6 +195,13 @@ def coarse_in_motion(phi: np.ndarray, dv_b0: np.ndarray, t: np.ndarray, T: float
     return Coarse(c, attitude, sigma, float(t[s]), float(t[c]), dv)
 
 
+def coarse_of(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> Coarse:
+    """The logs' coarse alignment in motion (InputError where the logs cannot be aligned: a rate
+    that does not divide the IMU's, logs too short, a vehicle that never moves)."""
+    phi, dv_b0, t, T = _steps(imu, options.rate_hz)
+    return coarse_in_motion(phi, dv_b0, t, T, gnss, options.grade, options.latency_s)
+
+
 def error_model(nav: Navigator, f_n: np.ndarray, grade: Grade) -> tuple[np.ndarray, np.ndarray]:
     """(F (15, 15), Qc (15, 15)): the module docstring's continuous error model at the navigation
     solution, with f_n (3,) m/s^2 the specific force in NED over the step."""
@@ -238,8 +246,11 @@ def _initial_covariance(coarse: Coarse, gnss: GnssLog, grade: Grade) -> np.ndarr
     return P
 
 
-def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedResult:
-    """Coarse in motion, then the fine filter to the logs' end (the module docstring)."""
+def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions,
+                    gains: Callable[[np.ndarray], GainSource] | None = None) -> AidedResult:
+    """Coarse in motion, then the fine filter to the logs' end (the module docstring).  gains(P0):
+    where the gain comes from, given the initial covariance (15, 15) (None: ``options.filter``'s
+    own, in this process; a distributed run passes its subsystems', runtime.services.motion)."""
     phi, dv_b0, t, T = _steps(imu, options.rate_hz)
     grade = options.grade
     coarse = coarse_in_motion(phi, dv_b0, t, T, gnss, grade, options.latency_s)
@@ -249,7 +260,7 @@ def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> AidedR
     lon = math.radians(float(np.interp(t[c], fix_time, gnss.lon_deg)))
     nav = Navigator(coarse.attitude, v[0], place[0, 0], lon, place[0, 1], T)
     P = _initial_covariance(coarse, gnss, grade)
-    gains = gain_source(options.filter, P)
+    gains = gain_source(options.filter, P) if gains is None else gains(P)
     lever = np.asarray(options.lever_arm_m, dtype=float)
     next_fix = int(np.searchsorted(fix_time, t[c] + 0.5 * T))
     times, eulers, sigmas = [], [], []

@@ -74,13 +74,36 @@ class KalmanGains:
         return np.linalg.solve(H @ P @ H.T + R, H @ P).T
 
 
-class OdfGains:
-    """The ODF's contracted gain over ``subsystems`` (state names; :data:`SUBSYSTEMS`, the module
-    docstring's); P0 (15, 15) the initial covariance, whose diagonal blocks start each subsystem's own."""
+class SubsystemRecursion:
+    """One subsystem's own Kalman recursion on its block of the model (eq. 3-10): its covariance
+    P~_i (n_i, n_i), predicted on its F_ii, Qc_ii and updated with its own gain on its H_i, R_i.
+    The in-process ODF holds one per subsystem; a subsystem process of a distributed run
+    (runtime.services.motionsubsystem) holds its own, the same code on the same floats."""
 
-    name = "odf"
+    def __init__(self, P: np.ndarray) -> None:
+        self.P = np.array(P, dtype=float)
 
-    def __init__(self, P0: np.ndarray, subsystems=SUBSYSTEMS) -> None:
+    def predict(self, F_i: np.ndarray, Qc_i: np.ndarray, T: float) -> None:
+        """P~_i over one step of T, s: Phi_i P~_i Phi_i^T + Qd_i of the block's own discretization."""
+        Phi_i, Qd_i = discrete(F_i, Qc_i, T)
+        self.P = Phi_i @ self.P @ Phi_i.T + Qd_i
+
+    def update(self, H_i: np.ndarray, R_i: np.ndarray) -> np.ndarray:
+        """The subsystem's own gain K~_i (n_i, m_i) = P~_i H_i^T (H_i P~_i H_i^T + R_i)^-1, and P~_i
+        updated with it (Joseph form)."""
+        P = self.P
+        K_i = np.linalg.solve(H_i @ P @ H_i.T + R_i, H_i @ P).T
+        I_KH = np.eye(len(P)) - K_i @ H_i
+        self.P = I_KH @ P @ I_KH.T + K_i @ R_i @ K_i.T
+        return K_i
+
+
+class OdfStructure:
+    """The decomposition of the moving-base model (the module docstring's): ``dec`` the
+    decomposition of its structure over ``subsystems``, ``states`` and ``measurements`` each
+    subsystem's indices into the 15 states and the 6 GNSS measurements."""
+
+    def __init__(self, subsystems=SUBSYSTEMS) -> None:
         n, m = len(STATE_NAMES), len(MEASUREMENT_NAMES)
         # the structure: every coupling the error model can have (F's pattern, any lever arm)
         pattern = np.zeros((n, n))
@@ -97,25 +120,42 @@ class OdfGains:
         self.dec = decompose(structure, subsystems)
         self.states = [np.array(s.state_idx) for s in self.dec.subsystems]
         self.measurements = [np.array(s.measurement_idx) for s in self.dec.subsystems]
-        self.P = [P0[np.ix_(idx, idx)].copy() for idx in self.states]
+
+    def model_block(self, i: int, M: np.ndarray) -> np.ndarray:
+        """Subsystem i's (0-based) diagonal block of a (15, 15) matrix (F_ii, Qc_ii, P_ii)."""
+        return M[np.ix_(self.states[i], self.states[i])]
+
+    def measurement_block(self, i: int, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Subsystem i's H_i (m_i, n_i) and R_i (m_i, m_i) of the fix's H (6, 15) and R (6, 6)."""
+        meas = self.measurements[i]
+        return H[np.ix_(meas, self.states[i])], R[np.ix_(meas, meas)]
+
+    def contract(self, gains: list[np.ndarray]) -> np.ndarray:
+        """K_E (15, 6) = V blockdiag(K~_i) U (eq. 3-13)."""
+        return self.dec.contract_gain(gains)
+
+
+class OdfGains:
+    """The ODF's contracted gain over ``subsystems`` (state names; :data:`SUBSYSTEMS`, the module
+    docstring's); P0 (15, 15) the initial covariance, whose diagonal blocks start each subsystem's own."""
+
+    name = "odf"
+
+    def __init__(self, P0: np.ndarray, subsystems=SUBSYSTEMS) -> None:
+        self.structure = OdfStructure(subsystems)
+        self.own = [SubsystemRecursion(self.structure.model_block(i, P0)) for i in range(len(self.structure.states))]
 
     def predict(self, F: np.ndarray, Qc: np.ndarray, T: float) -> None:
         """Each subsystem's own covariance over the step, on its block of the model (eq. 3-10)."""
-        for i, idx in enumerate(self.states):
-            Phi_i, Qd_i = discrete(F[np.ix_(idx, idx)], Qc[np.ix_(idx, idx)], T)
-            self.P[i] = Phi_i @ self.P[i] @ Phi_i.T + Qd_i
+        s = self.structure
+        for i, own in enumerate(self.own):
+            own.predict(s.model_block(i, F), s.model_block(i, Qc), T)
 
     def gain(self, P: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
         """K_E = V blockdiag(K~_i) U (eq. 3-13) of the subsystems' own gains on their blocks of H and R,
         each subsystem's covariance updated with its own (Joseph form); P, the actual one, unused."""
-        gains = []
-        for i, (idx, meas) in enumerate(zip(self.states, self.measurements)):
-            H_i, R_i = H[np.ix_(meas, idx)], R[np.ix_(meas, meas)]
-            K_i = np.linalg.solve(H_i @ self.P[i] @ H_i.T + R_i, H_i @ self.P[i]).T
-            I_KH = np.eye(len(idx)) - K_i @ H_i
-            self.P[i] = I_KH @ self.P[i] @ I_KH.T + K_i @ R_i @ K_i.T
-            gains.append(K_i)
-        return self.dec.contract_gain(gains)
+        s = self.structure
+        return s.contract([own.update(*s.measurement_block(i, H, R)) for i, own in enumerate(self.own)])
 
 
 def gain_source(name: str, P0: np.ndarray) -> GainSource:

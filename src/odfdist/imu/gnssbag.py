@@ -18,13 +18,14 @@ What the messages mean here (REP-103, sensor_msgs/NavSatFix's own comments):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from .gnss import GnssLog, check_consistency, check_fix_times, given_sigmas
-from .rosbag import _rosbags
+from .gnss import GnssLog, check_consistency, check_fix_times, given_sigmas, read_gnss_csv
+from .rosbag import _rosbags, is_bag
 
 FIX_TYPE = "sensor_msgs/msg/NavSatFix"
 VELOCITY_TYPES = ("geometry_msgs/msg/TwistWithCovarianceStamped", "geometry_msgs/msg/TwistStamped")
@@ -137,3 +138,24 @@ def write_gnss_messages(writer, store, log: GnssLog, epoch_ns: int, ros1: bool,
                         angular=Vector3(x=0.0, y=0.0, z=0.0)), covariance=cov.reshape(-1)))
         writer.write(fix_conn, t_ns, serialize(fix, FIX_TYPE))
         writer.write(vel_conn, t_ns, serialize(twist, VELOCITY_TYPES[0]))
+
+
+@dataclass(frozen=True)
+class GnssSource:
+    """Where a GNSS log comes from and how it is read (the analog of :class:`~.log.LogSource`):
+    ``path`` a csv (:func:`~.gnss.read_gnss_csv`) or a ROS bag (this module), a bag's
+    ``fix_topic`` and ``velocity_topic`` (None: its only ones), the receiver's 1 sigma where the
+    log carries none (``sigma_pos_m``, m; ``sigma_vel_m_s``, m/s; None: the stated defaults)."""
+
+    path: str
+    fix_topic: str | None = None
+    velocity_topic: str | None = None
+    sigma_pos_m: float | None = None
+    sigma_vel_m_s: float | None = None
+
+    def read(self, epoch_ns: int | None) -> GnssLog:
+        """The log read and checked; epoch_ns: the IMU log's time 0 (a bag's stamps need it)."""
+        if is_bag(Path(self.path)):
+            return read_gnss_rosbag(self.path, epoch_ns, self.fix_topic, self.velocity_topic, self.sigma_pos_m,
+                                    self.sigma_vel_m_s)
+        return read_gnss_csv(self.path, self.sigma_pos_m, self.sigma_vel_m_s)

@@ -103,9 +103,9 @@ class Progress:
             event = parse_event(line)
             if isinstance(event, ProgressEvent):
                 self.waiting = list(event.waiting)
-                self.seen = time.monotonic()
-                if event.step != self.step:
+                if event.step != self.step or not self.seen:   # a stall counts from the first event
                     self.changed = time.monotonic()
+                self.seen = time.monotonic()
                 self.step, self.steps = event.step, event.steps
                 if self.on_step is not None:
                     self.on_step(self.step, self.steps)
@@ -179,6 +179,17 @@ def check_run_plan(spec: LaunchSpec) -> dict[int, set[int]]:
     return neighbours
 
 
+def check_motion_plan(spec: LaunchSpec) -> dict[int, set[int]]:
+    """A moving-base run: both logs read and the coarse alignment in motion found here first, so
+    that a run that cannot work fails with one line before any process starts; its subsystems
+    exchange nothing with each other (their gains meet in the coordinator), so no neighbours."""
+    from ...imu.aided import coarse_of
+
+    run = spec.run
+    coarse_of(*run.motion.read(run.rate_hz))
+    return {i: set() for i in range(1, len(run.subsystem_states()) + 1)}
+
+
 class LinkKeys:
     """The run's key rings, derived by launch from its master secret (linkkeys): each service's
     environment gets its own ring only."""
@@ -214,7 +225,9 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     given = os.environ.get(RUN_KEY_ENV)
     links = LinkKeys(bytes.fromhex(given) if given else secrets.token_bytes(32), run_id,
                      len(spec.run.subsystem_states()))
-    if not live:
+    if spec.run.motion is not None:
+        links.neighbours = check_motion_plan(spec)
+    elif not live:
         links.neighbours = check_run_plan(spec)   # a live run's model needs the stream's coarse window
     if spec.router:
         check_router(spec.router)
@@ -291,10 +304,12 @@ def _start_services(spec: LaunchSpec, cluster: Cluster, links: "LinkKeys", log_d
         return cluster.start(name, [*argv[:1], *common, *zenoh_config(name), *argv[1:]],
                              env={**links.env(name), **ONE_BLAS_THREAD})
 
+    # a moving-base run keeps no state: a restarted coordinator aligns the logs again from the start
+    keep_state = spec.restart and spec.run.motion is None
     state_dir = log_dir / "coordinator-state"
-    if spec.restart:
+    if keep_state:
         state_dir.mkdir(exist_ok=True)
-    run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if spec.restart else None,
+    run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if keep_state else None,
                   recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0,
                   window=1 if spec.speed > 0 else spec.window)
     source_argv = ["source", "--speed", repr(spec.speed), "--window", str(spec.window)]
@@ -308,10 +323,10 @@ def _start_services(spec: LaunchSpec, cluster: Cluster, links: "LinkKeys", log_d
     spec_path.write_text(run.to_json())
     coordinator = start("coordinator", ["coordinator", "--spec", str(spec_path)])
     progress = Progress(coordinator, on_step, on_notice)
-    if not live:
+    if not live and run.motion is None:   # a moving-base run has no source: its coordinator reads the logs
         start("source", source_argv)
     for i in range(1, len(run.subsystem_states()) + 1):
-        start(f"subsystem-{i}", ["subsystem", "--index", str(i)])
+        start(f"subsystem-{i}", ["subsystem", "--index", str(i), *(["--motion"] if run.motion else [])])
     return coordinator, progress
 
 

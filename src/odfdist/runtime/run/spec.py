@@ -127,6 +127,56 @@ class ImuSpec:
 
 
 @dataclass(frozen=True)
+class MotionSpec:
+    """A moving-base alignment over the runtime (``launch --imu IMU --gnss GNSS``): the IMU log
+    (imu.log.LogSource), the GNSS log (imu.gnssbag.GnssSource), the grade (a preset's name, a TOML
+    or Kalibr file: imu.gradesource.load_grade), the GNSS antenna's lever arm (body FRD, m) and its
+    latency (s); the filter's rate is the RunSpec's rate_hz.  The ODF's gain is the subsystems'."""
+
+    imu: Any           # imu.log.LogSource
+    gnss: Any          # imu.gnssbag.GnssSource
+    grade: str
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    latency_s: float = 0.0
+
+    def options(self, rate_hz: float):
+        """The alignment's imu.aided.AidedOptions (the ODF's)."""
+        from ...imu.aided import AidedOptions
+        from ...imu.gradesource import load_grade
+
+        return AidedOptions(load_grade(self.grade), rate_hz, tuple(self.lever_arm_m), self.latency_s, "odf")
+
+    def read(self, rate_hz: float):
+        """(imu.samples.ImuLog, imu.gnss.GnssLog, imu.aided.AidedOptions): both logs read and checked."""
+        options = self.options(rate_hz)
+        imu = self.imu.read()
+        return imu, self.gnss.read(imu.epoch_ns), options
+
+    def to_dict(self) -> dict:
+        return {"imu": {k: v for k, v in asdict(self.imu).items() if v is not None},
+                "gnss": {k: v for k, v in asdict(self.gnss).items() if v is not None},
+                "grade": self.grade, "lever_arm_m": list(self.lever_arm_m), "latency_s": self.latency_s}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "motion") -> "MotionSpec":
+        from ...imu.gnssbag import GnssSource
+        from ...imu.log import LogSource
+
+        known = {f.name for f in fields(cls)}
+        if not isinstance(data, dict) or set(data) - known or not {"imu", "gnss", "grade"} <= set(data) \
+                or not all(isinstance(data[k], dict) and "path" in data[k] for k in ("imu", "gnss")):
+            raise InputError(f"{source}: {data!r} is not a moving-base specification (fields {sorted(known)})")
+        try:
+            logs = LogSource(**data["imu"]), GnssSource(**data["gnss"])
+        except TypeError as exc:
+            raise InputError(f"{source}: {exc}") from None
+        lever = data.get("lever_arm_m", (0.0, 0.0, 0.0))
+        if not isinstance(lever, (list, tuple)) or len(lever) != 3:
+            raise InputError(f"{source}: lever_arm_m {lever!r} is not three numbers (m)")
+        return cls(*logs, str(data["grade"]), tuple(lever), data.get("latency_s", 0.0))
+
+
+@dataclass(frozen=True)
 class RunSpec:
     """The coordinator's part of a run: what to run, how long to wait, where to report.
 
@@ -173,9 +223,14 @@ class RunSpec:
     ros_keys: str = "rmw_zenoh"
     ros_domain: int = 0
     latency_window: int = 10_000
+    motion: MotionSpec | None = None
 
     def __post_init__(self) -> None:
         from ...filters.structured import DESIGNS
+
+        if self.motion is not None:
+            self._check_motion()
+            return
 
         if self.attitude_out is not None:
             if self.imu is None:
@@ -207,6 +262,25 @@ class RunSpec:
         check_number(self.step_timeout_s, "--step-timeout-s", minimum=0, strict=True)
         check_number(self.recover_timeout_s, "--recover-timeout-s", minimum=0)
 
+    def _check_motion(self) -> None:
+        """A moving-base run's options: its own, and none of the others'."""
+        if self.imu is not None:
+            raise InputError("imu: a moving-base run's IMU log is its motion's (motion.imu), not an ImuSpec")
+        for given, option in ((self.system, "--system"), (self.dashboard, "--dashboard"),
+                              (self.attitude_out, "--publish-attitude"), (self.state_dir, "--restart's state")):
+            if given is not None:
+                raise InputError(f"{option}: not for a moving-base run (--gnss)")
+        if self.check_every != 1:
+            raise InputError(f"--check {check_label(self.check_every)}: a moving-base run checks every GNSS epoch "
+                             "against the in-process ODF")
+        if self.mode != "time-varying" or self.design != "paper":
+            raise InputError(f"--mode {self.mode} --design {self.design}: a moving-base run's gains are the "
+                             "subsystems' own Kalman recursions (time-varying, the paper's design)")
+        check_number(self.rate_hz, "--rate-hz", minimum=0, strict=True)
+        check_number(self.step_timeout_s, "--step-timeout-s", minimum=0, strict=True)
+        check_number(self.ready_timeout_s, "--ready-timeout-s", minimum=0, strict=True)
+        check_number(self.motion.latency_s, "--gnss-latency-s", minimum=0)
+
     def attitude_stream(self):
         """Where the attitude goes (odfdist.ros2.StreamName), or None."""
         from ...ros2 import parse_stream
@@ -217,7 +291,10 @@ class RunSpec:
 
     # ------------------------------------------------------------ JSON, written once by launch
     def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2)
+        data = asdict(self)
+        if self.motion is not None:
+            data["motion"] = self.motion.to_dict()
+        return json.dumps(data, indent=2)
 
     @classmethod
     def from_json(cls, text: str, source: str = "spec") -> "RunSpec":
@@ -240,6 +317,8 @@ class RunSpec:
                 raise InputError(f"{source}: dashboard: {exc}") from None
         if data.get("imu") is not None:
             data["imu"] = ImuSpec.from_dict(data["imu"], f"{source}: imu")
+        if data.get("motion") is not None:
+            data["motion"] = MotionSpec.from_dict(data["motion"], f"{source}: motion")
         return cls(**data)
 
     @classmethod
@@ -258,6 +337,10 @@ class RunSpec:
 
     def subsystem_states(self) -> tuple[tuple[str, ...], ...]:
         """The state names of each subsystem of the run's decomposition."""
+        if self.motion is not None:
+            from ...imu.aidedodf import SUBSYSTEMS
+
+            return SUBSYSTEMS
         return self.problem().decomposition_states(self.decomposition)
 
     def config(self, prepared=None):

@@ -15,7 +15,6 @@ times the centralized filter's (a loop of TIMED_STEPS), so the two compare like 
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 from dataclasses import dataclass, replace
@@ -29,6 +28,7 @@ from ..transport import wire
 from ..transport.keys import sender_index, subsystem_name
 from ..run.runconfig import SubsystemSetup
 from ..transport.processstats import Reservoir, SteppingCpu, max_rss_mb, rss_mb
+from ..transport.faults import hang_here, hang_step
 from ..transport.service import Received, Rejected, Service, ServiceError, open_service
 from ..transport.options import ServiceOptions
 from .subsystemgains import answer_gain_request, prepare_own_gain, serve_gains, solve_gain
@@ -335,12 +335,13 @@ class SubsystemSpec:
     """index : the subsystem this service filters, 1 .. K of the run's decomposition;
     gains_only : serve the bench's gain requests instead of joining a run (no configuration);
     tuned : large temporaries on the C heap and SCHED_BATCH for the solving thread (runtime/services/tuning.py);
-    cpu : run on this CPU only."""
+    cpu : run on this CPU only; motion : a subsystem of a moving-base run (runtime.services.motionsubsystem)."""
 
     index: int
     gains_only: bool = False
     tuned: bool = False
     cpu: int | None = None
+    motion: bool = False
 
     def __post_init__(self) -> None:
         check_int(self.index, "--index", minimum=1)
@@ -352,6 +353,10 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
     index = spec.index
     svc = Service(subsystem_name(index), options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.control, wire.Control, max_bytes=1024)
+    if spec.motion:
+        from .motionsubsystem import run_motion_subsystem
+
+        return run_motion_subsystem(svc, index, stop_event)
     if spec.gains_only:
         svc.subscribe(svc.keys.gain_request(index), wire.GainRequest)
         load_lapack()
@@ -417,32 +422,6 @@ def run_subsystem(session, options: ServiceOptions, spec: SubsystemSpec, stop_ev
                                              "max_rss_mb": max_rss_mb(), "rss_mb": rss_mb(), **sub.cpu.figures()})
     token.undeclare()
     return 0
-
-
-HANG_ENV = "ODFDIST_FAULT_HANG"   # test only: "STEP:FILE": the first process to reach STEP hangs there
-
-
-def hang_step() -> int | None:
-    """The step to hang at (the liveness test's fault: alive, connected, making no progress), once:
-    the process that hangs creates FILE, so its restarted successor does not hang again."""
-    text = os.environ.get(HANG_ENV)
-    if not text:
-        return None
-    step, _, marker = text.partition(":")
-    if not step.isdigit() or not marker or os.path.exists(marker):
-        return None
-    return int(step)
-
-
-def hang_here(stop_event: threading.Event) -> None:
-    marker = os.environ[HANG_ENV].partition(":")[2]
-    try:
-        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))   # the first to get here hangs
-    except FileExistsError:
-        return
-    log.warning("fault injection: hanging (alive, no progress) until stopped")
-    while not stop_event.wait(0.5):
-        pass
 
 
 def main(options: ServiceOptions, spec: SubsystemSpec) -> int:

@@ -15,7 +15,7 @@ from ...filters.gains import solve_or_explain
 from ...filters.riccati import auto_needs_lapack, load_lapack
 from ...model.system import LinearStochasticSystem
 from ..transport import wire
-from ..transport.service import Received, Service
+from ..transport.service import Service
 
 
 def solve_gain(model, what: str, job: int = 0) -> wire.GainReply:
@@ -79,22 +79,7 @@ def answer_gain_request(svc: Service, index: int, msg: wire.Message, sub) -> Non
 def serve_gains(svc: Service, index: int, stop_event: threading.Event) -> int:
     """The bench's side of this service: solve every requested model until stopped."""
     token = svc.declare_alive()
-    last_ready, started = 0.0, False
-    while not stop_event.is_set():
-        if not started and time.monotonic() - last_ready > 0.5:
-            svc.send_status(wire.ServiceState.READY, {"index": index})  # until the first request or start
-            last_ready = time.monotonic()
-        item = svc.next_message(0.2)
-        if not isinstance(item, Received):
-            continue
-        msg = item.message
-        if isinstance(msg.body, wire.Control):
-            if msg.body.command is wire.Command.STOP:
-                break
-            started = started or msg.body.command is wire.Command.START
-            continue
-        started = True
-        answer_gain_request(svc, index, msg, None)
+    svc.serve_requests(lambda msg: answer_gain_request(svc, index, msg, None), {"index": index}, 0.5)
     svc.send_status(wire.ServiceState.DONE, svc.counters())
     token.undeclare()
     return 0

@@ -1,15 +1,20 @@
-"""Test-only network faults on a service's outgoing messages (drop, duplicate, delay: the fault
+"""Test-only faults: a service's outgoing messages dropped, duplicated or delayed (the fault
 injection tests and benchmarks/faults.py), and a stand-in for a Zenoh session that records every
-put (a service run in process: benchmarks/step_compute.py, the tests)."""
+put (a service run in process: benchmarks/step_compute.py, the tests); a subsystem that hangs at a
+step or epoch, alive and connected (ODFDIST_FAULT_HANG: the liveness tests)."""
 
 from __future__ import annotations
 
+import logging
 import os
 import random
+import threading
 from collections import Counter
 from dataclasses import dataclass
 
 from ...errors import InputError
+
+log = logging.getLogger("odfdist")
 
 
 class FaultInjector:
@@ -66,3 +71,29 @@ class _RecordingPublisher:
 
     def put(self, payload) -> None:
         self.puts.append((self.key, bytes(payload)))
+
+
+HANG_ENV = "ODFDIST_FAULT_HANG"   # test only: "STEP:FILE": the first process to reach STEP hangs there
+
+
+def hang_step() -> int | None:
+    """The step to hang at (the liveness test's fault: alive, connected, making no progress), once:
+    the process that hangs creates FILE, so its restarted successor does not hang again."""
+    text = os.environ.get(HANG_ENV)
+    if not text:
+        return None
+    step, _, marker = text.partition(":")
+    if not step.isdigit() or not marker or os.path.exists(marker):
+        return None
+    return int(step)
+
+
+def hang_here(stop_event: threading.Event) -> None:
+    marker = os.environ[HANG_ENV].partition(":")[2]
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))   # the first to get here hangs
+    except FileExistsError:
+        return
+    log.warning("fault injection: hanging (alive, no progress) until stopped")
+    while not stop_event.wait(0.5):
+        pass

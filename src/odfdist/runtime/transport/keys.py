@@ -41,7 +41,8 @@ def sender_fits(msg, key: str) -> bool:
     measurements from the source; control, configuration and checkpoints from the coordinator;
     subsystem i's exchanges (on exchange/<to>/<i>) and estimates (on estimate/<i>) from
     subsystem-<i> only; a status from the service its key names; gain requests from the
-    coordinator (or the bench) and the replies on gain/reply/<i> from subsystem-<i>."""
+    coordinator (or the bench) and the replies on gain/reply/<i> from subsystem-<i>; a moving-base
+    run's epochs (on gain/request/<i>) from the coordinator, their answers (gain/reply/<i>) from subsystem-<i>."""
     last = key.rsplit("/", 1)[-1]
     sender, kind = msg.sender, msg.type
     if kind == "measurement":
@@ -56,7 +57,9 @@ def sender_fits(msg, key: str) -> bool:
         return sender == subsystem_name(last) and str(msg.body.index) == last
     if kind == "gain_request":
         return sender in ("coordinator", "bench")
-    if kind == "gain_reply":
+    if kind == "motion_epoch":
+        return sender == "coordinator"
+    if kind in ("gain_reply", "motion_gain"):
         return sender == subsystem_name(last)
     return False
 

@@ -280,6 +280,28 @@ class Service:
         self.sent_puts += 1
         self.sent_bytes += len(payload)
 
+    def serve_requests(self, answer: Callable[[wire.Message], None], ready: Mapping[str, Any],
+                       ready_every_s: float) -> None:
+        """Answer every message but a control with ``answer`` until a stop (or this service's stop
+        event); the READY status with ``ready`` repeated every ``ready_every_s`` until the first
+        request or start.  Rejected messages are counted by the inbox and go no further."""
+        last_ready, started = 0.0, False
+        while not self.stop_event.is_set():
+            if not started and time.monotonic() - last_ready > ready_every_s:
+                self.send_status(wire.ServiceState.READY, ready)
+                last_ready = time.monotonic()
+            item = self.next_message(0.2)
+            if not isinstance(item, Received):
+                continue
+            msg = item.message
+            if isinstance(msg.body, wire.Control):
+                if msg.body.command is wire.Command.STOP:
+                    return
+                started = started or msg.body.command is wire.Command.START
+                continue
+            started = True
+            answer(msg)
+
     def send_status(self, state: wire.ServiceState, detail: Mapping[str, Any] | None = None, step: int = 0) -> None:
         self.send(self.keys.status(self.name), wire.Status(state, os.getpid(), dict(detail or {})), step)
 

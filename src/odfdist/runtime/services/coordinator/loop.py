@@ -201,6 +201,10 @@ def _finish(ctx: RunContext, coord: Coordinator) -> dict:
 def main(options: ServiceOptions, spec: RunSpec) -> int:
     from ..tuning import return_large_arrays
 
+    if spec.motion is not None:   # a moving-base run: the alignment in motion, its gains the subsystems'
+        from .motion import main as motion_main
+
+        return motion_main(options, spec)
     return_large_arrays()   # the set-up's large temporaries do not stay resident for the run
     server = None
     prepared = spec.imu.prepare() if spec.imu is not None else None

@@ -36,6 +36,12 @@ Message types (``TYPE`` of each body class)
                                        W = G Q G^T, C, R)
 ``gain_reply``   :class:`GainReply`    subsystem i -> coordinator or bench: its gain K~_i, the solve time,
                                        the ARE residual (or an error), its own variances or weights
+``motion_epoch`` :class:`MotionEpoch`  coordinator -> subsystem i of a moving-base run (on gain/request/<i>):
+                                       its blocks of each filter step's error model since the last GNSS
+                                       fix and of the fix's H and R (its P~_i to start from, at the first
+                                       epoch or after a restart)
+``motion_gain``  :class:`MotionGain`   subsystem i -> coordinator (on gain/reply/<i>): its own gain K~_i and
+                                       covariance P~_i after the fix, its CPU time (or an error)
 """
 
 from .bundle import BUNDLE_MARK, BUNDLE_MAX, bundle, is_bundle, unbundle
@@ -60,6 +66,8 @@ from .schema import (
     GainRequest,
     Measurement,
     Message,
+    MotionEpoch,
+    MotionGain,
     ServiceState,
     Status,
     SubsystemConfig,
@@ -88,7 +96,7 @@ __all__ = [
     "ANY_RECEIVER", "ARRAY_KEYS", "BODY_TYPES", "BUNDLE_MARK", "BUNDLE_MAX", "COMMAND_CODES", "ENVELOPE_KEYS",
     "FRAME_CODES", "FRAME_HEADER_BYTES", "FRAME_MAGIC", "FRAME_VERSION", "MAC_BYTES", "MAX_STEP", "OTHER_SENDER",
     "SCHEMAS", "SCHEMA_VERSION", "STEP_WINDOW", "Body", "Checkpoint", "Command", "Config", "Control", "Estimate",
-    "Exchange", "GainReply", "GainRequest", "Measurement", "Message", "ServiceState", "Status", "SubsystemConfig",
+    "Exchange", "GainReply", "GainRequest", "Measurement", "Message", "MotionEpoch", "MotionGain", "ServiceState", "Status", "SubsystemConfig",
     "WireError", "bundle", "decode", "decode_array", "decode_frame", "decode_system", "encode", "encode_array",
     "encode_frame", "encode_system", "is_bundle", "mac", "open_shared", "opened", "seal", "seal_shared", "sealed",
     "service_id", "tag_context", "unbundle", "unseal",

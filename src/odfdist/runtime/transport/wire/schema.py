@@ -175,8 +175,35 @@ class GainReply:
     variances: np.ndarray = _empty(0)   # (n_i,) own steady-state variances, or the overlap weights applied
 
 
+@dataclass(frozen=True)
+class MotionEpoch:
+    """A moving-base run's GNSS epoch for subsystem i (docs/design.md, "Moving-base runs"): its blocks
+    of the error model of each filter step since the last fix and of the fix's measurement."""
+
+    TYPE: ClassVar[str] = "motion_epoch"
+    epoch: int            # 1, 2, ...: the fixes in order
+    T: float              # the filter step, s
+    F: np.ndarray         # (s, n_i, n_i) F_ii of each of the s steps since the last fix (s >= 0)
+    Qc: np.ndarray        # (s, n_i, n_i) Qc_ii of each step
+    H: np.ndarray         # (m_i, n_i) H_i of the fix
+    R: np.ndarray         # (m_i, m_i) R_i of the fix
+    P: np.ndarray = _empty(0, 0)   # (n_i, n_i): start from this P~_i (the first epoch, a restart), else (0, 0)
+
+
+@dataclass(frozen=True)
+class MotionGain:
+    """A subsystem's answer to a MotionEpoch: its own gain and its covariance after the update."""
+
+    TYPE: ClassVar[str] = "motion_gain"
+    epoch: int
+    K: np.ndarray         # (n_i, m_i) K~_i
+    P: np.ndarray         # (n_i, n_i) P~_i after the update (the coordinator keeps it: a restart's start)
+    cpu_s: float          # this subsystem's CPU time on the epoch (its thread), s
+    error: str            # empty when answered; "no covariance": send the epoch again with P
+
+
 Body = typing.Union[Config, SubsystemConfig, Status, Control, Measurement, Exchange, Estimate, Checkpoint,
-                    GainRequest, GainReply]
+                    GainRequest, GainReply, MotionEpoch, MotionGain]
 BODY_TYPES: dict[str, type] = {cls.TYPE: cls for cls in typing.get_args(Body)}
 
 _KIND_OF_TYPE = {np.ndarray: "array", int: "int", float: "float", str: "str", bool: "bool", list: "list", dict: "map"}
