@@ -333,8 +333,10 @@ def add_launch_command(sub) -> None:
                                    "one process per subsystem filter and the coordinator, each its own OS process "
                                    "and Zenoh session.  Prints how closely the contracted distributed estimate "
                                    "matches the centralized filter on the same measurements, the per-step latency "
-                                   "and the traffic.  Logs go to a temporary folder, removed after a completed run "
-                                   "(--log-dir keeps them).")
+                                   "and the traffic.  With --imu IMU --gnss GNSS --grade G: the alignment in motion, "
+                                   "its two ODF subsystems as processes (no source: the coordinator reads both logs), "
+                                   "checked against the ODF in one process.  Logs go to a temporary folder, removed "
+                                   "after a completed run (--log-dir keeps them).")
     add_run_options(p)
     p.add_argument("--subsystems", type=int, default=None,
                    help="K: use the scenario's decomposition with K subsystems (default: --decomposition)")

@@ -68,8 +68,8 @@ class SubsystemGains:
         self.svc, self.timeout_s, self.fixes = svc, timeout_s, fixes
         self.T = 0.0                                   # the filter step, s, as the filter gives it
         self.structure = OdfStructure()
-        self.K = len(self.structure.states)
-        self.held = {i: self.structure.model_block(i - 1, P0) for i in range(1, self.K + 1)}   # last P~_i
+        self.n_subsystems = len(self.structure.states)
+        self.held = {i: self.structure.model_block(i - 1, P0) for i in range(1, self.n_subsystems + 1)}   # last P~_i
         self.send_covariance = set(self.held)          # who gets P~_i with the next epoch (all, at the first)
         self.blocks: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {i: [] for i in self.held}
         self.epoch = 0
@@ -99,18 +99,18 @@ class SubsystemGains:
         self.send_covariance = set()
         for steps in self.blocks.values():
             steps.clear()
-        answers = self._exchange(requests, H, R)
+        answers = self._exchange(requests)
         for i, body in answers.items():
             self.held[i] = body.P
             self.figures.cpu_s[i].append(body.cpu_s)
-        K_E = self.structure.contract([answers[i].K for i in range(1, self.K + 1)])
+        K_E = self.structure.contract([answers[i].K for i in range(1, self.n_subsystems + 1)])
         self.gains.append(K_E)
         return K_E
 
     def _send(self, i: int, body: wire.MotionEpoch) -> None:
         self.svc.send(self.svc.keys.gain_request(i), body, self.epoch)
 
-    def _exchange(self, requests: dict[int, wire.MotionEpoch], H: np.ndarray, R: np.ndarray) -> dict:
+    def _exchange(self, requests: dict[int, wire.MotionEpoch]) -> dict[int, wire.MotionGain]:
         svc, figures = self.svc, self.figures
         t0 = time.monotonic()
         for i, body in requests.items():
@@ -123,7 +123,7 @@ class SubsystemGains:
             if isinstance(item, Rejected):
                 svc.log_rejection(item)
             elif isinstance(item, Received) and isinstance(item.message.body, wire.MotionGain):
-                self._take(item.message, requests, answers, H, R)
+                self._take(item.message, requests, answers)
             if len(answers) == len(requests):
                 break
             missing = [i for i in requests if i not in answers]
@@ -145,7 +145,7 @@ class SubsystemGains:
             self.last_progress = time.monotonic()
         return answers
 
-    def _take(self, msg: wire.Message, requests: dict, answers: dict, H: np.ndarray, R: np.ndarray) -> None:
+    def _take(self, msg: wire.Message, requests: dict, answers: dict) -> None:
         """One answer: kept, answered again with P~_i (a restarted subsystem), or counted stale."""
         body: wire.MotionGain = msg.body
         i = sender_index(msg.sender)
@@ -192,33 +192,33 @@ class RecordedGains(OdfGains):
         return K_E
 
 
-def _wait_ready(svc: Service, K: int, timeout_s: float) -> dict[int, int]:
+def _wait_ready(svc: Service, n_subsystems: int, timeout_s: float) -> dict[int, int]:
     """{subsystem: pid} once every subsystem said ready; ServiceError naming the missing ones."""
     ready: dict[int, int] = {}
     deadline = time.monotonic() + timeout_s
-    while len(ready) < K:
+    while len(ready) < n_subsystems:
         if time.monotonic() > deadline:
-            missing = [subsystem_name(i) for i in range(1, K + 1) if i not in ready]
+            missing = [subsystem_name(i) for i in range(1, n_subsystems + 1) if i not in ready]
             raise ServiceError(f"not ready within --ready-timeout-s {timeout_s:g}: {', '.join(missing)}")
         item = svc.next_message(0.2)
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status):
             body = item.message.body
             i = sender_index(item.message.sender)
-            if body.state is wire.ServiceState.READY and 1 <= i <= K and body.detail.get("motion"):
+            if body.state is wire.ServiceState.READY and 1 <= i <= n_subsystems and body.detail.get("motion"):
                 ready[i] = body.pid
     return ready
 
 
-def _collect_done(svc: Service, K: int, wait_s: float = 5.0) -> dict[int, dict]:
+def _collect_done(svc: Service, n_subsystems: int, wait_s: float = 5.0) -> dict[int, dict]:
     """The subsystems' final counters (their DONE statuses), as many as come within wait_s."""
     done: dict[int, dict] = {}
     deadline = time.monotonic() + wait_s
-    while len(done) < K and time.monotonic() < deadline:
+    while len(done) < n_subsystems and time.monotonic() < deadline:
         item = svc.next_message(0.2)
         if isinstance(item, Received) and isinstance(item.message.body, wire.Status) \
                 and item.message.body.state is wire.ServiceState.DONE:
             i = sender_index(item.message.sender)
-            if 1 <= i <= K:
+            if 1 <= i <= n_subsystems:
                 done[i] = item.message.body.detail
     return done
 
@@ -250,10 +250,10 @@ def run_motion(session, options: ServiceOptions, spec: RunSpec, stop_event: thre
     imu, gnss, aided = motion.read(spec.rate_hz)
     svc = Service("coordinator", options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.status(), wire.Status, max_bytes=STATUS_MAX_BYTES)
-    K = len(OdfStructure().states)
+    n_subsystems = len(OdfStructure().states)
     svc.subscribe(svc.keys.gain_reply(), wire.MotionGain, max_bytes=1024 * 1024)
     t_ready = time.perf_counter()
-    pids = _wait_ready(svc, K, spec.ready_timeout_s)
+    pids = _wait_ready(svc, n_subsystems, spec.ready_timeout_s)
     ready_s = time.perf_counter() - t_ready
     svc.send(svc.keys.control, wire.Control(wire.Command.START), 0)
     holder: dict = {}
@@ -267,7 +267,7 @@ def run_motion(session, options: ServiceOptions, spec: RunSpec, stop_event: thre
     distributed_s, coordinator_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     remote_gains: SubsystemGains = holder["gains"]
     svc.send(svc.keys.control, wire.Control(wire.Command.STOP), remote_gains.epoch)
-    done = _collect_done(svc, K)
+    done = _collect_done(svc, n_subsystems)
     t1 = time.perf_counter()
     reference_holder: dict = {}
 
