@@ -1,7 +1,8 @@
 """A moving-base run over the runtime (``launch --imu IMU --gnss GNSS``): the ODF's subsystems as
 processes, their contracted gains and the attitude equal to ``align --gnss --filter odf`` on the
-same logs, a hung subsystem restarted and given its covariance again, and the subsystem's side of
-the protocol (answers, nudges, refusals) against the Kalman recursion written out here."""
+same logs, a hung subsystem restarted and given its covariance again, lost and repeated messages
+survived, the subsystem's side of the protocol (answers, nudges, refusals) against the Kalman
+recursion written out here, and bad options refused before any process starts."""
 
 import json
 import os
@@ -184,3 +185,19 @@ def test_a_moving_base_run_of_a_vehicle_that_never_moves_is_refused_before_any_p
     code = main(["launch", "--imu", str(drive[0]), "--gnss", str(still), "--grade", "mems", "--end-s", "19.5"])
     err = capsys.readouterr().err.strip()
     assert code != 0 and len(err.splitlines()) == 1 and "heading needs motion" in err, err
+
+
+def test_lost_and_repeated_messages_of_a_moving_base_run_leave_it_exact(drive, in_process):
+    """Test-only faults (ODFDIST_FAULT_DROP, _DUPLICATE) on every service's messages: epochs and
+    answers lost are published again (the nudge) and answered from the kept answer, never applied
+    twice; repeated answers are counted stale; the run ends with the answer of the run without
+    faults, exact."""
+    done = odfdist("launch", "--imu", drive[0], "--gnss", drive[1], "--grade", "mems", "--json",
+                   env={"ODFDIST_FAULT_DROP": "motion_epoch=0.01,motion_gain=0.01",
+                        "ODFDIST_FAULT_DUPLICATE": "motion_gain=0.02,motion_epoch=0.02", "ODFDIST_FAULT_SEED": "5"})
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    t = report["timing"]
+    assert t["nudges"] >= 5 and t["stale_answers"] >= 5 and report["max_rel_diff"] <= 1e-9
+    assert report["heading_deg"] == pytest.approx(in_process["heading_deg"], rel=0, abs=1e-9)
+    assert all(s["epochs"] == report["steps"] for s in report["subsystems"])   # each epoch applied once

@@ -341,11 +341,17 @@ def motion_report(spec: RunSpec, options: ServiceOptions, aided, result, kalman,
 
 
 def main(options: ServiceOptions, spec: RunSpec) -> int:
-    """Run, write the report (spec.report_path, else stdout); exit status 0, or 3 when not exact."""
+    """Run, write the report (spec.report_path, else stdout); exit status 0, or 3 for a run that
+    failed for a reason of its own (not exact, a subsystem that cannot answer): the report then
+    holds only the error."""
     import json
 
     with open_service("coordinator", options) as (session, stop):
-        report = run_motion(session, options, spec, stop)
+        try:
+            report = run_motion(session, options, spec, stop)
+        except ServiceError as exc:
+            log.error("%s", exc)
+            report = {"kind": "motion", "run_id": options.run_id, "error": str(exc)}
     text = json.dumps(report, indent=2)
     if spec.report_path:
         Path(spec.report_path).write_text(text)
