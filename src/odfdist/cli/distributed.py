@@ -74,7 +74,8 @@ def imu_spec(args) -> ImuSpec | None:
 #: options of a simulated or static run that a moving-base run does not take (dest, default)
 NOT_IN_MOTION = (("scenario", "paper"), ("system", None), ("design", "paper"), ("duration_s", 600.0), ("mode", None),
                  ("decomposition", "odf"), ("seed", 1), ("dashboard", None), ("publish_attitude", None),
-                 ("subsystems", None), ("speed", 0.0), ("state_dir", None), ("coarse_s", 60.0))
+                 ("subsystems", None), ("speed", 0.0), ("window", 8), ("state_dir", None), ("coarse_s", 60.0),
+                 ("coarse", "auto"), ("zupt_sigma_m_s", None), ("model_window", "log"), ("noise", "log"))
 
 
 def motion_spec(args) -> MotionSpec | None:
@@ -98,8 +99,9 @@ def motion_spec(args) -> MotionSpec | None:
     given = [f"--{dest.replace('_', '-')} {getattr(args, dest)}" for dest, default in NOT_IN_MOTION
              if getattr(args, dest, default) != default]
     if given:
-        raise UsageError(f"{', '.join(given)}: not for a moving-base run (--gnss): its subsystems are the ODF's two "
-                         "of the moving-base model, its gains their own Kalman recursions, its length the logs'")
+        raise UsageError(f"{', '.join(given)}: not for a moving-base run (--gnss): its model is the grade's, its two "
+                         "subsystems the ODF's of the moving-base model with their own Kalman recursions, one "
+                         "exchange a GNSS fix, its length the logs'")
     return MotionSpec(log_source(args, args.imu), gnss_source(args), args.grade,
                       numbers(args.lever_arm_m, 3, "--lever-arm-m"), args.gnss_latency_s)
 
