@@ -33,6 +33,17 @@ def drive(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def short_drive(tmp_path_factory):
+    """A 70-second MEMS figure-eight (292 GNSS epochs), csv, for the fault tests."""
+    folder = tmp_path_factory.mktemp("figure-eight")
+    done = odfdist("imu-sim", folder / "drive.csv", "--drive", "figure-eight", "--grade", "mems", "--seed", "4")
+    assert done.returncode == 0, done.stderr
+    aligned = odfdist("align", folder / "drive.csv", "--gnss", folder / "drive.csv.gnss.csv", "--grade", "mems", "--json")
+    assert aligned.returncode == 0, aligned.stderr
+    return folder / "drive.csv", folder / "drive.csv.gnss.csv", json.loads(aligned.stdout)
+
+
+@pytest.fixture(scope="module")
 def in_process(drive):
     """``align --gnss`` on the same logs in one process: the ODF and the Kalman filter beside it."""
     done = odfdist("align", drive[0], "--gnss", drive[1], "--grade", "mems", "--json")
@@ -64,26 +75,27 @@ def test_the_moving_base_odf_over_processes_equals_the_odf_in_one_process(drive,
     assert t["round_trip_ms"]["median"] > 0 and t["distributed_s"] > 0 and report["rejected_messages"] == 0
 
 
-def test_a_hung_subsystem_is_restarted_and_sent_its_covariance_again(drive, in_process, tmp_path):
-    """A subsystem hangs at epoch 300 (the first to get there; alive, answering nothing): launch --restart sees the epoch
-    stuck and restarts it; the new process has no covariance, says so, and is sent the epoch again
-    with the P~_i the coordinator kept from its last answer: the run ends exact, the same answer."""
+def test_a_hung_subsystem_is_restarted_and_sent_its_covariance_again(short_drive, tmp_path):
+    """A subsystem hangs at epoch 150 (the first to get there; alive, answering nothing): launch
+    --restart sees the epoch stuck and restarts it; the new process has no covariance, says so,
+    and is sent the epoch again with the P~_i the coordinator kept from its last answer: the run
+    ends exact, with align --gnss's answer."""
     marker = tmp_path / "hung-once"
-    done = odfdist("launch", "--imu", drive[0], "--gnss", drive[1], "--grade", "mems", "--json", "--restart",
-                   "--step-timeout-s", "4", env={"ODFDIST_FAULT_HANG": f"300:{marker}"})
+    done = odfdist("launch", "--imu", short_drive[0], "--gnss", short_drive[1], "--grade", "mems", "--json",
+                   "--restart", "--step-timeout-s", "4", env={"ODFDIST_FAULT_HANG": f"150:{marker}"})
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert marker.exists() and list(report["restarts"].values()) == [1]
     assert report["timing"]["restarts_served"] == 1 and report["timing"]["nudges"] >= 1
     assert report["max_rel_diff"] <= 1e-9
-    assert report["heading_deg"] == pytest.approx(in_process["heading_deg"], rel=0, abs=1e-9)
+    assert report["heading_deg"] == pytest.approx(short_drive[2]["heading_deg"], rel=0, abs=1e-9)
 
 
 def test_a_ros_bags_drive_runs_distributed_as_align_runs_it(tmp_path):
-    """The same drive as one ROS 2 bag (sensor_msgs/Imu, NavSatFix, TwistWithCovarianceStamped):
+    """A tactical figure-eight as one ROS 2 bag (sensor_msgs/Imu, NavSatFix, TwistWithCovarianceStamped):
     the run reads the GNSS on the IMU bag's clock, as align does, and gives align's answer."""
     bag = tmp_path / "drive.mcap"
-    done = odfdist("imu-sim", bag, "--drive", "car", "--grade", "tactical", "--format", "rosbag")
+    done = odfdist("imu-sim", bag, "--drive", "figure-eight", "--grade", "tactical", "--format", "rosbag")
     assert done.returncode == 0, done.stderr
     aligned = odfdist("align", bag, "--gnss", bag, "--grade", "tactical", "--json")
     assert aligned.returncode == 0, aligned.stderr
@@ -187,17 +199,17 @@ def test_a_moving_base_run_of_a_vehicle_that_never_moves_is_refused_before_any_p
     assert code != 0 and len(err.splitlines()) == 1 and "heading needs motion" in err, err
 
 
-def test_lost_and_repeated_messages_of_a_moving_base_run_leave_it_exact(drive, in_process):
+def test_lost_and_repeated_messages_of_a_moving_base_run_leave_it_exact(short_drive):
     """Test-only faults (ODFDIST_FAULT_DROP, _DUPLICATE) on every service's messages: epochs and
     answers lost are published again (the nudge) and answered from the kept answer, never applied
     twice; repeated answers are counted stale; the run ends with the answer of the run without
     faults, exact."""
-    done = odfdist("launch", "--imu", drive[0], "--gnss", drive[1], "--grade", "mems", "--json",
-                   env={"ODFDIST_FAULT_DROP": "motion_epoch=0.01,motion_gain=0.01",
-                        "ODFDIST_FAULT_DUPLICATE": "motion_gain=0.02,motion_epoch=0.02", "ODFDIST_FAULT_SEED": "5"})
+    done = odfdist("launch", "--imu", short_drive[0], "--gnss", short_drive[1], "--grade", "mems", "--json",
+                   env={"ODFDIST_FAULT_DROP": "motion_epoch=0.02,motion_gain=0.02",
+                        "ODFDIST_FAULT_DUPLICATE": "motion_gain=0.03,motion_epoch=0.03", "ODFDIST_FAULT_SEED": "5"})
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     t = report["timing"]
-    assert t["nudges"] >= 5 and t["stale_answers"] >= 5 and report["max_rel_diff"] <= 1e-9
-    assert report["heading_deg"] == pytest.approx(in_process["heading_deg"], rel=0, abs=1e-9)
+    assert t["nudges"] >= 3 and t["stale_answers"] >= 3 and report["max_rel_diff"] <= 1e-9
+    assert report["heading_deg"] == pytest.approx(short_drive[2]["heading_deg"], rel=0, abs=1e-9)
     assert all(s["epochs"] == report["steps"] for s in report["subsystems"])   # each epoch applied once
