@@ -13,7 +13,7 @@ from .common import UsageError, emit, numbers
 
 def cmd_align_gnss(args) -> int:
     from ..imu.aided import FILTERS, KNOWN_DEG, AidedOptions, align_in_motion
-    from ..imu.aidedreport import aided_fields, truth_fields
+    from ..imu.aidedreport import aided_fields, beside_fields, log_fields
     from ..imu.gradesource import load_grade
     from ..imu.log import LogSource
 
@@ -35,13 +35,8 @@ def cmd_align_gnss(args) -> int:
     payload = aided_fields(result, options)
     if args.filter != "kalman":   # the optimal filter on the same logs, the reference the ODF is judged by
         optimal = replace(options, filter="kalman")
-        kalman = aided_fields(align_in_motion(log, gnss, optimal), optimal)
-        payload["kalman"] = {k: kalman[k] for k in ("roll_deg", "pitch_deg", "heading_deg", "sigma_deg",
-                                                    "heading_known_1deg_s")}
-    payload.update(truth_fields(log.truth, payload))
-    payload["source"] = log.source
-    payload["gnss"] = {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
-                       "sigma_source": gnss.sigma_source}
+        payload["kalman"] = beside_fields(align_in_motion(log, gnss, optimal), optimal)
+    payload.update(log_fields(log, gnss, result, payload))
     if args.out:
         payload["files"] = write_history(args.out, result, gnss)
     payload["wall_s"] = time.perf_counter() - t0

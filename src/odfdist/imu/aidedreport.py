@@ -46,3 +46,21 @@ def truth_fields(truth, answer: dict) -> dict:
                           [truth.roll_deg, truth.pitch_deg, truth.heading_deg])
     return {"truth_deg": {"roll": truth.roll_deg, "pitch": truth.pitch_deg, "heading": truth.heading_deg},
             "truth_error_deg": dict(zip(("roll", "pitch", "heading"), map(float, err)))}
+
+
+BESIDE_KEYS = ("roll_deg", "pitch_deg", "heading_deg", "sigma_deg", "heading_known_1deg_s")
+
+
+def beside_fields(result: AidedResult, options: AidedOptions) -> dict:
+    """Another filter's answer on the same logs, shown beside the one used (the Kalman filter's
+    beside the ODF's): its attitude, 1 sigma and when heading was known to 1 deg."""
+    fields = aided_fields(result, options)
+    return {key: fields[key] for key in BESIDE_KEYS}
+
+
+def log_fields(imu, gnss, result: AidedResult, answer: dict) -> dict:
+    """What the answer was computed from: the IMU log's source, the GNSS log's (its fixes, those
+    used, where their sigma came from) and, where the IMU log carries truth, the error against it."""
+    return {**truth_fields(imu.truth, answer), "source": imu.source,
+            "gnss": {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
+                     "sigma_source": gnss.sigma_source}}

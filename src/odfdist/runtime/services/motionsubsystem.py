@@ -51,7 +51,7 @@ class MotionSubsystem:
             return self.last                                   # a nudge: the kept answer
         n = body.P.shape[0] if body.P.size else (len(self.own.P) if self.own is not None else -1)
         if n < 0:
-            return self._refuse(body.epoch, "state", "no covariance")   # restarted: the coordinator sends P~_i
+            return self._refuse(body.epoch, "state", wire.NO_COVARIANCE)   # restarted: the coordinator sends P~_i
         if body.P.size == 0 and body.epoch != self.epoch + 1:
             return self._refuse(body.epoch, "order", f"epoch {body.epoch} after {self.epoch}: no covariance for it")
         s = body.F.shape[0] if body.F.ndim == 3 else -1

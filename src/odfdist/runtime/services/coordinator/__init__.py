@@ -10,7 +10,9 @@ The coordinator is split along its concerns, each part an object it owns that re
   beside it, sampled or not at all) and the after-run check;
 * :mod:`.attitude`: an IMU run's attitude (absent for a simulated system);
 * :mod:`.queries`: the replies to the services' queries;
-* :mod:`.loop`: the process (the Zenoh session, the main loop, the report written at the end).
+* :mod:`.loop`: the process (the Zenoh session, the main loop, the report written at the end);
+* :mod:`.motion`: a moving-base run's coordinator instead (the alignment in motion, its ODF gain
+  the subsystem processes', checked against the ODF in process).
 """
 
 from .check import CheckKind

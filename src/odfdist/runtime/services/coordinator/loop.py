@@ -31,10 +31,10 @@ from ...run.spec import RunSpec
 from ...transport.options import ServiceOptions
 from .machine import Coordinator, Phase
 from .queries import QUERY_POLL_S, Replies, serve_queries
+from .roster import STATUS_MAX_BYTES
 
 log = logging.getLogger("odfdist")
 COLLECT_S = 5.0  # after stop, wait this long for the services' final counters
-STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
 PROGRESS_S = 0.5  # a progress line on stdout this often
 DRAIN_MAX = 64    # messages taken from the inbox at most before the steps they allow are completed
 

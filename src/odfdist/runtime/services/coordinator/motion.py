@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ....imu.aidedodf import OdfGains, OdfStructure
+from ....imu.aidedodf import SUBSYSTEMS, OdfGains, OdfStructure
 from ...run.events import ProgressEvent, emit
 from ...run.spec import RunSpec
 from ...transport import wire
@@ -36,12 +36,12 @@ from ...transport.keys import sender_index, subsystem_name
 from ...transport.options import ServiceOptions
 from ...transport.processstats import max_rss_mb
 from ...transport.service import Received, Rejected, Service, ServiceError, open_service
+from .roster import STATUS_MAX_BYTES
 
 log = logging.getLogger("odfdist")
 EXACT_TOL = 1e-9     # the subsystems' gains are the in-process ODF's, computed by the same code on the same floats
 NUDGE_S = 0.5        # an epoch's missing answers: published again this often
 PROGRESS_S = 0.5     # progress events at most this often
-STATUS_MAX_BYTES = 64 * 1024
 
 
 @dataclass
@@ -70,7 +70,6 @@ class SubsystemGains:
         self.structure = OdfStructure()
         self.n_subsystems = len(self.structure.states)
         self.held = {i: self.structure.model_block(i - 1, P0) for i in range(1, self.n_subsystems + 1)}   # last P~_i
-        self.send_covariance = set(self.held)          # who gets P~_i with the next epoch (all, at the first)
         self.blocks: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {i: [] for i in self.held}
         self.epoch = 0
         self.gains: list[np.ndarray] = []              # K_E of each epoch, for the check
@@ -95,8 +94,7 @@ class SubsystemGains:
         """K_E of the subsystems' answers to this fix; P, the actual covariance, is the coordinator's
         own and is not sent."""
         self.epoch += 1
-        requests = {i: self._request(i, H, R, i in self.send_covariance) for i in self.blocks}
-        self.send_covariance = set()
+        requests = {i: self._request(i, H, R, self.epoch == 1) for i in self.blocks}   # P~_i(0) with the first
         for steps in self.blocks.values():
             steps.clear()
         answers = self._exchange(requests)
@@ -152,9 +150,9 @@ class SubsystemGains:
         if i not in requests or i in answers or body.epoch != self.epoch:
             self.figures.stale += 1
             return
-        if body.error == "no covariance":
+        if body.error == wire.NO_COVARIANCE:
             log.info("%s restarted: sending epoch %d again with its covariance", msg.sender, self.epoch)
-            requests[i] = self._with_covariance(requests[i], i)
+            requests[i] = replace(requests[i], P=self.held[i])
             self._send(i, requests[i])
             self.figures.restarts_served += 1
             return
@@ -165,9 +163,6 @@ class SubsystemGains:
             raise ServiceError(f"{msg.sender}: epoch {self.epoch}: a gain of shape {body.K.shape} and covariance "
                                f"{body.P.shape}, expected ({n}, {m}) and ({n}, {n}), finite")
         answers[i] = body
-
-    def _with_covariance(self, request: wire.MotionEpoch, i: int) -> wire.MotionEpoch:
-        return replace(request, P=self.held[i])
 
 
 class RecordedGains(OdfGains):
@@ -223,6 +218,11 @@ def _collect_done(svc: Service, n_subsystems: int, wait_s: float = 5.0) -> dict[
     return done
 
 
+def _relative_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| / max |b|."""
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
 def _history_diff(result, reference) -> float:
     """The largest difference of the attitude and 1 sigma histories (deg), of the final position
     (deg, m), velocity and biases, relative to each quantity's largest value."""
@@ -232,55 +232,58 @@ def _history_diff(result, reference) -> float:
              (result.accel_bias_m_s2, reference.accel_bias_m_s2)]
     if result.euler_deg.shape != reference.euler_deg.shape:
         return float("inf")
-    return max(float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)) for a, b in pairs)
+    return max(_relative_diff(a, b) for a, b in pairs)
 
 
 def _gain_diff(gains: list[np.ndarray], reference: list[np.ndarray]) -> float:
     if len(gains) != len(reference):
         return float("inf")
-    return max((float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)) for a, b in zip(gains, reference)),
-               default=0.0)
+    return max((_relative_diff(a, b) for a, b in zip(gains, reference)), default=0.0)
+
+
+class Keeps:
+    """A gain-source factory for imu.aided.align_in_motion (``make(P0)``) that keeps the source it
+    made (``made``), whose figures the report reads after the run."""
+
+    def __init__(self, make) -> None:
+        self.make, self.made = make, None
+
+    def __call__(self, P0: np.ndarray):
+        self.made = self.make(P0)
+        return self.made
 
 
 def run_motion(session, options: ServiceOptions, spec: RunSpec, stop_event: threading.Event) -> dict:
     """The moving-base run and its check (module docstring): the report."""
     from ....imu.aided import align_in_motion
+    from ....imu.aidedreport import beside_fields
 
     motion = spec.motion
     imu, gnss, aided = motion.read(spec.rate_hz)
     svc = Service("coordinator", options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.status(), wire.Status, max_bytes=STATUS_MAX_BYTES)
-    n_subsystems = len(OdfStructure().states)
+    n_subsystems = len(SUBSYSTEMS)
     svc.subscribe(svc.keys.gain_reply(), wire.MotionGain, max_bytes=1024 * 1024)
     t_ready = time.perf_counter()
     pids = _wait_ready(svc, n_subsystems, spec.ready_timeout_s)
     ready_s = time.perf_counter() - t_ready
     svc.send(svc.keys.control, wire.Control(wire.Command.START), 0)
-    holder: dict = {}
-
-    def remote(P0: np.ndarray) -> SubsystemGains:
-        holder["gains"] = SubsystemGains(svc, P0, spec.step_timeout_s + spec.recover_timeout_s, gnss.fixes)
-        return holder["gains"]
-
+    remote = Keeps(lambda P0: SubsystemGains(svc, P0, spec.step_timeout_s + spec.recover_timeout_s, gnss.fixes))
     c0, t0 = time.process_time(), time.perf_counter()
     result = align_in_motion(imu, gnss, aided, gains=remote)
     distributed_s, coordinator_cpu_s = time.perf_counter() - t0, time.process_time() - c0
-    remote_gains: SubsystemGains = holder["gains"]
+    remote_gains: SubsystemGains = remote.made
     svc.send(svc.keys.control, wire.Control(wire.Command.STOP), remote_gains.epoch)
     done = _collect_done(svc, n_subsystems)
     t1 = time.perf_counter()
-    reference_holder: dict = {}
-
-    def recorded(P0: np.ndarray) -> RecordedGains:
-        reference_holder["gains"] = RecordedGains(P0)
-        return reference_holder["gains"]
-
+    recorded = Keeps(RecordedGains)
     reference = align_in_motion(imu, gnss, aided, gains=recorded)
     odf_s = time.perf_counter() - t1
     t2 = time.perf_counter()
-    kalman = align_in_motion(imu, gnss, replace(aided, filter="kalman"))
+    optimal = replace(aided, filter="kalman")
+    kalman = beside_fields(align_in_motion(imu, gnss, optimal), optimal)
     kalman_s = time.perf_counter() - t2
-    reference_gains: RecordedGains = reference_holder["gains"]
+    reference_gains: RecordedGains = recorded.made
     gain_diff = _gain_diff(remote_gains.gains, reference_gains.gains)
     history_diff = _history_diff(result, reference)
     return motion_report(spec, options, aided, result, kalman, remote_gains, done, pids, {
@@ -290,11 +293,12 @@ def run_motion(session, options: ServiceOptions, spec: RunSpec, stop_event: thre
         {"counters": svc.counters(), "max_rss_mb": max_rss_mb()}, imu, gnss)
 
 
-def motion_report(spec: RunSpec, options: ServiceOptions, aided, result, kalman, gains: SubsystemGains, done: dict,
+def motion_report(spec: RunSpec, options: ServiceOptions, aided, result, kalman: dict, gains: SubsystemGains, done: dict,
                   pids: dict, times: dict, gain_diff: float, history_diff: float, coordinator: dict, imu,
                   gnss) -> dict:
-    """The run's report: the answer (the static alignment's keys), the check, where the time went."""
-    from ....imu.aidedreport import aided_fields, truth_fields
+    """The run's report: the answer (the static alignment's keys), the Kalman filter's beside it
+    (``kalman``: imu.aidedreport.beside_fields), the check, where the time went."""
+    from ....imu.aidedreport import aided_fields, log_fields
 
     figures = gains.figures
     epochs = gains.epoch
@@ -304,21 +308,16 @@ def motion_report(spec: RunSpec, options: ServiceOptions, aided, result, kalman,
     rejected = sum(sum(d.get("rejected", {}).values()) for d in done.values()) + \
         sum(coordinator["counters"]["rejected"].values())
     answer = aided_fields(result, aided)
-    answer.pop("filter")
-    k = kalman.euler_deg[-1], kalman.sigma_deg[-1]
     return {
-        "kind": "motion", "run_id": options.run_id, "filter": "odf", **answer,
-        "kalman": {"roll_deg": float(k[0][0]), "pitch_deg": float(k[0][1]), "heading_deg": float(k[0][2]),
-                   "sigma_deg": dict(zip(("roll", "pitch", "heading"), map(float, k[1])))},
-        **truth_fields(imu.truth, answer), "source": imu.source, "gnss": {"source": gnss.source, "fixes": gnss.fixes, "fixes_used": result.fixes_used,
-                                      "sigma_source": gnss.sigma_source},
+        "kind": "motion", "run_id": options.run_id, **answer,
+        "kalman": kalman, **log_fields(imu, gnss, result, answer),
         "steps": epochs, "steps_planned": result.fixes_used, "rate_hz": spec.rate_hz,
         "check": {"kind": "the in-process ODF on the same logs, every epoch's gain and every step's attitude",
                   "steps_checked": epochs},
         "max_rel_diff": max_rel, "gain_max_rel_diff": gain_diff, "history_max_rel_diff": history_diff,
         "integrity_errors": [],
         "rejected_messages": rejected,
-        "subsystems": [{"index": i, "pid": pids.get(i), "states": list(OdfStructure().dec.subsystems[i - 1].state_names),
+        "subsystems": [{"index": i, "pid": pids.get(i), "states": list(gains.structure.dec.subsystems[i - 1].state_names),
                         "epoch_cpu_ms_median": sub_cpu_ms.get(i), **{k: done.get(i, {}).get(k) for k in
                                                                     ("epochs", "process_cpu_s", "max_rss_mb")}}
                        for i in sorted(figures.cpu_s)],

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from ...transport.keys import subsystem_name
 from ..steprecords import Lost
 
+STATUS_MAX_BYTES = 64 * 1024   # a status holds a pid and counters
+
 
 @dataclass(frozen=True)
 class Recovery:

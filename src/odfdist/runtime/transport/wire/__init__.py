@@ -52,6 +52,7 @@ from .schema import (
     BODY_TYPES,
     ENVELOPE_KEYS,
     MAX_STEP,
+    NO_COVARIANCE,
     SCHEMA_VERSION,
     SCHEMAS,
     STEP_WINDOW,
@@ -94,7 +95,7 @@ from .seal import (
 
 __all__ = [
     "ANY_RECEIVER", "ARRAY_KEYS", "BODY_TYPES", "BUNDLE_MARK", "BUNDLE_MAX", "COMMAND_CODES", "ENVELOPE_KEYS",
-    "FRAME_CODES", "FRAME_HEADER_BYTES", "FRAME_MAGIC", "FRAME_VERSION", "MAC_BYTES", "MAX_STEP", "OTHER_SENDER",
+    "FRAME_CODES", "FRAME_HEADER_BYTES", "FRAME_MAGIC", "FRAME_VERSION", "MAC_BYTES", "MAX_STEP", "NO_COVARIANCE", "OTHER_SENDER",
     "SCHEMAS", "SCHEMA_VERSION", "STEP_WINDOW", "Body", "Checkpoint", "Command", "Config", "Control", "Estimate",
     "Exchange", "GainReply", "GainRequest", "Measurement", "Message", "MotionEpoch", "MotionGain", "ServiceState", "Status", "SubsystemConfig",
     "WireError", "bundle", "decode", "decode_array", "decode_frame", "decode_system", "encode", "encode_array",

@@ -199,7 +199,10 @@ class MotionGain:
     K: np.ndarray         # (n_i, m_i) K~_i
     P: np.ndarray         # (n_i, n_i) P~_i after the update (the coordinator keeps it: a restart's start)
     cpu_s: float          # this subsystem's CPU time on the epoch (its thread), s
-    error: str            # empty when answered; "no covariance": send the epoch again with P
+    error: str            # empty when answered; NO_COVARIANCE: send the epoch again with P
+
+
+NO_COVARIANCE = "no covariance"   # a MotionGain's error from a subsystem that holds no P~_i (restarted)
 
 
 Body = typing.Union[Config, SubsystemConfig, Status, Control, Measurement, Exchange, Estimate, Checkpoint,
