@@ -9,8 +9,9 @@ every ``--every`` steps, for each service (router, coordinator, source, subsyste
 memory (VmRSS), its open file descriptors, its log's size, and the coordinator's latency
 percentiles of the window just ended (its ``latency:`` lines, ``--latency-window``).
 
-It passes when, for every service, memory and descriptors are flat (the mean of the last tenth
-of the samples within 10 % of the second tenth's: the first tenth is the warm-up), the logs grow
+It passes when, for every service, memory and descriptors do not grow (the mean of the last tenth
+of the samples at most 10 % above the second tenth's: the first tenth is the warm-up; a fall, a
+service closing what its start opened, is no leak), the logs grow
 by no more than ``LOG_BYTES_PER_WINDOW`` a window (the coordinator's progress lines, a couple a
 second, for launch; nothing per step), the windows' p99 latency stable (the last tenth's median
 within a factor ``P99_FACTOR`` of the second tenth's), and the run exact (the contracted estimate
@@ -40,7 +41,7 @@ from odfdist.runtime.run.launch import launch
 from odfdist.runtime.run.processes import child_processes
 from odfdist.runtime.run.spec import LaunchSpec, RunSpec
 
-FLAT = 0.10                     # last tenth within 10 % of the second tenth
+GROWTH = 0.10                   # last tenth at most 10 % above the second tenth
 P99_FACTOR = 1.5                # the windows' p99 (and median) latency: last tenth's within this factor of the second tenth's
 LOG_BYTES_PER_WINDOW = 8192     # progress lines only: about 60 bytes, twice a second
 EXACT = 1e-9
@@ -72,7 +73,9 @@ def proc_sample(pid: int) -> tuple[float | None, int | None]:
 
 class Watcher:
     """launch's on_step: a sample of every service at the run's first progress line and each time the
-    run passes a multiple of ``every`` (the services are gone by its last step)."""
+    run passes a multiple of ``every`` (the services are gone by its last step).  A sample needs a
+    progress line, at most every 0.5 s, so a run faster than ``every`` steps a half second is
+    sampled less often than every ``every`` steps."""
 
     def __init__(self, log_dir: Path, every: int) -> None:
         self.log_dir, self.every = log_dir, every
@@ -125,7 +128,7 @@ def verdict(samples: list[dict], windows: list[dict], report: dict) -> dict:
         fd2, fd10 = tenths([float(v["fds"]) for v in series])
         logs = [v["log_bytes"] for v in series]
         growth = max(b - a for a, b in zip(logs, logs[1:])) if len(logs) > 1 else 0
-        ok = abs(rss10 - rss2) <= FLAT * rss2 and abs(fd10 - fd2) <= FLAT * max(fd2, 1.0) and \
+        ok = rss10 - rss2 <= GROWTH * rss2 and fd10 - fd2 <= GROWTH * max(fd2, 1.0) and \
             growth <= LOG_BYTES_PER_WINDOW
         checks[name] = {"ok": ok, "rss_mb_second_tenth": rss2, "rss_mb_last_tenth": rss10, "fds_second_tenth": fd2,
                         "fds_last_tenth": fd10, "log_bytes_end": logs[-1], "log_growth_max_per_window": growth}

@@ -27,9 +27,10 @@ def test_numerics_import_nothing_from_the_runtime():
 
 
 def test_the_ros2_format_opens_no_session():
-    """odfdist.ros2 is the format (CDR, keys, frames): it imports neither Zenoh nor the runtime."""
-    for module in imported_modules(SRC / "ros2.py"):
-        assert "runtime" not in module and not module.startswith(("zenoh", "msgpack")), module
+    """odfdist.ros2 and ros2gnss are the format (CDR, keys, frames): they import neither Zenoh nor the runtime."""
+    for name in ("ros2.py", "ros2gnss.py"):
+        for module in imported_modules(SRC / name):
+            assert "runtime" not in module and not module.startswith(("zenoh", "msgpack")), (name, module)
 
 
 def test_every_package_is_listed_in_pyproject():
@@ -141,3 +142,20 @@ def test_the_runtime_is_layered_transport_run_services_launch():
                 assert False, f"{module_name(path)} imports launch"
             if module_name(path) != "odfdist.runtime.run.launch":
                 assert rank[other[2]] < rank[top], f"{module_name(path)} imports {module}: an arrow up"
+
+
+
+def test_no_runtime_class_over_300_lines_nor_function_over_80(limits=(300, 80)):
+    """The runtime in parts that each do one thing (issue 30's bound: a class of at most 300
+    lines, a function or method of at most 80, decorators and docstrings included)."""
+    class_limit, function_limit = limits
+    too_long = []
+    for path in (SRC / "runtime").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            first = min([node.lineno] + [d.lineno for d in node.decorator_list])
+            lines = node.end_lineno - first + 1
+            if lines > (class_limit if isinstance(node, ast.ClassDef) else function_limit):
+                too_long.append(f"{path.relative_to(SRC)}:{node.lineno} {node.name}: {lines} lines")
+    assert not too_long, too_long

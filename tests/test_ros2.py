@@ -142,3 +142,87 @@ def test_attitude_message_covariance_is_about_the_enu_axes():
     decoded = STORE.deserialize_cdr(encode_imu(msg), IMU_TYPE)
     np.testing.assert_allclose([decoded.orientation.x, decoded.orientation.y, decoded.orientation.z,
                                 decoded.orientation.w], msg.orientation_xyzw)
+
+
+# ---------------------------------------------------------------- the GNSS messages
+def rosbags_header(stamp_ns: int, frame_id: str):
+    T = STORE.types
+    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    return T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id)
+
+
+@settings(max_examples=40, deadline=None)
+@given(frame_id=st.text(st.characters(min_codepoint=33, max_codepoint=0x2FF), min_size=0, max_size=12),
+       status=st.sampled_from([-1, 0, 1, 2]), cov_type=st.integers(0, 3), seed=st.integers(0, 2**16))
+def test_navsatfix_cdr_is_rosbags_cdr_and_reads_back(frame_id, status, cov_type, seed):
+    """Our NavSatFix bytes equal rosbags' serializer's for any frame_id (its alignment padding moves
+    with the string's length), and decode to the message written."""
+    from odfdist.ros2 import FIX_TYPE
+    from odfdist.ros2gnss import FixMessage, decode_fix, encode_fix
+
+    rng = np.random.default_rng(seed)
+    msg = FixMessage(1_767_225_600_000_000_000 + seed, frame_id, status, 1 + seed % 15, *rng.normal(size=3) * 50,
+                     rng.normal(size=9), cov_type)
+    T = STORE.types
+    theirs = STORE.serialize_cdr(T[FIX_TYPE](
+        rosbags_header(msg.stamp_ns, frame_id), T["sensor_msgs/msg/NavSatStatus"](status=status, service=msg.service),
+        msg.latitude_deg, msg.longitude_deg, msg.altitude_m, np.array(msg.position_covariance), cov_type), FIX_TYPE)
+    assert encode_fix(msg) == bytes(theirs)
+    back = decode_fix(bytes(theirs))
+    assert (back.stamp_ns, back.frame_id, back.status, back.service, back.covariance_type) == \
+        (msg.stamp_ns, frame_id, status, msg.service, cov_type)
+    assert [back.latitude_deg, back.longitude_deg, back.altitude_m] == [msg.latitude_deg, msg.longitude_deg, msg.altitude_m]
+    np.testing.assert_array_equal(back.position_covariance, msg.position_covariance)
+
+
+@pytest.mark.parametrize("with_covariance", [True, False])
+@pytest.mark.parametrize("frame_id", ["", "gnss", "septentrio_gnss_antenna"])
+def test_twist_cdr_is_rosbags_cdr_and_the_two_types_are_told_apart(with_covariance, frame_id):
+    from odfdist.ros2 import TWIST_COV_TYPE, TWIST_TYPE
+    from odfdist.ros2gnss import VelocityMessage, decode_velocity, encode_velocity
+
+    rng = np.random.default_rng(len(frame_id))
+    msg = VelocityMessage(1_767_225_600_500_000_000, frame_id, rng.normal(size=3), rng.normal(size=3),
+                          rng.normal(size=36) if with_covariance else None)
+    T = STORE.types
+    twist = T["geometry_msgs/msg/Twist"](T["geometry_msgs/msg/Vector3"](*msg.linear),
+                                         T["geometry_msgs/msg/Vector3"](*msg.angular))
+    if with_covariance:
+        theirs = STORE.serialize_cdr(T[TWIST_COV_TYPE](rosbags_header(msg.stamp_ns, frame_id), T[
+            "geometry_msgs/msg/TwistWithCovariance"](twist, np.array(msg.covariance))), TWIST_COV_TYPE)
+    else:
+        theirs = STORE.serialize_cdr(T[TWIST_TYPE](rosbags_header(msg.stamp_ns, frame_id), twist), TWIST_TYPE)
+    assert encode_velocity(msg) == bytes(theirs)
+    back = decode_velocity(bytes(theirs))
+    assert back.msg_type == msg.msg_type and back.frame_id == frame_id and back.stamp_ns == msg.stamp_ns
+    np.testing.assert_array_equal(back.linear, msg.linear)
+    if with_covariance:
+        np.testing.assert_array_equal(back.covariance, msg.covariance)
+
+
+def test_gnss_payloads_that_are_not_the_message_are_refused_naming_it():
+    from odfdist.ros2gnss import FixMessage, decode_fix, decode_velocity, encode_fix
+
+    good = encode_fix(FixMessage(0, "gnss", 0, 1, 45.0, 10.0, 100.0, np.zeros(9), 0))
+    with pytest.raises(InputError, match="on /fix: 40 bytes, a sensor_msgs/NavSatFix with this frame_id has 125"):
+        decode_fix(good[:40], "on /fix")
+    with pytest.raises(InputError, match="big-endian"):
+        decode_fix(b"\x00\x00" + good[2:])
+    with pytest.raises(InputError, match="neither a geometry_msgs/TwistWithCovarianceStamped"):
+        decode_velocity(good, "on /fix_velocity")     # a fix on the velocity's key
+    with pytest.raises(InputError, match="more than"):
+        decode_velocity(b"\x00\x01\x00\x00" + b"\x00" * 5000)
+
+
+def test_the_gnss_types_hashes_are_rosbags_rihs01():
+    """The REP-2011 hashes in rmw_zenoh's keys, against rosbags' own computation of them."""
+    from odfdist.ros2 import MESSAGE_TYPES
+
+    for msg_type, (dds, type_hash) in MESSAGE_TYPES.items():
+        assert type_hash == STORE.hash_rihs01(msg_type)
+        package, _, name = msg_type.split("/")
+        assert dds == f"{package}::msg::dds_::{name}_"
+    fix = RosTopic("/fix", msg_type="sensor_msgs/msg/NavSatFix")
+    assert fix.data_key() == "0/fix/sensor_msgs::msg::dds_::NavSatFix_/" + MESSAGE_TYPES["sensor_msgs/msg/NavSatFix"][1]
+    assert fix.data_key(None) == "0/fix/sensor_msgs::msg::dds_::NavSatFix_/*"
+    assert RosTopic("/fix_velocity", msg_type=None).data_key(None) == "0/fix_velocity/*/*"

@@ -35,9 +35,23 @@ from scipy.spatial.transform import Rotation
 from .errors import InputError
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
-IMU_DDS_TYPE = "sensor_msgs::msg::dds_::Imu_"
-#: REP-2011 type hash of sensor_msgs/msg/Imu (Jazzy, Kilted, Rolling: the type has not changed)
-IMU_TYPE_HASH = "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b"
+FIX_TYPE = "sensor_msgs/msg/NavSatFix"
+TWIST_COV_TYPE = "geometry_msgs/msg/TwistWithCovarianceStamped"
+TWIST_TYPE = "geometry_msgs/msg/TwistStamped"
+VELOCITY_TYPES = (TWIST_COV_TYPE, TWIST_TYPE)
+#: ROS type -> (its DDS name in rmw_zenoh's keys, its REP-2011 type hash: Jazzy, Kilted and Rolling,
+#: whose types have not changed); the GNSS messages' CDR is odfdist.ros2gnss
+MESSAGE_TYPES = {
+    IMU_TYPE: ("sensor_msgs::msg::dds_::Imu_",
+               "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b"),
+    FIX_TYPE: ("sensor_msgs::msg::dds_::NavSatFix_",
+               "RIHS01_62223ab3fe210a15976021da7afddc9e200dc9ec75231c1b6a557fc598a65404"),
+    TWIST_COV_TYPE: ("geometry_msgs::msg::dds_::TwistWithCovarianceStamped_",
+                     "RIHS01_77b67434531e6529b7a0091357b186b6ebdb17fd9ffd3e0c7ce9d3fb11a44563"),
+    TWIST_TYPE: ("geometry_msgs::msg::dds_::TwistStamped_",
+                 "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64"),
+}
+IMU_DDS_TYPE, IMU_TYPE_HASH = MESSAGE_TYPES[IMU_TYPE]
 CDR_LE = b"\x00\x01"               # encapsulation: plain CDR, little endian; then two option bytes
 CDR_BE = b"\x00\x00"
 GID_BYTES = 16
@@ -184,26 +198,33 @@ class RosTopic:
     scheme: str = "rmw_zenoh"
     domain: int = 0
     prefix: str = ""
+    msg_type: str | None = IMU_TYPE    # a key of MESSAGE_TYPES; None: a subscriber taking any type
 
     def __post_init__(self) -> None:
         check_topic(self.topic)
+        if self.msg_type is not None and self.msg_type not in MESSAGE_TYPES:
+            raise InputError(f"message type: {self.msg_type!r} is not one of {list(MESSAGE_TYPES)}")
         if self.scheme not in KEY_SCHEMES:
             raise InputError(f"--ros-keys: {self.scheme!r} is not one of {list(KEY_SCHEMES)}")
         if not isinstance(self.domain, int) or not 0 <= self.domain <= 232:
             raise InputError(f"--ros-domain: {self.domain!r} is not a ROS domain id (0 to 232)")
 
-    def data_key(self, type_hash: str | None = IMU_TYPE_HASH) -> str:
-        """The key a sample is put on (a subscriber passes type_hash None: any hash)."""
+    def data_key(self, type_hash: str | None = "") -> str:
+        """The key a sample is put on: its type's hash (""), or a subscriber's None: any hash."""
         name = self.topic.strip("/")
         if self.scheme == "bridge":
             return f"{self.prefix.strip('/')}/{name}" if self.prefix else name
-        return f"{self.domain}/{name}/{IMU_DDS_TYPE}/{type_hash or '*'}"
+        if self.msg_type is None:
+            return f"{self.domain}/{name}/*/*"
+        dds, own_hash = MESSAGE_TYPES[self.msg_type]
+        return f"{self.domain}/{name}/{dds}/{(own_hash if type_hash == '' else type_hash) or '*'}"
 
     def tokens(self, zid: str, node: str, node_id: int = 0, entity_id: int = 1) -> tuple[str, str]:
         """rmw_zenoh's liveliness tokens (node, publisher) that make this publisher visible to ROS."""
         node_token = f"@ros2_lv/{self.domain}/{zid}/{node_id}/{node_id}/NN/%/%/{mangle(node)}"
+        dds, type_hash = MESSAGE_TYPES[self.msg_type or IMU_TYPE]
         pub_token = (f"@ros2_lv/{self.domain}/{zid}/{node_id}/{entity_id}/MP/%/%/{mangle(node)}/{mangle(self.topic)}/"
-                     f"{IMU_DDS_TYPE}/{IMU_TYPE_HASH}/{DEFAULT_QOS}")
+                     f"{dds}/{type_hash}/{DEFAULT_QOS}")
         return node_token, pub_token
 
 

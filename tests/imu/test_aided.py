@@ -121,6 +121,53 @@ def test_heading_is_not_claimed_standing_still_and_fades_driving_straight():
     assert result.sigma_deg[-1, :2].max() < 0.2
 
 
+def _gnss_rows(gnss, rows):
+    from dataclasses import replace
+
+    return replace(gnss, time_s=gnss.time_s[rows], lat_deg=gnss.lat_deg[rows], lon_deg=gnss.lon_deg[rows],
+                   height_m=gnss.height_m[rows], vel_ned_m_s=gnss.vel_ned_m_s[rows],
+                   sigma_pos_m=gnss.sigma_pos_m[rows], sigma_vel_m_s=gnss.sigma_vel_m_s[rows])
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.13])
+def test_a_stream_fed_in_any_chunks_aligns_to_the_bit_as_the_whole_log(latency_s):
+    """InMotion fed as a live run feeds it (IMU rows in random chunks, each fix once it is due, the
+    filter advanced to the last fix after every chunk, the heading searched for as the data come)
+    gives the whole-log alignment's every step to the bit: the coarse window found over the fixes
+    received so far is the one found in the whole log, and no step runs before its fixes are in.
+    A fix that comes after the filter passed it is counted late and left out."""
+    from odfdist.imu.aided import InMotion
+
+    fig8 = drive_truth(profile("figure-eight"), 100.0, 45.0, 10.0, 100.0, 200.0)
+    sim = simulate_drive(fig8, MEMS, 6)
+    options = AidedOptions(MEMS, latency_s=latency_s)
+    whole = align_in_motion(sim.imu, sim.gnss, options)
+    imu, gnss = sim.imu, sim.gnss
+    live = InMotion(options, imu.sensor_type, imu.time_s[0], imu.dt_s)
+    rng = np.random.default_rng(0)
+    i = f = 0
+    while i < imu.samples:
+        n = int(rng.integers(1, 60))
+        live.add_samples(imu.time_s[i:i + n], imu.gyro[i:i + n], imu.accel[i:i + n])
+        i += n
+        due = int(np.searchsorted(gnss.time_s, imu.time_s[min(i, imu.samples) - 1], side="right"))
+        assert live.add_fixes(_gnss_rows(gnss, slice(f, due))).all()
+        f = due
+        live.advance(gnss.time_s[f - 1] - latency_s if f else -np.inf)
+        if live.coarse is None:
+            assert "heading needs motion" in live.waiting_for or "fixes" in live.waiting_for \
+                or "span" in live.waiting_for or "shorter" in live.waiting_for
+    live.add_fixes(_gnss_rows(gnss, slice(f, None)))
+    live.advance(np.inf)
+    streamed = live.result()
+    assert streamed.coarse.step == whole.coarse.step and streamed.fixes_used == whole.fixes_used
+    for name in ("time_s", "euler_deg", "sigma_deg", "velocity_m_s", "gyro_bias_rad_s", "accel_bias_m_s2"):
+        np.testing.assert_array_equal(getattr(streamed, name), getattr(whole, name), err_msg=name)
+    assert streamed.position == whole.position
+    # a fix older than the filter's last step is late: left out, counted
+    assert not live.add_fixes(_gnss_rows(gnss, slice(gnss.fixes - 3, gnss.fixes))).any()
+
+
 def test_imu_sim_drive_then_align_gnss_from_the_command_line(tmp_path):
     """The two commands a user runs: a simulated drive written as csv logs, aligned with --gnss; the
     JSON's attitude within 3 sigma of the truth file's."""

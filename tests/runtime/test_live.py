@@ -221,3 +221,66 @@ def test_a_stream_of_garbage_is_named_on_the_console_as_it_goes(router, tmp_path
     assert notices and "too short for a CDR sensor_msgs/Imu" in notices[0], err
     error = next(line for line in lines if "error:" in line)
     assert "no sensor_msgs/Imu arrived within --ready-timeout-s 4 s" in error and "refused (first:" in error
+
+
+def test_a_live_receiver_gives_the_fixes_a_bag_of_the_same_messages_gives(router, tmp_path):
+    """GNSS fixes published live (NavSatFix and TwistWithCovarianceStamped, rmw_zenoh keys) and
+    taken by a GnssStream equal the fixes read_gnss_rosbag reads from a bag rosbags wrote of the
+    same log: the same sigma from the covariances, the same ENU-to-NED velocity at each fix.  A
+    payload that is not a fix, a fix without one (status -1) and a stamp out of order are counted
+    with the first reason, and never used."""
+    from rosbags.rosbag2 import Writer
+
+    from odfdist.imu.gnssbag import read_gnss_rosbag, write_gnss_messages
+    from odfdist.imu.drive import drive_truth, profile, simulate_drive
+    from odfdist.ros2 import parse_stream
+    from odfdist.ros2gnss import FixMessage
+    from odfdist.runtime.transport.gnssstream import GnssPublisher, GnssStream, gnss_streams
+
+    log = simulate_drive(drive_truth(profile("figure-eight"), 100.0, 45.0, 10.0, 100.0, 30.0), load_grade("mems"), 1,
+                         sigma_pos_m=1.5, sigma_vel_m_s=0.07).gnss
+    rows = slice(0, 40)
+    epoch_ns = 1_767_225_600_000_000_000
+    bag = tmp_path / "gnss_bag"
+    store = get_typestore(Stores.ROS2_JAZZY)
+    from dataclasses import replace
+
+    part = replace(log, time_s=log.time_s[rows], lat_deg=log.lat_deg[rows], lon_deg=log.lon_deg[rows],
+                   height_m=log.height_m[rows], vel_ned_m_s=log.vel_ned_m_s[rows], sigma_pos_m=log.sigma_pos_m[rows],
+                   sigma_vel_m_s=log.sigma_vel_m_s[rows])
+    with Writer(bag, version=8) as writer:
+        write_gnss_messages(writer, store, part, epoch_ns, ros1=False)
+    from_bag = read_gnss_rosbag(bag, epoch_ns)
+
+    endpoint, _ = router
+    fix, velocity = parse_stream("ros2:/fix", "--gnss"), parse_stream("ros2:/fix_velocity", "--gnss")
+    with zenoh.open(session_config("source", connect=[endpoint])) as session:
+        receiver = GnssStream(session, fix, velocity)
+        publisher = GnssPublisher(session, fix, velocity, node="test_receiver")
+        time.sleep(0.5)
+        for i in range(part.fixes):
+            publisher.put(part, i, epoch_ns + int(round(part.time_s[i] * 1e9)))
+            if i == 10:   # a fix without one, one stamped before the last, and a payload that is no fix
+                publisher.fix.put(FixMessage(epoch_ns + int(round(part.time_s[i] * 1e9)) + 1000, "gnss", -1, 1,
+                                             0.0, 0.0, 0.0, np.zeros(9), 0))
+                publisher.fix.put(FixMessage(epoch_ns, "gnss", 0, 1, 45.0, 10.0, 0.0, np.zeros(9), 0))
+                session.put(gnss_streams(fix, velocity, True)[0].data_key, b"\x00\x01\x00\x00not a fix")
+        deadline = time.monotonic() + 5
+        taken = []
+        while sum(t.fixes for t in taken) < part.fixes and time.monotonic() < deadline:
+            taken.append(receiver.take(epoch_ns))
+            time.sleep(0.05)
+        line = receiver.what_arrived()
+        publisher.close()
+        receiver.close()
+    live = np.concatenate([np.column_stack([t.time_s, t.lat_deg, t.lon_deg, t.height_m, t.vel_ned_m_s, t.sigma_pos_m,
+                                            t.sigma_vel_m_s]) for t in taken])
+    bagged = np.column_stack([from_bag.time_s, from_bag.lat_deg, from_bag.lon_deg, from_bag.height_m,
+                              from_bag.vel_ned_m_s, from_bag.sigma_pos_m, from_bag.sigma_vel_m_s])
+    assert live.shape == bagged.shape, line
+    np.testing.assert_array_equal(live, bagged)
+    np.testing.assert_allclose(live[:, 7:9], [[1.5, 0.07]] * part.fixes, rtol=1e-12)
+    # the 40 and the two refused once decoded; the payload that is no fix refused as it came
+    assert line.startswith(f"{part.fixes + 2} NavSatFix on 0/fix/sensor_msgs::msg::dds_::NavSatFix_/*, {part.fixes} "
+                           f"velocities on 0/fix_velocity/*/*, {part.fixes} fixes completed, 3 refused (first: "), line
+    assert receiver.refused == {"no fix": 1, "out of order": 1, line.split("(first: ")[1].split(":")[0]: 1}

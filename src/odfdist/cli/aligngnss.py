@@ -44,11 +44,16 @@ def cmd_align_gnss(args) -> int:
     return 0
 
 
+def gnss_sigmas(args) -> tuple[float | None, float | None]:
+    """--gnss-sigma POS,VEL: the receiver's 1 sigma where its log carries none (None, None: not given)."""
+    return tuple(numbers(args.gnss_sigma, 2, "--gnss-sigma")) if args.gnss_sigma else (None, None)
+
+
 def gnss_source(args):
     """--gnss and its options as an imu.gnssbag.GnssSource."""
     from ..imu.gnssbag import GnssSource
 
-    sigma = numbers(args.gnss_sigma, 2, "--gnss-sigma") if args.gnss_sigma else (None, None)
+    sigma = gnss_sigmas(args)
     topics = args.gnss_topics.split(",") if args.gnss_topics else [None, None]
     if len(topics) != 2:
         raise UsageError(f"--gnss-topics: {args.gnss_topics!r} is not FIX,VELOCITY")
@@ -117,18 +122,26 @@ def write_history(out: str, result, gnss) -> list[str]:
     return [str(path), str(figure)]
 
 
-def cmd_imu_sim_drive(args) -> int:
-    from ..imu.drive import drive_truth, profile, simulate_drive, write_drive
+def simulated_drive(args):
+    """imu-sim --drive's options as an imu.drive.SimulatedDrive (its IMU, GNSS and truth)."""
+    from ..imu.drive import drive_truth, profile, simulate_drive
     from ..imu.gradesource import load_grade
 
-    if args.out is None:
-        raise UsageError("imu-sim --drive: give the IMU csv to write (OUT)")
+    if args.out is None and args.publish is None:
+        raise UsageError("imu-sim --drive: give the IMU csv to write (OUT), or --publish STREAM")
     if args.format not in ("csv", "rosbag"):
         raise UsageError(f"--format {args.format}: imu-sim --drive writes csv (and OUT.gnss.csv) or rosbag (one bag)")
-    grade = load_grade(args.grade)
     pos, vel = numbers(args.gnss_sigma, 2, "--gnss-sigma")
     truth = drive_truth(profile(args.drive), args.rate_hz, args.lat_deg, args.lon_deg, args.height_m, args.heading_deg)
-    drive = simulate_drive(truth, grade, args.seed, args.gnss_rate_hz, pos, vel)
+    return simulate_drive(truth, load_grade(args.grade), args.seed, args.gnss_rate_hz, pos, vel)
+
+
+def cmd_imu_sim_drive(args, drive) -> int:
+    """imu-sim --drive OUT: write the drive's IMU log and its GNSS log beside it."""
+    from ..imu.drive import write_drive
+    from ..imu.gradesource import load_grade
+
+    grade, truth = load_grade(args.grade), drive.truth
     imu_path, gnss_path = write_drive(drive, args.out, grade, args.seed, args.drive, args.format)
     end = truth.euler_deg[-1]
     payload = {"path": str(imu_path), "gnss_path": str(gnss_path), "profile": args.drive, "samples": len(truth.time_s),

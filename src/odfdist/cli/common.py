@@ -180,6 +180,10 @@ def progress_bar(label: str):
     start = time.perf_counter()
 
     def update(done: int, total: int) -> None:
+        if total <= 0:   # a live stream's length is not known ahead: the count alone
+            sys.stderr.write(f"\r{label} {done} {time.perf_counter() - start:5.1f} s")
+            sys.stderr.flush()
+            return
         if done != total and done % max(1, total // 100):
             return
         width = 30

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ..model.checks import check_int
-from ..runtime.run.spec import DashboardSpec, ImuSpec, LaunchSpec, MotionSpec, RunSpec, parse_check
+from ..runtime.run.spec import DashboardSpec, ImuSpec, LaunchSpec, MotionSpec, MotionStreams, RunSpec, parse_check
 from ..runtime.transport.options import LOG_LEVELS, ServiceOptions, service_key
 from ..runtime.transport.zconfig import ZENOH_MODES, check_endpoints, split_endpoints
 from .common import (
@@ -82,14 +82,18 @@ def motion_spec(args) -> MotionSpec | None:
     """--imu IMU --gnss GNSS: a moving-base run (its grade required, the place from the GNSS)."""
     if getattr(args, "gnss", None) is None:
         return None
+    from ..imu.gnssbag import GnssSource
+    from ..imu.log import LogSource
     from ..ros2 import is_stream
-    from .aligngnss import gnss_source
+    from .aligngnss import gnss_sigmas, gnss_source
     from .align import log_source
     from .common import numbers
 
-    if args.imu is None or is_stream(args.imu):
-        raise UsageError(f"--gnss {args.gnss}: give the recorded IMU log with --imu IMU_PATH (a moving-base run "
-                         "aligns recorded logs)")
+    live = is_stream(args.gnss)
+    if args.imu is None or is_stream(args.imu) != live:
+        raise UsageError(f"--gnss {args.gnss}: give the IMU with --imu, " + (
+            "a live stream beside the live GNSS (ros2:/imu/data or zenoh:KEY)" if live else
+            "a recorded log beside the recorded GNSS log (a live IMU stream takes --gnss ros2:/FIX,/VELOCITY)"))
     if args.grade is None:
         raise UsageError("--grade: give the sensor's grade with --gnss (its bias and noise figures are the "
                          "filter's model): navigation, tactical, mems, consumer or a TOML file")
@@ -97,13 +101,30 @@ def motion_spec(args) -> MotionSpec | None:
         if getattr(args, option) is not None:
             raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place comes from the GNSS; leave it out")
     given = [f"--{dest.replace('_', '-')} {getattr(args, dest)}" for dest, default in NOT_IN_MOTION
-             if getattr(args, dest, default) != default]
+             if getattr(args, dest, default) != default and not (live and dest == "duration_s")]
     if given:
         raise UsageError(f"{', '.join(given)}: not for a moving-base run (--gnss): its model is the grade's, its two "
                          "subsystems the ODF's of the moving-base model with their own Kalman recursions, one "
                          "exchange a GNSS fix, its length the logs'")
-    return MotionSpec(log_source(args, args.imu), gnss_source(args), args.grade,
-                      numbers(args.lever_arm_m, 3, "--lever-arm-m"), args.gnss_latency_s)
+    lever = numbers(args.lever_arm_m, 3, "--lever-arm-m")
+    if live:
+        return MotionSpec(LogSource("", "csv"), GnssSource("", *gnss_sigmas(args)), args.grade, lever,
+                          args.gnss_latency_s, live_gnss(args))
+    return MotionSpec(log_source(args, args.imu), gnss_source(args), args.grade, lever, args.gnss_latency_s)
+
+
+def live_gnss(args) -> MotionStreams:
+    """--imu STREAM --gnss ros2:/FIX,/VELOCITY (or zenoh:FIX_KEY,VELOCITY_KEY): the live streams."""
+    kind, _, rest = args.gnss.partition(":")
+    topics = rest.split(",")
+    if len(topics) != 2 or not all(topics):
+        raise UsageError(f"--gnss {args.gnss}: a live GNSS is {kind}:FIX,VELOCITY, such as ros2:/fix,/fix_velocity "
+                         "(a NavSatFix topic and a TwistWithCovarianceStamped or TwistStamped one)")
+    if args.gnss_topics:
+        raise UsageError(f"--gnss-topics {args.gnss_topics}: a recorded bag's option; a live GNSS names its topics "
+                         f"in --gnss ({args.gnss})")
+    return MotionStreams(args.imu, f"{kind}:{topics[0]}", f"{kind}:{topics[1]}", args.ros_keys, args.ros_domain,
+                         args.axes, args.stream_timeout_s, args.duration_s)
 
 
 def run_spec(args, decomposition: str | None = None) -> RunSpec:

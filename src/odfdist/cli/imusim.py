@@ -15,9 +15,10 @@ def cmd_imu_sim(args) -> int:
     from ..imu.simulate import write_log
 
     if args.drive is not None:
-        from .aligngnss import cmd_imu_sim_drive
+        from .aligngnss import cmd_imu_sim_drive, simulated_drive
 
-        return cmd_imu_sim_drive(args)
+        drive = simulated_drive(args)
+        return publish(args, drive) if args.publish is not None else cmd_imu_sim_drive(args, drive)
     if args.publish is not None:
         return publish(args)
     if args.out is None:
@@ -56,8 +57,9 @@ def simulated(args):
                                disturbance), grade, disturbance
 
 
-def publish(args) -> int:
-    """imu-sim --publish: the simulated (or --from) log as a live sensor_msgs/Imu stream."""
+def publish(args, drive=None) -> int:
+    """imu-sim --publish: the simulated (or --from) log as a live sensor_msgs/Imu stream; a drive
+    (imu.drive.SimulatedDrive, --drive) with its GNSS on --gnss-topics beside it."""
     from ..imu.log import read_log
     from ..model.checks import check_number
     from ..ros2 import parse_stream
@@ -70,7 +72,18 @@ def publish(args) -> int:
     check_number(args.speed, "--speed", minimum=0)
     if args.out is not None:
         raise UsageError(f"--publish {args.publish}: publishes instead of writing {args.out!r}; give one of them")
-    if args.from_log is not None:
+    gnss = None
+    if drive is not None:
+        time_s, gyro, accel = drive.imu.time_s, drive.imu.gyro, drive.imu.accel
+        end = drive.truth.euler_deg[-1]
+        what = (f"a simulated {args.drive} drive, grade {args.grade} (seed {args.seed}; truth at the end roll "
+                f"{end[0]:.4f}, pitch {end[1]:.4f}, heading {end[2]:.4f} deg)")
+        topics = args.gnss_topics.split(",")
+        if len(topics) != 2:
+            raise UsageError(f"--gnss-topics: {args.gnss_topics!r} is not FIX,VELOCITY (two ROS 2 topics)")
+        gnss_names = [parse_stream(f"ros2:{t}" if t.startswith("/") else t, "--gnss-topics", args.ros_keys,
+                                   args.ros_domain) for t in topics]
+    elif args.from_log is not None:
         log = read_log(args.from_log, "auto" if args.format == "csv" else args.format, args.sensor_type, args.axes)
         time_s, (gyro, accel), what = log.time_s, log.rates(), f"the log {log.source}"
     else:
@@ -87,7 +100,16 @@ def publish(args) -> int:
     with open_service("source", options, log_name="imu-sim") as (session, stop):
         sys.stderr.write(f"publishing {what}: {len(time_s)} messages on {stream.data_key} at "
                          f"{'full speed' if args.speed == 0 else f'{args.speed:g}x real time'}\n")
-        sent = publish_log(session, stream, time_s, gyro, accel, args.speed, stop, frame_id)
+        if drive is not None:
+            from ..runtime.transport.gnssstream import GnssPublisher
+
+            gnss = (drive.gnss, GnssPublisher(session, *gnss_names, node="odfdist_imu_sim"))
+            sys.stderr.write(f"  and {drive.gnss.fixes} GNSS fixes on {gnss_names[0]} and {gnss_names[1]}\n")
+        try:
+            sent = publish_log(session, stream, time_s, gyro, accel, args.speed, stop, frame_id, gnss)
+        finally:
+            if gnss is not None:
+                gnss[1].close()
     emit(args, {"published": sent, "key": stream.data_key, "stream": str(stream), "wall_s": time.perf_counter() - t0},
          f"published {sent} sensor_msgs/Imu messages on {stream.data_key} in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -139,6 +161,9 @@ def add_commands(sub) -> None:
     p.add_argument("--drive", choices=["car", "figure-eight", "straight"], default=None,
                    help="a driven log instead (csv, body FRD rates) and its GNSS log beside it (OUT.gnss.csv)")
     p.add_argument("--gnss-rate-hz", type=float, default=5.0, help="with --drive: the GNSS log's rate, Hz")
+    p.add_argument("--gnss-topics", default="/fix,/fix_velocity", metavar="FIX,VELOCITY",
+                   help="with --drive --publish: the GNSS's topics (NavSatFix, TwistWithCovarianceStamped), ros2 "
+                        "topics or zenoh:KEY")
     p.add_argument("--gnss-sigma", default="1,0.05", metavar="POS,VEL",
                    help="with --drive: the GNSS noise, 1 sigma, m and m/s")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -194,6 +194,15 @@ def motion_summary(report: dict) -> str:
         f"saves at most the difference, against one round trip an epoch (the mechanization needs each fix's "
         "correction before the next step: the epochs cannot overlap)",
     ]
+    if t.get("paced_by_stream"):
+        st = report["stream"]
+        lines[7:9] = [
+            f"live: {st['aligned_s']:.1f} s of the streams aligned in {t['distributed_s']:.1f} s ({st['ended']}); "
+            f"the ODF in process on the recorded spools {t['odf_in_process_s']:.2f} s, the Kalman filter "
+            f"{t['kalman_in_process_s']:.2f} s; an epoch's round trip median {rt['median']:.3f} ms",
+            f"  IMU: {st['imu']} (interval {st['sample_interval_s'] * 1e3:.3f} ms)",
+            f"  GNSS: {st['gnss']}" + (f", {st['late_fixes']} late (left out)" if st["late_fixes"] else ""),
+            f"  spools: {', '.join(st['spools'])} (align STREAM.csv --gnss STREAM.gnss.csv aligns them again)"]
     if "truth_error_deg" in report:
         e = report["truth_error_deg"]
         lines.insert(6, f"  error against truth: roll {e['roll']:.4f}, pitch {e['pitch']:.4f}, heading "

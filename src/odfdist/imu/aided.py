@@ -131,15 +131,12 @@ class AidedResult:
     filter_name: str = "kalman"
 
 
-def _steps(imu: ImuLog, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(phi (M, 3), dv_b0 (M, 3), t (M + 1,) the steps' times, T): the IMU's increments by filter step."""
-    dt = imu.dt_s
-    per = int(round(1.0 / (rate_hz * dt)))
-    if per < 1 or abs(per * rate_hz * dt - 1.0) > 1e-6:
-        raise InputError(f"`rate_hz`: {rate_hz} Hz must divide the IMU's rate {1.0 / dt:g} Hz")
-    theta, dv, _ = sample_increments(imu)
-    phi, dv_b0 = combine(theta, dv, per)
-    return phi, dv_b0, imu.time_s[0] + np.arange(len(phi) + 1) * per * dt, per * dt
+def samples_per_step(dt_s: float, rate_hz: float) -> int:
+    """IMU samples in one filter step; InputError where the rate does not divide the IMU's."""
+    per = int(round(1.0 / (rate_hz * dt_s)))
+    if per < 1 or abs(per * rate_hz * dt_s - 1.0) > 1e-6:
+        raise InputError(f"`rate_hz`: {rate_hz} Hz must divide the IMU's rate {1.0 / dt_s:g} Hz")
+    return per
 
 
 def _gnss_at(gnss: GnssLog, t: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -149,6 +146,13 @@ def _gnss_at(gnss: GnssLog, t: np.ndarray, latency_s: float) -> tuple[np.ndarray
     h = np.interp(t, tg, gnss.height_m)
     v = np.column_stack([np.interp(t, tg, gnss.vel_ned_m_s[:, i]) for i in range(3)])
     return np.column_stack([lat, h]), v
+
+
+def _sigmas_until(gnss: GnssLog, t_s: float, latency_s: float) -> tuple[float, float]:
+    """The median 1 sigma of position (m) and velocity (m/s) of the fixes up to t_s: what a filter
+    starting at t_s knows of the receiver (the fixes after it are not in yet on a live stream)."""
+    upto = max(1, int(np.searchsorted(gnss.time_s - latency_s, t_s, side="right")))
+    return float(np.median(gnss.sigma_pos_m[:upto])), float(np.median(gnss.sigma_vel_m_s[:upto]))
 
 
 def coarse_in_motion(phi: np.ndarray, dv_b0: np.ndarray, t: np.ndarray, T: float, gnss: GnssLog,
@@ -187,7 +191,7 @@ def coarse_in_motion(phi: np.ndarray, dv_b0: np.ndarray, t: np.ndarray, T: float
     attitude = C_n_n0.T @ R.as_matrix() @ C_b_b0
     dv = float(change[s])
     g = float(np.linalg.norm(Frame.at(place[c, 0], place[c, 1], v[c]).g_n))
-    sigma_v = float(np.median(gnss.sigma_vel_m_s))
+    _, sigma_v = _sigmas_until(gnss, float(t[c]), latency_s)
     tilt = math.hypot(grade.accel_bias_m_s2 / g, math.sqrt(2) * sigma_v / (g * COARSE_WINDOW_S))
     heading = math.sqrt((grade.accel_bias_m_s2 * COARSE_WINDOW_S / dv) ** 2 + (math.sqrt(2) * sigma_v / dv) ** 2
                         + (grade.gyro_bias_rad_s * COARSE_WINDOW_S) ** 2)
@@ -198,8 +202,12 @@ def coarse_in_motion(phi: np.ndarray, dv_b0: np.ndarray, t: np.ndarray, T: float
 def coarse_of(imu: ImuLog, gnss: GnssLog, options: AidedOptions) -> Coarse:
     """The logs' coarse alignment in motion (InputError where the logs cannot be aligned: a rate
     that does not divide the IMU's, logs too short, a vehicle that never moves)."""
-    phi, dv_b0, t, T = _steps(imu, options.rate_hz)
-    return coarse_in_motion(phi, dv_b0, t, T, gnss, options.grade, options.latency_s)
+    aligner = InMotion.for_log(imu, options)
+    aligner.add_fixes(gnss)
+    coarse = aligner.try_coarse()
+    if coarse is None:
+        raise InputError(aligner.waiting_for)
+    return coarse
 
 
 def error_model(nav: Navigator, f_n: np.ndarray, grade: Grade) -> tuple[np.ndarray, np.ndarray]:
@@ -234,68 +242,223 @@ def error_model(nav: Navigator, f_n: np.ndarray, grade: Grade) -> tuple[np.ndarr
     return F, Qc
 
 
-def _initial_covariance(coarse: Coarse, gnss: GnssLog, grade: Grade) -> np.ndarray:
+def _initial_covariance(coarse: Coarse, gnss: GnssLog, grade: Grade, latency_s: float) -> np.ndarray:
+    sigma_pos, sigma_vel = _sigmas_until(gnss, coarse.end_s, latency_s)
     sigma_att = np.radians(coarse.sigma_deg)
     # roll, pitch, heading sigmas as an n-frame attitude error (level: north, east, down axes)
     P = np.zeros((STATES, STATES))
     P[0:3, 0:3] = np.diag(sigma_att ** 2)
-    P[3:6, 3:6] = np.median(gnss.sigma_vel_m_s) ** 2 * 2.0 * np.eye(3)
-    P[6:9, 6:9] = np.median(gnss.sigma_pos_m) ** 2 * 2.0 * np.eye(3)
+    P[3:6, 3:6] = sigma_vel ** 2 * 2.0 * np.eye(3)
+    P[6:9, 6:9] = sigma_pos ** 2 * 2.0 * np.eye(3)
     P[9:12, 9:12] = grade.gyro_bias_rad_s ** 2 * np.eye(3)
     P[12:15, 12:15] = grade.accel_bias_m_s2 ** 2 * np.eye(3)
     return P
 
 
 def align_in_motion(imu: ImuLog, gnss: GnssLog, options: AidedOptions,
-                    gains: Callable[[np.ndarray], GainSource] | None = None) -> AidedResult:
+                    gains: Callable[[np.ndarray], GainSource] | None = None,
+                    sample_interval_s: float | None = None) -> AidedResult:
     """Coarse in motion, then the fine filter to the logs' end (the module docstring).  gains(P0):
     where the gain comes from, given the initial covariance (15, 15) (None: ``options.filter``'s
-    own, in this process; a distributed run passes its subsystems', runtime.services.motion)."""
-    phi, dv_b0, t, T = _steps(imu, options.rate_hz)
-    grade = options.grade
-    coarse = coarse_in_motion(phi, dv_b0, t, T, gnss, grade, options.latency_s)
-    c = coarse.step
-    place, v = _gnss_at(gnss, t[c:c + 1], options.latency_s)
-    fix_time = gnss.time_s - options.latency_s
-    lon = math.radians(float(np.interp(t[c], fix_time, gnss.lon_deg)))
-    nav = Navigator(coarse.attitude, v[0], place[0, 0], lon, place[0, 1], T)
-    P = _initial_covariance(coarse, gnss, grade)
-    gains = gain_source(options.filter, P) if gains is None else gains(P)
-    lever = np.asarray(options.lever_arm_m, dtype=float)
-    next_fix = int(np.searchsorted(fix_time, t[c] + 0.5 * T))
-    times, eulers, sigmas = [], [], []
-    used = 0
-    for k in range(c, len(phi)):
-        C0 = nav.attitude
-        nav.advance(phi[k], dv_b0[k])
-        f_n = C0 @ (dv_b0[k] / T - nav.accel_bias)
-        F, Qc = error_model(nav, f_n, grade)
-        Phi, Qd = discrete(F, Qc, T)
-        P = Phi @ P @ Phi.T + Qd           # the actual covariance of the estimate, whichever gain
-        gains.predict(F, Qc, T)
-        # the fixes whose (latency-corrected) time falls in this step's half-interval around t[k + 1]
-        while next_fix < gnss.fixes and fix_time[next_fix] <= t[k + 1] + 0.5 * T:
-            P, x = _update(nav, P, gains, gnss, next_fix, t[k + 1] - fix_time[next_fix], lever, phi[k] / T)
-            nav.correct(x)
-            next_fix += 1
-            used += 1
-        times.append(t[k + 1])
-        attitude = Rotation.from_matrix(nav.attitude)
-        eulers.append(euler_deg(attitude))
-        J = euler_jacobian(attitude)   # the attitude error psi as roll, pitch, heading errors (rad/rad)
-        sigmas.append(np.degrees(np.sqrt(np.diag(J @ P[0:3, 0:3] @ J.T))))
-    sigmas_a = np.array(sigmas)
-    times_a = np.array(times)
-    known = np.flatnonzero(sigmas_a[:, 2] <= KNOWN_DEG)
-    # the last step still above NEAR_FINAL x the final sigma; the final step itself never is
-    above = np.flatnonzero(sigmas_a[:, 2] > NEAR_FINAL * sigmas_a[-1, 2])
-    at_final = times_a[above[-1] + 1 if len(above) else 0]
-    sd = np.sqrt(np.diag(P))
-    return AidedResult(times_a, np.array(eulers), sigmas_a,
-                       (math.degrees(nav.lat_rad), math.degrees(nav.lon_rad), nav.height_m), sd[6:9],
-                       nav.velocity.copy(), sd[3:6], nav.gyro_bias.copy(), sd[9:12], nav.accel_bias.copy(), sd[12:15],
-                       coarse, float(times_a[known[0]]) if len(known) else None, float(at_final), used,
-                       options.filter)
+    own, in this process; a distributed run passes its subsystems', runtime.services.motion);
+    sample_interval_s: the IMU's interval, s (None: the log's median; a live run fixes it from
+    the stream's first samples)."""
+    aligner = InMotion.for_log(imu, options, gains, sample_interval_s)
+    aligner.add_fixes(gnss)
+    aligner.advance(math.inf)
+    return aligner.result()
+
+
+class InMotion:
+    """The alignment in motion as its logs arrive, a whole log at once or a stream in any chunks
+    giving the same numbers: :meth:`add_samples` (IMU rows in time order), :meth:`add_fixes` (GNSS
+    fixes in time order), :meth:`advance` (every filter step whose samples and fixes are in),
+    :meth:`result`.
+
+    The IMU's samples become step increments as whole steps arrive (each sample interval's own, so
+    chunks do not matter); the coarse window is searched only over the time the fixes cover (the
+    GNSS is never extrapolated), so that a stream finds the window ``align_in_motion`` finds in the
+    whole log; the fine filter's step k runs once the fixes through t_(k+1) + T/2 are in."""
+
+    def __init__(self, options: AidedOptions, sensor_type: str, start_s: float, sample_interval_s: float,
+                 gains: Callable[[np.ndarray], GainSource] | None = None) -> None:
+        """sensor_type: ``rate`` or ``increment`` (imu.samples.ImuLog's); start_s: the first sample's
+        time, s; sample_interval_s: the IMU's nominal interval, s (the filter step is a whole number
+        of them), taken to the nanosecond (a ROS stamp's resolution: so that a stream's interval from
+        its first samples and its recording's from all of them are the same number)."""
+        self.options, self.sensor_type, self.make_gains = options, sensor_type, gains
+        self.start_s, self.dt_s = float(start_s), round(float(sample_interval_s) * 1e9) / 1e9
+        self.per = samples_per_step(self.dt_s, options.rate_hz)
+        self.T = self.per * self.dt_s
+        self.held: list[tuple[np.ndarray, ...]] = []     # samples not yet in a whole step (and the last one)
+        self.phi: list[np.ndarray] = []
+        self.dv_b0: list[np.ndarray] = []
+        self.fix_rows: list[tuple] = []
+        self._gnss: GnssLog | None = None
+        self.gnss_source = "stream"
+        self.coarse: Coarse | None = None
+        self.waiting_for = "the first samples"      # why heading is not claimed yet (InputError's text)
+        self.k = 0                                  # the next filter step
+        self.searched_at = -1 << 30                 # len(phi) at the last coarse search
+        self.used = 0
+        self.times: list[float] = []
+        self.eulers: list[np.ndarray] = []
+        self.sigmas: list[np.ndarray] = []
+
+    @classmethod
+    def for_log(cls, imu: ImuLog, options: AidedOptions, gains=None, sample_interval_s: float | None = None) -> "InMotion":
+        aligner = cls(options, imu.sensor_type, float(imu.time_s[0]),
+                      imu.dt_s if sample_interval_s is None else sample_interval_s, gains)
+        aligner.add_samples(imu.time_s, imu.gyro, imu.accel)
+        return aligner
+
+    # ------------------------------------------------------------ input
+    def add_samples(self, time_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """IMU rows after those held: time (s), gyro and accel (body FRD; rad/s and m/s^2, or rad and
+        m/s for increments)."""
+        held = self.held + [(np.asarray(time_s, dtype=float), np.asarray(gyro, dtype=float),
+                             np.asarray(accel, dtype=float))]
+        t = np.concatenate([h[0] for h in held])
+        whole = (len(t) - 1) // self.per
+        if whole <= 0:
+            self.held = held
+            return
+        used = whole * self.per
+        gyro_a, accel_a = np.concatenate([h[1] for h in held]), np.concatenate([h[2] for h in held])
+        chunk = ImuLog(t[:used + 1], gyro_a[:used + 1], accel_a[:used + 1], self.sensor_type, "stream", "stream")
+        theta, dv, _ = sample_increments(chunk)
+        phi, dv_b0 = combine(theta, dv, self.per)
+        self.phi.extend(phi)
+        self.dv_b0.extend(dv_b0)
+        self.held = [(t[used:], gyro_a[used:], accel_a[used:])]
+
+    def add_fixes(self, gnss: GnssLog) -> np.ndarray:
+        """Fixes after those held (a GnssLog of them); returns which were taken (N,) bool: a fix
+        whose time, less the latency, the filter has already passed came too late, and is left out."""
+        horizon = self._step_time(self.k) + 0.5 * self.T if self.coarse is not None else -math.inf
+        taken = gnss.time_s - self.options.latency_s > horizon
+        for i in np.flatnonzero(taken):
+            self.fix_rows.append((gnss.time_s[i], gnss.lat_deg[i], gnss.lon_deg[i], gnss.height_m[i],
+                                  *gnss.vel_ned_m_s[i], gnss.sigma_pos_m[i], gnss.sigma_vel_m_s[i]))
+        if taken.any():
+            self.gnss_source = gnss.source
+            self._gnss = None
+        return taken
+
+    @property
+    def gnss(self) -> GnssLog:
+        """The fixes held, as a GnssLog."""
+        if self._gnss is None:
+            rows = np.array(self.fix_rows, dtype=float).reshape(-1, 9)
+            self._gnss = GnssLog(self.gnss_source, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4:7],
+                                 rows[:, 7], rows[:, 8], "")
+        return self._gnss
+
+    def _step_time(self, k: int) -> float:
+        """t_k, s: :meth:`_step_times`'s element k, to the bit."""
+        return self.start_s + float(k * self.per) * self.dt_s
+
+    def _step_times(self, m: int) -> np.ndarray:
+        """t (m + 1,): the times of the first m steps' ends and the start."""
+        return self.start_s + np.arange(m + 1) * self.per * self.dt_s
+
+    # ------------------------------------------------------------ the alignment
+    def try_coarse(self, now: bool = True) -> Coarse | None:
+        """The coarse solution once the data hold its window (then kept), else None with the reason in
+        ``waiting_for``; now False: searched only once a second of steps has come since the last
+        search (the window found is the same whenever it is searched: it depends on the data up to
+        its end only)."""
+        if self.coarse is not None:
+            return self.coarse
+        if not now and len(self.phi) - self.searched_at < max(1, round(1.0 / self.T)):
+            return None
+        self.searched_at = len(self.phi)
+        if len(self.fix_rows) < 2:
+            self.waiting_for = f"`gnss`: {len(self.fix_rows)} GNSS fixes, at least 2 needed"
+            return None
+        t = self._step_times(len(self.phi))
+        covered = int(np.searchsorted(t, self.gnss.time_s[-1] - self.options.latency_s, side="right"))
+        if covered < 2:
+            self.waiting_for = "`gnss`: no filter step inside the GNSS fixes' span yet"
+            return None
+        try:
+            self.coarse = coarse_in_motion(np.array(self.phi[:covered - 1]), np.array(self.dv_b0[:covered - 1]),
+                                           t[:covered], self.T, self.gnss, self.options.grade, self.options.latency_s)
+        except InputError as exc:
+            self.waiting_for = str(exc)
+            return None
+        self._start_fine()
+        return self.coarse
+
+    def _start_fine(self) -> None:
+        coarse, gnss, options = self.coarse, self.gnss, self.options
+        c = coarse.step
+        t_c = self._step_times(c)[c:c + 1]
+        place, v = _gnss_at(gnss, t_c, options.latency_s)
+        fix_time = gnss.time_s - options.latency_s
+        lon = math.radians(float(np.interp(t_c[0], fix_time, gnss.lon_deg)))
+        self.nav = Navigator(coarse.attitude, v[0], place[0, 0], lon, place[0, 1], self.T)
+        self.P = _initial_covariance(coarse, gnss, options.grade, options.latency_s)
+        self.gains = gain_source(options.filter, self.P) if self.make_gains is None else self.make_gains(self.P)
+        self.lever = np.asarray(options.lever_arm_m, dtype=float)
+        self.next_fix = int(np.searchsorted(fix_time, t_c[0] + 0.5 * self.T))
+        self.k = c
+
+    def advance(self, gnss_through_s: float) -> int:
+        """Run every filter step whose samples are in and whose fixes are (the fixes, less the
+        latency, complete through gnss_through_s s: the last fix's time on an ordered stream, or
+        inf for a whole log or a stream that has ended); returns the steps run."""
+        if self.try_coarse(now=gnss_through_s == math.inf) is None:
+            return 0
+        nav, T, grade = self.nav, self.T, self.options.grade
+        gnss = self.gnss
+        fix_time = gnss.time_s - self.options.latency_s
+        t_next = self._step_times(len(self.phi))
+        ran = 0
+        while self.k < len(self.phi) and t_next[self.k + 1] + 0.5 * T <= gnss_through_s:
+            k = self.k
+            C0 = nav.attitude
+            nav.advance(self.phi[k], self.dv_b0[k])
+            f_n = C0 @ (self.dv_b0[k] / T - nav.accel_bias)
+            F, Qc = error_model(nav, f_n, grade)
+            Phi, Qd = discrete(F, Qc, T)
+            self.P = Phi @ self.P @ Phi.T + Qd        # the actual covariance of the estimate, whichever gain
+            self.gains.predict(F, Qc, T)
+            # the fixes whose (latency-corrected) time falls in this step's half-interval around t[k + 1]
+            while self.next_fix < gnss.fixes and fix_time[self.next_fix] <= t_next[k + 1] + 0.5 * T:
+                self.P, x = _update(nav, self.P, self.gains, gnss, self.next_fix, t_next[k + 1] - fix_time[self.next_fix],
+                                    self.lever, self.phi[k] / T)
+                nav.correct(x)
+                self.next_fix += 1
+                self.used += 1
+            self.times.append(t_next[k + 1])
+            attitude = Rotation.from_matrix(nav.attitude)
+            self.eulers.append(euler_deg(attitude))
+            J = euler_jacobian(attitude)   # the attitude error psi as roll, pitch, heading errors (rad/rad)
+            self.sigmas.append(np.degrees(np.sqrt(np.diag(J @ self.P[0:3, 0:3] @ J.T))))
+            self.k += 1
+            ran += 1
+        return ran
+
+    def result(self) -> AidedResult:
+        """The answer at the last step run (InputError: heading never claimed, or no step after it)."""
+        if self.coarse is None:
+            raise InputError(self.waiting_for)
+        if not self.times:
+            raise InputError(f"`gnss`: no filter step after the coarse window (it ends at {self.coarse.end_s:.1f} s)")
+        nav, P = self.nav, self.P
+        sigmas_a = np.array(self.sigmas)
+        times_a = np.array(self.times)
+        known = np.flatnonzero(sigmas_a[:, 2] <= KNOWN_DEG)
+        # the last step still above NEAR_FINAL x the final sigma; the final step itself never is
+        above = np.flatnonzero(sigmas_a[:, 2] > NEAR_FINAL * sigmas_a[-1, 2])
+        at_final = times_a[above[-1] + 1 if len(above) else 0]
+        sd = np.sqrt(np.diag(P))
+        return AidedResult(times_a, np.array(self.eulers), sigmas_a,
+                           (math.degrees(nav.lat_rad), math.degrees(nav.lon_rad), nav.height_m), sd[6:9],
+                           nav.velocity.copy(), sd[3:6], nav.gyro_bias.copy(), sd[9:12], nav.accel_bias.copy(),
+                           sd[12:15], self.coarse, float(times_a[known[0]]) if len(known) else None, float(at_final),
+                           self.used, self.options.filter)
 
 
 def _update(nav: Navigator, P: np.ndarray, gains: GainSource, gnss: GnssLog, i: int, ahead_s: float,

@@ -12,7 +12,8 @@ gap longer than GAP_FACTOR intervals, and a position that moves other than its v
 position's derivative), in metres north, east, down by the meridian and prime-vertical radii of
 WGS-84, beyond CONSISTENCY_SIGMAS of what the two sigmas allow (:func:`check_consistency`).
 
-The first part of alignment in motion aided by GNSS (not yet wired to a command).
+What ``align --gnss`` and ``launch --gnss`` read (a live receiver's fixes become a GnssLog too:
+runtime/transport/gnssstream.py).
 """
 
 from __future__ import annotations

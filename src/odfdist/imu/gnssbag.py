@@ -24,11 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..ros2 import FIX_TYPE, VELOCITY_TYPES
 from .gnss import GnssLog, check_consistency, check_fix_times, given_sigmas, read_gnss_csv
 from .rosbag import _rosbags, is_bag
-
-FIX_TYPE = "sensor_msgs/msg/NavSatFix"
-VELOCITY_TYPES = ("geometry_msgs/msg/TwistWithCovarianceStamped", "geometry_msgs/msg/TwistStamped")
 
 
 def _topic(source: str, reader, types: tuple[str, ...], topic: str | None, what: str) -> tuple[str, str]:
@@ -42,6 +40,28 @@ def _topic(source: str, reader, types: tuple[str, ...], topic: str | None, what:
     if topic not in found:
         raise InputError(f"`gnss_topics`: {topic!r} is not a {what} topic of {source}; its {what} topics: {listing}")
     return topic, found[topic]
+
+
+def fix_sigma_m(covariance, covariance_type: int) -> float:
+    """A NavSatFix's 1 sigma per axis (m): the root of its covariance diagonal's mean, NaN where
+    its type is COVARIANCE_TYPE_UNKNOWN (0)."""
+    cov = np.asarray(covariance, dtype=float)
+    return float(np.sqrt(np.mean(cov[[0, 4, 8]]))) if covariance_type > 0 else float("nan")
+
+
+def velocity_ned(linear_enu) -> tuple[float, float, float]:
+    """A twist's linear velocity, REP-103's east-north-up, as north, east, down (m/s)."""
+    east, north, up = (float(v) for v in linear_enu)
+    return north, east, -up
+
+
+def velocity_sigma_m_s(covariance) -> float:
+    """A TwistWithCovariance's 1 sigma per axis (m/s): the root of its linear diagonal's mean; NaN
+    for none (TwistStamped: None) or an all-zero one (not provided)."""
+    if covariance is None:
+        return float("nan")
+    diag = np.asarray(covariance, dtype=float)[[0, 7, 14]]
+    return float(np.sqrt(np.mean(diag))) if np.any(diag > 0) else float("nan")
 
 
 def _stamp(msg) -> int:
@@ -66,17 +86,13 @@ def read_gnss_rosbag(path: str | Path, epoch_ns: int | None, fix_topic: str | No
             for conn, _, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == fix_name:
-                    cov = np.asarray(msg.position_covariance, dtype=float)
                     fixes.append((_stamp(msg), int(msg.status.status), msg.latitude, msg.longitude, msg.altitude,
-                                  float(np.sqrt(np.mean(cov[[0, 4, 8]]))) if msg.position_covariance_type > 0
-                                  else np.nan))
+                                  fix_sigma_m(msg.position_covariance, msg.position_covariance_type)))
                 else:
                     twist = msg.twist.twist if vel_type == VELOCITY_TYPES[0] else msg.twist
-                    cov = np.asarray(msg.twist.covariance, dtype=float) if vel_type == VELOCITY_TYPES[0] else np.zeros(36)
+                    cov = msg.twist.covariance if vel_type == VELOCITY_TYPES[0] else None
                     lin = twist.linear
-                    velocities.append((_stamp(msg), lin.y, lin.x, -lin.z,    # ENU -> NED
-                                       float(np.sqrt(np.mean(cov[[0, 7, 14]]))) if np.any(cov[[0, 7, 14]] > 0)
-                                       else np.nan))
+                    velocities.append((_stamp(msg), *velocity_ned([lin.x, lin.y, lin.z]), velocity_sigma_m_s(cov)))
     except InputError:
         raise
     except (AnyReaderError, OSError, KeyError, ValueError, AttributeError) as exc:

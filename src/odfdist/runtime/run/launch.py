@@ -186,7 +186,8 @@ def check_motion_plan(spec: LaunchSpec) -> dict[int, set[int]]:
     from ...imu.aided import coarse_of
 
     run = spec.run
-    coarse_of(*run.motion.read(run.rate_hz))
+    if run.motion.live is None:   # a live run's logs are still to come
+        coarse_of(*run.motion.read(run.rate_hz))
     return {i: set() for i in range(1, len(run.subsystem_states()) + 1)}
 
 
@@ -217,6 +218,8 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
     """
     run_id = spec.run_id or f"r{secrets.token_hex(6)}"
     live = spec.run.imu is not None and spec.run.imu.live
+    # a live moving-base run: no source (its coordinator records the streams), but Ctrl-C ends it with its answer
+    interruptible = live or (spec.run.motion is not None and spec.run.motion.live is not None)
     if live and spec.speed > 0:
         raise LaunchError(f"--speed {spec.speed:g}: a live stream ({spec.run.imu.stream}) comes at its own pace")
     # the run's secret: the master of its link keys (linkkeys), in no service's hands; each service
@@ -245,7 +248,7 @@ def launch(spec: LaunchSpec, on_step: Callable[[int, int], None] | None = None,
         coordinator = started.get("coordinator")
         if len(signals) > 1:   # a second Ctrl-C: no more waiting
             cluster.kill()
-        elif live and coordinator is not None and coordinator.popen.poll() is None:
+        elif interruptible and coordinator is not None and coordinator.popen.poll() is None:
             # a live run's first Ctrl-C: the coordinator ends at the last completed step and reports
             os.kill(coordinator.popen.pid, signal.SIGUSR1)
             if on_notice is not None:
@@ -312,6 +315,8 @@ def _start_services(spec: LaunchSpec, cluster: Cluster, links: "LinkKeys", log_d
     run = replace(spec.run, report_path=str(report_path), state_dir=str(state_dir) if keep_state else None,
                   recover_timeout_s=spec.run.recover_timeout_s if spec.restart else 0.0,
                   window=1 if spec.speed > 0 else spec.window)
+    if run.motion is not None and run.motion.live is not None:   # the coordinator records the streams here
+        run = replace(run, motion=run.motion.with_spools(str(log_dir)))
     source_argv = ["source", "--speed", repr(spec.speed), "--window", str(spec.window)]
     if live:
         # the source records the stream from now on; the model comes from its spool's coarse window

@@ -127,17 +127,51 @@ class ImuSpec:
 
 
 @dataclass(frozen=True)
+class MotionStreams:
+    """A live moving-base run's streams (``launch --imu ros2:/imu/data --gnss ros2:/fix,/fix_velocity``):
+    the IMU's and the GNSS fix's and velocity's (each ``ros2:/TOPIC`` or ``zenoh:KEY``), the ROS key
+    scheme and domain, the IMU's body axes (None: from its frame_id), how long the IMU stream may
+    be silent before the run ends with the answer so far (s), and how much of it to align (s of
+    the IMU's time from its first sample)."""
+
+    imu: str
+    fix: str
+    velocity: str
+    ros_keys: str = "rmw_zenoh"
+    ros_domain: int = 0
+    axes: str | None = None
+    stream_timeout_s: float = 5.0
+    duration_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        self.names()
+        check_number(self.stream_timeout_s, "--stream-timeout-s", minimum=0, strict=True)
+        check_number(self.duration_s, "--duration-s", minimum=0, strict=True)
+
+    def names(self):
+        """(imu, fix, velocity) as odfdist.ros2.StreamName."""
+        from ...ros2 import parse_stream
+
+        return (parse_stream(self.imu, "--imu", self.ros_keys, self.ros_domain),
+                parse_stream(self.fix, "--gnss", self.ros_keys, self.ros_domain),
+                parse_stream(self.velocity, "--gnss", self.ros_keys, self.ros_domain))
+
+
+@dataclass(frozen=True)
 class MotionSpec:
     """A moving-base alignment over the runtime (``launch --imu IMU --gnss GNSS``): the IMU log
     (imu.log.LogSource), the GNSS log (imu.gnssbag.GnssSource), the grade (a preset's name, a TOML
     or Kalibr file: imu.gradesource.load_grade), the GNSS antenna's lever arm (body FRD, m) and its
-    latency (s); the filter's rate is the RunSpec's rate_hz.  The ODF's gain is the subsystems'."""
+    latency (s); the filter's rate is the RunSpec's rate_hz.  The ODF's gain is the subsystems'.
+    live: the streams of a live run, whose logs (``imu``, ``gnss``) are then the spools its
+    coordinator records them into (launch names them)."""
 
     imu: Any           # imu.log.LogSource
     gnss: Any          # imu.gnssbag.GnssSource
     grade: str
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency_s: float = 0.0
+    live: MotionStreams | None = None
 
     def options(self, rate_hz: float):
         """The alignment's imu.aided.AidedOptions (the ODF's)."""
@@ -155,7 +189,8 @@ class MotionSpec:
     def to_dict(self) -> dict:
         return {"imu": {k: v for k, v in asdict(self.imu).items() if v is not None},
                 "gnss": {k: v for k, v in asdict(self.gnss).items() if v is not None},
-                "grade": self.grade, "lever_arm_m": list(self.lever_arm_m), "latency_s": self.latency_s}
+                "grade": self.grade, "lever_arm_m": list(self.lever_arm_m), "latency_s": self.latency_s,
+                **({"live": asdict(self.live)} if self.live is not None else {})}
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "motion") -> "MotionSpec":
@@ -173,7 +208,21 @@ class MotionSpec:
         lever = data.get("lever_arm_m", (0.0, 0.0, 0.0))
         if not isinstance(lever, (list, tuple)) or len(lever) != 3:
             raise InputError(f"{source}: lever_arm_m {lever!r} is not three numbers (m)")
-        return cls(*logs, str(data["grade"]), tuple(lever), data.get("latency_s", 0.0))
+        live = data.get("live")
+        if live is not None:
+            try:
+                live = MotionStreams(**live)
+            except TypeError as exc:
+                raise InputError(f"{source}: live: {exc}") from None
+        return cls(*logs, str(data["grade"]), tuple(lever), data.get("latency_s", 0.0), live)
+
+    def with_spools(self, folder: str) -> "MotionSpec":
+        """A live run's spec with its logs the spools in ``folder`` (stream.csv, stream.gnss.csv)."""
+        from ...imu.gnssbag import GnssSource
+        from ...imu.log import LogSource
+
+        return replace(self, imu=LogSource(str(Path(folder) / "stream.csv"), "csv"),
+                       gnss=GnssSource(str(Path(folder) / "stream.gnss.csv")))
 
 
 @dataclass(frozen=True)

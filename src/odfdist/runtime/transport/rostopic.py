@@ -114,22 +114,26 @@ class ImuStream:
 
 
 class RosPublisher:
-    """Publishes sensor_msgs/Imu messages on a stream: with rmw_zenoh keys, with the attachment
+    """Publishes messages (sensor_msgs/Imu unless told) on a stream: with rmw_zenoh keys, with the attachment
     (sequence from 1, source timestamp, GID) and the node's and publisher's liveliness tokens, so
     that ROS 2 tools on the same router see the topic; on a bridge or plain key, the CDR only."""
 
-    def __init__(self, session, stream: StreamName, node: str = "odfdist") -> None:
+    def __init__(self, session, stream: StreamName, node: str = "odfdist", encode=encode_imu,
+                 entity_id: int = 1) -> None:
+        """encode: the message's CDR (odfdist.ros2.encode_imu, or ros2gnss's for the GNSS topics);
+        entity_id: the publisher's number within its node (one node publishing several topics)."""
         self.publisher = session.declare_publisher(stream.data_key)
+        self.encode = encode
         self.tokens = []
         self.sequence = 0
         self.with_attachment = stream.ros is not None and stream.ros.scheme == "rmw_zenoh"
         if self.with_attachment:
-            node_token, pub_token = stream.ros.tokens(str(session.info.zid()), node)
+            node_token, pub_token = stream.ros.tokens(str(session.info.zid()), node, entity_id=entity_id)
             self.gid = hashlib.blake2b(pub_token.encode(), digest_size=16).digest()   # unique per publisher
             self.tokens = [session.liveliness().declare_token(k) for k in (node_token, pub_token)]
 
-    def put(self, msg: ImuMessage) -> None:
-        payload = encode_imu(msg)
+    def put(self, msg) -> None:
+        payload = self.encode(msg)
         if self.with_attachment:
             self.sequence += 1
             attachment = Attachment(self.sequence, time.time_ns(), self.gid).encode()
@@ -144,17 +148,19 @@ class RosPublisher:
 
 
 def publish_log(session, stream: StreamName, time_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-                speed: float, stop_event: threading.Event, frame_id: str = "imu_link") -> int:
+                speed: float, stop_event: threading.Event, frame_id: str = "imu_link", gnss=None) -> int:
     """Publish an IMU log (body FRD rates: gyro rad/s, accel m/s^2, time s) as sensor_msgs/Imu messages,
     body FLU (REP-103; FRD where ``frame_id`` ends in _ned), stamped with the wall clock at the
-    start plus the log's time, at ``speed`` times real time (0: as fast as Zenoh takes them).
-    Returns the messages published."""
+    start plus the log's time, at ``speed`` times real time (0: as fast as Zenoh takes them); gnss:
+    (imu.gnss.GnssLog on the IMU log's clock, gnssstream.GnssPublisher), each fix published once the
+    IMU's time reaches it, on the same clock.  Returns the IMU messages published."""
     axes = body_axes(frame_id)
     gyro_out, accel_out = from_frd(np.asarray(gyro, dtype=float), axes), from_frd(np.asarray(accel, dtype=float), axes)
     publisher = RosPublisher(session, stream, node="odfdist_imu_sim")
     start_ns = time.time_ns()
     t0, start = float(time_s[0]), time.monotonic()
-    sent = 0
+    sent = next_fix = 0
+    log, fixes = gnss if gnss is not None else (None, None)
     try:
         for k in range(len(time_s)):
             if stop_event.is_set():
@@ -164,6 +170,9 @@ def publish_log(session, stream: StreamName, time_s: np.ndarray, gyro: np.ndarra
                 delay = start + offset_s / speed - time.monotonic()
                 if delay > 0:
                     stop_event.wait(delay)
+            while log is not None and next_fix < log.fixes and log.time_s[next_fix] <= time_s[k]:
+                fixes.put(log, next_fix, start_ns + int(round((float(log.time_s[next_fix]) - t0) * 1e9)))
+                next_fix += 1
             publisher.put(ImuMessage(start_ns + int(round(offset_s * 1e9)), frame_id,
                                      angular_velocity=gyro_out[k], linear_acceleration=accel_out[k]))
             sent += 1

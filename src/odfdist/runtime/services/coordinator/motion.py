@@ -254,43 +254,92 @@ class Keeps:
 
 
 def run_motion(session, options: ServiceOptions, spec: RunSpec, stop_event: threading.Event) -> dict:
-    """The moving-base run and its check (module docstring): the report."""
+    """The moving-base run and its check (module docstring): the report.  A live run
+    (spec.motion.live) aligns the streams as they come (coordinator.motionlive) and checks itself
+    on the spools it recorded them into."""
     from ....imu.aided import align_in_motion
     from ....imu.aidedreport import beside_fields
 
     motion = spec.motion
-    imu, gnss, aided = motion.read(spec.rate_hz)
+    aided = motion.options(spec.rate_hz)
+    imu = gnss = recording = None
+    if motion.live is None:
+        imu, gnss, _ = motion.read(spec.rate_hz)
+    else:   # recorded from now on: what is published while the subsystems start is part of the run
+        from .motionlive import LiveRecording
+
+        recording = LiveRecording(session, motion, stop_event)
     svc = Service("coordinator", options.run_id, session, stop_event, options.key)
     svc.subscribe(svc.keys.status(), wire.Status, max_bytes=STATUS_MAX_BYTES)
     n_subsystems = len(SUBSYSTEMS)
     svc.subscribe(svc.keys.gain_reply(), wire.MotionGain, max_bytes=1024 * 1024)
     t_ready = time.perf_counter()
-    pids = _wait_ready(svc, n_subsystems, spec.ready_timeout_s)
+    try:
+        pids = _wait_ready(svc, n_subsystems, spec.ready_timeout_s)
+    except ServiceError:
+        if recording is not None:
+            recording.close()
+        raise
     ready_s = time.perf_counter() - t_ready
     svc.send(svc.keys.control, wire.Control(wire.Command.START), 0)
-    remote = Keeps(lambda P0: SubsystemGains(svc, P0, spec.step_timeout_s + spec.recover_timeout_s, gnss.fixes))
+    remote = Keeps(lambda P0: SubsystemGains(svc, P0, spec.step_timeout_s + spec.recover_timeout_s,
+                                             gnss.fixes if gnss is not None else 0))
     c0, t0 = time.process_time(), time.perf_counter()
-    result = align_in_motion(imu, gnss, aided, gains=remote)
+    live, interval_s = None, None
+    if motion.live is None:
+        result = align_in_motion(imu, gnss, aided, gains=remote)
+    else:
+        live = _align_stream(recording, aided, remote, spec.ready_timeout_s)
+        result, interval_s = live.result, live.sample_interval_s
+        imu, gnss = _read_spools(motion, live.last_sample_s)
     distributed_s, coordinator_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     remote_gains: SubsystemGains = remote.made
     svc.send(svc.keys.control, wire.Control(wire.Command.STOP), remote_gains.epoch)
     done = _collect_done(svc, n_subsystems)
     t1 = time.perf_counter()
     recorded = Keeps(RecordedGains)
-    reference = align_in_motion(imu, gnss, aided, gains=recorded)
+    reference = align_in_motion(imu, gnss, aided, gains=recorded, sample_interval_s=interval_s)
     odf_s = time.perf_counter() - t1
     t2 = time.perf_counter()
     optimal = replace(aided, filter="kalman")
-    kalman = beside_fields(align_in_motion(imu, gnss, optimal), optimal)
+    kalman = beside_fields(align_in_motion(imu, gnss, optimal, sample_interval_s=interval_s), optimal)
     kalman_s = time.perf_counter() - t2
     reference_gains: RecordedGains = recorded.made
     gain_diff = _gain_diff(remote_gains.gains, reference_gains.gains)
     history_diff = _history_diff(result, reference)
-    return motion_report(spec, options, aided, result, kalman, remote_gains, done, pids, {
+    report = motion_report(spec, options, aided, result, kalman, remote_gains, done, pids, {
         "distributed_s": distributed_s, "odf_in_process_s": odf_s, "kalman_in_process_s": kalman_s,
         "ready_s": ready_s, "coordinator_cpu_s": coordinator_cpu_s,
         "odf_arith_in_process_s": reference_gains.cpu_s}, gain_diff, history_diff,
         {"counters": svc.counters(), "max_rss_mb": max_rss_mb()}, imu, gnss)
+    if live is not None:
+        report["stream"] = {"imu": live.imu_arrived, "gnss": live.gnss_arrived, "late_fixes": live.late_fixes,
+                            "ended": live.ended, "aligned_s": live.last_sample_s,
+                            "sample_interval_s": live.sample_interval_s,
+                            "spools": [motion.imu.path, motion.gnss.path]}
+        report["timing"]["paced_by_stream"] = True
+    return report
+
+
+def _align_stream(recording, aided, gains, first_wait_s: float):
+    """coordinator.motionlive.LiveRecording.align, ended early by launch's Ctrl-C (SIGUSR1)."""
+    import signal
+
+    end_requested = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGUSR1, lambda signum, frame: end_requested.set())
+    return recording.align(aided, gains, end_requested, first_wait_s)
+
+
+def _read_spools(motion, last_sample_s: float):
+    """The live run's spools read back as the check's logs: the IMU's rows up to the last one fed."""
+    from ....errors import InputError
+
+    try:
+        imu = replace(motion.imu, end_s=last_sample_s).read()
+        return imu, motion.gnss.read(imu.epoch_ns)
+    except InputError as exc:
+        raise ServiceError(f"the run's spools cannot be aligned again for its check: {exc}") from None
 
 
 def motion_report(spec: RunSpec, options: ServiceOptions, aided, result, kalman: dict, gains: SubsystemGains, done: dict,
