@@ -122,12 +122,13 @@ def encode_imu(msg: ImuMessage) -> bytes:
     return bytes(out)
 
 
-def decode_imu(payload: bytes | memoryview, what: str = "payload") -> ImuMessage:
-    """A CDR sensor_msgs/msg/Imu (encapsulation header first), checked before any value is used;
-    ``what`` names the payload in the error (the key it came on)."""
+def read_header(payload: bytes | memoryview, what: str, name: str) -> tuple[bytes, int, str, int]:
+    """A stamped message's CDR start, checked: (the bytes after the 4-byte encapsulation header,
+    the stamp in ns, the frame_id, the offset after it in those bytes); ``name`` is the message
+    type and ``what`` the payload (the key it came on) in the error."""
     data = bytes(payload)
     if len(data) < 4 + 12:
-        raise InputError(f"{what}: {len(data)} bytes, too short for a CDR sensor_msgs/Imu")
+        raise InputError(f"{what}: {len(data)} bytes, too short for a CDR {name}")
     if data[0:2] == CDR_BE:
         raise InputError(f"{what}: big-endian CDR; only little-endian CDR (ROS 2's) is read")
     if data[0:2] != CDR_LE:
@@ -136,17 +137,25 @@ def decode_imu(payload: bytes | memoryview, what: str = "payload") -> ImuMessage
     sec, nanosec = _STAMP.unpack_from(body, 0)
     (length,) = struct.unpack_from("<I", body, 8)
     if not 1 <= length <= MAX_FRAME_ID + 1 or 12 + length > len(body) or body[12 + length - 1] != 0:
-        raise InputError(f"{what}: frame_id length {length} does not fit a {len(data)}-byte sensor_msgs/Imu")
-    start, total = _frame_layout(length - 1)
-    if not total <= len(body) < total + 8 or nanosec >= 1_000_000_000:
-        raise InputError(f"{what}: {len(data)} bytes, a sensor_msgs/Imu with this frame_id has {4 + total}"
-                         + ("" if nanosec < 1_000_000_000 else f" (nanosec {nanosec} >= 1e9)"))
+        raise InputError(f"{what}: frame_id length {length} does not fit a {len(data)}-byte {name}")
+    if nanosec >= 1_000_000_000:
+        raise InputError(f"{what}: nanosec {nanosec} >= 1e9")
     try:
         frame_id = body[12:12 + length - 1].decode("utf-8")
     except UnicodeDecodeError:
         raise InputError(f"{what}: frame_id is not UTF-8") from None
+    return body, sec * 1_000_000_000 + nanosec, frame_id, 12 + length
+
+
+def decode_imu(payload: bytes | memoryview, what: str = "payload") -> ImuMessage:
+    """A CDR sensor_msgs/msg/Imu (encapsulation header first), checked before any value is used;
+    ``what`` names the payload in the error (the key it came on)."""
+    body, stamp_ns, frame_id, _ = read_header(payload, what, "sensor_msgs/Imu")
+    start, total = _frame_layout(len(frame_id.encode("utf-8")))
+    if not total <= len(body) < total + 8:
+        raise InputError(f"{what}: {len(body) + 4} bytes, a sensor_msgs/Imu with this frame_id has {4 + total}")
     v = np.frombuffer(body, dtype="<f8", count=_FLOATS, offset=start).astype(float)
-    return ImuMessage(sec * 1_000_000_000 + nanosec, frame_id, v[0:4], v[4:13], v[13:16], v[16:25], v[25:28], v[28:37])
+    return ImuMessage(stamp_ns, frame_id, v[0:4], v[4:13], v[13:16], v[16:25], v[25:28], v[28:37])
 
 
 # ---------------------------------------------------------------- rmw_zenoh's attachment

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .ros2 import CDR_BE, CDR_LE, MAX_FRAME_ID, TWIST_COV_TYPE, TWIST_TYPE
+from .ros2 import CDR_LE, MAX_FRAME_ID, TWIST_COV_TYPE, TWIST_TYPE, read_header
 
 STATUS_NO_FIX = -1
 COVARIANCE_TYPE_DIAGONAL_KNOWN = 2
@@ -117,28 +117,10 @@ def encode_velocity(msg: VelocityMessage) -> bytes:
 
 
 def _read_header(payload: bytes | memoryview, what: str, name: str) -> tuple[bytes, int, str, int]:
-    """(the bytes after the encapsulation header, stamp ns, frame_id, the offset after it), checked."""
-    data = bytes(payload)
-    if len(data) > MAX_PAYLOAD:
-        raise InputError(f"{what}: {len(data)} bytes, more than a {name} ({MAX_PAYLOAD})")
-    if len(data) < 4 + 12:
-        raise InputError(f"{what}: {len(data)} bytes, too short for a CDR {name}")
-    if data[0:2] == CDR_BE:
-        raise InputError(f"{what}: big-endian CDR; only little-endian CDR (ROS 2's) is read")
-    if data[0:2] != CDR_LE:
-        raise InputError(f"{what}: encapsulation {data[0:4].hex()}, not CDR (00 01 00 00)")
-    body = data[4:]
-    sec, nanosec = _STAMP.unpack_from(body, 0)
-    (length,) = struct.unpack_from("<I", body, 8)
-    if not 1 <= length <= MAX_FRAME_ID + 1 or 12 + length > len(body) or body[12 + length - 1] != 0:
-        raise InputError(f"{what}: frame_id length {length} does not fit a {len(data)}-byte {name}")
-    if nanosec >= 1_000_000_000:
-        raise InputError(f"{what}: nanosec {nanosec} >= 1e9")
-    try:
-        frame_id = body[12:12 + length - 1].decode("utf-8")
-    except UnicodeDecodeError:
-        raise InputError(f"{what}: frame_id is not UTF-8") from None
-    return body, sec * 1_000_000_000 + nanosec, frame_id, 12 + length
+    """odfdist.ros2.read_header's answer, for a payload no larger than either message can be."""
+    if len(payload) > MAX_PAYLOAD:
+        raise InputError(f"{what}: {len(payload)} bytes, more than a {name} ({MAX_PAYLOAD})")
+    return read_header(payload, what, name)
 
 
 def _fits(body: bytes, end: int, what: str, name: str) -> None:

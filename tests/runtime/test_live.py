@@ -5,8 +5,6 @@ centralized filter, within 3 sigma of the truth, and equal to ``align`` of the s
 the simulated samples; the published attitude, decoded by rosbags, is the report's."""
 
 import json
-import subprocess
-import sys
 import threading
 import time
 
@@ -22,13 +20,12 @@ from odfdist.imu.simulate import StationaryTrajectory, simulate_stationary  # no
 from odfdist.ros2 import IMU_TYPE, Attachment, RosTopic, ned_orientation  # noqa: E402
 from odfdist.runtime.transport.zconfig import session_config  # noqa: E402
 
+from .livestream import launch_beside_publisher, odfdist  # noqa: E402
+
 COARSE_S, DURATION_S, SEED = 20.0, 36.0, 2
 PLACE = ["--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"]
 
 
-def odfdist(*argv, **kwargs):
-    return subprocess.Popen([sys.executable, "-m", "odfdist", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, **kwargs)
 
 
 def test_a_live_stream_aligns_in_real_time_and_the_attitude_comes_back(router, tmp_path, capsys):
@@ -41,18 +38,12 @@ def test_a_live_stream_aligns_in_real_time_and_the_attitude_comes_back(router, t
             (s.payload.to_bytes(), None if s.attachment is None else s.attachment.to_bytes())))
         session.declare_subscriber("odf/*/attitude", lambda s: tokens.append(("json", s.payload.to_bytes())))
         session.liveliness().declare_subscriber("@ros2_lv/0/**", lambda s: tokens.append(("token", str(s.key_expr))))
-        launch = odfdist("launch", "--router", endpoint, "--imu", "ros2:/imu/data", *PLACE, "--coarse-s",
-                         str(COARSE_S), "--duration-s", str(DURATION_S), "--log-dir", str(tmp_path / "run"),
-                         "--publish-attitude", "ros2:/odfdist/attitude", "--json", "--timeout-s", "120")
-        time.sleep(3.0)   # the source subscribes; what it misses before is not part of the run
-        publisher = odfdist("imu-sim", "--publish", "ros2:/imu/data", "--connect", endpoint, "--duration-s", "60",
-                            "--speed", "4", "--seed", str(SEED))
-        try:
-            out, err = launch.communicate(timeout=150)
-        finally:
-            publisher.kill()
-            publisher.communicate()
-        assert launch.returncode == 0, err
+        returncode, out, err = launch_beside_publisher(
+            ("--router", endpoint, "--imu", "ros2:/imu/data", *PLACE, "--coarse-s", COARSE_S, "--duration-s",
+             DURATION_S, "--log-dir", tmp_path / "run", "--publish-attitude", "ros2:/odfdist/attitude", "--json",
+             "--timeout-s", 120),
+            ("--publish", "ros2:/imu/data", "--connect", endpoint, "--duration-s", 60, "--speed", 4, "--seed", SEED))
+        assert returncode == 0, err
         time.sleep(0.5)
     report = json.loads(out)
     steps = report["steps"]

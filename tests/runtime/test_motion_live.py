@@ -9,7 +9,6 @@ in one line."""
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -17,28 +16,20 @@ import pytest
 from odfdist.imu.drive import drive_truth, profile, simulate_drive
 from odfdist.imu.gradesource import load_grade
 
+from .livestream import launch_beside_publisher
+
 SEED, SPEED, DURATION_S = 4, 10, 64.0
-
-
-def odfdist(*argv):
-    return subprocess.Popen([sys.executable, "-m", "odfdist", *map(str, argv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
 
 
 def test_a_live_drive_aligns_in_motion_over_processes_as_align_aligns_its_spools(router, tmp_path):
     endpoint, _ = router
     run_dir = tmp_path / "run"
-    launch = odfdist("launch", "--router", endpoint, "--imu", "ros2:/imu/data", "--gnss", "ros2:/fix,/fix_velocity",
-                     "--grade", "mems", "--duration-s", DURATION_S, "--log-dir", run_dir, "--json", "--timeout-s", 120)
-    time.sleep(3.0)   # the coordinator subscribes; what it misses before is not part of the run
-    publisher = odfdist("imu-sim", "--drive", "figure-eight", "--grade", "mems", "--seed", SEED, "--publish",
-                        "ros2:/imu/data", "--connect", endpoint, "--speed", SPEED)
-    try:
-        out, err = launch.communicate(timeout=150)
-    finally:
-        publisher.kill()
-        publisher.communicate()
-    assert launch.returncode == 0, err
+    returncode, out, err = launch_beside_publisher(
+        ("--router", endpoint, "--imu", "ros2:/imu/data", "--gnss", "ros2:/fix,/fix_velocity", "--grade", "mems",
+         "--duration-s", DURATION_S, "--log-dir", run_dir, "--json", "--timeout-s", 120),
+        ("--drive", "figure-eight", "--grade", "mems", "--seed", SEED, "--publish", "ros2:/imu/data", "--connect",
+         endpoint, "--speed", SPEED))
+    assert returncode == 0, err
     report = json.loads(out)
     stream = report["stream"]
     assert report["kind"] == "motion" and report["timing"]["paced_by_stream"]
