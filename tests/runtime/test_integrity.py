@@ -77,9 +77,10 @@ def processes_with(text):
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGHUP, "twice SIGINT"])
 def test_when_launch_dies_every_service_it_started_ends_within_seconds(tmp_path, how):
     run_id = f"orphan{int(how) if how != 'twice SIGINT' else 0}"
+    # SIGHUP's default action (a suite run under nohup would hand launch an ignored SIGHUP)
     proc = subprocess.Popen([sys.executable, "-m", "odfdist", "launch", "--duration-s", "600", "--speed", "1",
                              "--run-id", run_id, "--log-dir", str(tmp_path)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while len(child_processes(proc.pid)) < 5 and time.monotonic() < deadline:
         time.sleep(0.2)
