@@ -99,26 +99,34 @@ def _frame_layout(frame_len: int) -> tuple[int, int]:
     return start, start + 8 * _FLOATS
 
 
+def write_header(frame_id: str, stamp_ns: int) -> bytearray:
+    """A stamped message's CDR start, checked: the encapsulation header (little endian), the stamp and
+    the frame_id with its NUL, unpadded (the inverse of :func:`read_header`)."""
+    frame = frame_id.encode("utf-8")
+    if len(frame) > MAX_FRAME_ID or b"\x00" in frame:
+        raise InputError(f"frame_id: {frame_id!r} is not a frame name (at most {MAX_FRAME_ID} bytes, no NUL)")
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    if not -2**31 <= sec < 2**31:
+        raise InputError(f"stamp: {stamp_ns} ns does not fit builtin_interfaces/Time")
+    return bytearray(CDR_LE + b"\x00\x00" + _STAMP.pack(sec, nanosec) + struct.pack("<I", len(frame) + 1)
+                     + frame + b"\x00")
+
+
+def pad(out: bytearray, align: int) -> None:
+    """Pad ``out`` to ``align`` bytes from the end of the encapsulation header (CDR aligns from there)."""
+    out.extend(b"\x00" * (-(len(out) - 4) % align))
+
+
 def encode_imu(msg: ImuMessage) -> bytes:
     """The CDR payload (little endian, with its encapsulation header) of ``msg``."""
-    frame = msg.frame_id.encode("utf-8")
-    if len(frame) > MAX_FRAME_ID or b"\x00" in frame:
-        raise InputError(f"frame_id: {msg.frame_id!r} is not a frame name (at most {MAX_FRAME_ID} bytes, no NUL)")
-    sec, nanosec = divmod(int(msg.stamp_ns), 1_000_000_000)
-    if not -2**31 <= sec < 2**31:
-        raise InputError(f"stamp: {msg.stamp_ns} ns does not fit builtin_interfaces/Time")
-    start, total = _frame_layout(len(frame))
-    out = bytearray(4 + total)
-    out[0:4] = CDR_LE + b"\x00\x00"
-    _STAMP.pack_into(out, 4, sec, nanosec)
-    struct.pack_into("<I", out, 12, len(frame) + 1)
-    out[16:16 + len(frame)] = frame
+    out = write_header(msg.frame_id, msg.stamp_ns)
+    pad(out, 8)
     floats = np.concatenate([msg.orientation_xyzw, msg.orientation_covariance, msg.angular_velocity,
                              msg.angular_velocity_covariance, msg.linear_acceleration,
                              msg.linear_acceleration_covariance]).astype("<f8")
     if floats.shape != (_FLOATS,):
         raise InputError(f"sensor_msgs/Imu: {floats.shape[0]} numbers, the message holds {_FLOATS}")
-    out[4 + start:] = floats.tobytes()
+    out.extend(floats.tobytes())
     return bytes(out)
 
 

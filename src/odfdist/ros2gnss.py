@@ -28,12 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .ros2 import CDR_LE, MAX_FRAME_ID, TWIST_COV_TYPE, TWIST_TYPE, read_header
+from .ros2 import TWIST_COV_TYPE, TWIST_TYPE, pad, read_header, write_header
 
 STATUS_NO_FIX = -1
 COVARIANCE_TYPE_DIAGONAL_KNOWN = 2
 MAX_PAYLOAD = 1024            # bytes: either message with a frame_id of MAX_FRAME_ID bytes is < 700
-_STAMP = struct.Struct("<iI")
 
 
 @dataclass(frozen=True)
@@ -69,23 +68,6 @@ class VelocityMessage:
         return TWIST_TYPE if self.covariance is None else TWIST_COV_TYPE
 
 
-def _header(frame_id: str, stamp_ns: int) -> bytearray:
-    """The encapsulation header, the stamp and the frame_id (unpadded)."""
-    frame = frame_id.encode("utf-8")
-    if len(frame) > MAX_FRAME_ID or b"\x00" in frame:
-        raise InputError(f"frame_id: {frame_id!r} is not a frame name (at most {MAX_FRAME_ID} bytes, no NUL)")
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    if not -2**31 <= sec < 2**31:
-        raise InputError(f"stamp: {stamp_ns} ns does not fit builtin_interfaces/Time")
-    return bytearray(CDR_LE + b"\x00\x00" + _STAMP.pack(sec, nanosec) + struct.pack("<I", len(frame) + 1)
-                     + frame + b"\x00")
-
-
-def _pad(out: bytearray, align: int) -> None:
-    """Pad to ``align`` bytes from the end of the encapsulation header (CDR aligns from there)."""
-    out.extend(b"\x00" * (-(len(out) - 4) % align))
-
-
 def _doubles(values, count: int, what: str) -> bytes:
     v = np.asarray(values, dtype="<f8").reshape(-1)
     if v.shape != (count,):
@@ -95,11 +77,11 @@ def _doubles(values, count: int, what: str) -> bytes:
 
 def encode_fix(msg: FixMessage) -> bytes:
     """The CDR payload (little endian, its encapsulation header first) of a NavSatFix."""
-    out = _header(msg.frame_id, msg.stamp_ns)
+    out = write_header(msg.frame_id, msg.stamp_ns)
     out.extend(struct.pack("<b", msg.status))
-    _pad(out, 2)
+    pad(out, 2)
     out.extend(struct.pack("<H", msg.service))
-    _pad(out, 8)
+    pad(out, 8)
     out.extend(_doubles([msg.latitude_deg, msg.longitude_deg, msg.altitude_m], 3, "NavSatFix position"))
     out.extend(_doubles(msg.position_covariance, 9, "position_covariance"))
     out.extend(struct.pack("<B", msg.covariance_type))
@@ -108,8 +90,8 @@ def encode_fix(msg: FixMessage) -> bytes:
 
 def encode_velocity(msg: VelocityMessage) -> bytes:
     """The CDR payload of a TwistWithCovarianceStamped (covariance given) or TwistStamped."""
-    out = _header(msg.frame_id, msg.stamp_ns)
-    _pad(out, 8)
+    out = write_header(msg.frame_id, msg.stamp_ns)
+    pad(out, 8)
     out.extend(_doubles(msg.linear, 3, "twist.linear") + _doubles(msg.angular, 3, "twist.angular"))
     if msg.covariance is not None:
         out.extend(_doubles(msg.covariance, 36, "twist covariance"))
