@@ -293,7 +293,7 @@ class InMotion:
         self.held: list[tuple[np.ndarray, ...]] = []     # samples not yet in a whole step (and the last one)
         self.phi: list[np.ndarray] = []
         self.dv_b0: list[np.ndarray] = []
-        self.fix_rows: list[tuple] = []
+        self.fix_blocks: list[np.ndarray] = []          # the fixes taken, GnssLog.table's rows
         self._gnss: GnssLog | None = None
         self.gnss_source = "stream"
         self.coarse: Coarse | None = None
@@ -337,10 +337,8 @@ class InMotion:
         whose time, less the latency, the filter has already passed came too late, and is left out."""
         horizon = self._step_time(self.k) + 0.5 * self.T if self.coarse is not None else -math.inf
         taken = gnss.time_s - self.options.latency_s > horizon
-        for i in np.flatnonzero(taken):
-            self.fix_rows.append((gnss.time_s[i], gnss.lat_deg[i], gnss.lon_deg[i], gnss.height_m[i],
-                                  *gnss.vel_ned_m_s[i], gnss.sigma_pos_m[i], gnss.sigma_vel_m_s[i]))
         if taken.any():
+            self.fix_blocks.append(gnss.table()[taken])
             self.gnss_source = gnss.source
             self._gnss = None
         return taken
@@ -349,9 +347,9 @@ class InMotion:
     def gnss(self) -> GnssLog:
         """The fixes held, as a GnssLog."""
         if self._gnss is None:
-            rows = np.array(self.fix_rows, dtype=float).reshape(-1, 9)
-            self._gnss = GnssLog(self.gnss_source, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4:7],
-                                 rows[:, 7], rows[:, 8], "")
+            rows = np.concatenate(self.fix_blocks) if self.fix_blocks else np.empty((0, 9))
+            self.fix_blocks = [rows] if len(rows) else []
+            self._gnss = GnssLog.from_table(self.gnss_source, rows, "")
         return self._gnss
 
     def _step_time(self, k: int) -> float:
@@ -373,8 +371,8 @@ class InMotion:
         if not now and len(self.phi) - self.searched_at < max(1, round(1.0 / self.T)):
             return None
         self.searched_at = len(self.phi)
-        if len(self.fix_rows) < 2:
-            self.waiting_for = f"`gnss`: {len(self.fix_rows)} GNSS fixes, at least 2 needed"
+        if self.gnss.fixes < 2:
+            self.waiting_for = f"`gnss`: {self.gnss.fixes} GNSS fixes, at least 2 needed"
             return None
         t = self._step_times(len(self.phi))
         covered = int(np.searchsorted(t, self.gnss.time_s[-1] - self.options.latency_s, side="right"))

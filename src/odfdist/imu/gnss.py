@@ -57,6 +57,18 @@ class GnssLog:
     def fixes(self) -> int:
         return len(self.time_s)
 
+    def table(self) -> np.ndarray:
+        """(N, 9): the fixes as the csv's columns, COLUMNS then SIGMA_COLUMNS."""
+        return np.column_stack([self.time_s, self.lat_deg, self.lon_deg, self.height_m, self.vel_ned_m_s,
+                                self.sigma_pos_m, self.sigma_vel_m_s])
+
+    @classmethod
+    def from_table(cls, source: str, table: np.ndarray, sigma_source: str) -> "GnssLog":
+        """The GnssLog of :meth:`table`'s rows (N, 9), the same numbers."""
+        rows = np.asarray(table, dtype=float).reshape(-1, len(COLUMNS) + len(SIGMA_COLUMNS))
+        return cls(source, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4:7], rows[:, 7], rows[:, 8],
+                   sigma_source)
+
     def displacement_ned_m(self) -> np.ndarray:
         """(N - 1, 3) m: each interval's position change north, east, down (at the mean latitude and
         height of its ends)."""
@@ -193,7 +205,5 @@ def check_consistency(log: GnssLog) -> None:
 def write_gnss_csv(log: GnssLog, path: str | Path) -> Path:
     """Write ``log`` as the csv :func:`read_gnss_csv` reads, its sigma columns included."""
     path = Path(path)
-    table = np.column_stack([log.time_s, log.lat_deg, log.lon_deg, log.height_m, log.vel_ned_m_s,
-                             log.sigma_pos_m, log.sigma_vel_m_s])
-    np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS + SIGMA_COLUMNS), comments="", fmt="%.12f")
+    np.savetxt(path, log.table(), delimiter=",", header=",".join(COLUMNS + SIGMA_COLUMNS), comments="", fmt="%.12f")
     return path

@@ -148,10 +148,9 @@ class GnssStream:
             rows.append((t, fix.latitude_deg, fix.longitude_deg, fix.altitude_m, *vel,
                          s_p if np.isfinite(s_p) else self.sigma_given[0], s_v if np.isfinite(s_v) else self.sigma_given[1]))
         self.completed += len(rows)
-        r = np.array(rows, dtype=float).reshape(-1, 9)
-        return GnssLog(f"{self.fix_stream} {self.velocity_stream}", r[:, 0], r[:, 1], r[:, 2], r[:, 3], r[:, 4:7],
-                       r[:, 7], r[:, 8], "the messages' covariances where given, else "
-                       + ("the figures given" if self.sigma_named else "the defaults"))
+        return GnssLog.from_table(f"{self.fix_stream} {self.velocity_stream}", np.array(rows, dtype=float),
+                                  "the messages' covariances where given, else "
+                                  + ("the figures given" if self.sigma_named else "the defaults"))
 
     def what_arrived(self) -> str:
         """One line: what the two subscriptions have received so far."""

@@ -47,8 +47,7 @@ class GnssSpool:
         self.file.flush()
 
     def append(self, gnss: GnssLog, rows: np.ndarray) -> None:
-        table = np.column_stack([gnss.time_s, gnss.lat_deg, gnss.lon_deg, gnss.height_m, gnss.vel_ned_m_s,
-                                 gnss.sigma_pos_m, gnss.sigma_vel_m_s])[rows]
+        table = gnss.table()[rows]
         if len(table):
             self.file.write("".join(",".join(repr(float(v)) for v in row) + "\n" for row in table))
             self.file.flush()
