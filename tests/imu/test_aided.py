@@ -122,11 +122,9 @@ def test_heading_is_not_claimed_standing_still_and_fades_driving_straight():
 
 
 def _gnss_rows(gnss, rows):
-    from dataclasses import replace
+    from odfdist.imu.gnss import GnssLog
 
-    return replace(gnss, time_s=gnss.time_s[rows], lat_deg=gnss.lat_deg[rows], lon_deg=gnss.lon_deg[rows],
-                   height_m=gnss.height_m[rows], vel_ned_m_s=gnss.vel_ned_m_s[rows],
-                   sigma_pos_m=gnss.sigma_pos_m[rows], sigma_vel_m_s=gnss.sigma_vel_m_s[rows])
+    return GnssLog.from_table(gnss.source, gnss.table()[rows], gnss.sigma_source)
 
 
 @pytest.mark.parametrize("latency_s", [0.0, 0.13])

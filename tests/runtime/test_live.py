@@ -26,8 +26,6 @@ COARSE_S, DURATION_S, SEED = 20.0, 36.0, 2
 PLACE = ["--lat-deg", "45", "--lon-deg", "10", "--height-m", "100"]
 
 
-
-
 def test_a_live_stream_aligns_in_real_time_and_the_attitude_comes_back(router, tmp_path, capsys):
     endpoint, _ = router
     attitude_topic = RosTopic("/odfdist/attitude")
@@ -222,6 +220,7 @@ def test_a_live_receiver_gives_the_fixes_a_bag_of_the_same_messages_gives(router
     with the first reason, and never used."""
     from rosbags.rosbag2 import Writer
 
+    from odfdist.imu.gnss import GnssLog
     from odfdist.imu.gnssbag import read_gnss_rosbag, write_gnss_messages
     from odfdist.imu.drive import drive_truth, profile, simulate_drive
     from odfdist.ros2 import parse_stream
@@ -234,11 +233,7 @@ def test_a_live_receiver_gives_the_fixes_a_bag_of_the_same_messages_gives(router
     epoch_ns = 1_767_225_600_000_000_000
     bag = tmp_path / "gnss_bag"
     store = get_typestore(Stores.ROS2_JAZZY)
-    from dataclasses import replace
-
-    part = replace(log, time_s=log.time_s[rows], lat_deg=log.lat_deg[rows], lon_deg=log.lon_deg[rows],
-                   height_m=log.height_m[rows], vel_ned_m_s=log.vel_ned_m_s[rows], sigma_pos_m=log.sigma_pos_m[rows],
-                   sigma_vel_m_s=log.sigma_vel_m_s[rows])
+    part = GnssLog.from_table(log.source, log.table()[rows], log.sigma_source)
     with Writer(bag, version=8) as writer:
         write_gnss_messages(writer, store, part, epoch_ns, ros1=False)
     from_bag = read_gnss_rosbag(bag, epoch_ns)
@@ -264,10 +259,8 @@ def test_a_live_receiver_gives_the_fixes_a_bag_of_the_same_messages_gives(router
         line = receiver.what_arrived()
         publisher.close()
         receiver.close()
-    live = np.concatenate([np.column_stack([t.time_s, t.lat_deg, t.lon_deg, t.height_m, t.vel_ned_m_s, t.sigma_pos_m,
-                                            t.sigma_vel_m_s]) for t in taken])
-    bagged = np.column_stack([from_bag.time_s, from_bag.lat_deg, from_bag.lon_deg, from_bag.height_m,
-                              from_bag.vel_ned_m_s, from_bag.sigma_pos_m, from_bag.sigma_vel_m_s])
+    live = np.concatenate([t.table() for t in taken])
+    bagged = from_bag.table()
     assert live.shape == bagged.shape, line
     np.testing.assert_array_equal(live, bagged)
     np.testing.assert_allclose(live[:, 7:9], [[1.5, 0.07]] * part.fixes, rtol=1e-12)
