@@ -123,7 +123,7 @@ def write_history(out: str, result, gnss) -> list[str]:
 
 
 def simulated_drive(args):
-    """imu-sim --drive's options as an imu.drive.SimulatedDrive (its IMU, GNSS and truth)."""
+    """imu-sim --drive's options as (an imu.drive.SimulatedDrive: its IMU, GNSS and truth; the grade)."""
     from ..imu.drive import drive_truth, profile, simulate_drive
     from ..imu.gradesource import load_grade
 
@@ -133,15 +133,15 @@ def simulated_drive(args):
         raise UsageError(f"--format {args.format}: imu-sim --drive writes csv (and OUT.gnss.csv) or rosbag (one bag)")
     pos, vel = numbers(args.gnss_sigma, 2, "--gnss-sigma")
     truth = drive_truth(profile(args.drive), args.rate_hz, args.lat_deg, args.lon_deg, args.height_m, args.heading_deg)
-    return simulate_drive(truth, load_grade(args.grade), args.seed, args.gnss_rate_hz, pos, vel)
+    grade = load_grade(args.grade)
+    return simulate_drive(truth, grade, args.seed, args.gnss_rate_hz, pos, vel), grade
 
 
-def cmd_imu_sim_drive(args, drive) -> int:
+def cmd_imu_sim_drive(args, drive, grade) -> int:
     """imu-sim --drive OUT: write the drive's IMU log and its GNSS log beside it."""
     from ..imu.drive import write_drive
-    from ..imu.gradesource import load_grade
 
-    grade, truth = load_grade(args.grade), drive.truth
+    truth = drive.truth
     imu_path, gnss_path = write_drive(drive, args.out, grade, args.seed, args.drive, args.format)
     end = truth.euler_deg[-1]
     payload = {"path": str(imu_path), "gnss_path": str(gnss_path), "profile": args.drive, "samples": len(truth.time_s),

@@ -17,8 +17,8 @@ def cmd_imu_sim(args) -> int:
     if args.drive is not None:
         from .aligngnss import cmd_imu_sim_drive, simulated_drive
 
-        drive = simulated_drive(args)
-        return publish(args, drive) if args.publish is not None else cmd_imu_sim_drive(args, drive)
+        drive, grade = simulated_drive(args)
+        return publish(args, drive) if args.publish is not None else cmd_imu_sim_drive(args, drive, grade)
     if args.publish is not None:
         return publish(args)
     if args.out is None:
