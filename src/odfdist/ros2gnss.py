@@ -31,6 +31,8 @@ from .errors import InputError
 from .ros2 import TWIST_COV_TYPE, TWIST_TYPE, pad, read_header, write_header
 
 STATUS_NO_FIX = -1
+STATUS_FIX = 0
+SERVICE_GPS = 1
 COVARIANCE_TYPE_DIAGONAL_KNOWN = 2
 MAX_PAYLOAD = 1024            # bytes: either message with a frame_id of MAX_FRAME_ID bytes is < 700
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..ros2 import FIX_TYPE, VELOCITY_TYPES
+from ..ros2gnss import COVARIANCE_TYPE_DIAGONAL_KNOWN, SERVICE_GPS, STATUS_FIX
 from .gnss import GnssLog, check_consistency, check_fix_times, given_sigmas, read_gnss_csv
 from .rosbag import _rosbags, is_bag
 
@@ -62,6 +63,26 @@ def velocity_sigma_m_s(covariance) -> float:
         return float("nan")
     diag = np.asarray(covariance, dtype=float)[[0, 7, 14]]
     return float(np.sqrt(np.mean(diag))) if np.any(diag > 0) else float("nan")
+
+
+def fix_covariance(sigma_pos_m: float) -> np.ndarray:
+    """The NavSatFix position_covariance (9,) ENU m^2 of a 1 sigma per axis (m): diagonal, written
+    with COVARIANCE_TYPE_DIAGONAL_KNOWN (the inverse of :func:`fix_sigma_m`)."""
+    return np.diag(np.full(3, float(sigma_pos_m) ** 2)).reshape(-1)
+
+
+def velocity_enu(vel_ned_m_s) -> np.ndarray:
+    """North, east, down (m/s) as a twist's REP-103 east-north-up (the inverse of :func:`velocity_ned`)."""
+    north, east, down = (float(v) for v in vel_ned_m_s)
+    return np.array([east, north, -down])
+
+
+def velocity_covariance(sigma_vel_m_s: float) -> np.ndarray:
+    """A TwistWithCovariance's covariance (36,) row-major of a linear 1 sigma per axis (m/s), the
+    angular part zero (the inverse of :func:`velocity_sigma_m_s`)."""
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = np.eye(3) * float(sigma_vel_m_s) ** 2
+    return cov.reshape(-1)
 
 
 def _stamp(msg) -> int:
@@ -142,16 +163,14 @@ def write_gnss_messages(writer, store, log: GnssLog, epoch_ns: int, ros1: bool,
         sec, nsec = divmod(t_ns, 1_000_000_000)
         header = (Header(seq=k, stamp=Time(sec=sec, nanosec=nsec), frame_id="gnss") if ros1 else
                   Header(stamp=Time(sec=sec, nanosec=nsec), frame_id="gnss"))
-        fix = Fix(header=header, status=Status(status=0, service=1), latitude=float(log.lat_deg[k]),
+        fix = Fix(header=header, status=Status(status=STATUS_FIX, service=SERVICE_GPS), latitude=float(log.lat_deg[k]),
                   longitude=float(log.lon_deg[k]), altitude=float(log.height_m[k]),
-                  position_covariance=np.diag(np.full(3, log.sigma_pos_m[k] ** 2)).reshape(-1),
-                  position_covariance_type=2)
-        cov = np.zeros((6, 6))
-        cov[:3, :3] = np.eye(3) * log.sigma_vel_m_s[k] ** 2
-        v = log.vel_ned_m_s[k]
+                  position_covariance=fix_covariance(log.sigma_pos_m[k]),
+                  position_covariance_type=COVARIANCE_TYPE_DIAGONAL_KNOWN)
+        east, north, up = velocity_enu(log.vel_ned_m_s[k])
         twist = Stamped(header=header, twist=TwistCov(
-            twist=Twist(linear=Vector3(x=float(v[1]), y=float(v[0]), z=float(-v[2])),
-                        angular=Vector3(x=0.0, y=0.0, z=0.0)), covariance=cov.reshape(-1)))
+            twist=Twist(linear=Vector3(x=east, y=north, z=up), angular=Vector3(x=0.0, y=0.0, z=0.0)),
+            covariance=velocity_covariance(log.sigma_vel_m_s[k])))
         writer.write(fix_conn, t_ns, serialize(fix, FIX_TYPE))
         writer.write(vel_conn, t_ns, serialize(twist, VELOCITY_TYPES[0]))
 

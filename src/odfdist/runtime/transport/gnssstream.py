@@ -21,10 +21,11 @@ import numpy as np
 
 from ...errors import InputError
 from ...imu.gnss import GnssLog, given_sigmas
-from ...imu.gnssbag import fix_sigma_m, velocity_ned, velocity_sigma_m_s
+from ...imu.gnssbag import (fix_covariance, fix_sigma_m, velocity_covariance, velocity_enu, velocity_ned,
+                            velocity_sigma_m_s)
 from ...ros2 import FIX_TYPE, TWIST_COV_TYPE, RosTopic, StreamName
-from ...ros2gnss import (COVARIANCE_TYPE_DIAGONAL_KNOWN, STATUS_NO_FIX, FixMessage, VelocityMessage, decode_fix,
-                         decode_velocity, encode_fix, encode_velocity)
+from ...ros2gnss import (COVARIANCE_TYPE_DIAGONAL_KNOWN, SERVICE_GPS, STATUS_FIX, STATUS_NO_FIX, FixMessage,
+                         VelocityMessage, decode_fix, decode_velocity, encode_fix, encode_velocity)
 from .rostopic import RosPublisher
 
 QUEUE_MESSAGES = 50_000       # held before the reader takes them (over an hour at 10 Hz)
@@ -182,14 +183,11 @@ class GnssPublisher:
 
     def put(self, gnss: GnssLog, i: int, stamp_ns: int) -> None:
         """Fix i of ``gnss``, stamped stamp_ns."""
-        cov = np.zeros((6, 6))
-        cov[:3, :3] = np.eye(3) * gnss.sigma_vel_m_s[i] ** 2
-        v = gnss.vel_ned_m_s[i]
-        self.fix.put(FixMessage(stamp_ns, self.frame_id, 0, 1, float(gnss.lat_deg[i]), float(gnss.lon_deg[i]),
-                                float(gnss.height_m[i]), np.diag(np.full(3, gnss.sigma_pos_m[i] ** 2)).reshape(-1),
+        self.fix.put(FixMessage(stamp_ns, self.frame_id, STATUS_FIX, SERVICE_GPS, float(gnss.lat_deg[i]),
+                                float(gnss.lon_deg[i]), float(gnss.height_m[i]), fix_covariance(gnss.sigma_pos_m[i]),
                                 COVARIANCE_TYPE_DIAGONAL_KNOWN))
-        self.velocity.put(VelocityMessage(stamp_ns, self.frame_id, np.array([v[1], v[0], -v[2]]), np.zeros(3),
-                                          cov.reshape(-1)))
+        self.velocity.put(VelocityMessage(stamp_ns, self.frame_id, velocity_enu(gnss.vel_ned_m_s[i]), np.zeros(3),
+                                          velocity_covariance(gnss.sigma_vel_m_s[i])))
 
     def close(self) -> None:
         self.fix.close()
