@@ -80,8 +80,8 @@ class LiveRecording:
         from ...transport.gnssstream import GnssStream
         from ..source import LiveSpec, StreamRecorder
 
-        self.motion, self.streams, self.stop_event = motion, motion.live, stop_event
-        streams = motion.live
+        self.streams, self.stop_event = motion.live, stop_event
+        streams = self.streams
         _, fix_name, velocity_name = streams.names()
         self.recorder = StreamRecorder(session, LiveSpec(streams.imu, motion.imu.path, streams.ros_keys,
                                                          streams.ros_domain, streams.axes, streams.stream_timeout_s),
