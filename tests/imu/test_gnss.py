@@ -6,7 +6,7 @@ import pyins.earth
 import pytest
 
 from odfdist.errors import InputError
-from odfdist.imu.gnss import DEFAULT_SIGMA_POS_M, principal_radii_m, read_gnss_csv
+from odfdist.imu.gnss import DEFAULT_SIGMA_POS_M, outages, principal_radii_m, read_gnss_csv
 
 HEADER = "time (s),lat (deg),lon (deg),height (m),vel_n (m/s),vel_e (m/s),vel_d (m/s)"
 
@@ -92,7 +92,6 @@ def test_sigma_columns_are_used_and_conflict_with_given_figures(tmp_path):
     ("header", "no column 'vel_d (m/s)'"),
     ("no fix", "row 12 (t = 2 s): no fix (lat (deg) is empty)"),
     ("order", "row 12: time 1.8 s after 2 s (stamps out of order or repeated)"),
-    ("gap", "a gap of 3.2 s from 2 s (the fixes come every 0.2 s)"),
     ("jump", "from 1.8 to 2 s the position moves"),
     ("velocity", "its velocity says"),
     ("pole", "row 3, lat (deg): 95 must lie strictly between -90 and 90"),
@@ -107,8 +106,6 @@ def test_each_fault_of_a_receivers_log_gets_one_line_naming_it(tmp_path, fault, 
         blank = (10, 1)
     elif fault == "order":
         rows[[9, 10]] = rows[[10, 9]]
-    elif fault == "gap":
-        rows = np.vstack([rows[:11], rows[26:]])
     elif fault == "jump":
         rows[10:, 1] += np.degrees(30.0 / 6.37e6)   # 30 m north from one fix on
     elif fault == "velocity":
@@ -126,3 +123,13 @@ def test_each_fault_of_a_receivers_log_gets_one_line_naming_it(tmp_path, fault, 
         read_gnss_csv(path)
     text = str(info.value)
     assert needle in text and str(path) in text and "\n" not in text
+
+
+def test_an_outage_is_read_and_named_not_refused(tmp_path):
+    """3.2 s without a fix in a 5 Hz log (a bridge): the log is read whole, the outage is named with
+    its span, and the position check does not compare across it."""
+    rows = drive(20.0)
+    rows = np.vstack([rows[:11], rows[26:]])
+    log = read_gnss_csv(write(tmp_path / "outage.csv", rows, HEADER, None))
+    assert log.fixes == len(rows)
+    assert outages(log.time_s) == [(pytest.approx(2.0), pytest.approx(5.2))]

@@ -1,45 +1,25 @@
 """The dashboard in a real headless Chromium: plots fill with arriving data, a stopped subsystem shows as down."""
 
-import json
 import os
 import shutil
 import signal
 import time
-import urllib.request
 
 import pytest
 
 from odfdist.runtime.run.processes import free_port
 
-CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
-if not (CHROMIUM and CHROMEDRIVER):
-    if os.environ.get("CI"):
-        raise RuntimeError("CI must install Debian's chromium and chromium-driver (.ci/run does)")
+from .browser import HAVE_BROWSER, chromium, get_json
+
+if not HAVE_BROWSER:
     pytest.skip("chromium and chromedriver are not installed here", allow_module_level=True)
 
-from selenium import webdriver  # noqa: E402
-from selenium.webdriver.chrome.service import Service as ChromeService  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
-
-
-def get_json(url):
-    with urllib.request.urlopen(url, timeout=5) as r:
-        return json.loads(r.read())
 
 
 @pytest.fixture
 def browser(tmp_path):
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tmp_path / 'chrome'}", "--window-size=1300,1600"):
-        opts.add_argument(flag)
-    driver = webdriver.Chrome(service=ChromeService(CHROMEDRIVER), options=opts)
-    try:
-        yield driver
-    finally:
-        driver.quit()
+    yield from chromium(tmp_path, 1600)
 
 
 def test_dashboard_streams_estimates_and_marks_a_stopped_subsystem_down(router, browser, tmp_path):

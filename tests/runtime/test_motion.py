@@ -1,6 +1,6 @@
 """A moving-base run over the runtime (``launch --imu IMU --gnss GNSS``): the ODF's subsystems as
-processes, their contracted gains and the attitude equal to ``align --gnss --filter odf`` on the
-same logs, a hung subsystem restarted and given its covariance again, lost and repeated messages
+processes, their contracted gains equal to the expanded system's one recursion (the coordinator's
+check) and the attitude to ``align --gnss --filter odf`` on the same logs, a hung subsystem restarted and given its covariance again, lost and repeated messages
 survived, the subsystem's side of the protocol (answers, nudges, refusals) against the Kalman
 recursion written out here, and bad options refused before any process starts."""
 
@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from odfdist.imu.aidedodf import OdfStructure, discrete
+from odfdist.imu.motion.gains import OdfStructure
 from odfdist.runtime.services.motionsubsystem import MotionSubsystem
 from odfdist.runtime.transport import wire
 from odfdist.runtime.transport.keys import sender_fits
@@ -38,7 +38,8 @@ def short_drive(tmp_path_factory):
     folder = tmp_path_factory.mktemp("figure-eight")
     done = odfdist("imu-sim", folder / "drive.csv", "--drive", "figure-eight", "--grade", "mems", "--seed", "4")
     assert done.returncode == 0, done.stderr
-    aligned = odfdist("align", folder / "drive.csv", "--gnss", folder / "drive.csv.gnss.csv", "--grade", "mems", "--json")
+    aligned = odfdist("align", folder / "drive.csv", "--gnss", folder / "drive.csv.gnss.csv", "--grade", "mems", "--json",
+                      "--filter", "odf")
     assert aligned.returncode == 0, aligned.stderr
     return folder / "drive.csv", folder / "drive.csv.gnss.csv", json.loads(aligned.stdout)
 
@@ -46,20 +47,21 @@ def short_drive(tmp_path_factory):
 @pytest.fixture(scope="module")
 def in_process(drive):
     """``align --gnss`` on the same logs in one process: the ODF and the Kalman filter beside it."""
-    done = odfdist("align", drive[0], "--gnss", drive[1], "--grade", "mems", "--json")
+    done = odfdist("align", drive[0], "--gnss", drive[1], "--grade", "mems", "--json", "--filter", "odf")
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
 
 
 def test_the_moving_base_odf_over_processes_equals_the_odf_in_one_process(drive, in_process):
-    """Two subsystem processes (attitude with the gyro biases, navigation with the position and the
-    accelerometer biases) answer every GNSS epoch; the coordinator's own check finds every
-    contracted gain and every step's attitude and 1 sigma equal to its in-process ODF, and the
-    answer equals what ``align --gnss`` printed in another process, to the digit."""
+    """Two subsystem processes (attitude and sensors; navigation with the position) answer every GNSS
+    epoch; the coordinator's own check finds every contracted gain and every step's attitude and 1
+    sigma equal to the expanded system's one recursion in its process (not the subsystems' code),
+    and the answer equals what ``align --gnss --filter odf`` printed in another process, to the
+    digit."""
     done = odfdist("launch", "--imu", drive[0], "--gnss", drive[1], "--grade", "mems", "--json")
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
-    assert report["kind"] == "motion" and report["steps"] == report["gnss"]["fixes_used"] > 1000
+    assert report["kind"] == "motion" and report["steps"] == report["steps_planned"] == report["gnss"]["fixes_used"] > 1000
     assert report["max_rel_diff"] <= 1e-9 and report["gain_max_rel_diff"] <= 1e-9
     assert len({s["pid"] for s in report["subsystems"]}) == 2 and all(s["epochs"] == report["steps"]
                                                                       for s in report["subsystems"])
@@ -97,7 +99,7 @@ def test_a_ros_bags_drive_runs_distributed_as_align_runs_it(tmp_path):
     bag = tmp_path / "drive.mcap"
     done = odfdist("imu-sim", bag, "--drive", "figure-eight", "--grade", "tactical", "--format", "rosbag")
     assert done.returncode == 0, done.stderr
-    aligned = odfdist("align", bag, "--gnss", bag, "--grade", "tactical", "--json")
+    aligned = odfdist("align", bag, "--gnss", bag, "--grade", "tactical", "--json", "--filter", "odf")
     assert aligned.returncode == 0, aligned.stderr
     launched = odfdist("launch", "--imu", bag, "--gnss", bag, "--grade", "tactical", "--json")
     assert launched.returncode == 0, launched.stderr
@@ -114,26 +116,33 @@ def _epoch(rng, structure, i, epoch, steps, with_P):
     m = len(structure.measurements[i])
     H = rng.normal(size=(m, n))
     G = rng.normal(size=(n, n))
-    return wire.MotionEpoch(epoch, 0.1, F, Qc, H, np.diag(rng.uniform(0.5, 2.0, m)),
+    return wire.MotionEpoch(epoch, np.full(steps, 0.1), F, Qc, H, np.diag(rng.uniform(0.5, 2.0, m)),
                             G @ G.T + n * np.eye(n) if with_P else np.zeros((0, 0)))
 
 
 def test_a_subsystem_answers_each_epoch_with_its_own_kalman_gain_and_never_applies_one_twice():
-    """The subsystem's answer against the recursion written out here (Phi = I + F T + (F T)^2 / 2,
-    K = P H^T inv(H P H^T + R), Joseph update) over three epochs of random blocks; a repeated epoch
-    (the coordinator's nudge) gets the kept answer, the covariance unchanged; a restarted subsystem
+    """The subsystem's answer against the recursion written out here (Phi = I + F T + (F T)^2 / 2 +
+    (F T)^3 / 6, Qd = Qc T + (F Qc + Qc F^T) T^2 / 2, K = P H^T inv(H P H^T + R) with the lever arm's
+    consider rows zero, Joseph update) over three epochs of random blocks; a repeated epoch (the
+    coordinator's nudge) gets the kept answer, the covariance unchanged; a restarted subsystem
     refuses an epoch without a covariance, an epoch out of order and blocks that do not fit."""
     rng = np.random.default_rng(7)
     structure = OdfStructure()
-    sub = MotionSubsystem()
+    names = structure.dec.subsystems[1].state_names
+    lever = np.array([n.startswith("dl_") for n in names])
+    assert lever.sum() == 3
+    sub = MotionSubsystem(structure.consider[1])
     first = _epoch(rng, structure, 1, 1, 3, True)
     P = first.P
     for epoch in (1, 2, 3):
         body = first if epoch == 1 else _epoch(rng, structure, 1, epoch, 2, False)
-        for F, Qc in zip(body.F, body.Qc):
-            Phi, Qd = discrete(F, Qc, body.T)
+        for F, Qc, T in zip(body.F, body.Qc, body.T):
+            FT = F * T        # Phi to the third order, Qd to the second, as the error model discretizes
+            Phi = np.eye(len(F)) + FT + FT @ FT / 2.0 + FT @ FT @ FT / 6.0
+            Qd = Qc * T + (F @ Qc + Qc @ F.T) * T * T / 2.0
             P = Phi @ P @ Phi.T + Qd
         K = P @ body.H.T @ np.linalg.inv(body.H @ P @ body.H.T + body.R)
+        K[lever] = 0.0
         I_KH = np.eye(len(P)) - K @ body.H
         P = I_KH @ P @ I_KH.T + K @ body.R @ K.T
         answer = sub.answer(body)
@@ -146,8 +155,8 @@ def test_a_subsystem_answers_each_epoch_with_its_own_kalman_gain_and_never_appli
     restarted = MotionSubsystem()
     assert restarted.answer(_epoch(rng, structure, 1, 4, 1, False)).error == "no covariance"
     bad = _epoch(rng, structure, 1, 4, 1, True)
-    wrong = wire.MotionEpoch(4, 0.1, bad.F[:, :5], bad.Qc, bad.H, bad.R, bad.P)
-    assert "do not fit 12 states" in restarted.answer(wrong).error
+    wrong = wire.MotionEpoch(4, bad.T, bad.F[:, :5], bad.Qc, bad.H, bad.R, bad.P)
+    assert "do not fit 19 states" in restarted.answer(wrong).error
     assert restarted.refused == {"state": 1, "shape": 1} and restarted.own is None
 
 
@@ -157,8 +166,8 @@ def test_only_the_coordinator_sends_epochs_and_only_subsystem_i_answers_on_its_k
     root = "odf/r"
 
     def message(kind, sender):
-        body = {"motion_epoch": wire.MotionEpoch(1, 0.1, np.zeros((0, 9, 9)), np.zeros((0, 9, 9)), np.zeros((3, 9)),
-                                                 np.eye(3)),
+        body = {"motion_epoch": wire.MotionEpoch(1, np.zeros(0), np.zeros((0, 9, 9)), np.zeros((0, 9, 9)),
+                                                 np.zeros((3, 9)), np.eye(3)),
                 "motion_gain": wire.MotionGain(1, np.zeros((9, 3)), np.eye(9), 0.0, "")}[kind]
         return wire.Message("r", 1, sender, 0, body, 0)
 
@@ -174,7 +183,7 @@ def test_only_the_coordinator_sends_epochs_and_only_subsystem_i_answers_on_its_k
     (("--grade", "mems", "--system", "chain:n=10,k=2"), "--system chain:n=10,k=2: not for a moving-base run"),
     (("--grade", "mems", "--mode", "fixed"), "--mode fixed: not for a moving-base run"),
     (("--grade", "mems", "--lat-deg", "45"), "--lat-deg: with --gnss the place comes from the GNSS"),
-    (("--grade", "mems", "--rate-hz", "3"), "3.0 Hz must divide the IMU's rate 100 Hz"),
+    (("--grade", "mems", "--gnss-latency-s", "5"), "--gnss-latency-s: 5 must be <= 2"),
     (("--grade", "mems", "--lever-arm-m", "1,2"), "--lever-arm-m: '1,2' is not 3"),
     (("--grade", "nonesuch"), "--grade: 'nonesuch' is neither a preset"),
 ])

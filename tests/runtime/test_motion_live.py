@@ -18,7 +18,7 @@ from odfdist.imu.gradesource import load_grade
 
 from .livestream import launch_beside_publisher
 
-SEED, SPEED, DURATION_S = 4, 10, 64.0
+SEED, SPEED, DURATION_S = 4, 10, 55.0     # of the 70 s drive: 1.5 s of the publisher for launch to subscribe
 
 
 def test_a_live_drive_aligns_in_motion_over_processes_as_align_aligns_its_spools(router, tmp_path):
@@ -34,7 +34,7 @@ def test_a_live_drive_aligns_in_motion_over_processes_as_align_aligns_its_spools
     stream = report["stream"]
     assert report["kind"] == "motion" and report["timing"]["paced_by_stream"]
     assert report["max_rel_diff"] <= 1e-9 and report["gain_max_rel_diff"] <= 1e-9
-    assert report["steps"] == report["gnss"]["fixes_used"] > 200
+    assert report["steps"] == report["steps_planned"] > 0 and report["gnss"]["fixes_used"] > 180
     assert stream["ended"].startswith("--duration-s") and stream["aligned_s"] == pytest.approx(DURATION_S, abs=0.011)
     assert "refused" not in stream["imu"] + stream["gnss"] and stream["late_fixes"] == 0
     assert "on 0/fix/sensor_msgs::msg::dds_::NavSatFix_/*" in stream["gnss"]
@@ -58,7 +58,7 @@ def test_a_live_drive_aligns_in_motion_over_processes_as_align_aligns_its_spools
 
     # align of the spools in another process: the same answer
     aligned = subprocess.run([sys.executable, "-m", "odfdist", "align", str(run_dir / "stream.csv"), "--gnss",
-                              str(run_dir / "stream.gnss.csv"), "--grade", "mems", "--filter", "odf", "--end-s",
+                              str(run_dir / "stream.gnss.csv"), "--grade", "mems", "--filter", "odf", "--passes", "1", "--end-s",
                               repr(stream["aligned_s"]), "--json"], capture_output=True, text=True, timeout=120)
     assert aligned.returncode == 0, aligned.stderr
     offline = json.loads(aligned.stdout)

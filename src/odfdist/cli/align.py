@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from ..imu.log import AXES, FORMATS, SENSOR_TYPES
-from .common import Formatter, UsageError, emit, output_dir, progress_bar
+from .common import Formatter, UsageError, emit, output_dir, progress_bar, warn
 from .flags import as_flags
 
 CONVENTIONS = """conventions: body axes forward-right-down, navigation frame north-east-down; roll, pitch,
@@ -97,14 +97,10 @@ def alignment_options(args, lat: float | str, lon: float, height: float, **fixed
              "model_window": getattr(args, "model_window", None)}
     return AlignmentOptions(
         lat_deg=None if lat == "auto" else lat, lon_deg=lon, height_m=height,
-        grade=load_grade(args.grade) if args.grade is not None else None, rate_hz=args.rate_hz,
+        grade=load_grade(args.grade) if args.grade is not None else None,
+        rate_hz=args.rate_hz if args.rate_hz is not None else 10.0,
         coarse_s=args.coarse_s, zupt_sigma_m_s=args.zupt_sigma_m_s, noise=args.noise, coarse=args.coarse,
         **{**{k: v for k, v in given.items() if v is not None}, **fixed})
-
-
-def warn(warnings) -> None:
-    for w in warnings:
-        sys.stderr.write(f"warning: {w['quantity']}: {as_flags(w['message'])}\n")
 
 
 def cmd_align(args) -> int:
@@ -115,6 +111,7 @@ def cmd_align(args) -> int:
         from .aligngnss import cmd_align_gnss
 
         return cmd_align_gnss(args)
+    args.filter = args.filter or "odf"
     t0 = time.perf_counter()
     log = read_args_log(args)
     lat, lon, height, place_note = place_from(args, log)
@@ -400,8 +397,20 @@ def add_gnss_options(p: argparse.ArgumentParser) -> None:
                    help="a bag's NavSatFix and TwistWithCovarianceStamped/TwistStamped topics (default: its only ones)")
     g.add_argument("--gnss-sigma", default=None, metavar="POS,VEL",
                    help="the receiver's 1 sigma, m and m/s, where the log has no sigma columns")
-    g.add_argument("--lever-arm-m", default="0,0,0", help="the GNSS antenna from the IMU, body FRD, m")
-    g.add_argument("--gnss-latency-s", type=float, default=0.0, help="how late the GNSS time tags are, s")
+    g.add_argument("--lever-arm-m", default=None, metavar="X,Y,Z",
+                   help="the GNSS antenna from the IMU, body FRD, m (default: not known: zero, to a metre)")
+    g.add_argument("--lever-arm-sigma-m", type=float, default=None,
+                   help="its 1 sigma per axis, m (default: 0.05 given, 1 not given)")
+    g.add_argument("--gnss-latency-s", type=float, default=0.0,
+                   help="how late the GNSS time tags are, s (negative: early); the filter estimates it from there")
+    g.add_argument("--gnss-latency-sigma-s", type=float, default=None,
+                   help="the latency's 1 sigma, s (default 0.3)")
+    g.add_argument("--passes", type=int, choices=[1, 2], default=2,
+                   help="2: a first pass finds the sensor errors and the answer's model is taken at them; 1: at the "
+                        "running estimates, as a live run does (align its spools with --passes 1 to repeat it)")
+    g.add_argument("--gnss-clock-offset-s", type=float, default=0.0,
+                   help="how far the GNSS clock is ahead of the IMU's, s, taken off every fix's time (the 18 leap "
+                        "seconds of GPS time against UTC; a receiver's time of week against boot time)")
 
 
 def add_imu_options(p: argparse.ArgumentParser, required_place: bool = False) -> None:
@@ -463,11 +472,14 @@ def add_commands(sub) -> None:
                                    "from --heading-deg.")
     p.add_argument("imu_path", metavar="IMU_PATH", help="the log: a file, or a gnss-ins-sim folder")
     add_imu_options(p)
-    p.add_argument("--filter", choices=["odf", "kalman", "ordinary", "federated"], default="odf",
-                   help="the fine-alignment filter (the Kalman filter runs beside it)")
+    p.add_argument("--filter", choices=["odf", "kalman", "ordinary", "federated"], default=None,
+                   help="the fine-alignment filter, the Kalman filter beside it (default: odf at rest; in motion "
+                        "kalman, the ODF beside it)")
     p.add_argument("--gain", choices=["time-varying", "fixed"], default="time-varying",
                    help="time-varying (Kalman-type covariance recursions) or the paper's fixed steady-state gains")
-    p.add_argument("--rate-hz", type=float, default=10.0, help="the filter's rate, Hz (the log's divided by a whole number)")
+    p.add_argument("--rate-hz", type=float, default=None,
+                   help="the filter's rate, Hz: at rest the log's divided by a whole number (default 10); in motion "
+                        "(--gnss) its steps at most 1/rate apart on the IMU's own stamps (default 5)")
     add_alignment_options(p)
     p.add_argument("--loop", choices=["feed-forward", "closed"], default="feed-forward",
                    help="feed-forward (the mechanization runs uncorrected) or closed (attitude and velocity reset "

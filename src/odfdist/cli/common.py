@@ -168,6 +168,12 @@ def dumps(payload: Any) -> str:
     return json.dumps(report_as_flags(json_safe(payload)), indent=2, allow_nan=False, default=float)
 
 
+def warn(warnings) -> None:
+    """Each warning (imu.physics.LogWarning.to_dict's) on stderr in one line, its parameters as flags."""
+    for w in warnings:
+        sys.stderr.write(f"warning: {w['quantity']}: {as_flags(w['message'])}\n")
+
+
 def emit(args, payload: dict, table: str) -> None:
     sys.stdout.write(dumps(payload) + "\n" if args.json else as_flags(table.rstrip()) + "\n")
     sys.stdout.flush()

@@ -28,7 +28,7 @@ RUN_OPTIONS = ("scenario", "system", "check", "design", "duration_s", "rate_hz",
                "bench_json", "imu", "lat_deg", "lon_deg", "height_m", "format", "sensor_type", "grade", "coarse_s",
                "zupt_sigma_m_s", "axes", "topic", "noise", "coarse", "start_s", "end_s", "publish_attitude", "ros_keys",
                "ros_domain", "model_window", "latency_window", "gnss", "gnss_topics", "gnss_sigma", "lever_arm_m",
-               "gnss_latency_s")
+               "gnss_latency_s", "lever_arm_sigma_m", "gnss_latency_sigma_s", "gnss_clock_offset_s")
 
 
 # ---------------------------------------------------------------- options to specs
@@ -73,7 +73,7 @@ def imu_spec(args) -> ImuSpec | None:
 
 #: options of a simulated or static run that a moving-base run does not take (dest, default)
 NOT_IN_MOTION = (("scenario", "paper"), ("system", None), ("design", "paper"), ("duration_s", 600.0), ("mode", None),
-                 ("decomposition", "odf"), ("seed", 1), ("dashboard", None), ("publish_attitude", None),
+                 ("decomposition", "odf"), ("seed", 1), ("publish_attitude", None),
                  ("subsystems", None), ("speed", 0.0), ("window", 8), ("state_dir", None), ("coarse_s", 60.0),
                  ("coarse", "auto"), ("zupt_sigma_m_s", None), ("model_window", "log"), ("noise", "log"))
 
@@ -106,11 +106,12 @@ def motion_spec(args) -> MotionSpec | None:
         raise UsageError(f"{', '.join(given)}: not for a moving-base run (--gnss): its model is the grade's, its two "
                          "subsystems the ODF's of the moving-base model with their own Kalman recursions, one "
                          "exchange a GNSS fix, its length the logs'")
-    lever = numbers(args.lever_arm_m, 3, "--lever-arm-m")
+    lever = numbers(args.lever_arm_m, 3, "--lever-arm-m") if args.lever_arm_m is not None else None
+    extra = (args.lever_arm_sigma_m, args.gnss_latency_sigma_s)
     if live:
-        return MotionSpec(LogSource("", "csv"), GnssSource("", *gnss_sigmas(args)), args.grade, lever,
-                          args.gnss_latency_s, live_gnss(args))
-    return MotionSpec(log_source(args, args.imu), gnss_source(args), args.grade, lever, args.gnss_latency_s)
+        return MotionSpec(LogSource("", "csv"), GnssSource("", *gnss_sigmas(args), args.gnss_clock_offset_s), args.grade,
+                          lever, args.gnss_latency_s, live_gnss(args), *extra)
+    return MotionSpec(log_source(args, args.imu), gnss_source(args), args.grade, lever, args.gnss_latency_s, None, *extra)
 
 
 def live_gnss(args) -> MotionStreams:
@@ -128,14 +129,16 @@ def live_gnss(args) -> MotionStreams:
 
 
 def run_spec(args, decomposition: str | None = None) -> RunSpec:
+    if args.rate_hz is None:   # a static run's measurement rate; a moving-base run's longest step, as align's
+        args.rate_hz = 5.0 if getattr(args, "gnss", None) is not None else 10.0
+    dashboard = None
+    if args.dashboard is not None:
+        dashboard = DashboardSpec(args.dashboard, args.dashboard_host, args.dashboard_hold_s, args.bench_json)
     motion = motion_spec(args)
     if motion is not None:
         return RunSpec(rate_hz=args.rate_hz, mode="time-varying", check_every=parse_check(args.check),
                        ready_timeout_s=args.ready_timeout_s, step_timeout_s=args.step_timeout_s,
-                       report_path=getattr(args, "report", None), motion=motion)
-    dashboard = None
-    if args.dashboard is not None:
-        dashboard = DashboardSpec(args.dashboard, args.dashboard_host, args.dashboard_hold_s, args.bench_json)
+                       dashboard=dashboard, report_path=getattr(args, "report", None), motion=motion)
     imu = imu_spec(args)
     mode = args.mode or ("time-varying" if imu is not None else "fixed")
     if args.system and args.scenario != "paper":
@@ -308,7 +311,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                         "centralized update from the contracted prior), or never; the report's check says which")
     add_design_option(p)
     p.add_argument("--duration-s", type=float, default=600.0, help="length of the run in data time, s")
-    p.add_argument("--rate-hz", type=float, default=10.0, help="measurement rate, Hz")
+    p.add_argument("--rate-hz", type=float, default=None,
+                   help="measurement rate, Hz (default 10); with --gnss the filter's steps at most 1/rate apart on the "
+                        "IMU's stamps (default 5, as align --gnss)")
     p.add_argument("--mode", choices=["fixed", "time-varying"], default=None,
                    help="fixed: the steady-state gains of eq. 3-15, solved by each subsystem at start-up; "
                         "time-varying: each subsystem's own Kalman covariance recursion (default: fixed; "

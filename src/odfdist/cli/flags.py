@@ -23,6 +23,8 @@ FLAGS = {
     "zupt_sigma_m_s": "--zupt-sigma-m-s", "gnss": "--gnss", "sigma_pos_m": "--gnss-sigma",
     "sigma_vel_m_s": "--gnss-sigma", "gnss_rate_hz": "--gnss-rate-hz", "latency_s": "--gnss-latency-s",
     "profile": "--drive", "segments": "--drive", "gnss_topics": "--gnss-topics",
+    "gnss_clock_offset_s": "--gnss-clock-offset-s", "lever_arm_sigma_m": "--lever-arm-sigma-m",
+    "latency_sigma_s": "--gnss-latency-sigma-s", "position_tau_s": "--gnss-noise-tau-s", "outages": "--gnss-outage",
 }
 _QUOTED = re.compile(r"`([a-z][a-z0-9_]*)`")
 

@@ -17,8 +17,8 @@ def cmd_imu_sim(args) -> int:
     if args.drive is not None:
         from .aligngnss import cmd_imu_sim_drive, simulated_drive
 
-        drive, grade = simulated_drive(args)
-        return publish(args, drive) if args.publish is not None else cmd_imu_sim_drive(args, drive, grade)
+        drive, grade, receiver = simulated_drive(args)
+        return publish(args, drive) if args.publish is not None else cmd_imu_sim_drive(args, drive, grade, receiver)
     if args.publish is not None:
         return publish(args)
     if args.out is None:
@@ -155,16 +155,25 @@ def add_commands(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of the biases and the noise (>= 0)")
     p.add_argument("--sway-deg", default="0,0,0", help="roll, pitch, heading sway amplitude, deg")
     p.add_argument("--sway-period-s", default="3,4,6", help="their central periods, s")
-    p.add_argument("--lever-arm-m", default="0,0,0", help="from the sway centre to the IMU, body FRD, m")
+    p.add_argument("--lever-arm-m", default="0,0,0",
+                   help="from the sway centre to the IMU, body FRD, m; with --drive: the GNSS antenna from the IMU")
     p.add_argument("--vibration-m-s2", type=float, default=0.0, help="rms band-limited vibration per sample, m/s^2")
     p.add_argument("--vibration-band-hz", default="8,30", help="the vibration's band, Hz")
-    p.add_argument("--drive", choices=["car", "figure-eight", "straight"], default=None,
-                   help="a driven log instead (csv, body FRD rates) and its GNSS log beside it (OUT.gnss.csv)")
+    p.add_argument("--drive", choices=["car", "figure-eight", "straight", "stop-and-go"], default=None,
+                   help="a driven log instead (csv rates, body FRD or --axes) and its GNSS log beside it (OUT.gnss.csv)")
     p.add_argument("--gnss-rate-hz", type=float, default=5.0, help="with --drive: the GNSS log's rate, Hz")
     p.add_argument("--gnss-topics", default="/fix,/fix_velocity", metavar="FIX,VELOCITY",
                    help="with --drive --publish: the GNSS's topics (NavSatFix, TwistWithCovarianceStamped), ros2 "
                         "topics or zenoh:KEY")
     p.add_argument("--gnss-sigma", default="1,0.05", metavar="POS,VEL",
                    help="with --drive: the GNSS noise, 1 sigma, m and m/s")
+    p.add_argument("--gnss-noise-tau-s", type=float, default=None,
+                   help="with --drive: the GNSS position error a Gauss-Markov process of this correlation time, s "
+                        "(default: white)")
+    p.add_argument("--gnss-latency-s", type=float, default=0.0, help="with --drive: the fixes' tags late by this, s")
+    p.add_argument("--gnss-clock-offset-s", type=float, default=0.0,
+                   help="with --drive: the GNSS clock ahead of the IMU's by this, s")
+    p.add_argument("--gnss-outage", default=None, metavar="START,END[;START,END]",
+                   help="with --drive: spans without fixes, s")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_imu_sim)

@@ -3,7 +3,7 @@ step's CPU went, an IMU run's attitude (``--json`` prints the report itself)."""
 
 from __future__ import annotations
 
-from .common import fmt
+from .common import fmt, warn
 
 
 def launch_summary(report: dict) -> str:
@@ -153,7 +153,7 @@ def alignment_lines(report: dict) -> list[str]:
                  f"{a[1]:+.1f} ug; static limits: level {lim['level']:.4f}, heading {lim['heading']:.4f} deg"
                  + ("" if report["gyrocompass"] else " (this grade cannot gyrocompass)"))
     if "figures" in report:   # what the log said (align's lines), and its warnings on stderr
-        from .align import noise_line, warn
+        from .align import noise_line
 
         lines.extend(noise_line(report).splitlines())
         z = report["zupt_sigma_m_s"]
@@ -177,14 +177,14 @@ def motion_summary(report: dict) -> str:
         f"  roll    {report['roll_deg']:9.4f} deg  +- {s['roll']:.4f}",
         f"  pitch   {report['pitch_deg']:9.4f} deg  +- {s['pitch']:.4f}",
         f"  heading {report['heading_deg']:9.4f} deg  +- {s['heading']:.4f}",
-        f"  heading claimed from t = {report['heading_claimed_from_s']:.1f} s; "
-        + (f"known to 1 deg at t = {report['heading_known_1deg_s']:.1f} s" if report["heading_known_1deg_s"]
-           is not None else "never known to 1 deg"),
+        f"  heading estimated from t = {report['heading_estimated_from_s']:.1f} s; "
+        + (f"known to 1 deg from t = {report['heading_known_1deg_s']:.1f} s (consistent)" if report["heading_known_1deg_s"]
+           is not None else "not known to 1 deg at the end"),
         f"  Kalman filter (same logs, in process): roll {k['roll_deg']:.4f} +- {ks['roll']:.4f}, pitch "
         f"{k['pitch_deg']:.4f} +- {ks['pitch']:.4f}, heading {k['heading_deg']:.4f} +- {ks['heading']:.4f} deg",
-        f"the subsystems' contracted gains vs the ODF in process on the same logs ({report['steps']} epochs): "
-        f"largest difference {fmt(report['gain_max_rel_diff'], '.3g')} of the gain's size; attitude and 1 sigma "
-        f"histories {fmt(report['history_max_rel_diff'], '.3g')}",
+        f"the subsystems' contracted gains vs the expanded system's one recursion in process ({report['steps']} "
+        f"epochs): largest difference {fmt(report['gain_max_rel_diff'], '.3g')} of the gain's size; attitude and 1 "
+        f"sigma histories {fmt(report['history_max_rel_diff'], '.3g')}",
         f"time: {t['distributed_s']:.2f} s distributed, {t['odf_in_process_s']:.2f} s the ODF in process, "
         f"{t['kalman_in_process_s']:.2f} s the Kalman filter in process (speedup "
         f"{t['speedup_vs_odf_in_process']:.2f}x); an epoch's round trip median {rt['median']:.3f} ms, p99 "
@@ -200,7 +200,7 @@ def motion_summary(report: dict) -> str:
             f"live: {st['aligned_s']:.1f} s of the streams aligned in {t['distributed_s']:.1f} s ({st['ended']}); "
             f"the ODF in process on the recorded spools {t['odf_in_process_s']:.2f} s, the Kalman filter "
             f"{t['kalman_in_process_s']:.2f} s; an epoch's round trip median {rt['median']:.3f} ms",
-            f"  IMU: {st['imu']} (interval {st['sample_interval_s'] * 1e3:.3f} ms)",
+            f"  IMU: {st['imu']} (on its own stamps)",
             f"  GNSS: {st['gnss']}" + (f", {st['late_fixes']} late (left out)" if st["late_fixes"] else ""),
             f"  spools: {', '.join(st['spools'])} (align STREAM.csv --gnss STREAM.gnss.csv aligns them again)"]
     if "truth_error_deg" in report:
@@ -216,4 +216,5 @@ def motion_summary(report: dict) -> str:
                      f"{fmt(cpu, '.3f')} ms CPU an epoch (median)")
     where = f"logs and report kept in {report['log_dir']}" if report.get("log_dir") else \
         "logs removed (a temporary folder; --log-dir DIR keeps them)"
+    warn(report.get("warnings", []))
     return "\n".join(lines + [where])

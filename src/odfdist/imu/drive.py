@@ -24,7 +24,7 @@ trajectory).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -68,8 +68,16 @@ def _straight() -> tuple[Segment, ...]:
     return (Segment(10.0), Segment(7.5, 2.0), Segment(300.0))
 
 
+def _stop_and_go() -> tuple[Segment, ...]:
+    """Five minutes of traffic on one straight road: away, a stop, away again, a crawl, with no turn
+    at all (heading shows only while the speed changes; the stops show the gyros' biases)."""
+    stint = (Segment(5.0, 2.0), Segment(15.0), Segment(5.0, -2.0), Segment(12.0))
+    return (Segment(10.0),) + stint * 3 + (Segment(4.0, 0.5), Segment(40.0), Segment(4.0, -0.5), Segment(15.0),
+                                           Segment(6.0, 2.0), Segment(60.0), Segment(6.0, -2.0), Segment(20.0))
+
+
 GNSS_SUFFIX = ".gnss.csv"   # imu-sim --drive writes the GNSS log beside the IMU log
-PROFILES = {"car": _car, "figure-eight": _figure_eight, "straight": _straight}
+PROFILES = {"car": _car, "figure-eight": _figure_eight, "straight": _straight, "stop-and-go": _stop_and_go}
 
 
 def profile(name: str) -> tuple[Segment, ...]:
@@ -144,52 +152,107 @@ def drive_truth(segments, rate_hz: float, lat_deg: float, lon_deg: float = 0.0, 
 
 
 @dataclass(frozen=True)
+class Receiver:
+    """What a real GNSS receiver does beyond white noise: lever_arm_m (3,) its antenna from the IMU,
+    body FRD, m (the fixes are the antenna's); latency_s: its tags late by this against the fix's
+    epoch, s; clock_offset_s: its clock ahead of the IMU's by this, s (both only move the tags);
+    outages: spans (start_s, end_s) without fixes; position_tau_s: its position error a first-order
+    Gauss-Markov process of this correlation time (the sigma stated), s (None: white)."""
+
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    latency_s: float = 0.0
+    clock_offset_s: float = 0.0
+    outages: tuple[tuple[float, float], ...] = ()
+    position_tau_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.lever_arm_m) != 3:
+            raise InputError(f"`lever_arm_m`: {len(self.lever_arm_m)} number(s) given, three needed (X,Y,Z, m)")
+        for v in self.lever_arm_m:
+            check_number(v, "`lever_arm_m`")
+        check_number(self.latency_s, "`latency_s`")
+        check_number(self.clock_offset_s, "`gnss_clock_offset_s`")
+        for span in self.outages:
+            if len(span) != 2 or not span[0] < span[1]:
+                given = ",".join(f"{float(v):g}" for v in span)
+                raise InputError(f"`outages`: {given} is not a span START,END with START < END (s)")
+        if self.position_tau_s is not None:
+            check_number(self.position_tau_s, "`position_tau_s`", minimum=0, strict=True)
+
+
+@dataclass(frozen=True)
 class SimulatedDrive:
-    """An IMU log (rates, body FRD), its GNSS log and the truth; the biases drawn, SI (3,)."""
+    """An IMU log (rates, body FRD), its GNSS log and the truth; the turn-on biases drawn, SI (3,),
+    and the scale factor errors, dimensionless (3,)."""
 
     imu: ImuLog
     gnss: GnssLog
     truth: DriveTruth
     gyro_bias_rad_s: np.ndarray
     accel_bias_m_s2: np.ndarray
+    gyro_scale: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_scale: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 def simulate_drive(truth: DriveTruth, grade: Grade, seed: int, gnss_rate_hz: float = 5.0,
-                   sigma_pos_m: float = 1.0, sigma_vel_m_s: float = 0.05) -> SimulatedDrive:
-    """The grade's errors on the ideal readings (a turn-on bias, white noise of its densities, as
-    :func:`.simulate.simulate_stationary`) and a GNSS log at ``gnss_rate_hz`` (Hz, a whole divisor of
-    the IMU's rate) with white noise of ``sigma_pos_m`` (m, per axis) and ``sigma_vel_m_s`` (m/s)."""
+                   sigma_pos_m: float = 1.0, sigma_vel_m_s: float = 0.05,
+                   receiver: Receiver = Receiver()) -> SimulatedDrive:
+    """The grade's errors on the ideal readings (a turn-on bias and its in-run random walk, a scale
+    factor error per axis, white noise of its densities) and a GNSS log at ``gnss_rate_hz`` (Hz, a
+    whole divisor of the IMU's rate) with noise of ``sigma_pos_m`` (m, per axis) and
+    ``sigma_vel_m_s`` (m/s), of the antenna, tagged and interrupted as ``receiver`` says."""
     check_int(seed, "`seed`", minimum=0)
     check_number(sigma_pos_m, "`sigma_pos_m`", minimum=0)
     check_number(sigma_vel_m_s, "`sigma_vel_m_s`", minimum=0)
     n = len(truth.time_s)
     dt = float(truth.time_s[1] - truth.time_s[0])
+    check_number(gnss_rate_hz, "`gnss_rate_hz`", minimum=0, strict=True)
     every = int(round(1.0 / (gnss_rate_hz * dt)))
     if every < 1 or abs(every * gnss_rate_hz * dt - 1.0) > 1e-9:
         raise InputError(f"`gnss_rate_hz`: {gnss_rate_hz} must divide the IMU's rate {1.0 / dt:g} Hz")
     rng = np.random.default_rng(seed)
     gyro_bias = _bias(rng, grade.gyro_bias_rad_s, grade.gyro_bias_tau_s, n, dt)
     accel_bias = _bias(rng, grade.accel_bias_m_s2, grade.accel_bias_tau_s, n, dt)
-    gyro = truth.gyro_rad_s + gyro_bias + rng.standard_normal((n, 3)) * grade.arw_rad_rt_s / np.sqrt(dt)
-    accel = truth.accel_m_s2 + accel_bias + rng.standard_normal((n, 3)) * grade.vrw_m_s_rt_s / np.sqrt(dt)
+    # the in-run walk of each bias, and a scale factor error per axis
+    gyro_bias = gyro_bias + np.cumsum(rng.standard_normal((n, 3)), axis=0) * grade.gyro_bias_walk_rad_s_rt_s * np.sqrt(dt)
+    accel_bias = accel_bias + np.cumsum(rng.standard_normal((n, 3)), axis=0) * grade.accel_bias_walk_m_s2_rt_s * np.sqrt(dt)
+    gyro_scale = rng.standard_normal(3) * grade.gyro_scale
+    accel_scale = rng.standard_normal(3) * grade.accel_scale
+    gyro = (1.0 + gyro_scale) * truth.gyro_rad_s + gyro_bias + rng.standard_normal((n, 3)) * grade.arw_rad_rt_s / np.sqrt(dt)
+    accel = (1.0 + accel_scale) * truth.accel_m_s2 + accel_bias + rng.standard_normal((n, 3)) * grade.vrw_m_s_rt_s / np.sqrt(dt)
     end = truth.euler_deg[-1]
     imu = ImuLog(truth.time_s.copy(), gyro, accel, "rate", "simulated drive", "csv",
                  Truth(float(end[0]), float(end[1]), float(end[2]), float(truth.lat_deg[0]),
                        float(truth.lon_deg[0]), float(truth.height_m[0])))
     idx = np.arange(0, n, every)
+    t_fix = truth.time_s[idx]
+    keep = np.ones(len(idx), dtype=bool)
+    for start, end in receiver.outages:
+        keep &= ~((t_fix >= start) & (t_fix <= end))
     m_h, n_h = principal_radii_m(truth.lat_deg[idx], truth.height_m[idx])
     pos_noise = rng.standard_normal((len(idx), 3)) * sigma_pos_m
-    gnss = GnssLog("simulated drive", truth.time_s[idx].copy(),
-                   truth.lat_deg[idx] + np.degrees(pos_noise[:, 0] / m_h),
-                   truth.lon_deg[idx] + np.degrees(pos_noise[:, 1] / (n_h * np.cos(np.radians(truth.lat_deg[idx])))),
-                   truth.height_m[idx] - pos_noise[:, 2],
-                   truth.vel_ned_m_s[idx] + rng.standard_normal((len(idx), 3)) * sigma_vel_m_s,
+    if receiver.position_tau_s is not None:   # a Gauss-Markov error of the stated sigma, fix to fix
+        a = np.exp(-np.diff(t_fix, prepend=t_fix[0]) / receiver.position_tau_s)
+        for k in range(1, len(idx)):
+            pos_noise[k] = a[k] * pos_noise[k - 1] + np.sqrt(1.0 - a[k] ** 2) * pos_noise[k]
+    C = Rotation.from_euler("ZYX", np.radians(truth.euler_deg[idx][:, ::-1]))
+    lever = np.asarray(receiver.lever_arm_m, dtype=float)
+    arm_n = C.apply(lever)                                    # the antenna from the IMU, NED, m
+    arm_v = C.apply(np.cross(truth.gyro_rad_s[idx], lever))  # its velocity about the IMU (the body's turn)
+    offset = pos_noise + arm_n
+    gnss = GnssLog("simulated drive", t_fix + receiver.latency_s + receiver.clock_offset_s,
+                   truth.lat_deg[idx] + np.degrees(offset[:, 0] / m_h),
+                   truth.lon_deg[idx] + np.degrees(offset[:, 1] / (n_h * np.cos(np.radians(truth.lat_deg[idx])))),
+                   truth.height_m[idx] - offset[:, 2],
+                   truth.vel_ned_m_s[idx] + arm_v + rng.standard_normal((len(idx), 3)) * sigma_vel_m_s,
                    np.full(len(idx), float(sigma_pos_m)), np.full(len(idx), float(sigma_vel_m_s)), "the simulation's")
-    return SimulatedDrive(imu, gnss, truth, gyro_bias[0], accel_bias[0])
+    gnss = GnssLog.from_table(gnss.source, gnss.table()[keep], gnss.sigma_source)
+    return SimulatedDrive(imu, gnss, truth, gyro_bias[0], accel_bias[0], gyro_scale, accel_scale)
 
 
-def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_name: str, fmt: str = "csv"):
-    """Write the drive's IMU csv at ``out`` (body FRD rates) and its GNSS csv at ``<out>.gnss.csv``, or
+def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_name: str, fmt: str = "csv",
+                axes: str = "frd", receiver: Receiver = Receiver()):
+    """Write the drive's IMU csv at ``out`` (rates, in body ``axes``) and its GNSS csv at ``<out>.gnss.csv``, or
     (``fmt`` rosbag) one bag at ``out`` (.bag, .mcap, .db3) with the IMU on /imu/data (FLU), the
     fixes on /fix and the velocity on /fix_velocity; its truth (the attitude at the last sample, the
     start's place, the trajectory's name) at ``<out>.truth.json``; returns the two logs' paths."""
@@ -213,9 +276,11 @@ def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_nam
             writer, store, drive.gnss, WRITE_EPOCH_NS, ros1))
         gnss_path = out
     elif fmt == "csv":
+        from .samples import from_frd
+
         header = "time (s),gyro_x (rad/s),gyro_y (rad/s),gyro_z (rad/s),accel_x (m/s^2),accel_y (m/s^2),accel_z (m/s^2)"
-        np.savetxt(out, np.column_stack([imu.time_s, imu.gyro, imu.accel]), delimiter=",", header=header, comments="",
-                   fmt="%.17g")
+        np.savetxt(out, np.column_stack([imu.time_s, from_frd(imu.gyro, axes), from_frd(imu.accel, axes)]), delimiter=",",
+                   header=header, comments="", fmt="%.17g")
         gnss_path = write_gnss_csv(drive.gnss, Path(str(out) + GNSS_SUFFIX))
     else:
         raise InputError(f"`fmt`: {fmt!r}: a drive is written as csv or rosbag")
@@ -223,7 +288,11 @@ def write_drive(drive: SimulatedDrive, out, grade: Grade, seed: int, profile_nam
     truth = {"roll_deg": t.roll_deg, "pitch_deg": t.pitch_deg, "heading_deg": t.heading_deg, "lat_deg": t.lat_deg,
              "lon_deg": t.lon_deg, "height_m": t.height_m, "grade": grade.name, "seed": seed, "profile": profile_name,
              "gyro_bias_deg_h": (drive.gyro_bias_rad_s / DEG * 3600).tolist(),
-             "accel_bias_ug": (drive.accel_bias_m_s2 / UG).tolist()}
+             "accel_bias_ug": (drive.accel_bias_m_s2 / UG).tolist(), "gyro_scale_ppm": (drive.gyro_scale * 1e6).tolist(),
+             "accel_scale_ppm": (drive.accel_scale * 1e6).tolist(), "axes": axes,
+             "receiver": {"lever_arm_m": list(receiver.lever_arm_m), "latency_s": receiver.latency_s,
+                          "clock_offset_s": receiver.clock_offset_s, "outages": [list(o) for o in receiver.outages],
+                          "position_tau_s": receiver.position_tau_s}}
     Path(str(out) + TRUTH_SUFFIX).write_text(json.dumps(truth, indent=2))
     return out, gnss_path
 

@@ -6,11 +6,14 @@ vel_n (m/s), vel_e (m/s), vel_d (m/s)`` and optionally ``sigma_pos (m)`` and ``s
 (``sigma_pos_m``, ``sigma_vel_m_s``) or DEFAULT_SIGMA_POS_M and DEFAULT_SIGMA_VEL_M_S.
 
 What a receiver's log gets wrong is refused in one line naming the row, its time and the value:
-a row without a fix (a position or velocity not a number), stamps out of order or repeated, a
-gap longer than GAP_FACTOR intervals, and a position that moves other than its velocity says
-(over one interval: a jump; over spans of CONSISTENCY_SPAN_S: a velocity that is not the
-position's derivative), in metres north, east, down by the meridian and prime-vertical radii of
-WGS-84, beyond CONSISTENCY_SIGMAS of what the two sigmas allow (:func:`check_consistency`).
+a row without a fix (a position or velocity not a number), stamps out of order or repeated, and
+a position that moves other than its velocity says (over one interval: a jump; over spans of
+CONSISTENCY_SPAN_S: a velocity that is not the position's derivative), in metres north, east,
+down by the meridian and prime-vertical radii of WGS-84, beyond CONSISTENCY_SIGMAS of what the
+two sigmas allow (:func:`check_consistency`; the spans that hold an outage, an interval longer
+than GAP_FACTOR of the median one, are not compared: across it the velocity's trapezoid says
+nothing).  An outage itself is what a receiver under a bridge does: :func:`outages` names them
+and the alignment predicts across.
 
 What ``align --gnss`` and ``launch --gnss`` read (a live receiver's fixes become a GnssLog too:
 runtime/transport/gnssstream.py).
@@ -139,20 +142,24 @@ def read_gnss_csv(path: str | Path, sigma_pos_m: float | None = None, sigma_vel_
     return log
 
 
+def outages(time_s: np.ndarray) -> list[tuple[float, float]]:
+    """The spans (start_s, end_s) between fixes longer than GAP_FACTOR times the median interval."""
+    dt = np.diff(time_s)
+    if not len(dt):
+        return []
+    limit = GAP_FACTOR * float(np.median(dt))
+    return [(float(time_s[i]), float(time_s[i + 1])) for i in np.flatnonzero(dt > limit)]
+
+
 def check_fix_times(source: str, t: np.ndarray, lat_deg: np.ndarray | None, where) -> None:
-    """Stamps increasing, no gap of GAP_FACTOR intervals, latitudes (None: none, a velocity topic's
-    stamps) inside the poles; ``where(r)`` names fix r in the error (a csv's row, a bag's message)."""
+    """Stamps increasing, latitudes (None: none, a velocity topic's stamps) inside the poles;
+    ``where(r)`` names fix r in the error (a csv's row, a bag's message)."""
     dt = np.diff(t)
     back = np.flatnonzero(dt <= 0)
     if back.size:
         r = int(back[0]) + 1
         raise InputError(f"{source}: {where(r)}: time {t[r]:g} s after {t[r - 1]:g} s (stamps out of order "
                          "or repeated)")
-    median = float(np.median(dt))
-    gaps = np.flatnonzero(dt > GAP_FACTOR * median)
-    if gaps.size:
-        r = int(gaps[0])
-        raise InputError(f"{source}: a gap of {dt[r]:g} s from {t[r]:g} s (the fixes come every {median:g} s)")
     bad_lat = np.flatnonzero(np.abs(lat_deg) >= 90.0) if lat_deg is not None else ()
     if len(bad_lat):
         r = int(bad_lat[0])
@@ -189,9 +196,14 @@ def check_consistency(log: GnssLog) -> None:
     slack_to = running(0.5 * np.abs(v[1:] - v[:-1]) * dt[:, None])
     vel_var_to = running(0.25 * (log.sigma_vel_m_s[1:] ** 2 + log.sigma_vel_m_s[:-1] ** 2) * dt ** 2)
     stride_span = max(1, int(round(CONSISTENCY_SPAN_S / float(np.median(dt)))))
+    gaps_to = running((dt > GAP_FACTOR * float(np.median(dt))).astype(float))
     for stride in sorted({1, min(stride_span, len(dt))}):
         i = np.arange(len(log.time_s) - stride)
         j = i + stride
+        whole = gaps_to[j] == gaps_to[i]                      # the spans without an outage in them
+        i, j = i[whole], j[whole]
+        if not len(i):
+            continue
         moved, said = moved_to[j] - moved_to[i], said_to[j] - said_to[i]
         sigma = np.sqrt(log.sigma_pos_m[i] ** 2 + log.sigma_pos_m[j] ** 2 + vel_var_to[j] - vel_var_to[i])
         off = np.abs(moved - said) - (CONSISTENCY_SIGMAS * sigma[:, None] + slack_to[j] - slack_to[i])

@@ -18,6 +18,8 @@ What the messages mean here (REP-103, sensor_msgs/NavSatFix's own comments):
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -180,17 +182,27 @@ class GnssSource:
     """Where a GNSS log comes from and how it is read (the analog of :class:`~.log.LogSource`):
     ``path`` a csv (:func:`~.gnss.read_gnss_csv`) or a ROS bag (this module), a bag's
     ``fix_topic`` and ``velocity_topic`` (None: its only ones), the receiver's 1 sigma where the
-    log carries none (``sigma_pos_m``, m; ``sigma_vel_m_s``, m/s; None: the stated defaults)."""
+    log carries none (``sigma_pos_m``, m; ``sigma_vel_m_s``, m/s; None: the stated defaults), and
+    ``clock_offset_s``: how far the GNSS clock is ahead of the IMU's, s, taken off every fix's time
+    (a receiver's GPS time against an IMU's UTC: the leap seconds)."""
 
     path: str
     fix_topic: str | None = None
     velocity_topic: str | None = None
     sigma_pos_m: float | None = None
     sigma_vel_m_s: float | None = None
+    clock_offset_s: float = 0.0
 
     def read(self, epoch_ns: int | None) -> GnssLog:
-        """The log read and checked; epoch_ns: the IMU log's time 0 (a bag's stamps need it)."""
+        """The log read and checked, on the IMU's clock; epoch_ns: the IMU log's time 0 (a bag's stamps
+        need it)."""
+        from dataclasses import replace
+
         if is_bag(Path(self.path)):
-            return read_gnss_rosbag(self.path, epoch_ns, self.fix_topic, self.velocity_topic, self.sigma_pos_m,
-                                    self.sigma_vel_m_s)
-        return read_gnss_csv(self.path, self.sigma_pos_m, self.sigma_vel_m_s)
+            log = read_gnss_rosbag(self.path, epoch_ns, self.fix_topic, self.velocity_topic, self.sigma_pos_m,
+                                   self.sigma_vel_m_s)
+        else:
+            log = read_gnss_csv(self.path, self.sigma_pos_m, self.sigma_vel_m_s)
+        if not math.isfinite(self.clock_offset_s):
+            raise InputError(f"`gnss_clock_offset_s`: {self.clock_offset_s!r} must be a finite number of seconds")
+        return replace(log, time_s=log.time_s - self.clock_offset_s) if self.clock_offset_s else log

@@ -19,8 +19,9 @@ an alignment's 1 sigma needs one (the level's is the accelerometer bias over g).
 writes and reads two keys of its own beside Kalibr's, ``gyro_bias_deg_h`` and
 ``accel_bias_ug`` (Kalibr and its readers take only their own keys); a file without them takes
 the turn-on biases of the preset grade nearest in angle random walk and says so in the grade's
-name.  The random walks do not enter the alignment's model (a random constant per bias): over
-the T seconds of an alignment they move a bias by K rt(T), small beside a turn-on bias.
+name.  The random walks enter the alignment in motion (the bias states' noise); at rest, over
+the T seconds of an alignment they move a bias by K rt(T), small beside a turn-on bias, and the
+model holds each bias a random constant.
 
 The file is a flat YAML mapping of scalars; this module reads that much YAML (comments, quoted
 strings) and refuses anything else naming the line, so the runtime needs no YAML library.
@@ -136,7 +137,9 @@ def grade_from_kalibr(noise: KalibrNoise, source: str) -> Grade:
         gyro_bias = nearest.gyro_bias_deg_h if gyro_bias is None else gyro_bias
         accel_bias = nearest.accel_bias_ug if accel_bias is None else accel_bias
         name = f"{name} (Kalibr; turn-on biases of the {nearest.name} grade)"
-    return Grade(name, gyro_bias, arw, accel_bias, vrw)
+    return Grade(name, gyro_bias, arw, accel_bias, vrw,
+                 gyro_bias_rw_deg_h_rt_h=noise.gyroscope_random_walk / DEG * 3600.0 * 60.0,
+                 accel_bias_rw_ug_rt_s=noise.accelerometer_random_walk / UG)
 
 
 def measured_kalibr(noise, dt_s: float, topic: str | None, grade: Grade) -> tuple[KalibrNoise, dict[str, str]]:

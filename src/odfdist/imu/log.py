@@ -80,12 +80,13 @@ MAX_SAMPLE_INTERVAL_S = 0.5   # no strapdown IMU samples slower than 2 Hz: a lon
 
 # ---------------------------------------------------------------- reading
 def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None, axes: str | None = None,
-             topic: str | None = None, growing: bool = False) -> ImuLog:
+             topic: str | None = None, growing: bool = False, even: bool = True) -> ImuLog:
     """Read and check one IMU log; ``sensor_type`` None: the format's own (csv: rate); ``axes``: the
     body axes of a csv log (frd, flu, rfu; None: frd) or of a bag's messages (None: from their
     frame_id), turned into FRD here; ``topic``: a bag's Imu topic (None: its only one); ``growing``:
     a csv still being written (a live stream's spool): only its whole lines are read, the last one
-    being half written."""
+    being half written; ``even`` False: the stamps may jitter and drift (an alignment in motion
+    integrates each interval as it is: :func:`check_log`)."""
     if axes is not None and axes not in AXES:
         raise InputError(f"`axes`: {axes!r} is not one of {list(AXES)}")
     if fmt not in FORMATS:
@@ -105,7 +106,7 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
         from .rosbag import read_rosbag
 
         log = _with_sidecar_truth(read_rosbag(p, topic, axes), p)
-        check_log(log)
+        check_log(log, even)
         return log
     if fmt == "gnss-ins-sim":
         log = _read_gnss_ins_sim(p, sensor_type)
@@ -121,7 +122,7 @@ def read_log(path: str | Path, fmt: str = "auto", sensor_type: str | None = None
         log = replace(log, gyro=to_frd(log.gyro, axes), accel=to_frd(log.accel, axes), axes=axes)
     if fmt != "gnss-ins-sim":
         log = _with_sidecar_truth(log, p)
-    check_log(log)
+    check_log(log, even)
     return log
 
 
@@ -341,7 +342,7 @@ def _read_psins(path: Path, sensor_type: str | None) -> ImuLog:
                   source, "psins", axes="rfu")
 
 
-def crop_log(log: ImuLog, start_s: float | None = None, end_s: float | None = None) -> ImuLog:
+def crop_log(log: ImuLog, start_s: float | None = None, end_s: float | None = None, even: bool = True) -> ImuLog:
     """The samples with start_s <= time <= end_s (the log's own time, s); None: that end of the log."""
     from dataclasses import replace
 
@@ -354,7 +355,7 @@ def crop_log(log: ImuLog, start_s: float | None = None, end_s: float | None = No
         raise InputError(f"`start_s`, `end_s`: {lo:g} to {hi:g} s keeps {int(keep.sum())} samples of a log from "
                          f"{log.time_s[0]:.6g} to {log.time_s[-1]:.6g} s")
     out = replace(log, time_s=log.time_s[keep], gyro=log.gyro[keep], accel=log.accel[keep])
-    check_log(out)
+    check_log(out, even)
     return out
 
 
@@ -369,8 +370,10 @@ def _check_finite(source: str, table: np.ndarray, header, first_row: int = 2) ->
                          "(every value must be finite)")
 
 
-def check_log(log: ImuLog) -> None:
-    """Time increasing and evenly sampled; specific force near gravity (the unit and the type right)."""
+def check_log(log: ImuLog, even: bool = True) -> None:
+    """Time increasing and (``even``) evenly sampled; specific force near gravity (the unit and the
+    type right).  Not ``even``: intervals of any length but the unit's (a median beyond
+    MAX_SAMPLE_INTERVAL_S); the gaps are the alignment's to name (imu.motion.checks)."""
     src = log.source
     t = log.time_s
     if len(t) < 3:
@@ -384,7 +387,7 @@ def check_log(log: ImuLog) -> None:
     if median > MAX_SAMPLE_INTERVAL_S:
         raise InputError(f"{src}: time: the sample interval is {median:.6g} s ({1 / median:.3g} Hz), too long for "
                          "a strapdown IMU: is time in ms? say so in the header: time (ms)")
-    off = np.flatnonzero(np.abs(dt - median) > SAMPLING_TOLERANCE * median)
+    off = np.flatnonzero(np.abs(dt - median) > SAMPLING_TOLERANCE * median) if even else ()
     if len(off):
         i = int(off[0])
         kind = "a gap" if dt[i] > median else "uneven sampling"
@@ -429,7 +432,8 @@ class LogSource:
         """Whether the user cut the log (then a motion inside the cut is refused, not skipped)."""
         return self.start_s is not None or self.end_s is not None
 
-    def read(self, growing: bool = False) -> ImuLog:
-        """The log read, checked and cropped; ``growing``: a live stream's spool (read_log)."""
-        return crop_log(read_log(self.path, self.fmt, self.sensor_type, self.axes, self.topic, growing),
-                        self.start_s, self.end_s)
+    def read(self, growing: bool = False, even: bool = True) -> ImuLog:
+        """The log read, checked and cropped; ``growing``: a live stream's spool, ``even`` False: its
+        stamps may jitter and drift (read_log)."""
+        return crop_log(read_log(self.path, self.fmt, self.sensor_type, self.axes, self.topic, growing, even),
+                        self.start_s, self.end_s, even)

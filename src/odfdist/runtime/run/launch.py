@@ -183,7 +183,7 @@ def check_motion_plan(spec: LaunchSpec) -> dict[int, set[int]]:
     """A moving-base run: both logs read and the coarse alignment in motion found here first, so
     that a run that cannot work fails with one line before any process starts; its subsystems
     exchange nothing with each other (their gains meet in the coordinator), so no neighbours."""
-    from ...imu.aided import coarse_of
+    from ...imu.motion.driver import coarse_of
 
     run = spec.run
     if run.motion.live is None:   # a live run's logs are still to come

@@ -161,35 +161,43 @@ class MotionStreams:
 class MotionSpec:
     """A moving-base alignment over the runtime (``launch --imu IMU --gnss GNSS``): the IMU log
     (imu.log.LogSource), the GNSS log (imu.gnssbag.GnssSource), the grade (a preset's name, a TOML
-    or Kalibr file: imu.gradesource.load_grade), the GNSS antenna's lever arm (body FRD, m) and its
-    latency (s); the filter's rate is the RunSpec's rate_hz.  The ODF's gain is the subsystems'.
+    or Kalibr file: imu.gradesource.load_grade), the GNSS antenna's lever arm (body FRD, m; None: not
+    known) and its 1 sigma (m; None: the default), its latency (s) and its 1 sigma (s); the filter's
+    rate is the RunSpec's rate_hz.  The ODF's gain is the subsystems'.
     live: the streams of a live run, whose logs (``imu``, ``gnss``) are then the spools its
     coordinator records them into (launch names them)."""
 
     imu: Any           # imu.log.LogSource
     gnss: Any          # imu.gnssbag.GnssSource
     grade: str
-    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lever_arm_m: tuple[float, float, float] | None = None
     latency_s: float = 0.0
     live: MotionStreams | None = None
+    lever_arm_sigma_m: float | None = None
+    latency_sigma_s: float | None = None
 
     def options(self, rate_hz: float):
-        """The alignment's imu.aided.AidedOptions (the ODF's)."""
-        from ...imu.aided import AidedOptions
+        """The alignment's imu.motion.options.AidedOptions (the ODF's)."""
         from ...imu.gradesource import load_grade
+        from ...imu.motion.options import LATENCY_SIGMA_S, AidedOptions
 
-        return AidedOptions(load_grade(self.grade), rate_hz, tuple(self.lever_arm_m), self.latency_s, "odf")
+        lever = tuple(self.lever_arm_m) if self.lever_arm_m is not None else None
+        return AidedOptions(load_grade(self.grade), rate_hz, lever, self.latency_s, "odf", self.lever_arm_sigma_m,
+                            LATENCY_SIGMA_S if self.latency_sigma_s is None else self.latency_sigma_s)
 
     def read(self, rate_hz: float):
-        """(imu.samples.ImuLog, imu.gnss.GnssLog, imu.aided.AidedOptions): both logs read and checked."""
+        """(imu.samples.ImuLog, imu.gnss.GnssLog, imu.motion.options.AidedOptions): both logs read and
+        checked (the IMU on its own stamps, jitter and all)."""
         options = self.options(rate_hz)
-        imu = self.imu.read()
+        imu = self.imu.read(even=False)
         return imu, self.gnss.read(imu.epoch_ns), options
 
     def to_dict(self) -> dict:
         return {"imu": {k: v for k, v in asdict(self.imu).items() if v is not None},
                 "gnss": {k: v for k, v in asdict(self.gnss).items() if v is not None},
-                "grade": self.grade, "lever_arm_m": list(self.lever_arm_m), "latency_s": self.latency_s,
+                "grade": self.grade, "latency_s": self.latency_s,
+                **({"lever_arm_m": list(self.lever_arm_m)} if self.lever_arm_m is not None else {}),
+                **{k: getattr(self, k) for k in ("lever_arm_sigma_m", "latency_sigma_s") if getattr(self, k) is not None},
                 **({"live": asdict(self.live)} if self.live is not None else {})}
 
     @classmethod
@@ -205,8 +213,8 @@ class MotionSpec:
             logs = LogSource(**data["imu"]), GnssSource(**data["gnss"])
         except TypeError as exc:
             raise InputError(f"{source}: {exc}") from None
-        lever = data.get("lever_arm_m", (0.0, 0.0, 0.0))
-        if not isinstance(lever, (list, tuple)) or len(lever) != 3:
+        lever = data.get("lever_arm_m")
+        if lever is not None and (not isinstance(lever, (list, tuple)) or len(lever) != 3):
             raise InputError(f"{source}: lever_arm_m {lever!r} is not three numbers (m)")
         live = data.get("live")
         if live is not None:
@@ -214,7 +222,8 @@ class MotionSpec:
                 live = MotionStreams(**live)
             except TypeError as exc:
                 raise InputError(f"{source}: live: {exc}") from None
-        return cls(*logs, str(data["grade"]), tuple(lever), data.get("latency_s", 0.0), live)
+        return cls(*logs, str(data["grade"]), tuple(lever) if lever is not None else None, data.get("latency_s", 0.0),
+                   live, data.get("lever_arm_sigma_m"), data.get("latency_sigma_s"))
 
     def with_spools(self, folder: str) -> "MotionSpec":
         """A live run's spec with its logs the spools in ``folder`` (stream.csv, stream.gnss.csv)."""
@@ -315,8 +324,8 @@ class RunSpec:
         """A moving-base run's options: its own, and none of the others'."""
         if self.imu is not None:
             raise InputError("imu: a moving-base run's IMU log is its motion's (motion.imu), not an ImuSpec")
-        for given, option in ((self.system, "--system"), (self.dashboard, "--dashboard"),
-                              (self.attitude_out, "--publish-attitude"), (self.state_dir, "--restart's state")):
+        for given, option in ((self.system, "--system"), (self.attitude_out, "--publish-attitude"),
+                              (self.state_dir, "--restart's state")):
             if given is not None:
                 raise InputError(f"{option}: not for a moving-base run (--gnss)")
         if self.check_every != 1:
@@ -328,7 +337,7 @@ class RunSpec:
         check_number(self.rate_hz, "--rate-hz", minimum=0, strict=True)
         check_number(self.step_timeout_s, "--step-timeout-s", minimum=0, strict=True)
         check_number(self.ready_timeout_s, "--ready-timeout-s", minimum=0, strict=True)
-        check_number(self.motion.latency_s, "--gnss-latency-s", minimum=0)
+        self.motion.options(self.rate_hz)      # the lever arm, latency and grade checked as align --gnss checks them
 
     def attitude_stream(self):
         """Where the attitude goes (odfdist.ros2.StreamName), or None."""
@@ -387,7 +396,7 @@ class RunSpec:
     def subsystem_states(self) -> tuple[tuple[str, ...], ...]:
         """The state names of each subsystem of the run's decomposition."""
         if self.motion is not None:
-            from ...imu.aidedodf import SUBSYSTEMS
+            from ...imu.motion.gains import SUBSYSTEMS
 
             return SUBSYSTEMS
         return self.problem().decomposition_states(self.decomposition)

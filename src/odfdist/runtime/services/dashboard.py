@@ -10,6 +10,9 @@
 
 The coordinator's main loop records into :class:`DashboardState` (a lock, a few appends per
 step); the HTTP server runs in its own threads and only reads.  No Zenoh call is made there.
+A moving-base run's coordinator serves its own state and page through the same server
+(:mod:`.motiondashboard`, ``static/motion.html``): a state names its page (``PAGE``) and its
+snapshots carry the cursor an event stream goes on from (``cursor``, else ``count``).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ def finite(values) -> list:
 class DashboardState:
     """What the page shows; every method takes the lock briefly."""
 
+    PAGE = "dashboard.html"   # the page served at / (static/)
     active = True   # the coordinator tracks the exact error covariance for the 1-sigma bands
 
     def __init__(self, *, run_id: str, mode: str, steps: int, rate_hz: float, state_names, measurement_names,
@@ -116,8 +120,10 @@ def find_bench(explicit: str | None) -> Path | None:
     return Path(explicit) if explicit else None
 
 
-def make_handler(state: DashboardState, stop: threading.Event):
-    page = resources.files("odfdist.runtime.services").joinpath("static/dashboard.html").read_bytes()
+def make_handler(state, stop: threading.Event):
+    """The HTTP handler of ``state`` (a DashboardState, or motiondashboard.MotionDashboardState: its
+    PAGE, its snapshot from a cursor, its benchmark), its event streams ending at ``stop``."""
+    page = resources.files("odfdist.runtime.services").joinpath(f"static/{state.PAGE}").read_bytes()
 
     class Handler(BaseHTTPRequestHandler):
         def log_message(self, fmt, *args):  # keep the service log for the run
@@ -150,11 +156,11 @@ def make_handler(state: DashboardState, stop: threading.Event):
                 self.send_header("Content-Type", "text/event-stream")
                 self.send_header("Cache-Control", "no-store")
                 self.end_headers()
-                since = 0
+                since = None   # the state's cursor: where the last event ended (None: from the start)
                 try:
                     while not stop.is_set():
-                        snap = state.snapshot(since)
-                        since = snap["count"]
+                        snap = state.snapshot() if since is None else state.snapshot(since)
+                        since = snap.get("cursor", snap["count"])
                         self.wfile.write(b"data: " + json.dumps(snap).encode() + b"\n\n")
                         self.wfile.flush()
                         stop.wait(EVENT_PERIOD_S)

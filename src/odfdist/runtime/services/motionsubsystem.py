@@ -1,6 +1,6 @@
 """``odfdist subsystem --index I --motion``: one subsystem filter of a moving-base run.
 
-It holds only its own covariance P~_i (imu.aidedodf.SubsystemRecursion, the code the in-process
+It holds only its own covariance P~_i (imu.motion.gains.SubsystemRecursion, the code the in-process
 ODF runs).  Each GNSS epoch (wire.MotionEpoch on gain/request/<i>) brings its blocks of the error
 model of every filter step since the last fix and of the fix's H and R; it predicts P~_i over the
 steps, takes its own gain K~_i, updates P~_i and answers (wire.MotionGain on gain/reply/<i>).  An
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ...imu.aidedodf import SubsystemRecursion
+from ...imu.motion.gains import OdfStructure, SubsystemRecursion
 from ..transport import wire
 from ..transport.faults import hang_here, hang_step
 from ..transport.processstats import max_rss_mb, rss_mb
@@ -33,7 +33,8 @@ class MotionSubsystem:
     """The subsystem's state: its recursion (None until the coordinator sends P~_i), the last epoch
     answered and its answer, and its CPU time on the epochs."""
 
-    def __init__(self) -> None:
+    def __init__(self, consider: np.ndarray | None = None) -> None:
+        self.consider = consider        # (n_i,) bool: its consider states (imu.motion.states), or None
         self.own: SubsystemRecursion | None = None
         self.epoch = 0
         self.last: wire.MotionGain | None = None
@@ -58,14 +59,17 @@ class MotionSubsystem:
         m = body.H.shape[0] if body.H.ndim == 2 else -1
         if (body.P.size and body.P.shape != (n, n)) or not 0 <= s <= MAX_STEPS_AN_EPOCH \
                 or body.F.shape != (s, n, n) or body.Qc.shape != (s, n, n) or m < 1 \
-                or body.H.shape != (m, n) or body.R.shape != (m, m) or not body.T > 0:
-            return self._refuse(body.epoch, "shape", f"epoch {body.epoch}: blocks of shapes F {body.F.shape}, "
-                                f"Qc {body.Qc.shape}, H {body.H.shape}, R {body.R.shape}, P {body.P.shape}, T "
-                                f"{body.T!r} do not fit {n} states")
+                or body.H.shape != (m, n) or body.R.shape != (m, m) or body.T.shape != (s,) \
+                or not np.all(body.T > 0):
+            shapes = ", ".join(f"{name} {'x'.join(map(str, a.shape)) or 'scalar'}" for name, a in
+                               (("F", body.F), ("Qc", body.Qc), ("H", body.H), ("R", body.R), ("P", body.P), ("T", body.T)))
+            positive = "" if not body.T.size or np.all(body.T > 0) else ", a step length not > 0"
+            return self._refuse(body.epoch, "shape", f"epoch {body.epoch}: blocks of shapes {shapes}{positive} do "
+                                f"not fit {n} states")
         c0 = time.thread_time()
-        own = SubsystemRecursion(body.P) if body.P.size else self.own
-        for F_i, Qc_i in zip(body.F, body.Qc):
-            own.predict(F_i, Qc_i, body.T)
+        own = SubsystemRecursion(body.P, self.consider) if body.P.size else self.own
+        for F_i, Qc_i, T in zip(body.F, body.Qc, body.T):
+            own.predict(F_i, Qc_i, float(T))
         try:
             K = own.update(body.H, body.R)
         except np.linalg.LinAlgError as exc:
@@ -82,7 +86,7 @@ def run_motion_subsystem(svc: Service, index: int, stop_event: threading.Event) 
     """Answer the coordinator's epochs until it says stop; ready (repeated) until the first."""
     svc.subscribe(svc.keys.gain_request(index), wire.MotionEpoch, max_bytes=8 * 1024 * 1024)
     token = svc.declare_alive()
-    sub = MotionSubsystem()
+    sub = MotionSubsystem(OdfStructure().consider[index - 1])
     hang_at = hang_step()   # test only: the epoch to hang at (alive, answering nothing)
     c0 = time.process_time()
 

@@ -4,10 +4,10 @@ the IMU and the GNSS recorded into spools and fed to the alignment in motion as 
 :class:`LiveRecording` records the IMU stream (services.source.StreamRecorder: the spool
 ``stream.csv``, body FRD, time from the first stamp, every digit) and the receiver
 (transport.gnssstream.GnssStream: the spool ``stream.gnss.csv``, the GNSS csv with its sigma
-columns, on the IMU's clock), and feeds both to :class:`odfdist.imu.aided.InMotion`, whose gain
-comes from the subsystems as in a recorded run.  The IMU's interval is the median of its first
-FIRST_SAMPLES intervals (the filter's step is a whole number of them, fixed before the first
-step).  A filter step runs once the fixes through its time are in, or once the IMU is
+columns, on the IMU's clock), and feeds both to :class:`odfdist.imu.motion.driver.InMotion`, whose
+gain comes from the subsystems as in a recorded run; the filter steps on the stream's own stamps
+and its model is taken at its running estimates (one pass: a stream has no second).  A filter
+step runs once the fixes through its time are in, or once the IMU is
 GNSS_WAIT_S ahead of the last fix (an outage does not hold the IMU: the filter predicts across
 it); a fix that then comes after its time has been passed is late, counted and left out of the
 spool.  The run ends at --duration-s of the IMU's time, when the IMU is silent for
@@ -26,12 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ....errors import InputError
-from ....imu.aided import AidedResult, InMotion
+from ....imu.motion.driver import InMotion
+from ....imu.motion.options import AidedResult
 from ....imu.gnss import COLUMNS, SIGMA_COLUMNS, GnssLog
 from ...run.spec import MotionSpec
 from ...transport.service import ServiceError
 
-FIRST_SAMPLES = 100   # the IMU's interval: the median of its first this many intervals
 GNSS_WAIT_S = 2.0     # a filter step waits for its fixes at most while the IMU is this far ahead, s
 POLL_S = 0.02         # how often the streams are looked at when nothing came
 
@@ -59,12 +59,11 @@ class GnssSpool:
 @dataclass(frozen=True)
 class LiveOutcome:
     """What a live run aligned: the answer at its last step, the IMU's time of the last sample fed
-    (s; the spool's rows up to it are the run's), the interval used (s), how it ended, and one line
-    each on what the two streams brought (their counts and refusals), the late fixes."""
+    (s; the spool's rows up to it are the run's), how it ended, and one line each on what the two
+    streams brought (their counts and refusals), the late fixes."""
 
     result: AidedResult
     last_sample_s: float
-    sample_interval_s: float
     ended: str
     imu_arrived: str
     gnss_arrived: str
@@ -90,10 +89,12 @@ class LiveRecording:
         self.spool = GnssSpool(motion.gnss.path)
         self.started = time.monotonic()
 
-    def align(self, aided, gains, end_requested: threading.Event, first_wait_s: float) -> LiveOutcome:
-        """``gains`` the gain-source factory (imu.aided's gains(P0)), first_wait_s how long the IMU's
-        first sample is waited for (s, from the subscription).  ServiceError: no stream, or no
-        answer (heading never claimed: the vehicle did not move)."""
+    def align(self, aided, gains, end_requested: threading.Event, first_wait_s: float,
+              on_step=None) -> LiveOutcome:
+        """``gains`` the gain-source factory (imu.motion's gains(P0)), first_wait_s how long the IMU's
+        first sample is waited for (s, from the subscription), on_step InMotion's watcher (the
+        dashboard's; None: none).  ServiceError: no stream, or no answer (heading never claimed:
+        the vehicle did not move)."""
         streams, recorder, receiver, stop_event = self.streams, self.recorder, self.receiver, self.stop_event
         feed = _Feed(streams.duration_s, aided.latency_s)
         try:
@@ -110,9 +111,8 @@ class LiveRecording:
                                        f"{first_wait_s:g} s ({recorder.what_arrived()}; is it published through this "
                                        f"router? imu-sim --drive car --publish {streams.imu} --connect ENDPOINT "
                                        "publishes one)")
-                if feed.aligner is None and count >= FIRST_SAMPLES:
-                    t0 = recorder.samples_from(0)[0][:FIRST_SAMPLES]
-                    feed.aligner = InMotion(aided, "rate", float(t0[0]), float(np.median(np.diff(t0))), gains)
+                if feed.aligner is None and count:
+                    feed.aligner = InMotion(aided, "rate", gains, on_step=on_step)
                 if feed.aligner is not None and count > feed.fed:
                     feed.samples(*recorder.samples_from(feed.fed))
                 elif count and time.monotonic() - recorder.last_arrival >= streams.stream_timeout_s:
@@ -125,8 +125,7 @@ class LiveRecording:
                 if count == recorder.count():
                     stop_event.wait(POLL_S)
             if feed.aligner is None:
-                raise ServiceError(f"--imu {streams.imu}: {recorder.count()} samples, the IMU's interval needs "
-                                   f"{FIRST_SAMPLES}; {feed.ended}")
+                raise ServiceError(f"--imu {streams.imu}: no samples; {feed.ended}")
             if recorder.first_ns is not None:
                 feed.fixes(receiver.take(recorder.first_ns), self.spool)
             feed.aligner.advance(math.inf)     # the fixes not in by now are not coming for this run
@@ -134,8 +133,8 @@ class LiveRecording:
                 result = feed.aligner.result()
             except InputError as exc:
                 raise ServiceError(f"no answer ({feed.ended}): {exc}") from None
-            return LiveOutcome(result, feed.last_s, feed.aligner.dt_s, feed.ended, recorder.what_arrived(),
-                               receiver.what_arrived(), feed.late)
+            return LiveOutcome(result, feed.last_s, feed.ended, recorder.what_arrived(), receiver.what_arrived(),
+                               feed.late)
         finally:
             self.close()
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from ....errors import InputError
 
-SCHEMA_VERSION = 2   # 2: an array may travel sparse (SPARSE_KEYS)
+SCHEMA_VERSION = 3   # 2: an array may travel sparse (SPARSE_KEYS); 3: a MotionEpoch's steps each with its length
 ENVELOPE_KEYS = ("v", "type", "run", "step", "sender", "t_ns", "body")
 ENVELOPE_SET = frozenset(ENVELOPE_KEYS)
 ARRAY_KEYS = frozenset(("shape", "dtype", "data"))
@@ -182,7 +182,7 @@ class MotionEpoch:
 
     TYPE: ClassVar[str] = "motion_epoch"
     epoch: int            # 1, 2, ...: the fixes in order
-    T: float              # the filter step, s
+    T: np.ndarray         # (s,) each step's length, s (the steps fall on the IMU's stamps and the fixes' epochs)
     F: np.ndarray         # (s, n_i, n_i) F_ii of each of the s steps since the last fix (s >= 0)
     Qc: np.ndarray        # (s, n_i, n_i) Qc_ii of each step
     H: np.ndarray         # (m_i, n_i) H_i of the fix
