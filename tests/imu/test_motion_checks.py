@@ -14,7 +14,7 @@ from odfdist.imu.gnss import GnssLog
 from odfdist.imu.grade import PRESETS
 from odfdist.imu.motion.attitude import wrap_deg
 from odfdist.imu.motion.checks import check_logs
-from odfdist.imu.motion.consistency import bound_ratio, verdict, windowed
+from odfdist.imu.motion.consistency import DOF, RunningConsistency, bound_ratio, verdict
 from odfdist.imu.motion.driver import align_in_motion
 from odfdist.imu.motion.options import AidedOptions
 
@@ -153,8 +153,9 @@ def test_the_consistency_windows_and_claims_follow_their_definition():
     """The windowed NIS is the mean over the window's fixes; its bound the chi-square quantile of the
     independent fixes (at most one a second) it holds; a claim stands only while consistent."""
     t = np.arange(0.0, 100.0, 0.2)
-    mean, count = windowed(t, np.ones(len(t)), 20.0)
-    assert np.allclose(mean, 1.0) and count[-1] == 100
+    running = RunningConsistency()
+    mean = np.array([running.fix(tk, DOF, DOF)[:2] for tk in t])     # NIS / DOF = 1 at every fix
+    assert np.allclose(mean, 1.0) and len(running.window) == 100
     bound = bound_ratio(np.array([100]), np.array([19.8]))
     import scipy.stats
 

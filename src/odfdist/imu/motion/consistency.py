@@ -17,6 +17,8 @@ left and the last window is consistent; the claim is withdrawn when any of them 
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,14 +70,6 @@ class Verdict:
         return max(spans, key=lambda p: p[1].worst) if spans else None
 
 
-def windowed(time_s: np.ndarray, values: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(mean of values over the fixes in (t - window_s, t], count of them) at each fix."""
-    start = np.searchsorted(time_s, time_s - window_s, side="right")
-    running = np.concatenate([[0.0], np.cumsum(values)])
-    count = np.arange(1, len(time_s) + 1) - start
-    return (running[1:] - running[start]) / count, count
-
-
 def bound_ratio(n_fixes: np.ndarray, span_s: np.ndarray) -> np.ndarray:
     """The upper FALSE_ALARM bound of a mean of chi-square(DOF) / DOF over n_eff independent fixes."""
     n_eff = np.maximum(1.0, np.minimum(n_fixes, np.floor(span_s * EFFECTIVE_RATE_HZ) + 1.0))
@@ -95,26 +89,62 @@ def _spans(time_s: np.ndarray, ratio: np.ndarray, bound: np.ndarray) -> list[Spa
     return spans
 
 
+class RunningConsistency:
+    """The module docstring's windows, bound and claim rule one fix and one step at a time (the
+    report's :func:`verdict`, and the dashboard as the run goes): ``fix`` returns the fix's (position
+    ratio, velocity ratio, bound), ``step`` whether heading's claim holds at the step (the last window
+    of the fixes at or before it consistent; none yet: consistent)."""
+
+    def __init__(self) -> None:
+        self.window: deque[tuple[float, tuple[float, float]]] = deque()   # (time_s, the running sums before it)
+        self.sums = (0.0, 0.0)                              # the running sums of NIS / DOF: position, velocity
+        self.reached: deque[tuple[float, bool]] = deque()   # (fix time_s, consistent) no step has reached yet
+        self.consistent = True                              # the last window reached: consistent (none yet: True)
+        self.bounds: dict[tuple[int, int], float] = {}
+
+    def bound(self, count: int, span_s: float) -> float:
+        """bound_ratio of a window of count fixes over span_s, kept by what it depends on (the fixes
+        and the whole 1 / EFFECTIVE_RATE_HZ in the span): a chi-square quantile costs 0.3 ms."""
+        key = (count, math.floor(span_s * EFFECTIVE_RATE_HZ))
+        if key not in self.bounds:
+            self.bounds[key] = float(bound_ratio(np.array([count]), np.array([span_s]))[0])
+        return self.bounds[key]
+
+    def fix(self, time_s: float, nis_position: float, nis_velocity: float) -> tuple[float, float, float]:
+        before = self.sums
+        self.sums = (before[0] + nis_position / DOF, before[1] + nis_velocity / DOF)
+        self.window.append((time_s, before))
+        while self.window[0][0] <= time_s - WINDOW_S:
+            self.window.popleft()
+        count = len(self.window)
+        start_s, at_start = self.window[0]
+        position = (self.sums[0] - at_start[0]) / count
+        velocity = (self.sums[1] - at_start[1]) / count
+        bound = self.bound(count, time_s - start_s)
+        self.reached.append((time_s, bool(position <= bound and velocity <= bound)))
+        return position, velocity, bound
+
+    def step(self, time_s: float, heading_sigma_deg: float, components: int) -> bool:
+        while self.reached and self.reached[0][0] <= time_s:
+            self.consistent = self.reached.popleft()[1]
+        return bool(heading_sigma_deg < KNOWN_DEG and components == 1 and self.consistent)
+
+
 def verdict(fix_time_s: np.ndarray, nis_position: np.ndarray, nis_velocity: np.ndarray,
             step_time_s: np.ndarray, heading_sigma_deg: np.ndarray, components: np.ndarray) -> Verdict:
     """The module docstring's consistency and claims from the fixes' NIS and the steps' heading 1 sigma."""
     t = np.asarray(fix_time_s, dtype=float)
     if not len(t):
         return Verdict(t, t, t, t, [], [], float("nan"), float("nan"))
-    pos, count = windowed(t, np.asarray(nis_position) / DOF, WINDOW_S)
-    vel, _ = windowed(t, np.asarray(nis_velocity) / DOF, WINDOW_S)
-    start = np.searchsorted(t, t - WINDOW_S, side="right")
-    bound = bound_ratio(count, t - t[start])
-    ok_at_fix = (pos <= bound) & (vel <= bound)
-    # the claim at each step: sigma below KNOWN_DEG, one hypothesis, the last window before it consistent
-    last_fix = np.searchsorted(t, step_time_s, side="right") - 1
-    consistent = np.where(last_fix >= 0, ok_at_fix[np.maximum(last_fix, 0)], True)
-    holds = (np.asarray(heading_sigma_deg) < KNOWN_DEG) & (np.asarray(components) == 1) & consistent
+    running = RunningConsistency()
+    pos, vel, bound = np.array([running.fix(float(tk), float(p), float(v))
+                                for tk, p, v in zip(t, nis_position, nis_velocity)]).T
     claims: list[tuple[float, float | None]] = []
-    for k, h in enumerate(holds):
-        if h and (not claims or claims[-1][1] is not None):
-            claims.append((float(step_time_s[k]), None))
-        elif not h and claims and claims[-1][1] is None:
-            claims[-1] = (claims[-1][0], float(step_time_s[k]))
+    for time_s, sigma, alive in zip(step_time_s, heading_sigma_deg, components):
+        holds = running.step(float(time_s), float(sigma), int(alive))
+        if holds and (not claims or claims[-1][1] is not None):
+            claims.append((float(time_s), None))
+        elif not holds and claims and claims[-1][1] is None:
+            claims[-1] = (claims[-1][0], float(time_s))
     return Verdict(t, pos, vel, bound, _spans(t, pos, bound), _spans(t, vel, bound),
                    float(np.mean(nis_position) / DOF), float(np.mean(nis_velocity) / DOF), claims)

@@ -11,7 +11,7 @@ pass's imu.motion.driver.StepView, one a filter step:
   the vertical (deg/s), the heading hypotheses alive (and every change of their number, exactly);
 * at every fix the position's and the velocity's NIS (each chi-square with DOF degrees of
   freedom), their means over DOF in the last WINDOW_S and the bound of such a mean
-  (imu.motion.consistency's rule, run here as the fixes come);
+  (imu.motion.consistency.RunningConsistency, the report's own rule, fed here as the fixes come);
 * heading's claim "known to KNOWN_DEG": sigma below it, one hypothesis, the last window
   consistent (the consistency module's rule, step by step), made and withdrawn;
 * at the end the report's warnings ({quantity, message}, a parameter written as its flag, as
@@ -29,13 +29,10 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import deque
 from contextlib import contextmanager
 from typing import Iterator
 
-import numpy as np
-
-from ...imu.motion.consistency import DOF, EFFECTIVE_RATE_HZ, KNOWN_DEG, WINDOW_S, bound_ratio
+from ...imu.motion.consistency import DOF, KNOWN_DEG, WINDOW_S, RunningConsistency
 from ..run.events import DashboardEvent, emit
 from .dashboard import Dashboard, finite
 
@@ -82,46 +79,6 @@ class Series:
 
     def since(self, k: int) -> dict[str, list]:
         return {n: c[k:] for n, c in self.columns.items()}
-
-
-class RunningConsistency:
-    """imu.motion.consistency.verdict's windows, bound and claims one fix and one step at a time:
-    ``fix`` returns the fix's (position ratio, velocity ratio, bound), ``step`` whether heading's
-    claim holds at the step."""
-
-    def __init__(self) -> None:
-        self.window: deque[tuple[float, float]] = deque()   # (time_s, the running sums before it) of the window
-        self.sums = (0.0, 0.0)                              # the running sums of NIS / DOF: position, velocity
-        self.reached: deque[tuple[float, bool]] = deque()   # (fix time_s, consistent) no step has reached yet
-        self.consistent = True                              # the last window reached: consistent (none yet: True)
-        self.bounds: dict[tuple[int, int], float] = {}
-
-    def bound(self, count: int, span_s: float) -> float:
-        """bound_ratio of a window of count fixes over span_s, kept by what it depends on (the fixes
-        and the whole 1 / EFFECTIVE_RATE_HZ in the span): a chi-square quantile costs 0.3 ms."""
-        key = (count, math.floor(span_s * EFFECTIVE_RATE_HZ))
-        if key not in self.bounds:
-            self.bounds[key] = float(bound_ratio(np.array([count]), np.array([span_s]))[0])
-        return self.bounds[key]
-
-    def fix(self, time_s: float, nis_position: float, nis_velocity: float) -> tuple[float, float, float]:
-        before = self.sums
-        self.sums = (before[0] + nis_position / DOF, before[1] + nis_velocity / DOF)
-        self.window.append((time_s, before))
-        while self.window[0][0] <= time_s - WINDOW_S:
-            self.window.popleft()
-        count = len(self.window)
-        start_s, at_start = self.window[0]
-        position = (self.sums[0] - at_start[0]) / count
-        velocity = (self.sums[1] - at_start[1]) / count
-        bound = self.bound(count, time_s - start_s)
-        self.reached.append((time_s, bool(position <= bound and velocity <= bound)))
-        return position, velocity, bound
-
-    def step(self, time_s: float, heading_sigma_deg: float, components: int) -> bool:
-        while self.reached and self.reached[0][0] <= time_s:
-            self.consistent = self.reached.popleft()[1]
-        return bool(heading_sigma_deg < KNOWN_DEG and components == 1 and self.consistent)
 
 
 class MotionDashboardState:
