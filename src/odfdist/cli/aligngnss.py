@@ -11,9 +11,17 @@ import numpy as np
 from .common import UsageError, emit, numbers, warn
 
 STATIC_ONLY = ("lat_deg", "lon_deg", "height_m", "heading_deg")
-#: the static alignment's options and their defaults: in motion they have no meaning, so a value given is refused
-AT_REST_ONLY = {"coarse_s": 60.0, "coarse": "auto", "zupt_sigma_m_s": None, "model_window": "log", "noise": "log",
-                "gain": "time-varying", "loop": "feed-forward", "heading_sigma_deg": 5.0}
+#: the static alignment's options (dest, default): in motion they have no meaning, so a value given is
+#: refused (by align here, by launch in cli.distributed)
+AT_REST_ONLY = (("coarse_s", 60.0), ("coarse", "auto"), ("zupt_sigma_m_s", None), ("model_window", "log"),
+                ("noise", "log"), ("gain", "time-varying"), ("loop", "feed-forward"), ("heading_sigma_deg", 5.0))
+
+
+def require_grade(args) -> None:
+    """--grade given: in motion its bias and noise figures are the filter's model (UsageError else)."""
+    if args.grade is None:
+        raise UsageError("--grade: give the sensor's grade with --gnss (its bias and noise figures are the "
+                         "filter's model): navigation, tactical, mems, consumer or a TOML file")
 
 
 def motion_options(args):
@@ -34,14 +42,12 @@ def cmd_align_gnss(args) -> int:
     from ..imu.motion.report import aided_fields, beside_fields, disagreement, log_fields
 
     t0 = time.perf_counter()
-    if args.grade is None:
-        raise UsageError("--grade: give the sensor's grade with --gnss (its bias and noise figures are the "
-                         "filter's model): navigation, tactical, mems, consumer or a TOML file")
+    require_grade(args)
     for option in STATIC_ONLY:
         if getattr(args, option, None) is not None:
             raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place and heading come from the GNSS "
                              "and the motion; leave it out")
-    for option, default in AT_REST_ONLY.items():
+    for option, default in AT_REST_ONLY:
         if getattr(args, option, default) != default:
             raise UsageError(f"--{option.replace('_', '-')} {getattr(args, option)}: an option of the alignment at rest; "
                              "in motion the coarse window, the noise and the gain come from the GNSS and the grade: "

@@ -20,6 +20,7 @@ from .common import (
     output_dir,
     progress_bar,
 )
+from .aligngnss import AT_REST_ONLY, require_grade
 from .launchsummary import launch_summary
 
 #: the run options of add_run_options, by argparse dest
@@ -74,8 +75,7 @@ def imu_spec(args) -> ImuSpec | None:
 #: options of a simulated or static run that a moving-base run does not take (dest, default)
 NOT_IN_MOTION = (("scenario", "paper"), ("system", None), ("design", "paper"), ("duration_s", 600.0), ("mode", None),
                  ("decomposition", "odf"), ("seed", 1), ("publish_attitude", None),
-                 ("subsystems", None), ("speed", 0.0), ("window", 8), ("state_dir", None), ("coarse_s", 60.0),
-                 ("coarse", "auto"), ("zupt_sigma_m_s", None), ("model_window", "log"), ("noise", "log"))
+                 ("subsystems", None), ("speed", 0.0), ("window", 8), ("state_dir", None), *AT_REST_ONLY)
 
 
 def motion_spec(args) -> MotionSpec | None:
@@ -94,9 +94,7 @@ def motion_spec(args) -> MotionSpec | None:
         raise UsageError(f"--gnss {args.gnss}: give the IMU with --imu, " + (
             "a live stream beside the live GNSS (ros2:/imu/data or zenoh:KEY)" if live else
             "a recorded log beside the recorded GNSS log (a live IMU stream takes --gnss ros2:/FIX,/VELOCITY)"))
-    if args.grade is None:
-        raise UsageError("--grade: give the sensor's grade with --gnss (its bias and noise figures are the "
-                         "filter's model): navigation, tactical, mems, consumer or a TOML file")
+    require_grade(args)
     for option in ("lat_deg", "lon_deg", "height_m"):
         if getattr(args, option) is not None:
             raise UsageError(f"--{option.replace('_', '-')}: with --gnss the place comes from the GNSS; leave it out")

@@ -178,15 +178,13 @@ def fix_measurement(nav: Navigators, motion: StepMotion, fix: np.ndarray, declar
     H = np.zeros((n, 6, STATES))
     H[:, _POS_DP, _POS_DP_COL] = 1.0
     H[:, _VEL_DV, _VEL_DV_COL] = 1.0
+    arm_n = arm_v = arm_a = 0.0
     if lever.any():
         wl = (Ww @ lever[..., None])[..., 0]
         arm = C @ np.stack([lever, wl, (Ww @ wl[..., None])[..., 0]], axis=-1)   # C l, C (w x l), C (w x (w x l))
         arm_n, arm_v, arm_a = arm[..., 0], arm[..., 1], arm[..., 2]
-        v_ant, a_ant = v + arm_v, motion.accel_n + arm_a  # the antenna's velocity and acceleration
-        z[:, POS] = position_difference_m(nav, fix[1], fix[2], fix[3]) + arm_n + v_ant * c + 0.5 * a_ant * c * c
-    else:
-        v_ant, a_ant = v, motion.accel_n
-        z[:, POS] = position_difference_m(nav, fix[1], fix[2], fix[3]) + v_ant * c + 0.5 * a_ant * c * c
+    v_ant, a_ant = v + arm_v, motion.accel_n + arm_a      # the antenna's velocity and acceleration
+    z[:, POS] = position_difference_m(nav, fix[1], fix[2], fix[3]) + arm_n + v_ant * c + 0.5 * a_ant * c * c
     z[:, VEL] = v_ant + a_ant * c - fix[4:7]
     H[:, POS, TAU] = -v_ant
     H[:, VEL, TAU] = -a_ant
